@@ -1,0 +1,193 @@
+"""The batch driver: an (N, P) parameter table in, an (N, M) metric table out.
+
+One sample per ``prange`` iteration; every sample's arithmetic is independent
+of the others', so a row gives the same metrics bit for bit in any batch and on
+any number of threads. Metrics (SPEC.md §7) accumulate online; a trajectory is
+recorded only for the samples given a trace slot.
+"""
+import math
+
+import numpy as np
+
+from .control import control_law
+from .derive import derive
+from .dynamics import dhat_of, disturbance
+from .integrate import rk4_step
+from .jit import jit, pjit, prange
+from .layout import (
+    D_CH, D_CH_STRIDE, D_DT, D_KD, D_KT, D_MAX_ALT_ERR, D_MAX_ANGLE, D_NSTEPS,
+    D_WMAX2, D_WMIN2, DC_BAND, DC_K1, DC_K2, DC_REF, DIF, M_CH, M_CH_STRIDE, M_DIVERGED,
+    M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_E, M_RMS_E_LATE, M_SAT,
+    M_SETTLE, M_T_DIV, M_T_END, M_TV_U, N_CH, N_DERIVED, N_PLANT, N_STATE, OBS,
+    P_INIT, T_D, T_DHAT, T_S, T_STATE, T_T, T_U, X_PHI, X_THETA, X_Z,
+)
+from .rotor import apply_rotors
+
+# channel j is driven by input U[(j + 1) % 4]: roll→U2, pitch→U3, yaw→U4, alt→U1
+_NAN = math.nan
+
+
+@jit
+def init_state(row, c, y):
+    """Plant from ``init.*``; observer z(0) = −K x1(0) (so ξ̂(0) = 0); the
+    differentiator at r0(0) = d̂(0), r1(0) = 0 (SPEC §3, §4)."""
+    for k in range(N_PLANT):
+        y[k] = row[P_INIT + k]
+    for j in range(N_CH):
+        o = D_CH + j * D_CH_STRIDE
+        x1 = y[2 * j]
+        y[OBS + 2 * j] = -c[o + DC_K1] * x1
+        y[OBS + 2 * j + 1] = -c[o + DC_K2] * x1
+        y[DIF + 2 * j] = dhat_of(y, c, j)
+        y[DIF + 2 * j + 1] = 0.0
+
+
+@jit
+def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record):
+    """Run one sample to its horizon (or divergence), writing metrics into ``m``.
+
+    ``trace`` (R, N_TRACE) receives a record every ``every`` steps when
+    ``record`` is true. Returns the number of records written.
+    """
+    derive(row, c)
+    init_state(row, c, y)
+    n_total = int(c[D_NSTEPS])
+    dt = c[D_DT]
+    half = n_total // 2
+    kt = c[D_KT]
+    kd = c[D_KD]
+    wmin2 = c[D_WMIN2]
+    wmax2 = c[D_WMAX2]
+    max_angle = c[D_MAX_ANGLE]
+    max_alt_err = c[D_MAX_ALT_ERR]
+    z_ref = c[D_CH + 3 * D_CH_STRIDE + DC_REF]
+
+    max_e = np.zeros(N_CH)
+    sum_e2 = np.zeros(N_CH)
+    late_e2 = np.zeros(N_CH)
+    late_dt2 = np.zeros(N_CH)
+    last_out = np.full(N_CH, -1)
+    max_u = np.zeros(N_CH)
+    tv_u = np.zeros(N_CH)
+    u_prev = np.zeros(N_CH)
+    e_last = np.zeros(N_CH)
+    ua = np.zeros(4)
+
+    omr_prev = 0.0        # rotors equal at the start: Ωr = 0
+    n_eval = 0
+    n_late = 0
+    n_sat = 0
+    n_rec = 0
+    diverged = False
+    t_div = _NAN
+    n = 0
+    while True:
+        t = n * dt
+        control_law(y, c, omr_prev, out)
+        ua[0], ua[1], ua[2], ua[3], omr, sat = apply_rotors(
+            out[0], out[1], out[2], out[3], kt, kd, wmin2, wmax2)
+        # ---- online metrics at t_n ----
+        late = n >= half
+        for j in range(N_CH):
+            o = D_CH + j * D_CH_STRIDE
+            e = y[2 * j] - c[o + DC_REF]
+            ae = abs(e)
+            e_last[j] = ae
+            if ae > max_e[j]:
+                max_e[j] = ae
+            sum_e2[j] += e * e
+            if ae >= c[o + DC_BAND]:
+                last_out[j] = n
+            u = ua[(j + 1) % 4]
+            if abs(u) > max_u[j]:
+                max_u[j] = abs(u)
+            if n > 0:
+                tv_u[j] += abs(u - u_prev[j])
+            u_prev[j] = u
+            if late:
+                late_e2[j] += e * e
+                dtl = disturbance(t, c, j) - out[8 + j]
+                late_dt2[j] += dtl * dtl
+        if late:
+            n_late += 1
+        if sat:
+            n_sat += 1
+        n_eval += 1
+        if record and n % every == 0:
+            rec = trace[n_rec]
+            rec[T_T] = t
+            for k in range(N_PLANT):
+                rec[T_STATE + k] = y[k]
+            for k in range(4):
+                rec[T_U + k] = ua[k]
+            for j in range(N_CH):
+                rec[T_D + j] = disturbance(t, c, j)
+                rec[T_DHAT + j] = out[8 + j]
+                rec[T_S + j] = out[4 + j]
+            n_rec += 1
+        if n == n_total:
+            break
+        # ---- one RK4 step with U and Ωr held ----
+        rk4_step(t, y, c, ua[0], ua[1], ua[2], ua[3], omr, dt, k1, k2, k3, k4, tmp)
+        omr_prev = omr
+        n += 1
+        acc = 0.0
+        for k in range(N_STATE):
+            acc += y[k]
+        if (not math.isfinite(acc) or abs(y[X_PHI]) >= max_angle
+                or abs(y[X_THETA]) >= max_angle or abs(y[X_Z] - z_ref) > max_alt_err):
+            diverged = True
+            t_div = n * dt
+            break
+
+    # ---- finish the metric row ----
+    m[M_DIVERGED] = 1.0 if diverged else 0.0
+    m[M_T_DIV] = t_div
+    m[M_SAT] = n_sat / n_eval
+    t_last = (n_eval - 1) * dt
+    m[M_T_END] = t_last
+    for j in range(N_CH):
+        b = M_CH + j * M_CH_STRIDE
+        m[b + M_MAX_E] = max_e[j]
+        m[b + M_RMS_E] = math.sqrt(sum_e2[j] / n_eval)
+        m[b + M_RMS_E_LATE] = math.sqrt(late_e2[j] / n_late) if n_late > 0 else _NAN
+        m[b + M_RMS_DT_LATE] = math.sqrt(late_dt2[j] / n_late) if n_late > 0 else _NAN
+        m[b + M_MAX_U] = max_u[j]
+        m[b + M_TV_U] = tv_u[j] / t_last if t_last > 0.0 else 0.0
+        if diverged:
+            m[b + M_FINAL_E] = _NAN
+            m[b + M_SETTLE] = _NAN
+        else:
+            m[b + M_FINAL_E] = e_last[j]
+            if last_out[j] == n_total:
+                m[b + M_SETTLE] = _NAN
+            else:
+                m[b + M_SETTLE] = (last_out[j] + 1) * dt
+    return n_rec
+
+
+@pjit
+def run_batch(table, metrics, trace_slot, every, traces, n_records):
+    """Simulate every row of ``table`` (N, P) into ``metrics`` (N, M).
+
+    ``trace_slot[i] >= 0`` records sample i into ``traces[trace_slot[i]]``
+    (R, N_TRACE) every ``every`` steps; ``n_records[slot]`` gets the count.
+    """
+    n = table.shape[0]
+    for i in prange(n):
+        c = np.empty(N_DERIVED)
+        y = np.empty(N_STATE)
+        k1 = np.empty(N_STATE)
+        k2 = np.empty(N_STATE)
+        k3 = np.empty(N_STATE)
+        k4 = np.empty(N_STATE)
+        tmp = np.empty(N_STATE)
+        out = np.empty(12)
+        slot = trace_slot[i]
+        if slot >= 0:
+            n_records[slot] = simulate_sample(
+                table[i], c, y, k1, k2, k3, k4, tmp, out, metrics[i],
+                traces[slot], every, True)
+        else:
+            simulate_sample(table[i], c, y, k1, k2, k3, k4, tmp, out, metrics[i],
+                            traces[0], every, False)

@@ -1,0 +1,98 @@
+"""Per-sample derived constants (SPEC.md §1, §3, §5), computed once before the
+time loop so that the step never divides by an inertia or takes p/q again."""
+from .jit import jit
+from .layout import (
+    D_A1, D_A2, D_A3, D_A4, D_A5, D_B1, D_B2, D_B3, D_CA1, D_CA2, D_CA3, D_CA4,
+    D_CA5, D_CB1, D_CB2, D_CB3, D_CH, D_CH_STRIDE, D_CM, D_DERIVATIVE, D_DT, D_G,
+    D_KD, D_KT, D_M, D_MAX_ALT_ERR, D_MAX_ANGLE, D_NSTEPS, D_SWITCHING, D_WMAX2,
+    D_WMIN2, DC_2MPQ, DC_BAND, DC_BETA, DC_INV_BETA, DC_INV_BL, DC_IS53, DC_K1,
+    DC_K2, DC_L, DC_LAM0, DC_LAM1, DC_MAMP, DC_MOMEGA, DC_MPHASE, DC_OMEGA,
+    DC_OOMEGA, DC_PHASE, DC_PQ, DC_QP, DC_REF, DC_TAU, F_AMP, F_BAND, F_BETA,
+    F_BL, F_FREQ, F_K1, F_K2, F_L, F_LAM0, F_LAM1, F_MAMP, F_MFREQ, F_MPHASE,
+    F_OBS_FREQ, F_P, F_PHASE, F_Q, F_REF, N_CH, P_ARM, P_CH, P_CH_STRIDE,
+    P_DERIVATIVE, P_DT, P_G, P_HORIZON, P_IXX, P_IYY, P_IZZ, P_JR, P_KD, P_KT,
+    P_MASS, P_MAX_ALT_ERR, P_MAX_ANGLE, P_SWITCHING, P_WMAX, P_WMIN,
+)
+
+
+@jit
+def n_steps(dt, horizon):
+    """Number of fixed steps of size ``dt`` in ``horizon`` (validated whole)."""
+    return int(round(horizon / dt))
+
+
+@jit
+def derive(row, c):
+    """Fill ``c`` (length ``N_DERIVED``) from one parameter row.
+
+    The row must be resolved (``observer_frequency``, ``k1``, ``k2`` explicit)
+    and validated; ``quadsmc.params`` does both.
+    """
+    dt = row[P_DT]
+    c[D_DT] = dt
+    c[D_NSTEPS] = n_steps(dt, row[P_HORIZON])
+    c[D_MAX_ANGLE] = row[P_MAX_ANGLE]
+    c[D_MAX_ALT_ERR] = row[P_MAX_ALT_ERR]
+    c[D_SWITCHING] = row[P_SWITCHING]
+    c[D_DERIVATIVE] = row[P_DERIVATIVE]
+    c[D_G] = row[P_G]
+
+    m = row[P_MASS]
+    ixx = row[P_IXX]
+    iyy = row[P_IYY]
+    izz = row[P_IZZ]
+    arm = row[P_ARM]
+    jr = row[P_JR]
+    # SPEC §1: a1..a5, b1..b3. Plant and controller use the same vehicle here;
+    # the two sets are kept apart so that model error can perturb the plant only.
+    c[D_M] = m
+    c[D_A1] = (iyy - izz) / ixx
+    c[D_A2] = jr / ixx
+    c[D_A3] = (izz - ixx) / iyy
+    c[D_A4] = jr / iyy
+    c[D_A5] = (ixx - iyy) / izz
+    c[D_B1] = arm / ixx
+    c[D_B2] = arm / iyy
+    c[D_B3] = 1.0 / izz
+    c[D_CM] = c[D_M]
+    c[D_CA1] = c[D_A1]
+    c[D_CA2] = c[D_A2]
+    c[D_CA3] = c[D_A3]
+    c[D_CA4] = c[D_A4]
+    c[D_CA5] = c[D_A5]
+    c[D_CB1] = c[D_B1]
+    c[D_CB2] = c[D_B2]
+    c[D_CB3] = c[D_B3]
+
+    c[D_KT] = row[P_KT]
+    c[D_KD] = row[P_KD]
+    c[D_WMIN2] = row[P_WMIN] * row[P_WMIN]
+    c[D_WMAX2] = row[P_WMAX] * row[P_WMAX]
+
+    for j in range(N_CH):
+        r = P_CH + j * P_CH_STRIDE
+        o = D_CH + j * D_CH_STRIDE
+        c[o + DC_TAU] = row[r + F_AMP]
+        c[o + DC_OMEGA] = row[r + F_FREQ]
+        c[o + DC_PHASE] = row[r + F_PHASE]
+        c[o + DC_MAMP] = row[r + F_MAMP]
+        c[o + DC_MOMEGA] = row[r + F_MFREQ]
+        c[o + DC_MPHASE] = row[r + F_MPHASE]
+        c[o + DC_OOMEGA] = row[r + F_OBS_FREQ]
+        c[o + DC_K1] = row[r + F_K1]
+        c[o + DC_K2] = row[r + F_K2]
+        beta = row[r + F_BETA]
+        p = row[r + F_P]
+        q = row[r + F_Q]
+        c[o + DC_BETA] = beta
+        c[o + DC_INV_BETA] = 1.0 / beta
+        c[o + DC_PQ] = p / q
+        c[o + DC_QP] = q / p
+        c[o + DC_2MPQ] = 2.0 - p / q
+        c[o + DC_IS53] = 1.0 if (p == 5.0 and q == 3.0) else 0.0
+        c[o + DC_L] = row[r + F_L]
+        c[o + DC_LAM0] = row[r + F_LAM0]
+        c[o + DC_LAM1] = row[r + F_LAM1]
+        c[o + DC_INV_BL] = 1.0 / row[r + F_BL]
+        c[o + DC_REF] = row[r + F_REF]
+        c[o + DC_BAND] = row[r + F_BAND]

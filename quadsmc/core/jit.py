@@ -1,0 +1,34 @@
+"""The one place that spells the numba decorator options (STYLE.md habit 2).
+
+``QUADSMC_NO_JIT=1`` in the environment runs every kernel as plain Python, which
+is slow but lets a debugger and ``print`` into the equations.
+"""
+import os
+
+import numba
+
+DISABLED = os.environ.get("QUADSMC_NO_JIT", "") not in ("", "0")
+
+#: Options shared by every kernel. ``fastmath`` stays off: the kernel must agree
+#: with the NumPy reference to 1e-12 and be bit-reproducible across thread counts.
+OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+def jit(func):
+    """Compile a scalar/array helper (inlined into its callers by LLVM)."""
+    if DISABLED:
+        return func
+    return numba.njit(**OPTIONS)(func)
+
+
+def pjit(func):
+    """Compile a driver whose outer loop is a ``numba.prange`` over samples."""
+    if DISABLED:
+        return func
+    return numba.njit(parallel=True, **OPTIONS)(func)
+
+
+if DISABLED:  # pragma: no cover - debugging aid
+    prange = range
+else:
+    prange = numba.prange

@@ -1,0 +1,421 @@
+"""The one table of named parameters: names, defaults, units and rules.
+
+Every scalar of a scenario has a stable dotted name (``dist.roll.amplitude``,
+``gain.alt.L``, ``vehicle.mass``, ...) and a column in the parameter table; the
+column order is fixed by :mod:`quadsmc.core.layout`. A scenario is one float64
+row, N scenarios an ``(N, P)`` array; modes (switching law, derivative source)
+are numbers in the row, so one compiled kernel serves every configuration.
+
+Three columns are *derived* unless set: ``dist.<ch>.observer_frequency`` (the
+observer's assumed frequency) follows ``dist.<ch>.frequency``; ``gain.<ch>.k1``
+and ``gain.<ch>.k2`` follow from a double observer pole at
+``-gain.<ch>.observer_pole`` (SPEC.md §3: k1 = 2λo, k2 = (λo² − ω²)/ω). They are
+NaN in the raw table and filled, row by row, by :func:`resolve`.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core import layout as L
+
+__all__ = [
+    "ParameterError", "ParamSpec", "SPECS", "PARAM_NAMES", "N_PARAMS", "column",
+    "default_row", "expand_name", "parse_value", "parse_assignment", "resolve",
+    "validate_table", "make_table", "Scenario", "format_value",
+]
+
+
+class ParameterError(ValueError):
+    """A parameter broke its rule. ``str(err)`` is one line that names it."""
+
+    def __init__(self, name: str, message: str):
+        self.name = name
+        super().__init__(f"{name}: {message}")
+
+
+# kinds of rule -------------------------------------------------------------
+REAL, POS, NONNEG, ODD, MODE, POS_INF, ANGLE = (
+    "real", "pos", "nonneg", "odd", "mode", "pos_inf", "angle")
+_RULE_TEXT = {
+    REAL: "any finite number",
+    POS: "> 0",
+    NONNEG: ">= 0",
+    ODD: "positive odd integer",
+    MODE: "one of {choices}",
+    POS_INF: "> 0 (inf = no limit)",
+    ANGLE: "in (0, pi/2]",
+}
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One named scalar: its default, unit, rule and meaning."""
+
+    name: str
+    default: float
+    unit: str
+    kind: str
+    help: str
+    choices: tuple[str, ...] = ()
+    derived: str = ""   # how a NaN default is filled in, if it is derived
+    extra_rule: str = ""
+
+    def __post_init__(self):
+        if self.kind not in _RULE_TEXT:
+            raise ValueError(f"{self.name}: unknown rule kind {self.kind!r}")
+        if self.kind == MODE and not self.choices:
+            raise ValueError(f"{self.name}: a mode needs its choices")
+        if math.isnan(self.default) and not self.derived:
+            raise ValueError(f"{self.name}: a NaN default must say how it is derived")
+
+    @property
+    def rule(self) -> str:
+        text = _RULE_TEXT[self.kind].format(
+            choices=", ".join(f"{c} ({i})" for i, c in enumerate(self.choices)))
+        return text + (f"; {self.extra_rule}" if self.extra_rule else "")
+
+    @property
+    def default_text(self) -> str:
+        if self.derived:
+            return self.derived
+        return format_value(self, self.default)
+
+
+def format_value(spec: ParamSpec, value: float) -> str:
+    if spec.kind == MODE and float(value).is_integer() and 0 <= value < len(spec.choices):
+        return spec.choices[int(value)]
+    if float(value).is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    return repr(float(value))
+
+
+# the specs -----------------------------------------------------------------
+_ANGLE_UNIT = {"roll": "rad", "pitch": "rad", "yaw": "rad", "alt": "m"}
+_RATE_UNIT = {"roll": "rad/s", "pitch": "rad/s", "yaw": "rad/s", "alt": "m/s"}
+_ACC_UNIT = {"roll": "rad/s^2", "pitch": "rad/s^2", "yaw": "rad/s^2", "alt": "m/s^2"}
+_INPUT = {"roll": "U2 [N·m]", "pitch": "U3 [N·m]", "yaw": "U4 [N·m]", "alt": "U1 [N]"}
+
+_GLOBAL_SPECS = {
+    "sim.dt": (1e-3, "s", POS, "fixed RK4 step; the control is updated once per step (ZOH)"),
+    "sim.horizon": (20.0, "s", POS, "simulated time; must be a whole number of steps"),
+    "sim.max_angle": (math.pi / 2, "rad", ANGLE,
+                      "a sample diverges when |phi| or |theta| reaches this (Assumption 2)"),
+    "sim.max_alt_error": (math.inf, "m", POS_INF,
+                          "a sample diverges when |z - ref.alt| exceeds this"),
+    "vehicle.gravity": (9.81, "m/s^2", NONNEG, "gravitational acceleration g (Table 1)"),
+    "vehicle.mass": (0.468, "kg", POS, "mass m (Table 1)"),
+    "vehicle.arm_length": (0.225, "m", POS, "rotor arm length l (Table 1)"),
+    "vehicle.thrust_coeff": (2.980e-6, "N·s^2", POS, "thrust coefficient k (Table 1)"),
+    "vehicle.drag_coeff": (1.140e-7, "N·m·s^2", POS, "rotor drag coefficient b (Table 1)"),
+    "vehicle.rotor_inertia": (3.357e-5, "kg·m^2", NONNEG, "rotor inertia Jr (Table 1)"),
+    "vehicle.ixx": (4.856e-3, "kg·m^2", POS, "airframe inertia about x (Table 1)"),
+    "vehicle.iyy": (4.856e-3, "kg·m^2", POS, "airframe inertia about y (Table 1)"),
+    "vehicle.izz": (8.801e-3, "kg·m^2", POS, "airframe inertia about z (Table 1)"),
+    "vehicle.drag_x": (0.25, "kg/s", NONNEG,
+                       "translational drag Ax (Table 1; not in eq. 7, unused by the paper scenario)"),
+    "vehicle.drag_y": (0.25, "kg/s", NONNEG, "translational drag Ay (Table 1; unused, as drag_x)"),
+    "vehicle.drag_z": (0.25, "kg/s", NONNEG, "translational drag Az (Table 1; unused, as drag_x)"),
+    "rotor.omega_min": (0.0, "rad/s", NONNEG,
+                        "lowest rotor speed; squared speeds below it are clipped"),
+    "rotor.omega_max": (math.inf, "rad/s", POS_INF,
+                        "highest rotor speed (inf = no limit); applied U recomputed from clipped speeds"),
+}
+_MODE_SPECS = {
+    "control.switching": (L.SWITCHING, "switching function sw(s): sign (paper), sat(s/Phi) or tanh(s/Phi)"),
+    "control.derivative": (L.DERIVATIVE,
+                           "source of the d-hat derivative: Levant differentiator (paper), "
+                           "the exogenous model C A xi-hat, or zero"),
+}
+_INIT_DEFAULT = {"z": 15.0}
+_INIT_UNIT = {
+    "phi": "rad", "phi_dot": "rad/s", "theta": "rad", "theta_dot": "rad/s",
+    "psi": "rad", "psi_dot": "rad/s", "z": "m", "z_dot": "m/s",
+    "x": "m", "x_dot": "m/s", "y": "m", "y_dot": "m/s",
+}
+_REF_DEFAULT = {"roll": 0.0, "pitch": 0.0, "yaw": 0.0, "alt": 10.0}
+_BAND_DEFAULT = {"roll": 1e-3, "pitch": 1e-3, "yaw": 1e-3, "alt": 1e-2}
+
+
+def _channel_specs(ch: str) -> dict[str, ParamSpec]:
+    a, r, acc = _ANGLE_UNIT[ch], _RATE_UNIT[ch], _ACC_UNIT[ch]
+    rows = [
+        ("dist.{ch}.amplitude", 0.5, r, NONNEG, "amplitude tau of the mismatched disturbance d = tau sin(w t + phase)", "", ""),
+        ("dist.{ch}.frequency", 1.0, "rad/s", NONNEG, "true frequency w of d", "", ""),
+        ("dist.{ch}.phase", 0.0, "rad", REAL, "phase of d", "", ""),
+        ("dist.{ch}.observer_frequency", math.nan, "rad/s", POS,
+         "frequency the disturbance observer assumes (its A matrix)", "= dist.{ch}.frequency", ""),
+        ("dist.{ch}.matched_amplitude", 0.0, acc, NONNEG,
+         "amplitude of an optional matched disturbance on the input row (0 = off)", "", ""),
+        ("dist.{ch}.matched_frequency", 1.0, "rad/s", NONNEG, "frequency of the matched disturbance", "", ""),
+        ("dist.{ch}.matched_phase", 0.0, "rad", REAL, "phase of the matched disturbance", "", ""),
+        ("gain.{ch}.beta", 2.0, "-", POS, "sliding-surface gain beta", "", ""),
+        ("gain.{ch}.p", 5.0, "-", ODD, "sliding-surface exponent numerator p", "", "1 < p/q < 2"),
+        ("gain.{ch}.q", 3.0, "-", ODD, "sliding-surface exponent denominator q", "", "1 < p/q < 2"),
+        ("gain.{ch}.L", 2.0, "-", POS, "switching gain L", "", ""),
+        ("gain.{ch}.observer_pole", 5.0, "1/s", POS,
+         "observer double pole at -lambda_o; sets k1, k2 unless they are given", "", ""),
+        ("gain.{ch}.k1", math.nan, "1/s", REAL, "observer gain k1", "2·gain.{ch}.observer_pole",
+         "A - K C Hurwitz: k1 > 0"),
+        ("gain.{ch}.k2", math.nan, "-", REAL, "observer gain k2",
+         "(pole² - w_obs²)/w_obs", "A - K C Hurwitz: w_obs² + w_obs·k2 > 0"),
+        ("gain.{ch}.lambda0", 6.0, "-", POS, "Levant differentiator gain lambda0", "", ""),
+        ("gain.{ch}.lambda1", 8.0, "-", POS, "Levant differentiator gain lambda1", "", ""),
+        ("gain.{ch}.boundary_layer", 0.05, a, POS, "boundary layer Phi of sat/tanh switching", "", ""),
+        ("ref.{ch}", _REF_DEFAULT[ch], a, REAL, f"set-point of the {ch} channel", "", ""),
+        ("metric.{ch}.band", _BAND_DEFAULT[ch], a, POS,
+         "settling band: settled once |e| stays below it", "", ""),
+    ]
+    out = {}
+    for tmpl, default, unit, kind, text, derived, extra in rows:
+        name = tmpl.format(ch=ch)
+        out[name] = ParamSpec(name, default, unit, kind, text,
+                              derived=derived.format(ch=ch), extra_rule=extra)
+    return out
+
+
+def _build_specs() -> dict[str, ParamSpec]:
+    specs: dict[str, ParamSpec] = {}
+    for name, (default, unit, kind, text) in _GLOBAL_SPECS.items():
+        specs[name] = ParamSpec(name, default, unit, kind, text)
+    for name, (choices, text) in _MODE_SPECS.items():
+        specs[name] = ParamSpec(name, 0.0, "-", MODE, text, choices=choices)
+    specs["sim.horizon"] = ParamSpec("sim.horizon", 20.0, "s", POS, _GLOBAL_SPECS["sim.horizon"][3],
+                                     extra_rule="a whole number of sim.dt")
+    for s in L.STATE_NAMES:
+        name = "init." + s
+        specs[name] = ParamSpec(name, _INIT_DEFAULT.get(s, 0.0), _INIT_UNIT[s], REAL,
+                                f"initial {s}")
+    for ch in L.CHANNELS:
+        specs.update(_channel_specs(ch))
+    missing = set(L.PARAM_NAMES) ^ set(specs)
+    if missing:  # layout and specs must name the same parameters
+        raise RuntimeError(f"parameter layout and specs disagree on {sorted(missing)}")
+    return {name: specs[name] for name in L.PARAM_NAMES}
+
+
+SPECS: dict[str, ParamSpec] = _build_specs()
+PARAM_NAMES: tuple[str, ...] = L.PARAM_NAMES
+N_PARAMS: int = L.N_PARAMS
+_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
+
+
+def column(name: str) -> int:
+    """Column index of a parameter (raises ParameterError for unknown names)."""
+    try:
+        return _INDEX[name]
+    except KeyError:
+        raise _unknown(name) from None
+
+
+def _unknown(name: str) -> ParameterError:
+    close = difflib.get_close_matches(name, PARAM_NAMES, n=3, cutoff=0.6)
+    hint = f"; did you mean {', '.join(close)}?" if close else \
+        "; 'quadsweep params' lists them all"
+    return ParameterError(name, f"unknown parameter{hint}")
+
+
+def expand_name(pattern: str) -> list[str]:
+    """A dotted name, or one with ``*`` for the channel (``gain.*.L``)."""
+    if "*" in pattern:
+        names = [pattern.replace("*", ch) for ch in L.CHANNELS]
+        for n in names:
+            column(n)
+        return names
+    column(pattern)
+    return [pattern]
+
+
+def default_row() -> np.ndarray:
+    """The paper scenario as one raw row (derived columns NaN)."""
+    return np.array([SPECS[n].default for n in PARAM_NAMES], dtype=np.float64)
+
+
+def parse_value(name: str, text: str | float | int) -> float:
+    """Turn a user value (text or number; a mode may be given by its label)."""
+    spec = SPECS[name] if name in SPECS else None
+    if spec is None:
+        raise _unknown(name)
+    if isinstance(text, bool):
+        raise ParameterError(name, f"expected a number, got {text!r}")
+    if spec.kind == MODE and isinstance(text, str):
+        label = text.strip().lower()
+        if label in spec.choices:
+            return float(spec.choices.index(label))
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        rule = spec.rule if spec.kind == MODE else "a number"
+        raise ParameterError(name, f"cannot read {text!r} as {rule}") from None
+    if math.isnan(value):
+        raise ParameterError(name, "NaN is not a value")
+    return value
+
+
+def parse_assignment(text: str) -> tuple[list[str], float]:
+    """``"name=value"`` (name may use ``*`` for the channel) → (names, value)."""
+    if "=" not in text:
+        raise ParameterError(text, "expected NAME=VALUE, e.g. gain.roll.L=3")
+    name, _, value = text.partition("=")
+    name = name.strip()
+    names = expand_name(name)
+    return names, parse_value(names[0], value.strip())
+
+
+def resolve(table: np.ndarray) -> np.ndarray:
+    """Fill the derived columns of ``table`` (N, P) in place, row by row."""
+    for ch_i in range(L.N_CH):
+        freq = table[:, L.ch_col(ch_i, L.F_FREQ)]
+        ofreq = table[:, L.ch_col(ch_i, L.F_OBS_FREQ)]
+        np.copyto(ofreq, freq, where=np.isnan(ofreq))
+        pole = table[:, L.ch_col(ch_i, L.F_POLE)]
+        k1 = table[:, L.ch_col(ch_i, L.F_K1)]
+        k2 = table[:, L.ch_col(ch_i, L.F_K2)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.copyto(k1, 2.0 * pole, where=np.isnan(k1))
+            np.copyto(k2, (pole * pole - ofreq * ofreq) / ofreq, where=np.isnan(k2))
+    return table
+
+
+def _fail(table_rows: int, name: str, bad: np.ndarray, values: np.ndarray, rule: str):
+    idx = int(np.flatnonzero(bad)[0])
+    where = f" in sample {idx}" if table_rows > 1 else ""
+    raise ParameterError(name, f"must be {rule}; got {format_value(SPECS[name], values[idx])}{where}")
+
+
+def validate_table(table: np.ndarray) -> None:
+    """Check every rule on a resolved table; raise the first break found."""
+    if table.ndim != 2 or table.shape[1] != N_PARAMS:
+        raise ValueError(f"parameter table must have shape (N, {N_PARAMS}); got {table.shape}")
+    n = table.shape[0]
+    for i, name in enumerate(PARAM_NAMES):
+        spec = SPECS[name]
+        v = table[:, i]
+        if spec.kind == POS_INF:
+            bad = ~(v > 0)
+        else:
+            finite = np.isfinite(v)
+            if spec.kind == REAL:
+                bad = ~finite
+            elif spec.kind == POS:
+                bad = ~(finite & (v > 0))
+            elif spec.kind == NONNEG:
+                bad = ~(finite & (v >= 0))
+            elif spec.kind == ODD:
+                bad = ~(finite & (v > 0) & (np.mod(v, 2.0) == 1.0))
+            elif spec.kind == MODE:
+                bad = ~(finite & (v >= 0) & (v < len(spec.choices)) & (np.mod(v, 1.0) == 0))
+            else:  # ANGLE
+                bad = ~(finite & (v > 0) & (v <= math.pi / 2))
+        if bad.any():
+            _fail(n, name, bad, v, spec.rule)
+    # cross-parameter rules
+    dt = table[:, column("sim.dt")]
+    horizon = table[:, column("sim.horizon")]
+    steps = horizon / dt
+    bad = np.abs(steps - np.round(steps)) > 1e-9 * np.maximum(1.0, steps)
+    if bad.any():
+        _fail(n, "sim.horizon", bad, horizon, "a whole number of sim.dt steps")
+    wmin = table[:, column("rotor.omega_min")]
+    wmax = table[:, column("rotor.omega_max")]
+    if (wmin > wmax).any():
+        _fail(n, "rotor.omega_min", wmin > wmax, wmin, "<= rotor.omega_max")
+    max_angle = table[:, column("sim.max_angle")]
+    for s in ("phi", "theta"):
+        v = table[:, column("init." + s)]
+        bad = np.abs(v) >= max_angle
+        if bad.any():
+            _fail(n, "init." + s, bad, v, "inside (-sim.max_angle, sim.max_angle)")
+    for ch_i, ch in enumerate(L.CHANNELS):
+        p = table[:, L.ch_col(ch_i, L.F_P)]
+        q = table[:, L.ch_col(ch_i, L.F_Q)]
+        ratio = p / q
+        bad = ~((ratio > 1.0) & (ratio < 2.0))
+        if bad.any():
+            _fail(n, f"gain.{ch}.p", bad, p, f"such that 1 < p/q < 2 (gain.{ch}.q = "
+                  f"{format_value(SPECS[f'gain.{ch}.q'], q[np.flatnonzero(bad)[0]])})")
+        w = table[:, L.ch_col(ch_i, L.F_OBS_FREQ)]
+        k1 = table[:, L.ch_col(ch_i, L.F_K1)]
+        k2 = table[:, L.ch_col(ch_i, L.F_K2)]
+        bad = ~(k1 > 0)
+        if bad.any():
+            _fail(n, f"gain.{ch}.k1", bad, k1, "> 0 for A - K C to be Hurwitz")
+        bad = ~(w * w + w * k2 > 0)
+        if bad.any():
+            _fail(n, f"gain.{ch}.k2", bad, k2,
+                  "such that w_obs² + w_obs·k2 > 0 (A - K C Hurwitz)")
+
+
+def make_table(n: int, overrides: Mapping[str, float | Iterable[float]] | None = None,
+               base: np.ndarray | None = None) -> np.ndarray:
+    """An (n, P) resolved and validated table.
+
+    ``overrides`` maps a dotted name (or a ``*`` pattern) to a scalar or an
+    array of length ``n``; ``base`` is a raw row to start from (default: the
+    paper scenario).
+    """
+    if n <= 0:
+        raise ParameterError("n", f"must be a positive whole number; got {n}")
+    row = default_row() if base is None else np.asarray(base, dtype=np.float64)
+    table = np.tile(row, (n, 1))
+    for key, value in (overrides or {}).items():
+        for name in expand_name(key):
+            arr = np.asarray(value, dtype=np.float64)
+            if arr.ndim == 0:
+                table[:, column(name)] = arr
+            elif arr.shape == (n,):
+                table[:, column(name)] = arr
+            else:
+                raise ParameterError(name, f"needs a scalar or {n} values; got shape {arr.shape}")
+    resolve(table)
+    validate_table(table)
+    return table
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One scenario: the paper's defaults plus named overrides.
+
+    >>> Scenario({"dist.roll.amplitude": 2.0, "control.switching": "tanh"}).row.shape
+    (115,)
+    """
+
+    overrides: Mapping[str, float | str] = field(default_factory=dict)
+
+    def __post_init__(self):
+        parsed = {}
+        for key, value in self.overrides.items():
+            for name in expand_name(key):
+                parsed[name] = parse_value(name, value)
+        object.__setattr__(self, "overrides", parsed)
+        object.__setattr__(self, "_row", make_table(1, parsed)[0])
+
+    @classmethod
+    def from_assignments(cls, assignments: Iterable[str]) -> "Scenario":
+        """From ``--set``-style strings ``"name=value"``."""
+        over: dict[str, float] = {}
+        for text in assignments:
+            names, value = parse_assignment(text)
+            for name in names:
+                over[name] = value
+        return cls(over)
+
+    @property
+    def row(self) -> np.ndarray:
+        """The resolved, validated parameter row (a copy)."""
+        return self._row.copy()
+
+    @property
+    def raw_row(self) -> np.ndarray:
+        """The row before derived columns are filled (for building sweeps)."""
+        row = default_row()
+        for name, value in self.overrides.items():
+            row[column(name)] = value
+        return row
+
+    def __getitem__(self, name: str) -> float:
+        return float(self._row[column(name)])
