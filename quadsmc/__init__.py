@@ -1,0 +1,20 @@
+"""quadsmc: Monte-Carlo robustness studies of a quadrotor's DO-based
+nonsingular terminal sliding-mode controller (Ahmed & Chen 2018).
+
+The public API, re-exported explicitly (STYLE.md habit 6)::
+
+    import quadsmc
+    traj = quadsmc.simulate({"dist.roll.amplitude": 2.0})
+    table = quadsmc.make_table(100, {"gain.roll.L": np.linspace(0.5, 5, 100)})
+    res = quadsmc.run_table(table)
+"""
+__version__ = "0.1.0"
+
+from .errors import ParameterError, QuadsmcError, UserError
+from .params import PARAM_NAMES, SPECS, Scenario, make_table
+from .simulate import RunResult, Status, Trajectory, run_table, simulate
+
+__all__ = [
+    "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",
+    "Scenario", "make_table", "RunResult", "Status", "Trajectory", "run_table", "simulate",
+]

@@ -22,20 +22,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .core import layout as L
+from .errors import ParameterError
 
 __all__ = [
     "ParameterError", "ParamSpec", "SPECS", "PARAM_NAMES", "N_PARAMS", "column",
     "default_row", "expand_name", "parse_value", "parse_assignment", "resolve",
     "validate_table", "make_table", "Scenario", "format_value",
 ]
-
-
-class ParameterError(ValueError):
-    """A parameter broke its rule. ``str(err)`` is one line that names it."""
-
-    def __init__(self, name: str, message: str):
-        self.name = name
-        super().__init__(f"{name}: {message}")
 
 
 # kinds of rule -------------------------------------------------------------
@@ -45,7 +38,7 @@ _RULE_TEXT = {
     REAL: "any finite number",
     POS: "> 0",
     NONNEG: ">= 0",
-    ODD: "positive odd integer",
+    ODD: "a positive odd integer",
     MODE: "one of {choices}",
     POS_INF: "> 0 (inf = no limit)",
     ANGLE: "in (0, pi/2]",
@@ -107,7 +100,7 @@ _GLOBAL_SPECS = {
                       "a sample diverges when |phi| or |theta| reaches this (Assumption 2)"),
     "sim.max_alt_error": (math.inf, "m", POS_INF,
                           "a sample diverges when |z - ref.alt| exceeds this"),
-    "vehicle.gravity": (9.81, "m/s^2", NONNEG, "gravitational acceleration g (Table 1)"),
+    "vehicle.gravity": (9.81, "m/s^2", POS, "gravitational acceleration g (Table 1)"),
     "vehicle.mass": (0.468, "kg", POS, "mass m (Table 1)"),
     "vehicle.arm_length": (0.225, "m", POS, "rotor arm length l (Table 1)"),
     "vehicle.thrust_coeff": (2.980e-6, "N·s^2", POS, "thrust coefficient k (Table 1)"),

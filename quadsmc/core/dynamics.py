@@ -61,7 +61,10 @@ def plant_rhs(t, y, c, u1, u2, u3, u4, omr, dy):
     dy[X_PSI] = psid + disturbance(t, c, 2)
     dy[X_PSID] = c[D_A5] * phid * thetad + c[D_B3] * u4 + matched_disturbance(t, c, 2)
     dy[X_Z] = y[X_ZD] + disturbance(t, c, 3)
-    dy[X_ZD] = -c[D_G] + cphi * cth * u1m + matched_disturbance(t, c, 3)
+    # g (cφ cθ U1 / (m g) − 1): exactly 0 at hover (U1 = m·g, level) and exactly
+    # −g with no thrust, which −g + cφ cθ U1/m does not guarantee in floating point.
+    dy[X_ZD] = (c[D_G] * (cphi * cth * u1 / (c[D_M] * c[D_G]) - 1.0)
+                + matched_disturbance(t, c, 3))
     dy[X_X] = y[X_XD]
     dy[X_XD] = (cphi * sth * cpsi + sphi * spsi) * u1m
     dy[X_Y] = y[X_YD]

@@ -1,0 +1,18 @@
+"""Errors that mean "the input is wrong": the CLI prints them as one line and
+exits with code 2. Anything else is a bug and keeps its traceback."""
+
+
+class QuadsmcError(Exception):
+    """Base of every user-facing error."""
+
+
+class ParameterError(QuadsmcError, ValueError):
+    """A parameter broke its rule. ``str(err)`` is one line that names it."""
+
+    def __init__(self, name: str, message: str):
+        self.name = name
+        super().__init__(f"{name}: {message}")
+
+
+class UserError(QuadsmcError):
+    """Bad input that is not a single parameter: a file, a path, an option."""

@@ -1,0 +1,175 @@
+"""Matplotlib figures: the paper's per-channel trios for one run, and the
+robustness figures of a sweep. Uses the non-interactive Agg backend."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .core import layout as L
+
+_CH_LABEL = {"roll": ("roll φ", "rad", "U2", "N·m", "rad/s"),
+             "pitch": ("pitch θ", "rad", "U3", "N·m", "rad/s"),
+             "yaw": ("yaw ψ", "rad", "U4", "N·m", "rad/s"),
+             "alt": ("altitude z", "m", "U1", "N", "m/s")}
+_STATE_OF = {"roll": "phi", "pitch": "theta", "yaw": "psi", "alt": "z"}
+#: paper figure numbers of each channel's trio (output, input, disturbance)
+PAPER_FIGURES = {"roll": (4, 5, 6), "pitch": (7, 8, 9), "yaw": (10, 11, 12), "alt": (13, 14, 15)}
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _output_panel(ax, frame, ch, ref):
+    name, unit = _CH_LABEL[ch][:2]
+    ax.plot(frame["t"], frame[_STATE_OF[ch]], lw=1.0, label=name)
+    ax.axhline(ref, color="k", lw=0.6, ls="--", label="reference")
+    ax.set_ylabel(f"{name} [{unit}]")
+    ax.legend(loc="best", fontsize=7)
+
+
+def _input_panel(ax, frame, ch, ref):
+    uname, uunit = _CH_LABEL[ch][2:4]
+    ax.plot(frame["t"], frame[uname], lw=0.6, color="tab:orange")
+    ax.set_ylabel(f"{uname} [{uunit}]")
+
+
+def _disturbance_panel(ax, frame, ch, ref):
+    ax.plot(frame["t"], frame[f"d_{ch}"], lw=1.4, color="0.6", label="d (true)")
+    ax.plot(frame["t"], frame[f"dhat_{ch}"], lw=0.9, ls="--", color="tab:red",
+            label=r"$\hat d$ (observer)")
+    ax.set_ylabel(f"d_{ch} [{_CH_LABEL[ch][4]}]")
+    ax.legend(loc="best", fontsize=7)
+
+
+_PANELS = (("output", "output", _output_panel), ("input", "control input", _input_panel),
+           ("disturbance", "disturbance estimate", _disturbance_panel))
+
+
+def _finish(ax):
+    ax.set_xlabel("t [s]")
+    ax.grid(alpha=0.3)
+
+
+def trajectory_figures(frame, refs: dict[str, float], out_dir: Path) -> list[Path]:
+    """The paper's figures 4–15 (one PNG each) and ``overview.png`` (4 × 3)."""
+    plt = _plt()
+    out_dir = Path(out_dir)
+    written = []
+    for ch in L.CHANNELS:
+        for fig_no, (what, title, panel) in zip(PAPER_FIGURES[ch], _PANELS):
+            fig, ax = plt.subplots(figsize=(6, 3.2), constrained_layout=True)
+            panel(ax, frame, ch, refs[ch])
+            _finish(ax)
+            ax.set_title(f"Fig. {fig_no}: {ch} {title}")
+            path = out_dir / f"fig{fig_no:02d}_{ch}_{what}.png"
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            written.append(path)
+    fig, axes = plt.subplots(4, 3, figsize=(13, 11), constrained_layout=True)
+    for i, ch in enumerate(L.CHANNELS):
+        for ax, (_, _, panel) in zip(axes[i], _PANELS):
+            panel(ax, frame, ch, refs[ch])
+            _finish(ax)
+    fig.suptitle("quadsmc: DO-based NTSMC — output, control input and disturbance estimate per channel")
+    path = out_dir / "overview.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    written.append(path)
+    return written
+
+
+# ---------------------------------------------------------------------------
+# sweep figures
+# ---------------------------------------------------------------------------
+def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("png",)):
+    """Binned median and 5–95 % band of ``metric`` against ``param``; failed
+    samples marked along the bottom."""
+    plt = _plt()
+    x = df[param].to_numpy(float)
+    y = df[metric].to_numpy(float)
+    ok = df["success"].to_numpy(bool)
+    edges = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
+    if edges[0] == edges[-1]:
+        edges = np.array([edges[0] - 0.5, edges[0] + 0.5])
+    centers = 0.5 * (edges[1:] + edges[:-1])
+    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(centers) - 1)
+    med, lo, hi = (np.full(len(centers), np.nan) for _ in range(3))
+    for b in range(len(centers)):
+        v = y[(idx == b) & np.isfinite(y)]
+        if v.size:
+            lo[b], med[b], hi[b] = np.percentile(v, [5, 50, 95])
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    ax.fill_between(centers, lo, hi, alpha=0.25, label="5–95 %")
+    ax.plot(centers, med, marker="o", ms=3, label="median")
+    fin = y[np.isfinite(y)]
+    if fin.size and np.nanmin(fin) > 0 and np.nanmax(fin) / np.nanmin(fin) > 100:
+        ax.set_yscale("log")
+    if (~ok).any():
+        ymin = np.nanmin(lo) if np.isfinite(lo).any() else 0.0
+        ax.plot(x[~ok], np.full((~ok).sum(), ymin), "x", color="tab:red", ms=4,
+                alpha=0.5, label=f"failed ({(~ok).sum()})")
+    ax.set_xlabel(param)
+    ax.set_ylabel(metric)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path, fmt)
+
+
+def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",)):
+    """Success rate over two parameters (bins × bins cells)."""
+    plt = _plt()
+    x = df[px].to_numpy(float)
+    y = df[py].to_numpy(float)
+    ok = df["success"].to_numpy(float)
+    ex = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
+    ey = np.linspace(np.nanmin(y), np.nanmax(y), bins + 1)
+    tot, _, _ = np.histogram2d(x, y, bins=[ex, ey])
+    good, _, _ = np.histogram2d(x, y, bins=[ex, ey], weights=ok)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = good / tot
+    fig, ax = plt.subplots(figsize=(6, 5), constrained_layout=True)
+    im = ax.pcolormesh(ex, ey, rate.T, vmin=0, vmax=1, cmap="RdYlGn", shading="flat")
+    fig.colorbar(im, ax=ax, label="success rate")
+    ax.set_xlabel(px)
+    ax.set_ylabel(py)
+    ax.set_title("success rate")
+    return _save(fig, path, fmt)
+
+
+def histograms(df, metrics: list[str], path: Path, fmt=("png",)):
+    """One histogram per metric (finite values; log-x where they span decades)."""
+    plt = _plt()
+    k = len(metrics)
+    cols = min(4, k)
+    rows = (k + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.6 * rows),
+                             constrained_layout=True, squeeze=False)
+    for ax, m in zip(axes.flat, metrics):
+        v = df[m].to_numpy(float)
+        v = v[np.isfinite(v)]
+        if v.size and v.min() > 0 and v.max() / v.min() > 100:
+            ax.hist(np.log10(v), bins=40)
+            ax.set_xlabel(f"log10 {m}")
+        elif v.size:
+            ax.hist(v, bins=40)
+            ax.set_xlabel(m)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[k:]:
+        ax.set_visible(False)
+    return _save(fig, path, fmt)
+
+
+def _save(fig, path: Path, fmt) -> list[Path]:
+    plt = _plt()
+    out = []
+    for f in fmt:
+        p = Path(path).with_suffix("." + f)
+        fig.savefig(p, dpi=110)
+        out.append(p)
+    plt.close(fig)
+    return out

@@ -1,0 +1,186 @@
+"""Parquet in and out: units in the column metadata, the recipe in the file's
+key-value metadata, atomic writes, and summaries of a result table.
+
+A quadsmc Parquet file carries the key ``quadsmc`` in its schema metadata: a
+JSON object with the package, numba and numpy versions, the creation time and
+whatever describes the run (sweep definition, seed, dt, horizon, ...).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .core import layout as L
+from .errors import UserError
+from .params import SPECS
+
+META_KEY = b"quadsmc"
+
+
+# ---------------------------------------------------------------------------
+# units
+# ---------------------------------------------------------------------------
+_X_UNIT = {"roll": "rad", "pitch": "rad", "yaw": "rad", "alt": "m"}
+_V_UNIT = {"roll": "rad/s", "pitch": "rad/s", "yaw": "rad/s", "alt": "m/s"}
+_U_UNIT = {"roll": "N·m", "pitch": "N·m", "yaw": "N·m", "alt": "N"}
+_STATE_UNIT = {"phi": "rad", "phi_dot": "rad/s", "theta": "rad", "theta_dot": "rad/s",
+               "psi": "rad", "psi_dot": "rad/s", "z": "m", "z_dot": "m/s",
+               "x": "m", "x_dot": "m/s", "y": "m", "y_dot": "m/s"}
+_METRIC_UNIT = {
+    "max_abs_e": _X_UNIT, "rms_e": _X_UNIT, "rms_e_late": _X_UNIT, "final_abs_e": _X_UNIT,
+    "settle_time": dict.fromkeys(L.CHANNELS, "s"), "max_abs_u": _U_UNIT,
+    "tv_u": {ch: u + "/s" for ch, u in _U_UNIT.items()}, "rms_dtilde_late": _V_UNIT,
+}
+_METRIC_HELP = {
+    "max_abs_e": "largest |x - ref| over the run",
+    "rms_e": "RMS of x - ref over the run",
+    "rms_e_late": "RMS of x - ref over the second half (steady state)",
+    "final_abs_e": "|x - ref| at the horizon (NaN if diverged)",
+    "settle_time": "time after which |x - ref| stays below metric.<ch>.band (NaN: never)",
+    "max_abs_u": "largest |applied input|",
+    "tv_u": "total variation of the applied input per second (chattering index)",
+    "rms_dtilde_late": "RMS of d - d-hat over the second half",
+    "diverged": "1 if the sample diverged",
+    "t_diverged": "time of divergence (NaN if it did not)",
+    "sat_fraction": "fraction of control updates with a rotor clipped",
+    "t_end": "last simulated time",
+    "success": "not diverged and every channel settled into its band",
+}
+
+
+def unit_of(column: str) -> str:
+    """The unit of any column quadsmc writes ("-" for dimensionless)."""
+    if column in SPECS:
+        return SPECS[column].unit
+    if column in _STATE_UNIT:
+        return _STATE_UNIT[column]
+    if column in ("t", "t_diverged", "t_end"):
+        return "s"
+    if column in ("U1",):
+        return "N"
+    if column in ("U2", "U3", "U4"):
+        return "N·m"
+    for prefix, units in (("dhat_", _V_UNIT), ("d_", _V_UNIT), ("s_", _X_UNIT)):
+        if column.startswith(prefix) and column[len(prefix):] in units:
+            return units[column[len(prefix):]]
+    for m, units in _METRIC_UNIT.items():
+        if column.startswith(m + "_") and column[len(m) + 1:] in units:
+            return units[column[len(m) + 1:]]
+    return "-"
+
+
+def metric_help(column: str) -> str:
+    for m, text in _METRIC_HELP.items():
+        if column == m or column.startswith(m + "_"):
+            return text
+    return ""
+
+
+# ---------------------------------------------------------------------------
+# metadata and writing
+# ---------------------------------------------------------------------------
+def provenance(**extra) -> dict:
+    """Versions and creation time, plus whatever the caller adds."""
+    import numba
+
+    from . import __version__
+    meta = {
+        "package": "quadsmc", "version": __version__,
+        "numba": numba.__version__, "numpy": np.__version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    meta.update(extra)
+    return meta
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    raise TypeError(f"cannot store {type(x).__name__} in metadata")
+
+
+def dumps(meta: dict) -> str:
+    """JSON that keeps inf (as the string "inf") so any reader can parse it."""
+    def fix(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return repr(v)
+        if isinstance(v, dict):
+            return {k: fix(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [fix(x) for x in v]
+        return v
+    return json.dumps(fix(meta), default=_json_default, sort_keys=True)
+
+
+def arrow_table(df, meta: dict):
+    """pandas → pyarrow Table with a unit on every field and our metadata."""
+    import pyarrow as pa
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    fields = []
+    for f in table.schema:
+        md = {b"unit": unit_of(f.name).encode()}
+        text = metric_help(f.name) or (SPECS[f.name].help if f.name in SPECS else "")
+        if text:
+            md[b"description"] = text.encode()
+        fields.append(f.with_metadata(md))
+    schema = pa.schema(fields, metadata={META_KEY: dumps(meta).encode()})
+    return table.cast(schema)
+
+
+def write_parquet(df, path: Path, meta: dict) -> Path:
+    """Write atomically: a temporary file beside ``path``, then a rename."""
+    import pyarrow.parquet as pq
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        pq.write_table(arrow_table(df, meta), tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def read_meta(path: Path) -> dict:
+    """The quadsmc metadata of a Parquet file or dataset directory."""
+    import pyarrow.parquet as pq
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: no such file")
+    try:
+        if path.is_dir():
+            parts = sorted(path.glob("*.parquet"))
+            if not parts:
+                raise UserError(f"{path}: a directory with no Parquet parts")
+            schema = pq.read_schema(parts[0])
+        else:
+            schema = pq.read_schema(path)
+    except UserError:
+        raise
+    except Exception as exc:  # pyarrow raises several types for a bad file
+        raise UserError(f"{path}: not a readable Parquet file ({type(exc).__name__})") from None
+    raw = (schema.metadata or {}).get(META_KEY)
+    if raw is None:
+        raise UserError(f"{path}: not a quadsmc result (no 'quadsmc' metadata in the file)")
+    return json.loads(raw)
+
+
+def read_results(path: Path):
+    """(DataFrame, metadata) of a quadsmc result file or dataset directory."""
+    import pyarrow.parquet as pq
+    meta = read_meta(path)
+    path = Path(path)
+    if path.is_dir():
+        import pandas as pd
+        parts = sorted(path.glob("*.parquet"))
+        df = pd.concat([pq.read_table(p).to_pandas() for p in parts], ignore_index=True)
+    else:
+        df = pq.read_table(path).to_pandas()
+    if "sample_id" in df.columns:
+        df = df.sort_values("sample_id", kind="stable").reset_index(drop=True)
+    return df, meta

@@ -1,0 +1,141 @@
+"""Run parameter tables through the kernel: the Python face of ``quadsmc.core``.
+
+Python validates and allocates; the time loop and the loop over samples live
+in the compiled kernel (STYLE.md habit 5).
+"""
+from __future__ import annotations
+
+import contextlib
+import enum
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .core import layout as L
+from .core.batch import run_batch
+from .params import N_PARAMS, ParameterError, Scenario, column, validate_table
+
+__all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads"]
+
+
+class Status(enum.Enum):
+    """How a sample ended; ``.message`` says it in words."""
+
+    FINISHED = 0
+    DIVERGED = 1
+
+    @property
+    def message(self) -> str:
+        return {
+            Status.FINISHED: "ran to the horizon",
+            Status.DIVERGED: "diverged (non-finite state, |phi| or |theta| reached "
+                             "sim.max_angle, or |z - ref.alt| passed sim.max_alt_error)",
+        }[self]
+
+
+@contextlib.contextmanager
+def threads(n: int | None):
+    """Run the enclosed kernels on ``n`` numba threads (None: leave as is)."""
+    if n is None:
+        yield
+        return
+    if not 1 <= n <= numba.config.NUMBA_NUM_THREADS:
+        raise ParameterError("threads", f"must be in 1..{numba.config.NUMBA_NUM_THREADS}; got {n}")
+    old = numba.get_num_threads()
+    numba.set_num_threads(n)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(old)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Kernel output for a table of N samples.
+
+    metrics : (N, M) float64, columns ``layout.METRIC_NAMES``
+    traces  : {row index: (R_i, N_TRACE) float64}, columns ``layout.TRACE_NAMES``
+    """
+
+    metrics: np.ndarray
+    traces: Mapping[int, np.ndarray]
+
+    def status(self, i: int) -> Status:
+        return Status.DIVERGED if self.metrics[i, L.M_DIVERGED] else Status.FINISHED
+
+    def metrics_frame(self):
+        import pandas as pd
+        return pd.DataFrame(self.metrics, columns=list(L.METRIC_NAMES))
+
+
+def n_steps_of(table: np.ndarray) -> np.ndarray:
+    """Steps per row, round(horizon / dt)."""
+    return np.rint(table[:, column("sim.horizon")] / table[:, column("sim.dt")]).astype(np.int64)
+
+
+def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,
+              n_threads: int | None = None, validate: bool = True) -> RunResult:
+    """Simulate every row of a resolved parameter table.
+
+    Parameters
+    ----------
+    table : (N, P) float64
+        From :func:`quadsmc.params.make_table` (resolved and validated).
+    trace_rows : rows whose trajectory to record.
+    every : record one point every ``every`` steps (the first and, when the
+        step count is a multiple of ``every``, the last point included).
+    n_threads : numba threads for this call (default: all).
+    """
+    table = np.ascontiguousarray(table, dtype=np.float64)
+    if table.ndim != 2 or table.shape[1] != N_PARAMS:
+        raise ValueError(f"table must have shape (N, {N_PARAMS}); got {table.shape}")
+    if validate:
+        validate_table(table)
+    if not (isinstance(every, (int, np.integer)) and every >= 1):
+        raise ParameterError("every", f"must be a positive whole number; got {every!r}")
+    n = table.shape[0]
+    rows = sorted(set(int(r) for r in trace_rows))
+    if rows and not (0 <= rows[0] and rows[-1] < n):
+        raise ParameterError("trace_rows", f"must be row indices in 0..{n - 1}")
+    slot = np.full(n, -1, dtype=np.int64)
+    for k, r in enumerate(rows):
+        slot[r] = k
+    steps = n_steps_of(table)
+    n_rec = int(max((steps[r] // every + 1 for r in rows), default=1))
+    traces = np.full((max(len(rows), 1), n_rec, L.N_TRACE), np.nan)
+    n_records = np.zeros(max(len(rows), 1), dtype=np.int64)
+    metrics = np.empty((n, L.N_METRICS))
+    with threads(n_threads):
+        run_batch(table, metrics, slot, int(every), traces, n_records)
+    out = {r: traces[k, : n_records[k]] for k, r in enumerate(rows)}
+    return RunResult(metrics, out)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One simulated run: the long-format table and the metric row."""
+
+    scenario: Scenario
+    frame: "object"          # pandas.DataFrame, columns layout.TRACE_NAMES
+    metrics: Mapping[str, float]
+    status: Status
+
+
+def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
+             every: int = 1) -> Trajectory:
+    """Run one scenario (default: the paper's) and return its trajectory.
+
+    >>> traj = simulate({"sim.horizon": 1.0}, every=100)
+    >>> list(traj.frame.columns[:3])
+    ['t', 'phi', 'phi_dot']
+    """
+    import pandas as pd
+
+    if not isinstance(scenario, Scenario):
+        scenario = Scenario(dict(scenario or {}))
+    res = run_table(scenario.row[None, :], trace_rows=[0], every=every)
+    frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES))
+    metrics = dict(zip(L.METRIC_NAMES, res.metrics[0].tolist()))
+    return Trajectory(scenario, frame, metrics, res.status(0))
