@@ -357,7 +357,13 @@ def make_table(n: int, overrides: Mapping[str, float | Iterable[float]] | None =
     table = np.tile(row, (n, 1))
     for key, value in (overrides or {}).items():
         for name in expand_name(key):
-            arr = np.asarray(value, dtype=np.float64)
+            if isinstance(value, (str, int, float, np.number)):
+                table[:, column(name)] = parse_value(name, value)
+                continue
+            try:
+                arr = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ParameterError(name, "values must be numbers") from None
             if arr.ndim == 0:
                 table[:, column(name)] = arr
             elif arr.shape == (n,):

@@ -1,0 +1,95 @@
+"""The quadsweep commands end to end through Typer's test runner."""
+import json
+
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from quadsmc.cli import app
+from quadsmc.core import layout as L
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
+    out = tmp_path / "run"
+    r = invoke("simulate", "--out", out, "--set", "sim.horizon=2", "--every", "5")
+    assert r.exit_code == 0, r.output
+    t = pq.read_table(out / "trajectory.parquet")
+    expected = ["t", *L.STATE_NAMES, "U1", "U2", "U3", "U4",
+                *[f"{k}_{ch}" for k in ("d", "dhat", "s") for ch in L.CHANNELS]]
+    assert sorted(t.column_names) == sorted(expected)
+    assert t.num_rows == 2000 // 5 + 1
+    assert t.schema.field("phi").metadata[b"unit"] == b"rad"
+    assert t.schema.field("U1").metadata[b"unit"] == b"N"
+    meta = json.loads(t.schema.metadata[b"quadsmc"])
+    assert meta["overrides"] == {"sim.horizon": 2.0} and meta["every"] == 5
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert len(pngs) == 13 and "overview.png" in pngs and "fig04_roll_output.png" in pngs
+    for ch in L.CHANNELS:
+        assert ch in r.output
+    assert "settling" in r.output
+
+
+def test_simulate_refuses_existing_out_without_overwrite(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    r = invoke("simulate", "--out", out, "--set", "sim.horizon=0.1", "--no-plots")
+    assert r.exit_code == 2 and "--overwrite" in r.output
+    r = invoke("simulate", "--out", out, "--set", "sim.horizon=0.1", "--no-plots", "--overwrite")
+    assert r.exit_code == 0 and (out / "trajectory.parquet").exists()
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--set", "gain.roll.p=4"], "gain.roll.p: must be a positive odd integer"),
+    (["--set", "gain.rol.L=3"], "did you mean gain.roll.L"),
+    (["--set", "gain.roll.L=x"], "cannot read 'x'"),
+    (["--set", "gain.roll.k2=-30"], "Hurwitz"),
+    (["--set", "sim.dt=0"], "sim.dt: must be > 0"),
+    (["--set", "sim.horizon=1.0005"], "whole number of sim.dt"),
+    (["--every", "0"], "--every"),
+])
+def test_simulate_bad_input_exit_2_nothing_written(tmp_path, args, fragment):
+    out = tmp_path / "run"
+    r = invoke("simulate", "--out", out, *args)
+    assert r.exit_code == 2
+    assert fragment in r.output
+    assert "Traceback" not in r.output
+    assert len(r.output.strip().splitlines()) == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_params_lists_everything_and_json():
+    r = invoke("params")
+    assert r.exit_code == 0
+    for name in ("dist.roll.amplitude", "gain.alt.L", "vehicle.mass", "control.switching"):
+        assert name in r.output
+    r = invoke("params", "--json")
+    rows = json.loads(r.output)
+    assert len(rows) == L.N_PARAMS
+    byname = {x["name"]: x for x in rows}
+    assert byname["vehicle.mass"]["unit"] == "kg" and byname["vehicle.mass"]["default"] == "0.468"
+    assert byname["control.switching"]["choices"] == ["sign", "sat", "tanh"]
+    r = invoke("params", "nosuchthing")
+    assert r.exit_code == 2
+
+
+def test_help_is_complete():
+    r = invoke("--help")
+    assert r.exit_code == 0
+    for info in app.registered_commands:
+        cmd = info.name or info.callback.__name__
+        assert info.callback.__doc__, cmd
+        sub = invoke(cmd.replace("_", "-"), "--help")
+        assert sub.exit_code == 0, cmd
+    # every option of every command has help text
+    import typer.main
+    click_app = typer.main.get_command(app)
+    for name, cmd in click_app.commands.items():
+        for p in cmd.params:
+            if p.param_type_name == "option":
+                assert p.help, f"{name} {p.opts}"
