@@ -174,6 +174,247 @@ def simulate(
     typer.echo(f"settling = time after which |e| stays below metric.<ch>.band; wrote {out}/")
 
 
+# ---------------------------------------------------------------------------
+# sweeps
+# ---------------------------------------------------------------------------
+NOpt = Annotated[int, typer.Option("--n", "-n", help="Number of samples (random draws).", min=1)]
+SeedOpt = Annotated[int, typer.Option(help="Seed of the sampling plan (same seed, same samples).")]
+OutOpt = Annotated[Optional[Path], typer.Option(
+    "--out", "-o", help="Parquet file to write (default: a fresh results/<study>-<time>.parquet).")]
+ChunkOpt = Annotated[int, typer.Option(
+    help="Samples per chunk: the unit of streaming, of resuming and of a Dask task.")]
+ThreadsOpt = Annotated[Optional[int], typer.Option(help="Numba threads (default: every core).")]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
+PlotOpt = Annotated[bool, typer.Option("--plot", help="Also write the robustness figures beside the file.")]
+ResumeOpt = Annotated[bool, typer.Option(
+    help="Continue an interrupted sweep (same arguments) from its finished chunks.")]
+OverwriteOpt = Annotated[bool, typer.Option(help="Replace an existing --out.")]
+
+
+def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite):
+    from .sweep import SweepInterrupted, find_resumable, run_sweep
+    if out is None:
+        out = find_resumable(defn) if resume else None
+        if resume and out is None:
+            raise UserError(f"--resume: no interrupted '{defn.name}' sweep with these arguments "
+                            "under results/; pass --out FILE")
+        out = out or fresh_path(defn.name, ".parquet")
+    elif not resume:
+        check_writable_target(out, overwrite)
+    progress = sys.stderr.isatty() and not quiet
+    try:
+        res = run_sweep(defn, out, chunk_size=chunk_size, n_threads=threads, resume=resume,
+                        overwrite=overwrite, progress=progress)
+    except KeyboardInterrupt as exc:
+        r = exc.args[0] if exc.args else None
+        if r is not None:
+            typer.echo(f"interrupted: {r.n_done} of {r.n_total} samples kept in {r.path} "
+                       f"(finished chunks in {r.parts}); rerun with --resume --out {r.path}",
+                       err=True)
+        raise typer.Exit(143 if isinstance(exc, SweepInterrupted) else 130) from None
+    from . import results
+    df, meta = results.read_results(res.path)
+    typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s -> {res.path}")
+    rates, quants = results.summarize(df, metrics=_key_metrics(df))
+    _print_summary(rates, quants)
+    if plot:
+        written = _plots(df, meta, res.path, bins=10, svg=False, x=None, y=None, metric=None)
+        typer.echo(f"figures: {', '.join(str(p) for p in written)}")
+
+
+def _key_metrics(df):
+    keys = ("rms_e_late", "max_abs_e", "settle_time", "max_abs_u", "tv_u")
+    from .core import layout as L
+    return [f"{k}_{ch}" for k in keys for ch in L.CHANNELS if f"{k}_{ch}" in df.columns]
+
+
+def _print_summary(rates, quants):
+    r = rates.iloc[0]
+    typer.echo(f"success {r.success_rate:.1%} ({r.success} of {r.n}: not diverged and every "
+               f"channel settled into its band)   diverged {r.diverged_rate:.1%}")
+    w = max(len(m) for m in quants["metric"])
+    typer.echo(f"{'metric':{w}}  {'unit':7} {'finite':>6} {'p5':>10} {'p50':>10} {'p95':>10} {'max':>10}")
+    for q in quants.itertuples():
+        typer.echo(f"{q.metric:{w}}  {q.unit:7} {q.count:6d} " + " ".join(
+            f"{_fmt(v):>10}" for v in (q.p5, q.p50, q.p95, q.max)))
+
+
+def _plots(df, meta, path, bins, svg, x, y, metric):
+    from .core import layout as L
+    from .plots import histograms, metric_vs_param, success_map
+    varied = [v for v in meta.get("varied", []) if v in df.columns]
+    xs = [x] if x else varied
+    if not xs:
+        raise UserError("plot: the file names no varied parameter; pass --x PARAM")
+    for p in xs + ([y] if y else []):
+        if p not in df.columns:
+            raise UserError(f"--x/--y {p}: not a column of this result")
+    if metric and metric not in df.columns:
+        raise UserError(f"--metric {metric}: not a column of this result")
+    fmt = ("png", "svg") if svg else ("png",)
+    path = Path(path)
+    stem = path.name[:-len(".parquet")] if path.name.endswith(".parquet") else path.name
+    base = path.parent / stem
+    written = []
+    for p in xs:
+        ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
+        ms = [metric] if metric else ([f"rms_e_late_{ch}"] if ch else
+                                      [f"rms_e_late_{c}" for c in L.CHANNELS])
+        for m in ms:
+            written += metric_vs_param(df, p, m, bins, Path(f"{base}-{m}-vs-{p}"), fmt)
+    pair = (x, y) if (x and y) else (tuple(varied[:2]) if len(varied) >= 2 and not x else None)
+    if pair:
+        written += success_map(df, pair[0], pair[1], bins, Path(f"{base}-success-{pair[0]}-{pair[1]}"), fmt)
+    hist = [m for k in ("rms_e_late", "max_abs_e", "settle_time", "tv_u")
+            for m in (f"{k}_{c}" for c in L.CHANNELS) if m in df.columns]
+    written += histograms(df, hist, Path(f"{base}-histograms"), fmt)
+    return written
+
+
+@app.command()
+@user_errors
+def amplitude(
+    n: NOpt = 5000,
+    max_: Annotated[float, typer.Option(
+        "--max", help="Upper bound of every amplitude (rad/s for roll/pitch/yaw, m/s for alt). "
+                      "Default 10: one channel alone holds up to about 13 (angles) or 9.5 (altitude), "
+                      "but drawn together the axes couple and the rotors clip from about 6 on, "
+                      "and at 10 about half of the samples hold.")] = 10.0,
+    seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
+    threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+):
+    """The headline study: the four disturbance amplitudes drawn independently,
+    uniform on [0, --max]; everything else from the paper scenario (or --set).
+
+    Writes one Parquet row per sample (parameters and metrics) and prints the
+    success rate and metric quantiles.
+    """
+    from .params import parse_assignment
+    from .studies import amplitude as study
+    if not (math.isfinite(max_) and max_ > 0):
+        raise UserError(f"--max: must be a finite number > 0; got {max_}")
+    base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
+    _run_study(study(n=n, seed=seed, amax=max_, base=base), out, chunk_size, threads, quiet,
+               plot, resume, overwrite)
+
+
+@app.command()
+@user_errors
+def gains(
+    n: NOpt = 2000, seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None,
+    chunk_size: ChunkOpt = 1000, threads: ThreadsOpt = None, quiet: QuietOpt = False,
+    plot: PlotOpt = False, resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+):
+    """A tuning study: β in [0.5, 8], L in [0.3, 10], observer pole in [1, 20] 1/s
+    (log-uniform), λ0 in [2, 15], λ1 in [2, 30] (uniform) and boundary layer in
+    [0.005, 0.5] (log-uniform; it acts only with --set control.switching=sat or tanh),
+    each drawn once per sample and used on all four channels.
+    """
+    from .params import parse_assignment
+    from .studies import gains as study
+    base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
+    _run_study(study(n=n, seed=seed, base=base), out, chunk_size, threads, quiet, plot,
+               resume, overwrite)
+
+
+@app.command()
+@user_errors
+def run(
+    file: Annotated[Path, typer.Argument(help="A sweep file (TOML); see sweeps/*.toml.")],
+    n: Annotated[Optional[int], typer.Option("--n", "-n", help="Replace the file's n.", min=1)] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Replace the file's seed.")] = None,
+    set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
+    threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+):
+    """Run any sweep defined in a TOML file: a [base] of NAME = VALUE overrides and a
+    [vary] table giving each varied parameter a distribution (grid, uniform, normal,
+    loguniform, lhs), with n and seed.
+    """
+    from .sweep import SweepDef
+    defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=set_ or [])
+    _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite)
+
+
+@app.command()
+@user_errors
+def summarize(
+    file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
+    by: Annotated[Optional[str], typer.Option(help="Group by bins of this parameter (or metric).")] = None,
+    bins: Annotated[int, typer.Option(help="Number of equal-width bins for --by "
+                                           "(a parameter with no more distinct values is grouped by value).")] = 10,
+    metric: Annotated[Optional[list[str]], typer.Option(
+        "--metric", "-m", help="Only these metrics (repeatable; default all, or rms_e_late_* with --by).")] = None,
+    csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON {rates, quantiles}.")] = False,
+):
+    """Success rate and the 5/50/95 % quantiles and maximum of every metric,
+    overall or per bin of a parameter."""
+    from . import results
+    from .core import layout as L
+    df, meta = results.read_results(file)
+    if "success" not in df.columns:
+        raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    if by is None:
+        metrics = metric
+    else:
+        metrics = metric or [f"rms_e_late_{ch}" for ch in L.CHANNELS]
+    rates, quants = results.summarize(df, by=by, bins=bins, metrics=metrics)
+    if csv and as_json:
+        raise UserError("--csv and --json: choose one")
+    if csv:
+        typer.echo(rates.to_csv(index=False), nl=False)
+        typer.echo(quants.to_csv(index=False), nl=False)
+        return
+    if as_json:
+        typer.echo(json.dumps({"file": str(file), "by": by,
+                               "rates": json.loads(rates.to_json(orient="records")),
+                               "quantiles": json.loads(quants.to_json(orient="records"))}, indent=1))
+        return
+    sweep_name = meta.get("sweep", {}).get("name", "?")
+    typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples"
+               + ("" if meta.get("complete", True) else f" (INCOMPLETE: {meta.get('n_done')} of {meta.get('n_total')})"))
+    if by is None:
+        _print_summary(rates, quants)
+        return
+    ms = list(dict.fromkeys(quants["metric"]))
+    head = f"{by + ' in':>24} {'n':>6} {'success':>8} {'diverged':>8} " + " ".join(f"{'p50 ' + m:>22}" for m in ms)
+    typer.echo(head)
+    for r in rates.itertuples():
+        span = f"{r.lo:.4g}" if r.lo == r.hi else f"[{r.lo:.4g}, {r.hi:.4g}]"
+        med = quants[quants["group"] == r.group].set_index("metric")["p50"]
+        typer.echo(f"{span:>24} {r.n:6d} {_fmt_pct(r.success_rate):>8} {_fmt_pct(r.diverged_rate):>8} "
+                   + " ".join(f"{_fmt(float(med[m])):>22}" for m in ms))
+
+
+def _fmt_pct(x):
+    return "—" if isinstance(x, float) and math.isnan(x) else f"{x:.1%}"
+
+
+@app.command()
+@user_errors
+def plot(
+    file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
+    x: Annotated[Optional[str], typer.Option(help="Parameter on the x axis (default: each varied one).")] = None,
+    y: Annotated[Optional[str], typer.Option(help="Second parameter, for a success map over (x, y).")] = None,
+    metric: Annotated[Optional[str], typer.Option(
+        "--metric", "-m", help="Metric against x (default: rms_e_late of x's channel).")] = None,
+    bins: Annotated[int, typer.Option(help="Bins per axis.", min=1)] = 10,
+    svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
+):
+    """Figures of a sweep: metric against a parameter (binned median and 5–95 % band,
+    failures marked), a success map over two parameters, and metric histograms,
+    written beside the file."""
+    from . import results
+    df, meta = results.read_results(file)
+    if "success" not in df.columns:
+        raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    written = _plots(df, meta, file, bins, svg, x, y, metric)
+    for p in written:
+        typer.echo(str(p))
+
+
 def main():  # console-script entry point
     try:
         app()

@@ -113,10 +113,18 @@ def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("pn
         ymin = np.nanmin(lo) if np.isfinite(lo).any() else 0.0
         ax.plot(x[~ok], np.full((~ok).sum(), ymin), "x", color="tab:red", ms=4,
                 alpha=0.5, label=f"failed ({(~ok).sum()})")
+    rate = np.array([ok[idx == b].mean() if (idx == b).any() else np.nan
+                     for b in range(len(centers))])
+    ax2 = ax.twinx()
+    ax2.plot(centers, rate, color="tab:green", lw=1.2, ls="-.", label="success rate")
+    ax2.set_ylim(-0.02, 1.02)
+    ax2.set_ylabel("success rate", color="tab:green")
     ax.set_xlabel(param)
-    ax.set_ylabel(metric)
+    ax.set_ylabel(f"{metric} (successful and failed, finite values)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left")
     return _save(fig, path, fmt)
 
 
@@ -168,7 +176,7 @@ def _save(fig, path: Path, fmt) -> list[Path]:
     plt = _plt()
     out = []
     for f in fmt:
-        p = Path(path).with_suffix("." + f)
+        p = Path(f"{path}.{f}")
         fig.savefig(p, dpi=110)
         out.append(p)
     plt.close(fig)

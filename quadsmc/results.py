@@ -184,3 +184,81 @@ def read_results(path: Path):
     if "sample_id" in df.columns:
         df = df.sort_values("sample_id", kind="stable").reset_index(drop=True)
     return df, meta
+
+
+# ---------------------------------------------------------------------------
+# summaries
+# ---------------------------------------------------------------------------
+QUANTILES = (0.05, 0.5, 0.95)
+
+
+def metric_columns(df) -> list[str]:
+    """The metric columns present in a result frame, in the kernel's order."""
+    return [m for m in L.METRIC_NAMES if m in df.columns and m != "diverged"]
+
+
+def _bins(x: np.ndarray, bins: int):
+    """Edges of ``bins`` equal-width bins over x, or the distinct values when
+    there are no more of them than bins (a gridded parameter)."""
+    finite = np.unique(x[np.isfinite(x)])
+    if finite.size == 0:
+        raise UserError("--by: the parameter has no finite values")
+    if finite.size <= bins:
+        return finite, None
+    return None, np.linspace(finite[0], finite[-1], bins + 1)
+
+
+def bin_labels(df, by: str, bins: int):
+    """(label per row, ordered list of (label, lo, hi)) for ``--by``/``--bins``."""
+    import pandas as pd
+    if by not in df.columns:
+        import difflib
+        close = difflib.get_close_matches(by, list(df.columns), n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UserError(f"--by {by}: not a column of this result{hint}")
+    if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
+        raise UserError(f"--bins: must be a positive whole number; got {bins!r}")
+    x = df[by].to_numpy(float)
+    levels, edges = _bins(x, bins)
+    if levels is not None:
+        idx = np.searchsorted(levels, x)
+        spans = [(float(v), float(v)) for v in levels]
+    else:
+        idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+        spans = [(float(edges[k]), float(edges[k + 1])) for k in range(bins)]
+    return pd.Series(idx, index=df.index), spans
+
+
+def summarize(df, by: str | None = None, bins: int = 10, metrics: list[str] | None = None):
+    """Success rates and metric quantiles, overall or per bin of ``by``.
+
+    Returns ``(rates, quantiles)``: ``rates`` has one row per group with
+    ``n, success, success_rate, diverged_rate``; ``quantiles`` one row per
+    group and metric with ``count`` (finite values), ``p5, p50, p95, max``.
+    Quantiles are over finite values (a diverged sample's late metrics are NaN).
+    """
+    import pandas as pd
+    metrics = metric_columns(df) if metrics is None else metrics
+    for m in metrics:
+        if m not in df.columns:
+            raise UserError(f"--metric {m}: not a column of this result")
+    if by is None:
+        groups = [("all", np.nan, np.nan, df)]
+    else:
+        idx, spans = bin_labels(df, by, bins)
+        groups = [(k, lo, hi, df[idx == k]) for k, (lo, hi) in enumerate(spans)]
+    rates, quants = [], []
+    for key, lo, hi, g in groups:
+        n = len(g)
+        succ = int(g["success"].sum())
+        rates.append({"group": key, "lo": lo, "hi": hi, "n": n, "success": succ,
+                      "success_rate": succ / n if n else np.nan,
+                      "diverged_rate": float(g["diverged"].mean()) if n else np.nan})
+        for m in metrics:
+            v = g[m].to_numpy(float)
+            v = v[np.isfinite(v)]
+            q = np.quantile(v, QUANTILES) if v.size else [np.nan] * len(QUANTILES)
+            quants.append({"group": key, "lo": lo, "hi": hi, "metric": m, "unit": unit_of(m),
+                           "count": int(v.size), "p5": q[0], "p50": q[1], "p95": q[2],
+                           "max": float(v.max()) if v.size else np.nan})
+    return pd.DataFrame(rates), pd.DataFrame(quants)

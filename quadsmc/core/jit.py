@@ -21,6 +21,18 @@ def jit(func):
     return numba.njit(**OPTIONS)(func)
 
 
+def ijit(func):
+    """Compile a helper that numba inlines into its caller's IR (``inline='always'``).
+
+    For the pieces of a lane loop (core/blocked.py): a loop body that calls an
+    out-of-line function is not vectorised, and LLVM's own inliner gives up on
+    large bodies.
+    """
+    if DISABLED:
+        return func
+    return numba.njit(inline="always", **OPTIONS)(func)
+
+
 def pjit(func):
     """Compile a driver whose outer loop is a ``numba.prange`` over samples."""
     if DISABLED:

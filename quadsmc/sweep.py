@@ -1,0 +1,704 @@
+"""Sweeps: a table of sampled scenarios in, a table of metrics out (SPEC.md §7).
+
+A :class:`SweepDef` names a base scenario (``--set``-style overrides), the
+parameters it varies with a distribution each, the sample count and the seed.
+Its samples are fixed by the definition alone — every varied value is drawn up
+front from ``numpy.random.default_rng(seed)`` (a few floats per sample) — so the
+result does not depend on the chunk size, the thread count or on being resumed.
+
+Running streams chunks of samples through the kernel. Each finished chunk is
+written atomically as one Parquet *part* in ``<out>.parts/``; at the end (or on
+Ctrl-C / SIGTERM) the parts are merged, one at a time, into ``<out>``. A killed
+process leaves the parts directory, which is itself a readable result and what
+``resume`` continues from.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import results
+from .core import layout as L
+from .errors import ParameterError, UserError
+from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
+                     Scenario, column, expand_name, parse_value, resolve, validate_table)
+
+__all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "SweepDef",
+           "run_sweep", "sweep", "SweepInterrupted", "DISTRIBUTIONS"]
+
+DEFAULT_CHUNK = 1000
+_VALIDATE_CHUNK = 20000
+
+
+# ---------------------------------------------------------------------------
+# distributions
+# ---------------------------------------------------------------------------
+def _check_bound(name: str, what: str, value: float) -> None:
+    """A distribution bound must itself obey the parameter's rule."""
+    spec = SPECS[name]
+    ok = {POS: value > 0, NONNEG: value >= 0, POS_INF: value > 0,
+          ANGLE: 0 < value <= math.pi / 2}.get(spec.kind, math.isfinite(value))
+    if not ok or math.isnan(value):
+        raise ParameterError(name, f"{what} {value:g} breaks the parameter's rule ({spec.rule})")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Every value in ``values`` (crossed with the other grids)."""
+
+    values: tuple[float, ...]
+    kind = "grid"
+
+    def check(self, name):
+        if not self.values:
+            raise ParameterError(name, "grid needs at least one value")
+        for v in self.values:
+            if SPECS[name].kind not in (MODE, ODD):
+                _check_bound(name, "grid value", v)
+
+    def to_dict(self):
+        return {"dist": "grid", "values": list(self.values)}
+
+
+@dataclass(frozen=True)
+class Uniform:
+    """Uniform on [low, high]."""
+
+    low: float
+    high: float
+    kind = "uniform"
+
+    def check(self, name):
+        if not self.low <= self.high:
+            raise ParameterError(name, f"uniform needs low <= high; got low {self.low:g}, high {self.high:g}")
+        _check_bound(name, "low", self.low)
+        _check_bound(name, "high", self.high)
+
+    def draw(self, rng, n):
+        return rng.uniform(self.low, self.high, n)
+
+    def to_dict(self):
+        return {"dist": "uniform", "low": self.low, "high": self.high}
+
+
+@dataclass(frozen=True)
+class LogUniform:
+    """Uniform in log between low > 0 and high."""
+
+    low: float
+    high: float
+    kind = "loguniform"
+
+    def check(self, name):
+        if not 0 < self.low <= self.high:
+            raise ParameterError(name, f"loguniform needs 0 < low <= high; got low {self.low:g}, high {self.high:g}")
+        _check_bound(name, "low", self.low)
+        _check_bound(name, "high", self.high)
+
+    def draw(self, rng, n):
+        return np.exp(rng.uniform(math.log(self.low), math.log(self.high), n))
+
+    def to_dict(self):
+        return {"dist": "loguniform", "low": self.low, "high": self.high}
+
+
+@dataclass(frozen=True)
+class Normal:
+    """Normal(mean, std), clipped to [low, high] (default: no clipping)."""
+
+    mean: float
+    std: float
+    low: float = -math.inf
+    high: float = math.inf
+    kind = "normal"
+
+    def check(self, name):
+        if not (math.isfinite(self.std) and self.std >= 0):
+            raise ParameterError(name, f"normal needs std >= 0; got {self.std:g}")
+        if not self.low <= self.high:
+            raise ParameterError(name, f"normal needs low <= high; got low {self.low:g}, high {self.high:g}")
+        _check_bound(name, "mean", self.mean)
+        spec = SPECS[name]
+        if spec.kind in (POS, NONNEG, POS_INF) and self.std > 0 and not self.low >= 0:
+            raise ParameterError(name, f"a normal distribution can draw values that break the rule "
+                                       f"({spec.rule}); give it a 'low' bound")
+        for what, v in (("low", self.low), ("high", self.high)):
+            if math.isfinite(v):
+                _check_bound(name, what, v)
+
+    def draw(self, rng, n):
+        return np.clip(rng.normal(self.mean, self.std, n), self.low, self.high)
+
+    def to_dict(self):
+        d = {"dist": "normal", "mean": self.mean, "std": self.std}
+        if math.isfinite(self.low):
+            d["low"] = self.low
+        if math.isfinite(self.high):
+            d["high"] = self.high
+        return d
+
+
+@dataclass(frozen=True)
+class LatinHypercube(Uniform):
+    """Latin hypercube on [low, high]: one draw in each of n equal strata,
+    strata shuffled independently per parameter."""
+
+    kind = "lhs"
+
+    def check(self, name):
+        if not self.low <= self.high:
+            raise ParameterError(name, f"lhs needs low <= high; got low {self.low:g}, high {self.high:g}")
+        _check_bound(name, "low", self.low)
+        _check_bound(name, "high", self.high)
+
+    def draw(self, rng, n):
+        u = (rng.permutation(n) + rng.uniform(0.0, 1.0, n)) / n
+        return self.low + (self.high - self.low) * u
+
+    def to_dict(self):
+        return {"dist": "lhs", "low": self.low, "high": self.high}
+
+
+DISTRIBUTIONS = {"grid": Grid, "uniform": Uniform, "normal": Normal,
+                 "loguniform": LogUniform, "lhs": LatinHypercube}
+_DIST_KEYS = {"grid": {"values", "low", "high", "num"}, "uniform": {"low", "high"},
+              "loguniform": {"low", "high"}, "lhs": {"low", "high"},
+              "normal": {"mean", "std", "low", "high"}}
+
+
+def _num(where: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UserError(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
+def parse_distribution(name: str, spec: Mapping) -> object:
+    """A distribution from its TOML/dict form, e.g. ``{dist = "uniform", low = 0, high = 1}``."""
+    where = f"vary.{name!r}"
+    if not isinstance(spec, Mapping):
+        raise UserError(f"{where}: expected a table such as {{ dist = \"uniform\", low = 0, high = 1 }}")
+    kind = spec.get("dist")
+    if kind not in DISTRIBUTIONS:
+        raise UserError(f"{where}.dist: must be one of {', '.join(DISTRIBUTIONS)}; got {kind!r}")
+    extra = set(spec) - _DIST_KEYS[kind] - {"dist"}
+    if extra:
+        raise UserError(f"{where}: unknown key(s) {', '.join(sorted(extra))} for dist = {kind!r}"
+                        f" (allowed: {', '.join(sorted(_DIST_KEYS[kind]))})")
+    first = expand_name(name)[0]
+    try:
+        if kind == "grid":
+            if "values" in spec:
+                if set(spec) & {"low", "high", "num"}:
+                    raise UserError(f"{where}: give either values or low/high/num, not both")
+                vals = spec["values"]
+                if not isinstance(vals, list):
+                    raise UserError(f"{where}.values: expected a list")
+                return Grid(tuple(parse_value(first, v) for v in vals))
+            missing = {"low", "high", "num"} - set(spec)
+            if missing:
+                raise UserError(f"{where}: grid needs values, or low, high and num (missing {', '.join(sorted(missing))})")
+            num = spec["num"]
+            if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+                raise UserError(f"{where}.num: must be a positive whole number; got {num!r}")
+            lo, hi = _num(f"{where}.low", spec["low"]), _num(f"{where}.high", spec["high"])
+            if lo > hi:
+                raise ParameterError(first, f"grid needs low <= high; got low {lo:g}, high {hi:g}")
+            return Grid(tuple(np.linspace(lo, hi, num).tolist()))
+        missing = {"low", "high"} - set(spec) if kind != "normal" else {"mean", "std"} - set(spec)
+        if missing:
+            raise UserError(f"{where}: dist = {kind!r} needs {', '.join(sorted(missing))}")
+        args = {k: _num(f"{where}.{k}", v) for k, v in spec.items() if k != "dist"}
+        return DISTRIBUTIONS[kind](**args)
+    except TypeError as exc:  # pragma: no cover - guarded by the key checks
+        raise UserError(f"{where}: {exc}") from None
+
+
+# ---------------------------------------------------------------------------
+# the definition
+# ---------------------------------------------------------------------------
+_TOP_KEYS = {"name", "description", "n", "seed", "base", "vary"}
+
+
+@dataclass(frozen=True)
+class SweepDef:
+    """What to run: base overrides, varied parameters, sample count, seed.
+
+    ``n`` is the number of random draws; when some parameters are gridded the
+    same ``n`` draws are repeated at every grid point (common random numbers),
+    so ``n_total = n × (number of grid points)``. A pattern such as
+    ``gain.*.L`` varies the four channels together with one drawn value.
+    """
+
+    name: str
+    n: int
+    seed: int = 0
+    base: Mapping[str, float] = field(default_factory=dict)
+    vary: tuple[tuple[str, object], ...] = ()
+    description: str = ""
+
+    def __post_init__(self):
+        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n <= 0:
+            raise ParameterError("n", f"must be a positive whole number; got {self.n!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ParameterError("seed", f"must be a whole number >= 0; got {self.seed!r}")
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", self.name):
+            raise UserError(f"name: use letters, digits, '_', '-' or '.'; got {self.name!r}")
+        base = {}
+        for key, value in dict(self.base).items():
+            for nm in expand_name(key):
+                base[nm] = parse_value(nm, value)
+        object.__setattr__(self, "base", base)
+        seen = set()
+        for pattern, dist in self.vary:
+            for nm in expand_name(pattern):
+                if nm in seen:
+                    raise ParameterError(nm, "is varied twice")
+                seen.add(nm)
+                dist.check(nm)
+        Scenario(base)  # the base scenario alone must be valid
+
+    # -- sizes and values --------------------------------------------------
+    @property
+    def grids(self):
+        return [(p, d) for p, d in self.vary if isinstance(d, Grid)]
+
+    @property
+    def n_grid(self) -> int:
+        return int(np.prod([len(d.values) for _, d in self.grids])) if self.grids else 1
+
+    @property
+    def n_total(self) -> int:
+        return self.n * self.n_grid
+
+    @property
+    def varied_names(self) -> list[str]:
+        return [nm for p, _ in self.vary for nm in expand_name(p)]
+
+    def varied_values(self) -> dict[str, np.ndarray]:
+        """name → (n_total,) values; sample i = grid point i // n, draw i % n."""
+        rng = np.random.default_rng(self.seed)
+        draws = {}
+        for pattern, dist in self.vary:
+            if not isinstance(dist, Grid):
+                draws[pattern] = dist.draw(rng, self.n)
+        grids = self.grids
+        levels = np.array(np.meshgrid(*[np.asarray(d.values) for _, d in grids],
+                                      indexing="ij")).reshape(len(grids), -1) if grids else None
+        out = {}
+        for pattern, dist in self.vary:
+            if isinstance(dist, Grid):
+                k = [p for p, _ in grids].index(pattern)
+                col = np.repeat(levels[k], self.n)
+            else:
+                col = np.tile(draws[pattern], self.n_grid)
+            for nm in expand_name(pattern):
+                out[nm] = col
+        return out
+
+    def base_row(self) -> np.ndarray:
+        return Scenario(self.base).raw_row
+
+    def table(self, values: Mapping[str, np.ndarray], start: int, stop: int,
+              base_row: np.ndarray | None = None) -> np.ndarray:
+        """Resolved, validated table of samples [start, stop)."""
+        row = self.base_row() if base_row is None else base_row
+        t = np.tile(row, (stop - start, 1))
+        for nm, col in values.items():
+            t[:, column(nm)] = col[start:stop]
+        resolve(t)
+        try:
+            validate_table(t)
+        except ParameterError as exc:
+            msg = str(exc)
+            m = re.search(r" in sample (\d+)$", msg)
+            if m:
+                msg = msg[: m.start()] + f" in sample {start + int(m.group(1))}"
+            elif stop - start == 1:
+                msg += f" in sample {start}"
+            raise ParameterError(exc.name, msg.split(": ", 1)[1]) from None
+        return t
+
+    def validate_all(self, values=None) -> None:
+        """Build and check every sample's row (in chunks) before anything runs."""
+        values = self.varied_values() if values is None else values
+        row = self.base_row()
+        for a in range(0, self.n_total, _VALIDATE_CHUNK):
+            self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row)
+
+    # -- (de)serialisation ------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"name": self.name, "description": self.description, "n": int(self.n),
+                "seed": int(self.seed), "base": dict(self.base),
+                "vary": {p: d.to_dict() for p, d in self.vary}}
+
+    @property
+    def digest(self) -> str:
+        d = self.to_dict()
+        d.pop("description")
+        return hashlib.sha256(results.dumps(d).encode()).hexdigest()[:16]
+
+    @classmethod
+    def from_dict(cls, data: Mapping, source: str = "sweep") -> "SweepDef":
+        if not isinstance(data, Mapping):
+            raise UserError(f"{source}: expected a table of keys")
+        extra = set(data) - _TOP_KEYS
+        if extra:
+            raise UserError(f"{source}: unknown key(s) {', '.join(sorted(extra))} "
+                            f"(allowed: {', '.join(sorted(_TOP_KEYS))})")
+        for key in ("name", "n"):
+            if key not in data:
+                raise UserError(f"{source}: missing key '{key}'")
+        base = data.get("base", {})
+        vary = data.get("vary", {})
+        if not isinstance(base, Mapping):
+            raise UserError(f"{source}: [base] must be a table of NAME = VALUE")
+        if not isinstance(vary, Mapping) or not vary:
+            raise UserError(f"{source}: [vary] must name at least one parameter")
+        return cls(name=str(data["name"]), n=data["n"], seed=data.get("seed", 0), base=base,
+                   vary=tuple((p, parse_distribution(p, s)) for p, s in vary.items()),
+                   description=str(data.get("description", "")))
+
+    @classmethod
+    def from_toml(cls, path: Path, n: int | None = None, seed: int | None = None,
+                  overrides: Iterable[str] = ()) -> "SweepDef":
+        """Read a sweep file; ``n``, ``seed`` and ``--set`` overrides replace its own."""
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise UserError(f"{path}: cannot read ({exc.strerror})") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise UserError(f"{path}: not valid TOML ({exc})") from None
+        data = _with_cli(data, n, seed, overrides)
+        return cls.from_dict(data, source=str(path))
+
+
+def _with_cli(data: dict, n, seed, overrides) -> dict:
+    from .params import parse_assignment
+    data = dict(data)
+    if n is not None:
+        data["n"] = n
+    if seed is not None:
+        data["seed"] = seed
+    base = dict(data.get("base", {})) if isinstance(data.get("base", {}), Mapping) else data.get("base")
+    for text in overrides:
+        names, value = parse_assignment(text)
+        for nm in names:
+            base[nm] = value
+    data["base"] = base
+    return data
+
+
+# ---------------------------------------------------------------------------
+# running
+# ---------------------------------------------------------------------------
+class SweepInterrupted(KeyboardInterrupt):
+    """Raised inside a sweep by SIGTERM (SIGINT gives KeyboardInterrupt)."""
+
+
+@dataclass
+class SweepResult:
+    path: Path
+    n_done: int
+    n_total: int
+    complete: bool
+    seconds: float
+    parts: Path | None = None
+
+
+def result_frame(defn: SweepDef, start: int, table: np.ndarray, metrics: np.ndarray):
+    """One row per sample: sample_id, every parameter, every metric, success."""
+    import pandas as pd
+    cols = {"sample_id": np.arange(start, start + len(table), dtype=np.int64)}
+    for i, nm in enumerate(PARAM_NAMES):
+        cols[nm] = table[:, i]
+    for i, nm in enumerate(L.METRIC_NAMES):
+        cols[nm] = metrics[:, i]
+    df = pd.DataFrame(cols)
+    df["diverged"] = df["diverged"].astype(bool)
+    settled = np.all([np.isfinite(metrics[:, L.M_CH + j * L.M_CH_STRIDE + L.M_SETTLE])
+                      for j in range(L.N_CH)], axis=0)
+    df["success"] = ~df["diverged"].to_numpy() & settled
+    return df
+
+
+_PART = re.compile(r"part-(\d{9})-(\d{9})\.parquet$")
+
+
+def _part_name(a: int, b: int) -> str:
+    return f"part-{a:09d}-{b:09d}.parquet"
+
+
+def done_ranges(parts: Path) -> list[tuple[int, int]]:
+    out = []
+    for p in parts.glob("part-*.parquet"):
+        m = _PART.search(p.name)
+        if m:
+            out.append((int(m.group(1)), int(m.group(2))))
+    return sorted(out)
+
+
+def pending_chunks(n_total: int, done: list[tuple[int, int]], chunk: int) -> list[tuple[int, int]]:
+    """Chunks of at most ``chunk`` samples covering what ``done`` does not."""
+    todo, cur = [], 0
+    for a, b in sorted(done) + [(n_total, n_total)]:
+        while cur < a:
+            nxt = min(a, cur + chunk)
+            todo.append((cur, nxt))
+            cur = nxt
+        cur = max(cur, b)
+    return todo
+
+
+def _meta(defn: SweepDef, row: np.ndarray, *, complete: bool, n_done: int, chunk: int) -> dict:
+    return results.provenance(
+        kind="sweep", sweep=defn.to_dict(), sweep_digest=defn.digest, seed=int(defn.seed),
+        n_total=defn.n_total, n_done=int(n_done), complete=complete, chunk_size=int(chunk),
+        dt=float(row[column("sim.dt")]), horizon=float(row[column("sim.horizon")]),
+        varied=defn.varied_names)
+
+
+def merge_parts(parts: Path, out: Path, meta: dict) -> int:
+    """Stream the part files, in sample order, into one Parquet file (atomic)."""
+    import pyarrow.parquet as pq
+    files = [parts / _part_name(a, b) for a, b in done_ranges(parts)]
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    n = 0
+    writer = None
+    try:
+        for f in files:
+            t = pq.read_table(f)
+            if writer is None:
+                schema = t.schema.with_metadata({results.META_KEY: results.dumps(meta).encode()})
+                writer = pq.ParquetWriter(tmp, schema)
+            writer.write_table(t.cast(schema))
+            n += t.num_rows
+        if writer is not None:
+            writer.close()
+            writer = None
+            os.replace(tmp, out)
+    finally:
+        if writer is not None:
+            writer.close()
+        if tmp.exists():
+            tmp.unlink()
+    return n
+
+
+def parts_dir(out: Path) -> Path:
+    return out.with_name(out.name + ".parts")
+
+
+def _check_parts(parts: Path, defn: SweepDef) -> None:
+    info = parts / "sweep.json"
+    try:
+        stored = json.loads(info.read_text())
+    except (OSError, ValueError):
+        raise UserError(f"{parts}: not a quadsmc sweep in progress (no readable sweep.json)") from None
+    if stored.get("sweep_digest") != defn.digest:
+        raise UserError(f"--resume: {parts} holds a different sweep (definition, n or seed differ); "
+                        "run it with the same arguments, or start afresh without --resume")
+
+
+def find_resumable(defn: SweepDef, root: Path = Path("results")) -> Path | None:
+    """The newest ``<root>/*.parts`` holding this very sweep, as its output path."""
+    best = None
+    for parts in root.glob(f"{defn.name}-*.parquet.parts"):
+        try:
+            stored = json.loads((parts / "sweep.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if stored.get("sweep_digest") == defn.digest:
+            if best is None or parts.stat().st_mtime > best.stat().st_mtime:
+                best = parts
+    return None if best is None else best.with_name(best.name[: -len(".parts")])
+
+
+class _Terminate:
+    """SIGTERM → SweepInterrupted for the duration of a sweep (main thread only)."""
+
+    def __enter__(self):
+        self.old = None
+        if hasattr(signal, "SIGTERM"):
+            try:
+                self.old = signal.signal(signal.SIGTERM, self._raise)
+            except ValueError:  # not the main thread
+                self.old = None
+        return self
+
+    @staticmethod
+    def _raise(signum, frame):
+        raise SweepInterrupted()
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGTERM, self.old)
+        return False
+
+
+class Progress:
+    """A one-line progress bar on stderr: samples done, samples/s, ETA."""
+
+    def __init__(self, total: int, enabled: bool, already: int = 0):
+        self.total, self.enabled, self.done = total, enabled, already
+        self.start, self.first = time.perf_counter(), already
+
+    def update(self, k: int):
+        self.done += k
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.start
+        rate = (self.done - self.first) / el if el > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        frac = self.done / self.total
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} samples  {rate:,.0f} samples/s  "
+                         f"ETA {eta:5.1f} s ")
+        sys.stderr.flush()
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
+              n_threads: int | None = None, resume: bool = False, overwrite: bool = False,
+              progress: bool = False,
+              executor: Callable | None = None) -> SweepResult:
+    """Run ``defn`` into the Parquet file ``out``, chunk by chunk.
+
+    ``resume`` continues from ``<out>.parts``; without it an existing ``out``
+    or parts directory is an error unless ``overwrite``. On Ctrl-C or SIGTERM
+    the finished chunks are merged into ``out`` (metadata ``complete: false``)
+    and :class:`SweepInterrupted` / ``KeyboardInterrupt`` propagates with the
+    :class:`SweepResult` as its first argument.
+    """
+    from .simulate import run_table
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise UserError(f"--chunk-size: must be a positive whole number; got {chunk_size!r}")
+    t0 = time.perf_counter()
+    out = Path(out)
+    parts = parts_dir(out)
+    values = defn.varied_values()
+    defn.validate_all(values)               # bad input: nothing written
+    row = defn.base_row()
+
+    if resume and parts.exists():
+        _check_parts(parts, defn)
+    elif resume and out.exists():
+        meta = results.read_meta(out)
+        if meta.get("sweep_digest") != defn.digest:
+            raise UserError(f"--resume: {out} holds a different sweep")
+        if meta.get("complete"):
+            return SweepResult(out, defn.n_total, defn.n_total, True, 0.0)
+        raise UserError(f"--resume: {out} is incomplete but its parts directory {parts} is gone")
+    else:
+        if out.exists() or parts.exists():
+            if not overwrite:
+                raise UserError(f"--out {out}: exists; pass --overwrite to replace it"
+                                + (" or --resume to continue it" if parts.exists() else ""))
+            if parts.exists():
+                shutil.rmtree(parts)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            parts.mkdir()
+            (parts / "sweep.json").write_text(results.dumps(
+                {"sweep_digest": defn.digest, "sweep": defn.to_dict()}))
+        except OSError as exc:
+            if parts.exists():
+                shutil.rmtree(parts, ignore_errors=True)
+            raise UserError(f"--out {out}: cannot write there ({exc.strerror})") from None
+
+    done = done_ranges(parts)
+    n_done = sum(b - a for a, b in done)
+    todo = pending_chunks(defn.n_total, done, chunk_size)
+    bar = Progress(defn.n_total, progress, already=n_done)
+    part_meta = _meta(defn, row, complete=False, n_done=0, chunk=chunk_size)
+
+    def run_chunk(a: int, b: int) -> int:
+        table = defn.table(values, a, b, row)
+        res = run_table(table, n_threads=n_threads, validate=False)
+        df = result_frame(defn, a, table, res.metrics)
+        results.write_parquet(df, parts / _part_name(a, b), part_meta)
+        return b - a
+
+    try:
+        with _Terminate():
+            if executor is None:
+                for a, b in todo:
+                    n_done += run_chunk(a, b)
+                    bar.update(b - a)
+            else:
+                for k in executor(todo, run_chunk):
+                    n_done += k
+                    bar.update(k)
+    except KeyboardInterrupt as exc:
+        bar.close()
+        n_done = sum(b - a for a, b in done_ranges(parts))
+        if n_done:
+            merge_parts(parts, out, _meta(defn, row, complete=False, n_done=n_done, chunk=chunk_size))
+        res = SweepResult(out, n_done, defn.n_total, False, time.perf_counter() - t0, parts)
+        raise type(exc)(res) from None
+    bar.close()
+    merge_parts(parts, out, _meta(defn, row, complete=True, n_done=defn.n_total, chunk=chunk_size))
+    shutil.rmtree(parts)
+    return SweepResult(out, defn.n_total, defn.n_total, True, time.perf_counter() - t0)
+
+
+def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = None,
+          n: int | None = None, seed: int | None = None, chunk_size: int = DEFAULT_CHUNK,
+          n_threads: int | None = None, overwrite: bool = False):
+    """Run a sweep and return its result as a pandas DataFrame.
+
+    ``definition`` is a :class:`SweepDef`, a dict in the sweep-file form, or
+    the path of a TOML sweep file. With ``out`` the result is also written
+    there as Parquet; without, it is kept in memory only.
+
+    >>> df = sweep({"name": "demo", "n": 4, "base": {"sim.horizon": 0.5},
+    ...             "vary": {"dist.roll.amplitude": {"dist": "uniform", "low": 0, "high": 2}}})
+    >>> len(df), bool(df["success"].all())
+    (4, True)
+    """
+    import pandas as pd
+
+    from .simulate import run_table
+    if isinstance(definition, (str, Path)):
+        defn = SweepDef.from_toml(Path(definition), n=n, seed=seed)
+    elif isinstance(definition, SweepDef):
+        defn = definition
+    else:
+        defn = SweepDef.from_dict(_with_cli(dict(definition), n, seed, ()))
+    if out is not None:
+        res = run_sweep(defn, Path(out), chunk_size=chunk_size, n_threads=n_threads,
+                        overwrite=overwrite)
+        df, meta = results.read_results(res.path)
+        df.attrs["quadsmc"] = meta
+        return df
+    values = defn.varied_values()
+    defn.validate_all(values)
+    row = defn.base_row()
+    frames = []
+    for a in range(0, defn.n_total, chunk_size):
+        b = min(a + chunk_size, defn.n_total)
+        table = defn.table(values, a, b, row)
+        frames.append(result_frame(defn, a, table,
+                                   run_table(table, n_threads=n_threads, validate=False).metrics))
+    df = pd.concat(frames, ignore_index=True)
+    df.attrs["quadsmc"] = _meta(defn, row, complete=True, n_done=defn.n_total, chunk=chunk_size)
+    return df
