@@ -343,7 +343,7 @@ def summarize(
     file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
     by: Annotated[Optional[str], typer.Option(help="Group by bins of this parameter (or metric).")] = None,
     bins: Annotated[int, typer.Option(help="Number of equal-width bins for --by "
-                                           "(a parameter with no more distinct values is grouped by value).")] = 10,
+                                           "(a gridded parameter, with few repeated values, is grouped by value).")] = 10,
     metric: Annotated[Optional[list[str]], typer.Option(
         "--metric", "-m", help="Only these metrics (repeatable; default all, or rms_e_late_* with --by).")] = None,
     csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
@@ -368,9 +368,8 @@ def summarize(
         typer.echo(quants.to_csv(index=False), nl=False)
         return
     if as_json:
-        typer.echo(json.dumps({"file": str(file), "by": by,
-                               "rates": json.loads(rates.to_json(orient="records")),
-                               "quantiles": json.loads(quants.to_json(orient="records"))}, indent=1))
+        typer.echo(json.dumps({"file": str(file), "by": by, "rates": _records(rates),
+                               "quantiles": _records(quants)}, indent=1))
         return
     sweep_name = meta.get("sweep", {}).get("name", "?")
     typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples"
@@ -386,6 +385,15 @@ def summarize(
         med = quants[quants["group"] == r.group].set_index("metric")["p50"]
         typer.echo(f"{span:>24} {r.n:6d} {_fmt_pct(r.success_rate):>8} {_fmt_pct(r.diverged_rate):>8} "
                    + " ".join(f"{_fmt(float(med[m])):>22}" for m in ms))
+
+
+def _records(df):
+    """Rows as dicts with full float precision and NaN as null."""
+    def clean(v):
+        if isinstance(v, float) and math.isnan(v):
+            return None
+        return v.item() if hasattr(v, "item") else v
+    return [{k: clean(v) for k, v in row.items()} for row in df.to_dict(orient="records")]
 
 
 def _fmt_pct(x):
@@ -421,3 +429,7 @@ def main():  # console-script entry point
     except KeyboardInterrupt:  # pragma: no cover - interactive
         typer.echo("interrupted", err=True)
         sys.exit(130)
+
+
+if __name__ == "__main__":  # python -m quadsmc.cli
+    main()

@@ -199,11 +199,12 @@ def metric_columns(df) -> list[str]:
 
 def _bins(x: np.ndarray, bins: int):
     """Edges of ``bins`` equal-width bins over x, or the distinct values when
-    there are no more of them than bins (a gridded parameter)."""
+    there are no more of them than bins, or when they repeat as a grid's do
+    (at most 100 values, each used twice or more on average)."""
     finite = np.unique(x[np.isfinite(x)])
     if finite.size == 0:
         raise UserError("--by: the parameter has no finite values")
-    if finite.size <= bins:
+    if finite.size <= bins or (finite.size <= 100 and 2 * finite.size <= x.size):
         return finite, None
     return None, np.linspace(finite[0], finite[-1], bins + 1)
 

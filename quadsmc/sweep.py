@@ -342,7 +342,8 @@ class SweepDef:
     def to_dict(self) -> dict:
         return {"name": self.name, "description": self.description, "n": int(self.n),
                 "seed": int(self.seed), "base": dict(self.base),
-                "vary": {p: d.to_dict() for p, d in self.vary}}
+                # a list, not a mapping: the order of the draws is part of the plan
+                "vary": [{"name": p, **d.to_dict()} for p, d in self.vary]}
 
     @property
     def digest(self) -> str:
@@ -365,6 +366,11 @@ class SweepDef:
         vary = data.get("vary", {})
         if not isinstance(base, Mapping):
             raise UserError(f"{source}: [base] must be a table of NAME = VALUE")
+        if isinstance(vary, list):  # the stored form: [{name, dist, ...}, ...] in draw order
+            try:
+                vary = {e["name"]: {k: v for k, v in e.items() if k != "name"} for e in vary}
+            except (TypeError, KeyError):
+                raise UserError(f"{source}: vary entries need a 'name'") from None
         if not isinstance(vary, Mapping) or not vary:
             raise UserError(f"{source}: [vary] must name at least one parameter")
         return cls(name=str(data["name"]), n=data["n"], seed=data.get("seed", 0), base=base,
