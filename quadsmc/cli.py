@@ -213,19 +213,20 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite):
                        err=True)
         raise typer.Exit(143 if isinstance(exc, SweepInterrupted) else 130) from None
     from . import results
-    df, meta = results.read_results(res.path)
     typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s -> {res.path}")
-    rates, quants = results.summarize(df, metrics=_key_metrics(df))
+    rates, quants = results.summarize_file(res.path, _key_metrics())
     _print_summary(rates, quants)
     if plot:
+        df, meta = results.read_results(res.path)
         written = _plots(df, meta, res.path, bins=10, svg=False, x=None, y=None, metric=None)
         typer.echo(f"figures: {', '.join(str(p) for p in written)}")
 
 
-def _key_metrics(df):
-    keys = ("rms_e_late", "max_abs_e", "settle_time", "max_abs_u", "tv_u")
+def _key_metrics():
+    """The metrics a sweep command prints: error, settling, effort, chattering."""
     from .core import layout as L
-    return [f"{k}_{ch}" for k in keys for ch in L.CHANNELS if f"{k}_{ch}" in df.columns]
+    keys = ("rms_e_late", "max_abs_e", "settle_time", "max_abs_u", "tv_u")
+    return [f"{k}_{ch}" for k in keys for ch in L.CHANNELS] + ["sat_fraction"]
 
 
 def _print_summary(rates, quants):

@@ -263,3 +263,33 @@ def summarize(df, by: str | None = None, bins: int = 10, metrics: list[str] | No
                            "count": int(v.size), "p5": q[0], "p50": q[1], "p95": q[2],
                            "max": float(v.max()) if v.size else np.nan})
     return pd.DataFrame(rates), pd.DataFrame(quants)
+
+
+def summarize_file(path: Path, metrics: list[str]):
+    """:func:`summarize` (overall) of a result file, reading one column at a
+    time so that memory stays flat in the number of samples."""
+    import pandas as pd
+    import pyarrow.parquet as pq
+    path = Path(path)
+    files = sorted(path.glob("*.parquet")) if path.is_dir() else [path]
+
+    def column(name):
+        return np.concatenate([pq.read_table(f, columns=[name]).column(0).to_numpy()
+                               for f in files])
+    success = column("success").astype(bool)
+    diverged = column("diverged").astype(bool)
+    n = success.size
+    rates = pd.DataFrame([{"group": "all", "lo": np.nan, "hi": np.nan, "n": n,
+                           "success": int(success.sum()),
+                           "success_rate": success.mean() if n else np.nan,
+                           "diverged_rate": diverged.mean() if n else np.nan}])
+    del success, diverged
+    quants = []
+    for m in metrics:
+        v = column(m).astype(float)
+        v = v[np.isfinite(v)]
+        q = np.quantile(v, QUANTILES) if v.size else [np.nan] * len(QUANTILES)
+        quants.append({"group": "all", "lo": np.nan, "hi": np.nan, "metric": m,
+                       "unit": unit_of(m), "count": int(v.size), "p5": q[0], "p50": q[1],
+                       "p95": q[2], "max": float(v.max()) if v.size else np.nan})
+    return rates, pd.DataFrame(quants)

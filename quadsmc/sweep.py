@@ -40,7 +40,7 @@ __all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "SweepDe
            "run_sweep", "sweep", "SweepInterrupted", "DISTRIBUTIONS"]
 
 DEFAULT_CHUNK = 1000
-_VALIDATE_CHUNK = 20000
+_VALIDATE_CHUNK = 5000
 
 
 # ---------------------------------------------------------------------------
