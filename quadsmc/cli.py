@@ -27,6 +27,7 @@ app = typer.Typer(
           "'--set NAME=VALUE' changes one. Units are SI (rad, m, s, N)."),
     no_args_is_help=True,
     add_completion=False,
+    rich_markup_mode=None,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
@@ -285,11 +286,11 @@ def amplitude(
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
 ):
-    """The headline study: the four disturbance amplitudes drawn independently,
-    uniform on [0, --max]; everything else from the paper scenario (or --set).
+    """The headline study: the four disturbance amplitudes, uniform on [0, --max].
 
-    Writes one Parquet row per sample (parameters and metrics) and prints the
-    success rate and metric quantiles.
+    Each channel's amplitude is drawn independently; everything else is the
+    paper scenario (or --set). Writes one Parquet row per sample (every
+    parameter and metric) and prints the success rate and metric quantiles.
     """
     from .params import parse_assignment
     from .studies import amplitude as study
@@ -307,10 +308,12 @@ def gains(
     chunk_size: ChunkOpt = 1000, threads: ThreadsOpt = None, quiet: QuietOpt = False,
     plot: PlotOpt = False, resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
 ):
-    """A tuning study: β in [0.5, 8], L in [0.3, 10], observer pole in [1, 20] 1/s
-    (log-uniform), λ0 in [2, 15], λ1 in [2, 30] (uniform) and boundary layer in
-    [0.005, 0.5] (log-uniform; it acts only with --set control.switching=sat or tanh),
-    each drawn once per sample and used on all four channels.
+    """A tuning study: the controller gains, sampled in documented ranges.
+
+    beta in [0.5, 8], L in [0.3, 10], observer pole in [1, 20] 1/s (log-uniform),
+    lambda0 in [2, 15], lambda1 in [2, 30] (uniform) and boundary layer in
+    [0.005, 0.5] (log-uniform; it acts only with --set control.switching=sat or
+    tanh), each drawn once per sample and used on all four channels.
     """
     from .params import parse_assignment
     from .studies import gains as study
@@ -329,9 +332,11 @@ def run(
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
 ):
-    """Run any sweep defined in a TOML file: a [base] of NAME = VALUE overrides and a
-    [vary] table giving each varied parameter a distribution (grid, uniform, normal,
-    loguniform, lhs), with n and seed.
+    """Run any sweep defined in a TOML file (see sweeps/*.toml).
+
+    The file has name, n and seed, a [base] table of NAME = VALUE overrides and a
+    [vary] table giving each varied parameter a distribution: grid, uniform,
+    normal, loguniform or lhs (Latin hypercube).
     """
     from .sweep import SweepDef
     defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=set_ or [])
@@ -350,8 +355,11 @@ def summarize(
     csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON {rates, quantiles}.")] = False,
 ):
-    """Success rate and the 5/50/95 % quantiles and maximum of every metric,
-    overall or per bin of a parameter."""
+    """Success rate and metric quantiles of a sweep, overall or per bin.
+
+    Quantiles (5, 50, 95 %) and maximum are over finite values; success means
+    not diverged and every channel settled into its band (metric.<ch>.band).
+    """
     from . import results
     from .core import layout as L
     df, meta = results.read_results(file)
@@ -412,9 +420,11 @@ def plot(
     bins: Annotated[int, typer.Option(help="Bins per axis.", min=1)] = 10,
     svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
 ):
-    """Figures of a sweep: metric against a parameter (binned median and 5–95 % band,
-    failures marked), a success map over two parameters, and metric histograms,
-    written beside the file."""
+    """Figures of a sweep, written beside the file.
+
+    A metric against a parameter (binned median, 5-95 % band, success rate,
+    failures marked), a success map over two parameters, metric histograms.
+    """
     from . import results
     df, meta = results.read_results(file)
     if "success" not in df.columns:
