@@ -190,22 +190,56 @@ PlotOpt = Annotated[bool, typer.Option("--plot", help="Also write the robustness
 ResumeOpt = Annotated[bool, typer.Option(
     help="Continue an interrupted sweep (same arguments) from its finished chunks.")]
 OverwriteOpt = Annotated[bool, typer.Option(help="Replace an existing --out.")]
+BackendOpt = Annotated[str, typer.Option(
+    help="local (this process) or dask (chunks as Dask tasks; needs pip install 'quadsmc[dask]').")]
+SchedulerOpt = Annotated[Optional[str], typer.Option(
+    help="With --backend dask: address of a running scheduler, e.g. tcp://10.0.0.5:8786.")]
+WorkersOpt = Annotated[Optional[int], typer.Option(
+    help="With --backend dask and no --scheduler: worker processes of a LocalCluster "
+         "(default: one per core).")]
+SingleFileOpt = Annotated[bool, typer.Option(
+    "--single-file", help="With --backend dask: merge the parts into one Parquet file "
+                          "instead of a dataset directory.")]
 
 
-def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite):
+class Backend:
+    """The --backend options of a sweep command, bundled."""
+
+    def __init__(self, backend, scheduler, workers, single_file):
+        if backend not in ("local", "dask"):
+            raise UserError(f"--backend: must be local or dask; got {backend!r}")
+        if backend == "local" and (scheduler or workers or single_file):
+            raise UserError("--scheduler, --workers and --single-file go with --backend dask")
+        self.backend, self.scheduler, self.workers = backend, scheduler, workers
+        self.single_file = single_file or backend == "local"
+
+    def executor(self, defn, threads):
+        if self.backend == "local":
+            return None
+        from .dask_backend import DaskExecutor
+        return DaskExecutor(defn, scheduler=self.scheduler, workers=self.workers,
+                            n_threads=threads or 1)
+
+
+def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
+               backend: Backend | None = None):
     from .sweep import SweepInterrupted, find_resumable, run_sweep
+    backend = backend or Backend("local", None, None, False)
+    single = backend.single_file
+    executor = backend.executor(defn, threads)   # checks that Dask is installed
     if out is None:
-        out = find_resumable(defn) if resume else None
+        out = find_resumable(defn, single_file=single) if resume else None
         if resume and out is None:
             raise UserError(f"--resume: no interrupted '{defn.name}' sweep with these arguments "
                             "under results/; pass --out FILE")
-        out = out or fresh_path(defn.name, ".parquet")
+        out = out or fresh_path(defn.name, ".parquet" if single else "")
     elif not resume:
         check_writable_target(out, overwrite)
     progress = sys.stderr.isatty() and not quiet
     try:
         res = run_sweep(defn, out, chunk_size=chunk_size, n_threads=threads, resume=resume,
-                        overwrite=overwrite, progress=progress)
+                        overwrite=overwrite, progress=progress, executor=executor,
+                        single_file=single)
     except KeyboardInterrupt as exc:
         r = exc.args[0] if exc.args else None
         if r is not None:
@@ -284,7 +318,8 @@ def amplitude(
                       "and at 10 about half of the samples hold.")] = 10.0,
     seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
-    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
+    scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
 ):
     """The headline study: the four disturbance amplitudes, uniform on [0, --max].
 
@@ -298,7 +333,7 @@ def amplitude(
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
     base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
     _run_study(study(n=n, seed=seed, amax=max_, base=base), out, chunk_size, threads, quiet,
-               plot, resume, overwrite)
+               plot, resume, overwrite, Backend(backend, scheduler, workers, single_file))
 
 
 @app.command()
@@ -307,6 +342,8 @@ def gains(
     n: NOpt = 2000, seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None,
     chunk_size: ChunkOpt = 1000, threads: ThreadsOpt = None, quiet: QuietOpt = False,
     plot: PlotOpt = False, resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+    backend: BackendOpt = "local", scheduler: SchedulerOpt = None, workers: WorkersOpt = None,
+    single_file: SingleFileOpt = False,
 ):
     """A tuning study: the controller gains, sampled in documented ranges.
 
@@ -319,7 +356,7 @@ def gains(
     from .studies import gains as study
     base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
     _run_study(study(n=n, seed=seed, base=base), out, chunk_size, threads, quiet, plot,
-               resume, overwrite)
+               resume, overwrite, Backend(backend, scheduler, workers, single_file))
 
 
 @app.command()
@@ -330,7 +367,8 @@ def run(
     seed: Annotated[Optional[int], typer.Option(help="Replace the file's seed.")] = None,
     set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
-    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
+    scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
 ):
     """Run any sweep defined in a TOML file (see sweeps/*.toml).
 
@@ -340,7 +378,8 @@ def run(
     """
     from .sweep import SweepDef
     defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=set_ or [])
-    _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite)
+    _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
+               Backend(backend, scheduler, workers, single_file))
 
 
 @app.command()

@@ -152,6 +152,12 @@ def read_meta(path: Path) -> dict:
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: no such file")
+    info = path / "_quadsmc.json"
+    if path.is_dir() and info.exists():   # a dataset or parts directory of a sweep
+        try:
+            return json.loads(info.read_text())["meta"]
+        except (OSError, ValueError, KeyError):
+            raise UserError(f"{info}: unreadable sweep description") from None
     try:
         if path.is_dir():
             parts = sorted(path.glob("*.parquet"))

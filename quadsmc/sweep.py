@@ -511,28 +511,34 @@ def parts_dir(out: Path) -> Path:
 
 
 def _check_parts(parts: Path, defn: SweepDef) -> None:
-    info = parts / "sweep.json"
+    info = parts / INFO
     try:
         stored = json.loads(info.read_text())
     except (OSError, ValueError):
-        raise UserError(f"{parts}: not a quadsmc sweep in progress (no readable sweep.json)") from None
+        raise UserError(f"{parts}: not a quadsmc sweep (no readable {INFO})") from None
     if stored.get("sweep_digest") != defn.digest:
         raise UserError(f"--resume: {parts} holds a different sweep (definition, n or seed differ); "
                         "run it with the same arguments, or start afresh without --resume")
 
 
-def find_resumable(defn: SweepDef, root: Path = Path("results")) -> Path | None:
-    """The newest ``<root>/*.parts`` holding this very sweep, as its output path."""
+def find_resumable(defn: SweepDef, root: Path = Path("results"),
+                   single_file: bool = True) -> Path | None:
+    """The newest unfinished sweep under ``root`` holding this very sweep, as its
+    output path (a ``*.parquet.parts`` directory, or a dataset directory)."""
     best = None
-    for parts in root.glob(f"{defn.name}-*.parquet.parts"):
+    for parts in root.glob(f"{defn.name}-*"):
+        if not parts.is_dir() or parts.name.endswith(".parts") != single_file:
+            continue
         try:
-            stored = json.loads((parts / "sweep.json").read_text())
+            stored = json.loads((parts / INFO).read_text())
         except (OSError, ValueError):
             continue
         if stored.get("sweep_digest") == defn.digest:
             if best is None or parts.stat().st_mtime > best.stat().st_mtime:
                 best = parts
-    return None if best is None else best.with_name(best.name[: -len(".parts")])
+    if best is None:
+        return None
+    return best.with_name(best.name[: -len(".parts")]) if best.name.endswith(".parts") else best
 
 
 class _Terminate:
@@ -583,24 +589,51 @@ class Progress:
             sys.stderr.flush()
 
 
+INFO = "_quadsmc.json"   # in a parts or dataset directory: the sweep, its digest, completeness
+
+
+def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None) -> np.ndarray:
+    """Metrics (b − a, M) of samples [a, b): the one unit of work of any backend."""
+    from .simulate import run_table
+    table = defn.table(values, a, b, row)
+    return run_table(table, n_threads=n_threads, validate=False).metrics
+
+
+def local_executor(todo, compute):
+    """Run the chunks one after the other in this process."""
+    for a, b in todo:
+        yield a, b, compute(a, b)
+
+
+def _write_info(target: Path, defn: SweepDef, meta: dict) -> None:
+    tmp = target / f".{INFO}.tmp"
+    tmp.write_text(results.dumps({"sweep_digest": defn.digest, "sweep": defn.to_dict(),
+                                  "meta": meta}))
+    os.replace(tmp, target / INFO)
+
+
 def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
               n_threads: int | None = None, resume: bool = False, overwrite: bool = False,
-              progress: bool = False,
-              executor: Callable | None = None) -> SweepResult:
-    """Run ``defn`` into the Parquet file ``out``, chunk by chunk.
+              progress: bool = False, executor: Callable | None = None,
+              single_file: bool = True) -> SweepResult:
+    """Run ``defn`` into ``out``, chunk by chunk.
 
-    ``resume`` continues from ``<out>.parts``; without it an existing ``out``
-    or parts directory is an error unless ``overwrite``. On Ctrl-C or SIGTERM
-    the finished chunks are merged into ``out`` (metadata ``complete: false``)
-    and :class:`SweepInterrupted` / ``KeyboardInterrupt`` propagates with the
+    ``single_file`` (default) writes one Parquet file ``out``, building it from
+    part files in ``<out>.parts/``; otherwise ``out`` is a Parquet dataset
+    directory of parts. ``resume`` continues from the parts already written;
+    without it an existing target is an error unless ``overwrite``.
+    ``executor(todo, compute)`` yields ``(a, b, metrics)`` per finished chunk in
+    any order (default: :func:`local_executor`); parts are written here, one per
+    chunk, so no sample appears twice. On Ctrl-C or SIGTERM the finished chunks
+    are kept (a single file is merged with metadata ``complete: false``) and
+    :class:`SweepInterrupted` / ``KeyboardInterrupt`` propagates with the
     :class:`SweepResult` as its first argument.
     """
-    from .simulate import run_table
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise UserError(f"--chunk-size: must be a positive whole number; got {chunk_size!r}")
     t0 = time.perf_counter()
     out = Path(out)
-    parts = parts_dir(out)
+    parts = parts_dir(out) if single_file else out
     values = defn.varied_values()
     defn.validate_all(values)               # bad input: nothing written
     row = defn.base_row()
@@ -619,13 +652,13 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
             if not overwrite:
                 raise UserError(f"--out {out}: exists; pass --overwrite to replace it"
                                 + (" or --resume to continue it" if parts.exists() else ""))
-            if parts.exists():
-                shutil.rmtree(parts)
+            for p in (parts, out):
+                if p.is_dir():
+                    shutil.rmtree(p)
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
             parts.mkdir()
-            (parts / "sweep.json").write_text(results.dumps(
-                {"sweep_digest": defn.digest, "sweep": defn.to_dict()}))
+            _write_info(parts, defn, _meta(defn, row, complete=False, n_done=0, chunk=chunk_size))
         except OSError as exc:
             if parts.exists():
                 shutil.rmtree(parts, ignore_errors=True)
@@ -637,33 +670,34 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     bar = Progress(defn.n_total, progress, already=n_done)
     part_meta = _meta(defn, row, complete=False, n_done=0, chunk=chunk_size)
 
-    def run_chunk(a: int, b: int) -> int:
-        table = defn.table(values, a, b, row)
-        res = run_table(table, n_threads=n_threads, validate=False)
-        df = result_frame(defn, a, table, res.metrics)
-        results.write_parquet(df, parts / _part_name(a, b), part_meta)
-        return b - a
+    def compute(a, b):
+        return compute_chunk(defn, values, row, a, b, n_threads)
+
+    def finish(complete: bool) -> int:
+        k = sum(b - a for a, b in done_ranges(parts))
+        meta = _meta(defn, row, complete=complete, n_done=k, chunk=chunk_size)
+        if single_file:
+            if k:
+                merge_parts(parts, out, meta)
+            if complete:
+                shutil.rmtree(parts)
+        else:
+            _write_info(parts, defn, meta)
+        return k
 
     try:
         with _Terminate():
-            if executor is None:
-                for a, b in todo:
-                    n_done += run_chunk(a, b)
-                    bar.update(b - a)
-            else:
-                for k in executor(todo, run_chunk):
-                    n_done += k
-                    bar.update(k)
+            for a, b, metrics in (executor or local_executor)(todo, compute):
+                df = result_frame(defn, a, defn.table(values, a, b, row), metrics)
+                results.write_parquet(df, parts / _part_name(a, b), part_meta)
+                bar.update(b - a)
     except KeyboardInterrupt as exc:
         bar.close()
-        n_done = sum(b - a for a, b in done_ranges(parts))
-        if n_done:
-            merge_parts(parts, out, _meta(defn, row, complete=False, n_done=n_done, chunk=chunk_size))
-        res = SweepResult(out, n_done, defn.n_total, False, time.perf_counter() - t0, parts)
+        k = finish(complete=False)
+        res = SweepResult(out, k, defn.n_total, False, time.perf_counter() - t0, parts)
         raise type(exc)(res) from None
     bar.close()
-    merge_parts(parts, out, _meta(defn, row, complete=True, n_done=defn.n_total, chunk=chunk_size))
-    shutil.rmtree(parts)
+    finish(complete=True)
     return SweepResult(out, defn.n_total, defn.n_total, True, time.perf_counter() - t0)
 
 

@@ -117,11 +117,11 @@ def test_interrupted_sweep_keeps_finished_chunks_and_resumes_to_the_full_result(
     d = small(n=25)
     full = run_sweep(d, tmp_path / "full.parquet", chunk_size=5)
 
-    def two_then_ctrl_c(chunks, run_chunk):
+    def two_then_ctrl_c(chunks, compute):
         for k, (a, b) in enumerate(chunks):
             if k == 2:
                 raise KeyboardInterrupt
-            yield run_chunk(a, b)
+            yield a, b, compute(a, b)
 
     out = tmp_path / "part.parquet"
     with pytest.raises(KeyboardInterrupt) as info:
