@@ -32,9 +32,11 @@ __all__ = [
 
 
 # kinds of rule -------------------------------------------------------------
-REAL, POS, NONNEG, ODD, MODE, POS_INF, ANGLE = (
-    "real", "pos", "nonneg", "odd", "mode", "pos_inf", "angle")
+REAL, POS, NONNEG, ODD, MODE, POS_INF, ANGLE, POSINT, NATURAL = (
+    "real", "pos", "nonneg", "odd", "mode", "pos_inf", "angle", "posint", "natural")
 _RULE_TEXT = {
+    POSINT: "a positive whole number",
+    NATURAL: "a whole number >= 0",
     REAL: "any finite number",
     POS: "> 0",
     NONNEG: ">= 0",
@@ -118,7 +120,34 @@ _GLOBAL_SPECS = {
     "rotor.omega_max": (math.inf, "rad/s", POS_INF,
                         "highest rotor speed (inf = no limit); applied U recomputed from clipped speeds"),
 }
+_ROBUST_SPECS = {
+    "control.every": (1.0, "steps", POSINT,
+                      "update the control every k integration steps (ZOH in between)"),
+    "rotor.time_constant": (0.0, "s", NONNEG,
+                            "first-order motor lag of the rotor speeds (0 = none)"),
+    "plant.mass_scale": (1.0, "-", POS, "true mass / vehicle.mass (the controller keeps the nominal)"),
+    "plant.ixx_scale": (1.0, "-", POS, "true Ixx / vehicle.ixx (model error)"),
+    "plant.iyy_scale": (1.0, "-", POS, "true Iyy / vehicle.iyy (model error)"),
+    "plant.izz_scale": (1.0, "-", POS, "true Izz / vehicle.izz (model error)"),
+    "plant.thrust_scale": (1.0, "-", POS,
+                           "true thrust coefficient / vehicle.thrust_coeff (model error)"),
+    "plant.torque_scale": (1.0, "-", POS,
+                           "true rotor drag coefficient / vehicle.drag_coeff (model error)"),
+    "noise.seed": (0.0, "-", NATURAL,
+                   "seed of the measurement and disturbance noise (same seed, same noise)"),
+    "noise.angle_std": (0.0, "rad", NONNEG,
+                        "std of the Gaussian noise on measured phi, theta, psi"),
+    "noise.rate_std": (0.0, "rad/s", NONNEG,
+                       "std of the Gaussian noise on measured angular rates"),
+    "noise.alt_std": (0.0, "m", NONNEG, "std of the Gaussian noise on measured z"),
+    "noise.vz_std": (0.0, "m/s", NONNEG, "std of the Gaussian noise on measured z_dot"),
+}
 _MODE_SPECS = {
+    "control.kind": (L.CONTROLLERS,
+                     "controller: the paper's DO-based NTSMC, the same without observer, "
+                     "a linear sliding surface with the observer, or PID"),
+    "control.delay": (L.OFF_ON, "apply each control one update late (one-sample delay)"),
+    "plant.drag": (L.OFF_ON, "translational drag -A·v/m with vehicle.drag_x/y/z"),
     "control.switching": (L.SWITCHING, "switching function sw(s): sign (paper), sat(s/Phi) or tanh(s/Phi)"),
     "control.derivative": (L.DERIVATIVE,
                            "source of the d-hat derivative: Levant differentiator (paper), "
@@ -132,6 +161,14 @@ _INIT_UNIT = {
 }
 _REF_DEFAULT = {"roll": 0.0, "pitch": 0.0, "yaw": 0.0, "alt": 10.0}
 _BAND_DEFAULT = {"roll": 1e-3, "pitch": 1e-3, "yaw": 1e-3, "alt": 1e-2}
+#: linear-SMC slope: the same convergence rate as the NTSMC's beta = 2
+_LSMC_DEFAULT = {"roll": 2.0, "pitch": 2.0, "yaw": 2.0, "alt": 2.0}
+#: PID (kp, ki, kd, imax) from a triple closed-loop pole at -w_c of
+#: s^3 + kd s^2 + kp s + ki: kp = 3 w_c^2, ki = w_c^3, kd = 3 w_c; w_c = 4 rad/s
+#: for the angles and 1 rad/s for altitude (whose 5 m step would otherwise ask
+#: for negative thrust)
+_PID_DEFAULT = {"roll": (48.0, 64.0, 12.0, 0.1), "pitch": (48.0, 64.0, 12.0, 0.1),
+                "yaw": (48.0, 64.0, 12.0, 0.1), "alt": (3.0, 1.0, 3.0, 2.0)}
 
 
 def _channel_specs(ch: str) -> dict[str, ParamSpec]:
@@ -162,6 +199,22 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
         ("ref.{ch}", _REF_DEFAULT[ch], a, REAL, f"set-point of the {ch} channel", "", ""),
         ("metric.{ch}.band", _BAND_DEFAULT[ch], a, POS,
          "settling band: settled once |e| stays below it", "", ""),
+        ("dist.{ch}.amplitude2", 0.0, r, NONNEG, "amplitude of a second harmonic added to d (0 = off)", "", ""),
+        ("dist.{ch}.frequency2", 3.0, "rad/s", NONNEG, "frequency of the second harmonic", "", ""),
+        ("dist.{ch}.phase2", 0.0, "rad", REAL, "phase of the second harmonic", "", ""),
+        ("dist.{ch}.step", 0.0, r, REAL, "size of a step added to d at step_time (0 = off)", "", ""),
+        ("dist.{ch}.step_time", 5.0, "s", NONNEG, "time of the step", "", ""),
+        ("dist.{ch}.noise_std", 0.0, r, NONNEG,
+         "std of band-limited noise added to d (a sum of random-phase sines, seeded by noise.seed)", "", ""),
+        ("dist.{ch}.noise_bandwidth", 5.0, "rad/s", POS,
+         "highest frequency of the disturbance noise", "", ""),
+        ("gain.{ch}.lsmc_c", _LSMC_DEFAULT[ch], "1/s", POS,
+         "slope c of the linear surface s = c e1 + (x2 + d-hat) (control.kind = linear_smc)", "", ""),
+        ("gain.{ch}.pid_kp", _PID_DEFAULT[ch][0], "1/s^2", NONNEG, "PID proportional gain (control.kind = pid)", "", ""),
+        ("gain.{ch}.pid_ki", _PID_DEFAULT[ch][1], "1/s^3", NONNEG, "PID integral gain", "", ""),
+        ("gain.{ch}.pid_kd", _PID_DEFAULT[ch][2], "1/s", NONNEG, "PID derivative (rate) gain", "", ""),
+        ("gain.{ch}.pid_imax", _PID_DEFAULT[ch][3], a + "·s", POS,
+         "anti-windup clamp on the integral of e", "", ""),
     ]
     out = {}
     for tmpl, default, unit, kind, text, derived, extra in rows:
@@ -174,6 +227,8 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
 def _build_specs() -> dict[str, ParamSpec]:
     specs: dict[str, ParamSpec] = {}
     for name, (default, unit, kind, text) in _GLOBAL_SPECS.items():
+        specs[name] = ParamSpec(name, default, unit, kind, text)
+    for name, (default, unit, kind, text) in _ROBUST_SPECS.items():
         specs[name] = ParamSpec(name, default, unit, kind, text)
     for name, (choices, text) in _MODE_SPECS.items():
         specs[name] = ParamSpec(name, 0.0, "-", MODE, text, choices=choices)
@@ -300,6 +355,10 @@ def validate_table(table: np.ndarray) -> None:
                 bad = ~(finite & (v >= 0))
             elif spec.kind == ODD:
                 bad = ~(finite & (v > 0) & (np.mod(v, 2.0) == 1.0))
+            elif spec.kind == POSINT:
+                bad = ~(finite & (v >= 1) & (np.mod(v, 1.0) == 0))
+            elif spec.kind == NATURAL:
+                bad = ~(finite & (v >= 0) & (np.mod(v, 1.0) == 0) & (v < 2.0 ** 53))
             elif spec.kind == MODE:
                 bad = ~(finite & (v >= 0) & (v < len(spec.choices)) & (np.mod(v, 1.0) == 0))
             else:  # ANGLE

@@ -9,19 +9,22 @@ import math
 
 import numpy as np
 
-from .control import control_law
+from .control import control_law, pid_integrate
 from .derive import derive
 from .dynamics import dhat_of, disturbance
+from .noise import gaussian
 from .integrate import rk4_step
 from .jit import jit, pjit, prange
 from .layout import (
+    D_DELAY, D_EVERY, D_KD_PLANT, D_KIND, D_KT_PLANT, D_LAG, D_MEAS, D_NOISE_ALT,
+    D_NOISE_ANGLE, D_NOISE_RATE, D_NOISE_SEED, D_NOISE_VZ, K_PID,
     D_CH, D_CH_STRIDE, D_DT, D_KD, D_KT, D_MAX_ALT_ERR, D_MAX_ANGLE, D_NSTEPS,
     D_WMAX2, D_WMIN2, DC_BAND, DC_K1, DC_K2, DC_REF, DIF, M_CH, M_CH_STRIDE, M_DIVERGED,
     M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_E, M_RMS_E_LATE, M_SAT,
     M_SETTLE, M_T_DIV, M_T_END, M_TV_U, N_CH, N_DERIVED, N_PLANT, N_STATE, OBS,
     P_INIT, T_D, T_DHAT, T_S, T_STATE, T_T, T_U, X_PHI, X_THETA, X_Z,
 )
-from .rotor import apply_rotors
+from .rotor import command_speeds, omega_r, rotor_inputs
 
 # channel j is driven by input U[(j + 1) % 4]: roll→U2, pitch→U3, yaw→U4, alt→U1
 _NAN = math.nan
@@ -43,11 +46,35 @@ def init_state(row, c, y):
 
 
 @jit
+def sample_measurement_noise(c, update):
+    """Draw the measurement noise of control update ``update`` into c[D_MEAS:]
+    (angles/height, then rates/vertical speed); nothing when every std is 0."""
+    sa = c[D_NOISE_ANGLE]
+    sr = c[D_NOISE_RATE]
+    sz = c[D_NOISE_ALT]
+    sv = c[D_NOISE_VZ]
+    if sa == 0.0 and sr == 0.0 and sz == 0.0 and sv == 0.0:
+        return
+    seed = c[D_NOISE_SEED]
+    for j in range(N_CH):
+        s_pos = sz if j == 3 else sa
+        s_vel = sv if j == 3 else sr
+        c[D_MEAS + 2 * j] = s_pos * gaussian(seed, 2 * j, update) if s_pos > 0.0 else 0.0
+        c[D_MEAS + 2 * j + 1] = s_vel * gaussian(seed, 2 * j + 1, update) if s_vel > 0.0 else 0.0
+
+
+@jit
 def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record):
     """Run one sample to its horizon (or divergence), writing metrics into ``m``.
 
-    ``trace`` (R, N_TRACE) receives a record every ``every`` steps when
-    ``record`` is true. Returns the number of records written.
+    Per step n (t_n = n·dt): on a control update (every ``control.every``
+    steps) sample the measurement noise, evaluate the law on the measured
+    state and allocate it to rotor speeds (clipped); with ``control.delay`` the
+    speeds of the previous update are applied instead; with a motor lag the
+    applied speeds follow the commanded ones through exp(−dt/τ). Then one RK4
+    step with the applied U and Ωr held. ``trace`` (R, N_TRACE) receives a
+    record every ``every`` steps when ``record`` is true. Returns the number
+    of records written.
     """
     derive(row, c)
     init_state(row, c, y)
@@ -56,11 +83,17 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
     half = n_total // 2
     kt = c[D_KT]
     kd = c[D_KD]
+    ktp = c[D_KT_PLANT]
+    kdp = c[D_KD_PLANT]
     wmin2 = c[D_WMIN2]
     wmax2 = c[D_WMAX2]
     max_angle = c[D_MAX_ANGLE]
     max_alt_err = c[D_MAX_ALT_ERR]
     z_ref = c[D_CH + 3 * D_CH_STRIDE + DC_REF]
+    k_every = int(c[D_EVERY])
+    delay = c[D_DELAY] != 0.0
+    lag = c[D_LAG]
+    is_pid = c[D_KIND] == K_PID
 
     max_e = np.zeros(N_CH)
     sum_e2 = np.zeros(N_CH)
@@ -72,8 +105,13 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
     u_prev = np.zeros(N_CH)
     e_last = np.zeros(N_CH)
     ua = np.zeros(4)
+    w_cmd = np.zeros(4)       # squared speeds of the current command
+    w_next = np.zeros(4)      # with a delay: the command waiting for the next update
+    om = np.zeros(4)          # applied rotor speeds (with a motor lag)
+    mem = np.zeros(N_CH)      # PID integrals
 
     omr_prev = 0.0        # rotors equal at the start: Ωr = 0
+    sat = False
     n_eval = 0
     n_late = 0
     n_sat = 0
@@ -83,10 +121,29 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
     n = 0
     while True:
         t = n * dt
-        control_law(y, c, omr_prev, out)
-        ua[0], ua[1], ua[2], ua[3], omr, sat = apply_rotors(
-            out[0], out[1], out[2], out[3], kt, kd, wmin2, wmax2)
-        # ---- online metrics at t_n ----
+        if n % k_every == 0:
+            update = n // k_every
+            sample_measurement_noise(c, update)
+            control_law(y, c, omr_prev, mem, out)
+            if is_pid:
+                pid_integrate(y, c, mem, k_every * dt, sat)
+            w1, w2, w3, w4, sat = command_speeds(out[0], out[1], out[2], out[3], kt, kd,
+                                                 wmin2, wmax2)
+            if delay and n > 0:
+                w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3] = w_next[0], w_next[1], w_next[2], w_next[3]
+            else:
+                w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3] = w1, w2, w3, w4
+            w_next[0], w_next[1], w_next[2], w_next[3] = w1, w2, w3, w4
+        if lag > 0.0:
+            for i in range(4):
+                target = math.sqrt(w_cmd[i])
+                om[i] = target if n == 0 else target + lag * (om[i] - target)
+            wa1, wa2, wa3, wa4 = om[0] * om[0], om[1] * om[1], om[2] * om[2], om[3] * om[3]
+        else:
+            wa1, wa2, wa3, wa4 = w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3]
+        ua[0], ua[1], ua[2], ua[3] = rotor_inputs(wa1, wa2, wa3, wa4, ktp, kdp)
+        omr = omega_r(wa1, wa2, wa3, wa4)
+        # ---- online metrics at t_n (true state, applied inputs) ----
         late = n >= half
         for j in range(N_CH):
             o = D_CH + j * D_CH_STRIDE

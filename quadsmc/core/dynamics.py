@@ -12,6 +12,8 @@ import math
 
 from .jit import jit
 from .layout import (
+    D_AX, D_AY, D_AZ, D_DRAG, D_MEAS, DC_NOISE_AMP, DC_OMEGA2, DC_PHASE2, DC_STEP,
+    DC_STEP_T, DC_TAU2, DC_TONE_P, DC_TONE_W, N_NOISE_TONES,
     D_A1, D_A2, D_A3, D_A4, D_A5, D_B1, D_B2, D_B3, D_CH, D_CH_STRIDE, D_G, D_M,
     DC_K1, DC_K2, DC_LAM0, DC_LAM1, DC_MAMP, DC_MOMEGA, DC_MPHASE, DC_OMEGA,
     DC_OOMEGA, DC_PHASE, DC_TAU, DIF, N_CH, OBS, X_PHI, X_PHID, X_PSI, X_PSID,
@@ -21,9 +23,20 @@ from .layout import (
 
 @jit
 def disturbance(t, c, j):
-    """True mismatched disturbance d_j(t) = τ sin(ω t + φ) (SPEC §2)."""
+    """True mismatched disturbance d_j(t) (SPEC §2): τ sin(ω t + φ), plus the
+    optional second harmonic, step and band-limited noise (each 0 by default,
+    and then not evaluated)."""
     o = D_CH + j * D_CH_STRIDE
-    return c[o + DC_TAU] * math.sin(c[o + DC_OMEGA] * t + c[o + DC_PHASE])
+    d = c[o + DC_TAU] * math.sin(c[o + DC_OMEGA] * t + c[o + DC_PHASE])
+    if c[o + DC_TAU2] != 0.0:
+        d += c[o + DC_TAU2] * math.sin(c[o + DC_OMEGA2] * t + c[o + DC_PHASE2])
+    if c[o + DC_STEP] != 0.0 and t >= c[o + DC_STEP_T]:
+        d += c[o + DC_STEP]
+    amp = c[o + DC_NOISE_AMP]
+    if amp != 0.0:
+        for k in range(N_NOISE_TONES):
+            d += amp * math.sin(c[o + DC_TONE_W + k] * t + c[o + DC_TONE_P + k])
+    return d
 
 
 @jit
@@ -69,13 +82,24 @@ def plant_rhs(t, y, c, u1, u2, u3, u4, omr, dy):
     dy[X_XD] = (cphi * sth * cpsi + sphi * spsi) * u1m
     dy[X_Y] = y[X_YD]
     dy[X_YD] = (cphi * sth * spsi - sphi * cpsi) * u1m
+    if c[D_DRAG] != 0.0:  # translational drag −A·v/m (Table 1's A_x, A_y, A_z)
+        dy[X_XD] -= c[D_AX] * y[X_XD]
+        dy[X_YD] -= c[D_AY] * y[X_YD]
+        dy[X_ZD] -= c[D_AZ] * y[X_ZD]
+
+
+@jit
+def measured(y, c, k):
+    """Plant state k as the controller and observers see it: the truth plus
+    the measurement noise held over the step (0 unless noise.* is set)."""
+    return y[k] + c[D_MEAS + k]
 
 
 @jit
 def dhat_of(y, c, j):
-    """Disturbance estimate d̂_j = C ξ̂ = z0 + k1 x1 (SPEC §3)."""
+    """Disturbance estimate d̂_j = C ξ̂ = z0 + k1 x1 (SPEC §3), x1 measured."""
     o = D_CH + j * D_CH_STRIDE
-    return y[OBS + 2 * j] + c[o + DC_K1] * y[2 * j]
+    return y[OBS + 2 * j] + c[o + DC_K1] * measured(y, c, 2 * j)
 
 
 @jit
@@ -89,8 +113,8 @@ def observer_rhs(y, c, j, dy):
     w = c[o + DC_OOMEGA]
     k1 = c[o + DC_K1]
     k2 = c[o + DC_K2]
-    x1 = y[2 * j]
-    x2 = y[2 * j + 1]
+    x1 = measured(y, c, 2 * j)
+    x2 = measured(y, c, 2 * j + 1)
     z0 = y[OBS + 2 * j]
     z1 = y[OBS + 2 * j + 1]
     ckx = k1 * x1 + x2          # C K x1 + x2

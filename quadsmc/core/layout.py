@@ -34,6 +34,14 @@ SWITCHING = ("sign", "sat", "tanh")
 SW_SIGN, SW_SAT, SW_TANH = range(3)
 DERIVATIVE = ("levant", "model", "zero")
 DER_LEVANT, DER_MODEL, DER_ZERO = range(3)
+#: controller.kind: the paper's DO-based NTSMC; the same without its observer
+#: (d̂ = 0, dd̂/dt = 0); a linear sliding surface s = c e1 + (x2 + d̂) with the
+#: same observer; a PID per channel with anti-windup.
+CONTROLLERS = ("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")
+K_DO_NTSMC, K_NTSMC_NO_DO, K_LINEAR_SMC, K_PID = range(4)
+OFF_ON = ("off", "on")
+#: components of the band-limited disturbance noise (sum of random-phase sines)
+N_NOISE_TONES = 8
 
 # --------------------------------------------------------------------------
 # Parameter row. Global names first, then one block of CH_FIELDS per channel.
@@ -47,12 +55,23 @@ GLOBAL_PARAMS = (
     "vehicle.drag_x", "vehicle.drag_y", "vehicle.drag_z",
     "rotor.omega_min", "rotor.omega_max",
     "control.switching", "control.derivative",
-) + tuple("init." + s for s in STATE_NAMES)
+) + tuple("init." + s for s in STATE_NAMES) + (
+    # robustness extensions (neutral by default: the paper scenario)
+    "control.kind", "control.every", "control.delay",
+    "rotor.time_constant", "plant.drag",
+    "plant.mass_scale", "plant.ixx_scale", "plant.iyy_scale", "plant.izz_scale",
+    "plant.thrust_scale", "plant.torque_scale",
+    "noise.seed", "noise.angle_std", "noise.rate_std", "noise.alt_std", "noise.vz_std",
+)
 
 (P_DT, P_HORIZON, P_MAX_ANGLE, P_MAX_ALT_ERR,
  P_G, P_MASS, P_ARM, P_KT, P_KD, P_JR, P_IXX, P_IYY, P_IZZ,
  P_AX, P_AY, P_AZ, P_WMIN, P_WMAX, P_SWITCHING, P_DERIVATIVE) = range(20)
 P_INIT = 20  # init.<state k> at P_INIT + k
+(P_KIND, P_EVERY, P_DELAY, P_TAU_M, P_DRAG,
+ P_MASS_SCALE, P_IXX_SCALE, P_IYY_SCALE, P_IZZ_SCALE, P_KT_SCALE, P_KD_SCALE,
+ P_NOISE_SEED, P_NOISE_ANGLE, P_NOISE_RATE, P_NOISE_ALT, P_NOISE_VZ) = range(
+    P_INIT + 12, P_INIT + 12 + 16)
 
 CH_FIELDS = (
     "dist.{ch}.amplitude", "dist.{ch}.frequency", "dist.{ch}.phase",
@@ -63,10 +82,17 @@ CH_FIELDS = (
     "gain.{ch}.observer_pole", "gain.{ch}.k1", "gain.{ch}.k2",
     "gain.{ch}.lambda0", "gain.{ch}.lambda1", "gain.{ch}.boundary_layer",
     "ref.{ch}", "metric.{ch}.band",
+    "dist.{ch}.amplitude2", "dist.{ch}.frequency2", "dist.{ch}.phase2",
+    "dist.{ch}.step", "dist.{ch}.step_time",
+    "dist.{ch}.noise_std", "dist.{ch}.noise_bandwidth",
+    "gain.{ch}.lsmc_c", "gain.{ch}.pid_kp", "gain.{ch}.pid_ki", "gain.{ch}.pid_kd",
+    "gain.{ch}.pid_imax",
 )
 (F_AMP, F_FREQ, F_PHASE, F_OBS_FREQ, F_MAMP, F_MFREQ, F_MPHASE,
  F_BETA, F_P, F_Q, F_L, F_POLE, F_K1, F_K2, F_LAM0, F_LAM1, F_BL,
- F_REF, F_BAND) = range(len(CH_FIELDS))
+ F_REF, F_BAND,
+ F_AMP2, F_FREQ2, F_PHASE2, F_STEP, F_STEP_T, F_NOISE_STD, F_NOISE_BW,
+ F_LSMC_C, F_PID_KP, F_PID_KI, F_PID_KD, F_PID_IMAX) = range(len(CH_FIELDS))
 P_CH = len(GLOBAL_PARAMS)        # first per-channel column
 P_CH_STRIDE = len(CH_FIELDS)     # columns per channel
 
@@ -91,11 +117,19 @@ def ch_col(j, field):
  # controller-side (nominal) constants; equal to the plant's until model error
  D_CM, D_CA1, D_CA2, D_CA3, D_CA4, D_CA5, D_CB1, D_CB2, D_CB3,
  D_KT, D_KD, D_WMIN2, D_WMAX2) = range(29)
-D_CH = 29
+# robustness extensions
+(D_KIND, D_EVERY, D_DELAY, D_LAG, D_DRAG, D_AX, D_AY, D_AZ, D_KT_PLANT, D_KD_PLANT,
+ D_NOISE_SEED, D_NOISE_ANGLE, D_NOISE_RATE, D_NOISE_ALT, D_NOISE_VZ) = range(29, 44)
+D_MEAS = 44      # measurement noise held over the step: channel j at D_MEAS + 2j (+1)
+D_CH = D_MEAS + 2 * N_CH
 (DC_TAU, DC_OMEGA, DC_PHASE, DC_MAMP, DC_MOMEGA, DC_MPHASE, DC_OOMEGA,
  DC_K1, DC_K2, DC_BETA, DC_INV_BETA, DC_PQ, DC_QP, DC_2MPQ, DC_IS53,
- DC_L, DC_LAM0, DC_LAM1, DC_INV_BL, DC_REF, DC_BAND) = range(21)
-D_CH_STRIDE = 21
+ DC_L, DC_LAM0, DC_LAM1, DC_INV_BL, DC_REF, DC_BAND,
+ DC_TAU2, DC_OMEGA2, DC_PHASE2, DC_STEP, DC_STEP_T, DC_NOISE_AMP,
+ DC_LSMC_C, DC_PID_KP, DC_PID_KI, DC_PID_KD, DC_PID_IMAX) = range(32)
+DC_TONE_W = 32                      # noise tone frequencies, N_NOISE_TONES of them
+DC_TONE_P = DC_TONE_W + N_NOISE_TONES   # and their phases
+D_CH_STRIDE = DC_TONE_P + N_NOISE_TONES
 N_DERIVED = D_CH + N_CH * D_CH_STRIDE
 
 # --------------------------------------------------------------------------

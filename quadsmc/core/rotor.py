@@ -41,16 +41,30 @@ def clip_w(w, wmin2, wmax2):
 
 
 @jit
-def apply_rotors(u1, u2, u3, u4, k, b, wmin2, wmax2):
-    """Commanded U → clipped rotor speeds → applied U and Ωr = Ω2+Ω4−Ω1−Ω3.
-
-    Returns ``(U1, U2, U3, U4, omega_r, saturated)``.
-    """
+def command_speeds(u1, u2, u3, u4, k, b, wmin2, wmax2):
+    """Commanded U → squared rotor speeds through the controller's (nominal)
+    allocation, clipped to the limits. Returns ``(w1, w2, w3, w4, saturated)``."""
     w1, w2, w3, w4 = rotor_speeds_squared(u1, u2, u3, u4, k, b)
     w1, s1 = clip_w(w1, wmin2, wmax2)
     w2, s2 = clip_w(w2, wmin2, wmax2)
     w3, s3 = clip_w(w3, wmin2, wmax2)
     w4, s4 = clip_w(w4, wmin2, wmax2)
+    return w1, w2, w3, w4, (s1 or s2 or s3 or s4)
+
+
+@jit
+def omega_r(w1, w2, w3, w4):
+    """Ωr = Ω2 + Ω4 − Ω1 − Ω3 from squared speeds."""
+    return math.sqrt(w2) + math.sqrt(w4) - math.sqrt(w1) - math.sqrt(w3)
+
+
+@jit
+def apply_rotors(u1, u2, u3, u4, k, b, wmin2, wmax2):
+    """Commanded U → clipped rotor speeds → applied U and Ωr = Ω2+Ω4−Ω1−Ω3,
+    with the same k, b for allocation and plant (no model error).
+
+    Returns ``(U1, U2, U3, U4, omega_r, saturated)``.
+    """
+    w1, w2, w3, w4, sat = command_speeds(u1, u2, u3, u4, k, b, wmin2, wmax2)
     a1, a2, a3, a4 = rotor_inputs(w1, w2, w3, w4, k, b)
-    omr = math.sqrt(w2) + math.sqrt(w4) - math.sqrt(w1) - math.sqrt(w3)
-    return a1, a2, a3, a4, omr, (s1 or s2 or s3 or s4)
+    return a1, a2, a3, a4, omega_r(w1, w2, w3, w4), sat
