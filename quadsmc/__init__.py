@@ -10,6 +10,13 @@ The public API, re-exported explicitly (STYLE.md habit 6)::
 """
 __version__ = "0.1.0"
 
+import os as _os
+
+from ._cache import drop_stale_kernel_cache as _drop_stale_kernel_cache
+
+if _os.environ.get("QUADSMC_NO_JIT", "") in ("", "0"):
+    _drop_stale_kernel_cache()
+
 from .errors import ParameterError, QuadsmcError, UserError
 from .params import PARAM_NAMES, SPECS, Scenario, make_table
 from .simulate import RunResult, Status, Trajectory, run_table, simulate

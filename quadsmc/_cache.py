@@ -1,0 +1,40 @@
+"""Keep numba's on-disk cache of the core's kernels honest (runs at import of
+``quadsmc``, before any kernel module is imported)."""
+
+import numba
+
+
+def drop_stale_kernel_cache():
+    """Forget compiled kernels when any core source changed.
+
+    numba's on-disk cache notices when a kernel's own file changes, but not when
+    a module it takes constants from does (every index comes from layout.py,
+    frozen into the machine code at compile time). So a digest of all core
+    sources is kept beside the cache; when it differs, the core's cache files
+    are removed and the kernels recompile once.
+    """
+    import hashlib
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent / "core"
+    sources = sorted(here.glob("*.py"))
+    digest = hashlib.sha256(b"".join(p.name.encode() + p.read_bytes() for p in sources)).hexdigest()
+    modules = {p.stem for p in sources}
+    if numba.config.CACHE_DIR:
+        roots = [p for p in Path(numba.config.CACHE_DIR).rglob("*") if p.is_dir() and "quadsmc" in str(p)]
+    else:
+        roots = [here / "__pycache__"]
+    try:
+        for root in roots:
+            stamp = root / "quadsmc-core-sources.sha256"
+            if stamp.exists() and stamp.read_text() == digest:
+                continue
+            for f in list(root.glob("*.nbi")) + list(root.glob("*.nbc")):
+                if f.name.split(".", 1)[0] in modules:
+                    f.unlink(missing_ok=True)
+            root.mkdir(parents=True, exist_ok=True)
+            stamp.write_text(digest)
+    except OSError:  # a read-only install: numba then caches elsewhere or not at all
+        pass
+
+
