@@ -33,7 +33,7 @@ _STATE_UNIT = {"phi": "rad", "phi_dot": "rad/s", "theta": "rad", "theta_dot": "r
                "x": "m", "x_dot": "m/s", "y": "m", "y_dot": "m/s"}
 _METRIC_UNIT = {
     "max_abs_e": _X_UNIT, "rms_e": _X_UNIT, "rms_e_late": _X_UNIT, "final_abs_e": _X_UNIT,
-    "settle_time": dict.fromkeys(L.CHANNELS, "s"), "max_abs_u": _U_UNIT,
+    "settle_time": dict.fromkeys(L.CHANNELS, "s"), "max_abs_u": _U_UNIT, "rms_u": _U_UNIT,
     "tv_u": {ch: u + "/s" for ch, u in _U_UNIT.items()}, "rms_dtilde_late": _V_UNIT,
 }
 _METRIC_HELP = {
@@ -43,6 +43,7 @@ _METRIC_HELP = {
     "final_abs_e": "|x - ref| at the horizon (NaN if diverged)",
     "settle_time": "time after which |x - ref| stays below metric.<ch>.band (NaN: never)",
     "max_abs_u": "largest |applied input|",
+    "rms_u": "RMS of the applied input (control effort)",
     "tv_u": "total variation of the applied input per second (chattering index)",
     "rms_dtilde_late": "RMS of d - d-hat over the second half",
     "diverged": "1 if the sample diverged",
@@ -50,6 +51,7 @@ _METRIC_HELP = {
     "sat_fraction": "fraction of control updates with a rotor clipped",
     "t_end": "last simulated time",
     "success": "not diverged and every channel settled into its band",
+    "controller": "label of control.kind",
 }
 
 
@@ -76,7 +78,7 @@ def unit_of(column: str) -> str:
 
 def metric_help(column: str) -> str:
     for m, text in _METRIC_HELP.items():
-        if column == m or column.startswith(m + "_"):
+        if column == m or column in (f"{m}_{ch}" for ch in L.CHANNELS):
             return text
     return ""
 

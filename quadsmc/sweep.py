@@ -428,7 +428,8 @@ class SweepResult:
 
 
 def result_frame(defn: SweepDef, start: int, table: np.ndarray, metrics: np.ndarray):
-    """One row per sample: sample_id, every parameter, every metric, success."""
+    """One row per sample: sample_id, every parameter, every metric, success,
+    and the controller's label."""
     import pandas as pd
     cols = {"sample_id": np.arange(start, start + len(table), dtype=np.int64)}
     for i, nm in enumerate(PARAM_NAMES):
@@ -440,6 +441,9 @@ def result_frame(defn: SweepDef, start: int, table: np.ndarray, metrics: np.ndar
     settled = np.all([np.isfinite(metrics[:, L.M_CH + j * L.M_CH_STRIDE + L.M_SETTLE])
                       for j in range(L.N_CH)], axis=0)
     df["success"] = ~df["diverged"].to_numpy() & settled
+    kinds = np.asarray(L.CONTROLLERS)
+    df["controller"] = pd.Categorical(kinds[table[:, column("control.kind")].astype(int)],
+                                      categories=list(L.CONTROLLERS))
     return df
 
 

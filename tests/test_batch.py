@@ -84,6 +84,7 @@ def test_metrics_match_a_recorded_trace():
         assert m[f"rms_dtilde_late_{ch}"] == pytest.approx(
             np.sqrt(np.mean(dtl[late] ** 2)), rel=1e-9, abs=1e-15)
         assert m[f"max_abs_u_{ch}"] == pytest.approx(np.abs(u).max(), rel=1e-12)
+        assert m[f"rms_u_{ch}"] == pytest.approx(np.sqrt(np.mean(u ** 2)), rel=1e-12)
         assert m[f"tv_u_{ch}"] == pytest.approx(np.abs(np.diff(u)).sum() / 3.0, rel=1e-12)
         assert m[f"final_abs_e_{ch}"] == pytest.approx(abs(e[-1]), rel=1e-12)
         band = table[0, L.ch_col(j, L.F_BAND)]

@@ -20,7 +20,7 @@ from .layout import (
     D_NOISE_ANGLE, D_NOISE_RATE, D_NOISE_SEED, D_NOISE_VZ, K_PID,
     D_CH, D_CH_STRIDE, D_DT, D_KD, D_KT, D_MAX_ALT_ERR, D_MAX_ANGLE, D_NSTEPS,
     D_WMAX2, D_WMIN2, DC_BAND, DC_K1, DC_K2, DC_REF, DIF, M_CH, M_CH_STRIDE, M_DIVERGED,
-    M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_E, M_RMS_E_LATE, M_SAT,
+    M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_U, M_RMS_E, M_RMS_E_LATE, M_SAT,
     M_SETTLE, M_T_DIV, M_T_END, M_TV_U, N_CH, N_DERIVED, N_PLANT, N_STATE, OBS,
     P_INIT, T_D, T_DHAT, T_S, T_STATE, T_T, T_U, X_PHI, X_THETA, X_Z,
 )
@@ -101,6 +101,7 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
     late_dt2 = np.zeros(N_CH)
     last_out = np.full(N_CH, -1)
     max_u = np.zeros(N_CH)
+    sum_u2 = np.zeros(N_CH)
     tv_u = np.zeros(N_CH)
     u_prev = np.zeros(N_CH)
     e_last = np.zeros(N_CH)
@@ -158,6 +159,7 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
             u = ua[(j + 1) % 4]
             if abs(u) > max_u[j]:
                 max_u[j] = abs(u)
+            sum_u2[j] += u * u
             if n > 0:
                 tv_u[j] += abs(u - u_prev[j])
             u_prev[j] = u
@@ -210,6 +212,7 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
         m[b + M_RMS_E_LATE] = math.sqrt(late_e2[j] / n_late) if n_late > 0 else _NAN
         m[b + M_RMS_DT_LATE] = math.sqrt(late_dt2[j] / n_late) if n_late > 0 else _NAN
         m[b + M_MAX_U] = max_u[j]
+        m[b + M_RMS_U] = math.sqrt(sum_u2[j] / n_eval)
         m[b + M_TV_U] = tv_u[j] / t_last if t_last > 0.0 else 0.0
         if diverged:
             m[b + M_FINAL_E] = _NAN

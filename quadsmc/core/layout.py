@@ -137,10 +137,10 @@ N_DERIVED = D_CH + N_CH * D_CH_STRIDE
 # --------------------------------------------------------------------------
 CH_METRICS = (
     "max_abs_e", "rms_e", "rms_e_late", "final_abs_e", "settle_time",
-    "max_abs_u", "tv_u", "rms_dtilde_late",
+    "max_abs_u", "tv_u", "rms_dtilde_late", "rms_u",
 )
 (M_MAX_E, M_RMS_E, M_RMS_E_LATE, M_FINAL_E, M_SETTLE, M_MAX_U, M_TV_U,
- M_RMS_DT_LATE) = range(len(CH_METRICS))
+ M_RMS_DT_LATE, M_RMS_U) = range(len(CH_METRICS))
 GLOBAL_METRICS = ("diverged", "t_diverged", "sat_fraction", "t_end")
 M_DIVERGED, M_T_DIV, M_SAT, M_T_END = range(len(GLOBAL_METRICS))
 M_CH = len(GLOBAL_METRICS)
