@@ -132,9 +132,9 @@ def test_second_harmonic_step_and_noise_disturbances():
     np.testing.assert_array_equal(d[0], d[1])            # same seed, same noise
     assert not np.array_equal(d[0], d[2])
     assert 0.1 < d[0].std() < 0.3                       # about the std asked for
-    spectrum = np.abs(np.fft.rfft(d[0]))
+    spectrum = np.abs(np.fft.rfft(d[0] * np.hanning(d[0].size)))
     freqs = 2 * np.pi * np.fft.rfftfreq(d[0].size, 1e-3)
-    assert spectrum[freqs > 6.0].max() < 0.05 * spectrum.max()   # band-limited to 5 rad/s
+    assert spectrum[freqs > 7.0].max() < 0.02 * spectrum.max()   # band-limited to 5 rad/s
 
 
 # --------------------------------------------------------------------------
