@@ -222,7 +222,7 @@ class Backend:
 
 
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
-               backend: Backend | None = None):
+               backend: Backend | None = None, report=None):
     from .sweep import SweepInterrupted, find_resumable, run_sweep
     backend = backend or Backend("local", None, None, False)
     single = backend.single_file
@@ -249,6 +249,9 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
         raise typer.Exit(143 if isinstance(exc, SweepInterrupted) else 130) from None
     from . import results
     typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s -> {res.path}")
+    if report is not None:
+        report(res.path)
+        return
     rates, quants = results.summarize_file(res.path, _key_metrics())
     _print_summary(rates, quants)
     if plot:
@@ -380,6 +383,80 @@ def run(
     defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=set_ or [])
     _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                Backend(backend, scheduler, workers, single_file))
+
+
+@app.command()
+@user_errors
+def compare(
+    n: Annotated[int, typer.Option("--n", "-n", help="Scenarios per controller.", min=1)] = 500,
+    max_: Annotated[float, typer.Option(
+        "--max", help="Upper bound of the disturbance amplitude, the same on all four channels "
+                      "(rad/s, m/s). Default 6: the DO-based law holds over most of it.")] = 6.0,
+    controllers: Annotated[str, typer.Option(
+        help="Comma-separated controller kinds to compare (see 'quadsweep params control.kind').")]
+        = ",".join(("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")),
+    seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
+    threads: ThreadsOpt = None, quiet: QuietOpt = False,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the comparison figures.")] = True,
+    svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
+    scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
+):
+    """The same sampled scenarios under each controller, side by side.
+
+    Samples one disturbance amplitude per scenario (all channels), uniform on
+    [0, --max], and runs every scenario under each controller with the same
+    seed. Writes one Parquet (with a 'controller' column), prints success
+    rate, median and 95th-percentile late RMS errors, chattering index and
+    control effort per controller, and draws success rate against amplitude and
+    the error distributions.
+    """
+    from . import results
+    from .core import layout as L
+    from .params import parse_assignment
+    from .studies import compare as study
+    if not (math.isfinite(max_) and max_ > 0):
+        raise UserError(f"--max: must be a finite number > 0; got {max_}")
+    kinds = tuple(k.strip() for k in controllers.split(",") if k.strip())
+    for k in kinds:
+        if k not in L.CONTROLLERS:
+            raise UserError(f"--controllers: unknown controller {k!r}; "
+                            f"choose from {', '.join(L.CONTROLLERS)}")
+    if not kinds or len(set(kinds)) != len(kinds):
+        raise UserError("--controllers: name each controller once")
+    base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
+
+    def report(path):
+        df, _ = results.read_results(path)
+        table = results.compare_table(df)
+        _print_compare(table)
+        if plots:
+            from .plots import compare_figures
+            p = Path(path)
+            stem = p.name[:-len(".parquet")] if p.name.endswith(".parquet") else p.name
+            written = compare_figures(df, "dist.roll.amplitude", p.parent / stem,
+                                      fmt=("png", "svg") if svg else ("png",))
+            typer.echo(f"figures: {', '.join(str(w) for w in written)}")
+
+    _run_study(study(n=n, seed=seed, amax=max_, controllers=kinds, base=base), out, chunk_size,
+               threads, quiet, False, resume, overwrite,
+               Backend(backend, scheduler, workers, single_file), report=report)
+
+
+def _print_compare(table):
+    typer.echo("per controller (quantiles over the samples that did not diverge):")
+    head = (f"{'controller':18} {'n':>5} {'success':>8} {'diverged':>8} "
+            f"{'RMS e angles p50':>16} {'p95':>9} {'RMS e alt p50':>14} {'p95':>9} "
+            f"{'chatter U2-4 p50':>16} {'effort U2-4 p50':>15} {'effort U1 p50':>13}")
+    typer.echo(head)
+    typer.echo(f"{'':18} {'':>5} {'':>8} {'':>8} {'[rad]':>16} {'[rad]':>9} {'[m]':>14} {'[m]':>9} "
+               f"{'[N·m/s]':>16} {'[N·m]':>15} {'[N]':>13}")
+    for r in table.itertuples():
+        typer.echo(f"{r.controller:18} {r.n:5d} {_fmt_pct(r.success_rate):>8} "
+                   f"{_fmt_pct(r.diverged_rate):>8} {_fmt(r.rms_e_angles_p50):>16} "
+                   f"{_fmt(r.rms_e_angles_p95):>9} {_fmt(r.rms_e_alt_p50):>14} "
+                   f"{_fmt(r.rms_e_alt_p95):>9} {_fmt(r.tv_u_torques_p50):>16} "
+                   f"{_fmt(r.rms_u_torques_p50):>15} {_fmt(r.rms_u_alt_p50):>13}")
 
 
 @app.command()

@@ -181,3 +181,50 @@ def _save(fig, path: Path, fmt) -> list[Path]:
         out.append(p)
     plt.close(fig)
     return out
+
+
+def compare_figures(df, amp_col: str, base: Path, bins: int = 12, fmt=("png",)) -> list[Path]:
+    """Success rate against the disturbance amplitude per controller, and the
+    distributions of the late RMS errors per controller."""
+    from .results import comparison_columns
+    plt = _plt()
+    d = comparison_columns(df)
+    names = [c for c in L.CONTROLLERS if (d["controller"] == c).any()]
+    x = d[amp_col].to_numpy(float)
+    edges = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
+    centers = 0.5 * (edges[1:] + edges[:-1])
+    written = []
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    for name in names:
+        g = d[d["controller"] == name]
+        idx = np.clip(np.searchsorted(edges, g[amp_col].to_numpy(float), side="right") - 1, 0, bins - 1)
+        ok = g["success"].to_numpy(float)
+        rate = [ok[idx == b].mean() if (idx == b).any() else np.nan for b in range(bins)]
+        ax.plot(centers, rate, marker="o", ms=3, label=name)
+    ax.set_xlabel(amp_col)
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("success rate against disturbance amplitude, same samples per controller")
+    written += _save(fig, Path(f"{base}-success-by-controller"), fmt)
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    for ax, col, label in ((axes[0], "rms_e_angles", "worst late RMS angle error [rad]"),
+                           (axes[1], "rms_e_late_alt", "late RMS altitude error [m]")):
+        allv = d[col].to_numpy(float)
+        allv = allv[np.isfinite(allv) & (allv > 0)]
+        if not allv.size:
+            continue
+        hb = np.linspace(np.log10(allv.min()), np.log10(allv.max()), 40)
+        for name in names:
+            v = d.loc[d["controller"] == name, col].to_numpy(float)
+            v = v[np.isfinite(v) & (v > 0)]
+            if v.size:
+                ax.hist(np.log10(v), bins=hb, histtype="step", lw=1.3, label=f"{name} ({v.size})")
+        ax.set_xlabel(f"log10 {label}")
+        ax.set_ylabel("samples (not diverged)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    written += _save(fig, Path(f"{base}-errors-by-controller"), fmt)
+    return written

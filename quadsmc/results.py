@@ -301,3 +301,51 @@ def summarize_file(path: Path, metrics: list[str]):
                        "unit": unit_of(m), "count": int(v.size), "p5": q[0], "p50": q[1],
                        "p95": q[2], "max": float(v.max()) if v.size else np.nan})
     return rates, pd.DataFrame(quants)
+
+
+# ---------------------------------------------------------------------------
+# controller comparison
+# ---------------------------------------------------------------------------
+ANGLE_CHANNELS = ("roll", "pitch", "yaw")
+
+
+def comparison_columns(df):
+    """Per-sample summary quantities for comparing controllers (adds columns):
+    ``rms_e_angles`` [rad] worst late RMS error of roll/pitch/yaw,
+    ``tv_u_torques`` [N·m/s] summed chattering index of U2..U4,
+    ``rms_u_torques`` [N·m] RMS torque effort (root of the summed squares)."""
+    out = df.copy()
+    out["rms_e_angles"] = df[[f"rms_e_late_{c}" for c in ANGLE_CHANNELS]].max(axis=1, skipna=False)
+    out["tv_u_torques"] = df[[f"tv_u_{c}" for c in ANGLE_CHANNELS]].sum(axis=1)
+    out["rms_u_torques"] = np.sqrt((df[[f"rms_u_{c}" for c in ANGLE_CHANNELS]] ** 2).sum(axis=1))
+    return out
+
+
+def compare_table(df):
+    """One row per controller: success and divergence rates; median and 95th
+    percentile of the late RMS errors; median chattering and effort. The
+    quantiles are over the samples that did not diverge."""
+    import pandas as pd
+    d = comparison_columns(df)
+    rows = []
+    for name in [c for c in L.CONTROLLERS if (d["controller"] == c).any()]:
+        g = d[d["controller"] == name]
+        ok = g[~g["diverged"]]
+
+        def q(col, p):
+            v = ok[col].to_numpy(float)
+            v = v[np.isfinite(v)]
+            return float(np.quantile(v, p)) if v.size else np.nan
+        rows.append({
+            "controller": name, "n": len(g), "success_rate": float(g["success"].mean()),
+            "diverged_rate": float(g["diverged"].mean()),
+            "rms_e_angles_p50": q("rms_e_angles", 0.5), "rms_e_angles_p95": q("rms_e_angles", 0.95),
+            "rms_e_alt_p50": q("rms_e_late_alt", 0.5), "rms_e_alt_p95": q("rms_e_late_alt", 0.95),
+            "tv_u_torques_p50": q("tv_u_torques", 0.5), "tv_u_alt_p50": q("tv_u_alt", 0.5),
+            "rms_u_torques_p50": q("rms_u_torques", 0.5), "rms_u_alt_p50": q("rms_u_alt", 0.5),
+        })
+    return pd.DataFrame(rows)
+
+
+COMPARE_UNITS = {"rms_e_angles": "rad", "rms_e_alt": "m", "tv_u_torques": "N·m/s",
+                 "tv_u_alt": "N/s", "rms_u_torques": "N·m", "rms_u_alt": "N"}

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from .core import layout as L
-from .sweep import LogUniform, SweepDef, Uniform
+from .sweep import Grid, LogUniform, SweepDef, Uniform
 
 #: Default upper bound of the amplitude study [rad/s for the angles, m/s for
 #: altitude]. One channel alone holds up to about 13 (angles: beyond it the
@@ -44,3 +44,22 @@ def gains(n: int = 2000, seed: int = 0, base: Mapping[str, float] | None = None)
     return SweepDef(
         name="gains", n=n, seed=seed, base=dict(base or {}), vary=tuple(GAIN_RANGES.items()),
         description="controller gains sampled in documented ranges, the same value on every channel")
+
+
+#: Default amplitude bound of the comparison: the DO-based law holds over most
+#: of [0, 6] (tied amplitudes), the others fail well inside it.
+COMPARE_MAX = 6.0
+
+
+def compare(n: int = 500, seed: int = 0, amax: float = COMPARE_MAX,
+            controllers: tuple[str, ...] = L.CONTROLLERS,
+            base: Mapping[str, float] | None = None) -> SweepDef:
+    """The same n sampled scenarios under each controller: one amplitude for
+    all four channels, uniform on [0, amax], crossed with a grid over
+    ``control.kind`` (common random numbers: sample i of every controller sees
+    the same disturbance)."""
+    kinds = tuple(float(L.CONTROLLERS.index(k)) for k in controllers)
+    return SweepDef(
+        name="compare", n=n, seed=seed, base=dict(base or {}),
+        vary=(("control.kind", Grid(kinds)), ("dist.*.amplitude", Uniform(0.0, amax))),
+        description="the same disturbance amplitudes (tied across channels) under each controller")

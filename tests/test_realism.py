@@ -239,3 +239,36 @@ def test_bad_realism_values(over, fragment):
 def test_bad_controller_kind_from_the_cli():
     r = runner.invoke(app, ["simulate", "--set", "control.kind=lqr"])
     assert r.exit_code == 2 and "control.kind: cannot read 'lqr'" in r.output
+
+
+def test_compare_end_to_end(tmp_path):
+    import pandas as pd
+    out = tmp_path / "cmp.parquet"
+    r = runner.invoke(app, ["compare", "--n", "6", "--max", "2", "--set", "sim.horizon=1",
+                            "--out", str(out), "--quiet"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    df = pd.read_parquet(out)
+    assert len(df) == 24 and sorted(df["controller"].astype(str).unique()) == sorted(L.CONTROLLERS)
+    # same scenarios under each controller: identical amplitudes, in the same order
+    amps = [df.loc[df["controller"] == k, "dist.yaw.amplitude"].to_numpy() for k in L.CONTROLLERS]
+    for a in amps[1:]:
+        np.testing.assert_array_equal(a, amps[0])
+    for k in L.CONTROLLERS:
+        assert k in r.output
+    assert "success" in r.output and "effort" in r.output
+    assert (tmp_path / "cmp-success-by-controller.png").exists()
+    assert (tmp_path / "cmp-errors-by-controller.png").exists()
+    from quadsmc.results import compare_table
+    t = compare_table(df).set_index("controller")
+    for k in L.CONTROLLERS:
+        g = df[df["controller"] == k]
+        assert t.loc[k, "success_rate"] == pytest.approx(g["success"].mean())
+        ok = g[~g["diverged"]]
+        worst = ok[[f"rms_e_late_{c}" for c in ("roll", "pitch", "yaw")]].max(axis=1)
+        if len(ok):
+            assert t.loc[k, "rms_e_angles_p50"] == pytest.approx(worst.median(), rel=1e-12)
+
+
+def test_compare_bad_controller_list():
+    r = runner.invoke(app, ["compare", "--controllers", "do_ntsmc,lqr"])
+    assert r.exit_code == 2 and "unknown controller 'lqr'" in r.output
