@@ -81,7 +81,7 @@ def test_shipped_sweep_files_parse_and_match_the_builtin_studies():
     assert SweepDef.from_toml(SWEEPS / "amplitude.toml").digest == amplitude().digest
     assert SweepDef.from_toml(SWEEPS / "gains.toml").digest == gains().digest
     fm = SweepDef.from_toml(SWEEPS / "frequency_mismatch.toml")
-    assert fm.n_total == 1300
+    assert fm.n_total == 3900
 
 
 def test_pending_chunks_cover_exactly_what_is_missing():
@@ -237,12 +237,11 @@ def test_gains_and_run_commands(tmp_path):
     df = pd.read_parquet(tmp_path / "g.parquet")
     assert df["gain.roll.beta"].between(0.5, 8).all()
     np.testing.assert_array_equal(df["gain.yaw.L"], df["gain.roll.L"])
-    for name in ("amplitude", "gains", "frequency_mismatch", "paper"):
-        out = tmp_path / f"{name}.parquet"
-        r = invoke("run", SWEEPS / f"{name}.toml", "--n", 2, "--set", "sim.horizon=0.2",
-                   "--out", out)
-        assert r.exit_code == 0, (name, r.output)
-        assert len(pd.read_parquet(out)) == (26 if name == "frequency_mismatch" else 2)
+    for f in sorted(SWEEPS.glob("*.toml")):
+        out = tmp_path / f"{f.stem}.parquet"
+        r = invoke("run", f, "--n", 2, "--set", "sim.horizon=0.2", "--out", out)
+        assert r.exit_code == 0, (f.name, r.output)
+        assert len(pd.read_parquet(out)) == 2 * SweepDef.from_toml(f).n_grid, f.name
 
 
 @pytest.fixture(scope="module")
@@ -297,7 +296,7 @@ def test_summary_groups_a_gridded_parameter_by_value(tmp_path):
     rates = json.loads(r.output)["rates"]
     assert [x["lo"] for x in rates] == [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25,
                                         1.5, 1.75, 2.0]
-    assert all(x["n"] == 2 for x in rates)
+    assert all(x["n"] == 6 for x in rates)   # 3 controllers x 2 draws
 
 
 def test_plot_command_png_and_svg(result_file):
