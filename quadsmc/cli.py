@@ -468,6 +468,10 @@ def summarize(
                                            "(a gridded parameter, with few repeated values, is grouped by value).")] = 10,
     metric: Annotated[Optional[list[str]], typer.Option(
         "--metric", "-m", help="Only these metrics (repeatable; default all, or rms_e_late_* with --by).")] = None,
+    where: Annotated[Optional[list[str]], typer.Option(
+        "--where", "-w", metavar="NAME=VALUE",
+        help="Only the samples whose column NAME equals VALUE (repeatable; modes by label, "
+             "e.g. control.kind=pid).")] = None,
     csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON {rates, quantiles}.")] = False,
 ):
@@ -481,6 +485,7 @@ def summarize(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    df = _filter(df, where or [])
     if by is None:
         metrics = metric
     else:
@@ -505,8 +510,13 @@ def summarize(
     ms = list(dict.fromkeys(quants["metric"]))
     head = f"{by + ' in':>24} {'n':>6} {'success':>8} {'diverged':>8} " + " ".join(f"{'p50 ' + m:>22}" for m in ms)
     typer.echo(head)
+    from .params import MODE, SPECS, format_value
+    spec = SPECS.get(by)
     for r in rates.itertuples():
-        span = f"{r.lo:.4g}" if r.lo == r.hi else f"[{r.lo:.4g}, {r.hi:.4g}]"
+        if spec is not None and spec.kind == MODE:
+            span = format_value(spec, r.lo)
+        else:
+            span = f"{r.lo:.4g}" if r.lo == r.hi else f"[{r.lo:.4g}, {r.hi:.4g}]"
         med = quants[quants["group"] == r.group].set_index("metric")["p50"]
         typer.echo(f"{span:>24} {r.n:6d} {_fmt_pct(r.success_rate):>8} {_fmt_pct(r.diverged_rate):>8} "
                    + " ".join(f"{_fmt(float(med[m])):>22}" for m in ms))
@@ -519,6 +529,26 @@ def _records(df):
             return None
         return v.item() if hasattr(v, "item") else v
     return [{k: clean(v) for k, v in row.items()} for row in df.to_dict(orient="records")]
+
+
+def _filter(df, where):
+    """Rows whose column equals the value of each NAME=VALUE."""
+    from .params import SPECS, parse_value
+    for text in where:
+        name, sep, value = text.partition("=")
+        name = name.strip()
+        if not sep:
+            raise UserError(f"--where {text}: expected NAME=VALUE")
+        if name not in df.columns:
+            raise UserError(f"--where {name}: not a column of this result")
+        if name in SPECS:
+            v = parse_value(name, value.strip())
+            df = df[df[name].to_numpy(float) == v]
+        else:
+            df = df[df[name].astype(str) == value.strip()]
+        if df.empty:
+            raise UserError(f"--where {text}: no sample matches")
+    return df
 
 
 def _fmt_pct(x):
@@ -535,6 +565,10 @@ def plot(
         "--metric", "-m", help="Metric against x (default: rms_e_late of x's channel).")] = None,
     bins: Annotated[int, typer.Option(help="Bins per axis.", min=1)] = 10,
     svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
+    where: Annotated[Optional[list[str]], typer.Option(
+        "--where", "-w", metavar="NAME=VALUE",
+        help="Only the samples whose column NAME equals VALUE (repeatable); the figure "
+             "names get a suffix.")] = None,
 ):
     """Figures of a sweep, written beside the file.
 
@@ -545,7 +579,13 @@ def plot(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
-    written = _plots(df, meta, file, bins, svg, x, y, metric)
+    df = _filter(df, where or [])
+    target = Path(file)
+    if where:
+        tag = "-".join(w.replace("=", "_").replace("/", "_") for w in where)
+        stem = target.name[:-len(".parquet")] if target.name.endswith(".parquet") else target.name
+        target = target.parent / f"{stem}-where-{tag}.parquet"
+    written = _plots(df, meta, target, bins, svg, x, y, metric)
     for p in written:
         typer.echo(str(p))
 

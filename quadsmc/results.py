@@ -209,11 +209,14 @@ def _bins(x: np.ndarray, bins: int):
     """Edges of ``bins`` equal-width bins over x, or the distinct values when
     there are no more of them than bins, or when they repeat as a grid's do
     (at most 100 values, each used twice or more on average)."""
-    finite = np.unique(x[np.isfinite(x)])
+    values = np.unique(x[~np.isnan(x)])          # a grid may hold inf (no limit)
+    finite = values[np.isfinite(values)]
+    if values.size == 0:
+        raise UserError("--by: the parameter has no values")
+    if values.size <= bins or (values.size <= 100 and 2 * values.size <= x.size):
+        return values, None
     if finite.size == 0:
         raise UserError("--by: the parameter has no finite values")
-    if finite.size <= bins or (finite.size <= 100 and 2 * finite.size <= x.size):
-        return finite, None
     return None, np.linspace(finite[0], finite[-1], bins + 1)
 
 
@@ -230,7 +233,7 @@ def bin_labels(df, by: str, bins: int):
     x = df[by].to_numpy(float)
     levels, edges = _bins(x, bins)
     if levels is not None:
-        idx = np.searchsorted(levels, x)
+        idx = np.where(np.isnan(x), -1, np.searchsorted(levels, x))
         spans = [(float(v), float(v)) for v in levels]
     else:
         idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
