@@ -420,3 +420,23 @@ def test_python_api_definition_errors_are_user_errors():
         SweepDef(name="x", n=-1, vary=(("gain.roll.L", Uniform(1, 2)),))
     with pytest.raises(UserError):
         SweepDef.from_dict({"name": "x", "n": 2})
+
+
+def test_where_filters_summaries_and_figures(tmp_path):
+    out = tmp_path / "sw.parquet"
+    r = invoke("run", SWEEPS / "switching.toml", "--n", 3, "--set", "sim.horizon=0.3", "--out", out)
+    assert r.exit_code == 0, r.output
+    df = pd.read_parquet(out)
+    r = invoke("summarize", out, "--where", "control.switching=sat", "--json")
+    data = json.loads(r.output)
+    sel = df[df["control.switching"] == 1.0]
+    assert data["rates"][0]["n"] == len(sel) == 3
+    r = invoke("summarize", out, "--by", "control.switching")
+    assert all(lab in r.output for lab in ("sign", "sat", "tanh"))
+    r = invoke("plot", out, "--x", "dist.roll.amplitude", "--where", "control.switching=tanh")
+    assert r.exit_code == 0 and "where-control.switching_tanh" in r.output
+    for bad, frag in ((["--where", "control.switching=bang"], "cannot read 'bang'"),
+                      (["--where", "nosuch=1"], "not a column"),
+                      (["--where", "control.switching"], "expected NAME=VALUE")):
+        r = invoke("summarize", out, *bad)
+        assert r.exit_code == 2 and frag in r.output, r.output
