@@ -55,6 +55,15 @@ def _check_bound(name: str, what: str, value: float) -> None:
         raise ParameterError(name, f"{what} {value:g} breaks the parameter's rule ({spec.rule})")
 
 
+def _check_interval(name: str, kind: str, low: float, high: float, positive: bool = False):
+    """low <= high (and 0 < low for a log scale), both within the parameter's rule."""
+    if not (0 < low if positive else True) or not low <= high:
+        need = "0 < low <= high" if positive else "low <= high"
+        raise ParameterError(name, f"{kind} needs {need}; got low {low:g}, high {high:g}")
+    _check_bound(name, "low", low)
+    _check_bound(name, "high", high)
+
+
 @dataclass(frozen=True)
 class Grid:
     """Every value in ``values`` (crossed with the other grids)."""
@@ -82,10 +91,7 @@ class Uniform:
     kind = "uniform"
 
     def check(self, name):
-        if not self.low <= self.high:
-            raise ParameterError(name, f"uniform needs low <= high; got low {self.low:g}, high {self.high:g}")
-        _check_bound(name, "low", self.low)
-        _check_bound(name, "high", self.high)
+        _check_interval(name, self.kind, self.low, self.high)
 
     def draw(self, rng, n):
         return rng.uniform(self.low, self.high, n)
@@ -103,10 +109,7 @@ class LogUniform:
     kind = "loguniform"
 
     def check(self, name):
-        if not 0 < self.low <= self.high:
-            raise ParameterError(name, f"loguniform needs 0 < low <= high; got low {self.low:g}, high {self.high:g}")
-        _check_bound(name, "low", self.low)
-        _check_bound(name, "high", self.high)
+        _check_interval(name, self.kind, self.low, self.high, positive=True)
 
     def draw(self, rng, n):
         return np.exp(rng.uniform(math.log(self.low), math.log(self.high), n))
@@ -157,12 +160,6 @@ class LatinHypercube(Uniform):
     strata shuffled independently per parameter."""
 
     kind = "lhs"
-
-    def check(self, name):
-        if not self.low <= self.high:
-            raise ParameterError(name, f"lhs needs low <= high; got low {self.low:g}, high {self.high:g}")
-        _check_bound(name, "low", self.low)
-        _check_bound(name, "high", self.high)
 
     def draw(self, rng, n):
         u = (rng.permutation(n) + rng.uniform(0.0, 1.0, n)) / n

@@ -34,6 +34,19 @@ def n_steps(dt, horizon):
 
 
 @jit
+def inertia_constants(ixx, iyy, izz, arm, jr, c, at):
+    """a1..a5, b1..b3 of SPEC §1 into c[at:at + 8] (the D_A1..D_B3 order)."""
+    c[at] = (iyy - izz) / ixx          # a1
+    c[at + 1] = jr / ixx               # a2
+    c[at + 2] = (izz - ixx) / iyy      # a3
+    c[at + 3] = jr / iyy               # a4
+    c[at + 4] = (ixx - iyy) / izz      # a5
+    c[at + 5] = arm / ixx              # b1
+    c[at + 6] = arm / iyy              # b2
+    c[at + 7] = 1.0 / izz              # b3
+
+
+@jit
 def derive(row, c):
     """Fill ``c`` (length ``N_DERIVED``) from one parameter row.
 
@@ -56,30 +69,12 @@ def derive(row, c):
     ixx = row[P_IXX]
     iyy = row[P_IYY]
     izz = row[P_IZZ]
-    arm = row[P_ARM]
-    jr = row[P_JR]
     c[D_CM] = m
-    c[D_CA1] = (iyy - izz) / ixx
-    c[D_CA2] = jr / ixx
-    c[D_CA3] = (izz - ixx) / iyy
-    c[D_CA4] = jr / iyy
-    c[D_CA5] = (ixx - iyy) / izz
-    c[D_CB1] = arm / ixx
-    c[D_CB2] = arm / iyy
-    c[D_CB3] = 1.0 / izz
+    inertia_constants(ixx, iyy, izz, row[P_ARM], row[P_JR], c, D_CA1)
     mp = m * row[P_MASS_SCALE]
-    ixx = ixx * row[P_IXX_SCALE]
-    iyy = iyy * row[P_IYY_SCALE]
-    izz = izz * row[P_IZZ_SCALE]
     c[D_M] = mp
-    c[D_A1] = (iyy - izz) / ixx
-    c[D_A2] = jr / ixx
-    c[D_A3] = (izz - ixx) / iyy
-    c[D_A4] = jr / iyy
-    c[D_A5] = (ixx - iyy) / izz
-    c[D_B1] = arm / ixx
-    c[D_B2] = arm / iyy
-    c[D_B3] = 1.0 / izz
+    inertia_constants(ixx * row[P_IXX_SCALE], iyy * row[P_IYY_SCALE], izz * row[P_IZZ_SCALE],
+                      row[P_ARM], row[P_JR], c, D_A1)
 
     c[D_KT] = row[P_KT]
     c[D_KD] = row[P_KD]
