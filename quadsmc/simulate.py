@@ -15,6 +15,7 @@ import numpy as np
 
 from .core import layout as L
 from .core.batch import run_batch
+from .core.blocked import run_batch_blocked
 from .params import N_PARAMS, ParameterError, Scenario, column, validate_table
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads"]
@@ -79,6 +80,12 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
               n_threads: int | None = None, validate: bool = True) -> RunResult:
     """Simulate every row of a resolved parameter table.
 
+    Untraced rows run on the lane-blocked kernel (``core/blocked.py``; rows
+    using an extension it lacks fall back to the scalar kernel inside it);
+    traced rows run on the scalar kernel (``core/batch.py``), which records
+    trajectories. Either way a row's metrics depend on that row alone, bit
+    for bit, whatever the batch and the thread count.
+
     Parameters
     ----------
     table : (N, P) float64
@@ -99,17 +106,28 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
     rows = sorted(set(int(r) for r in trace_rows))
     if rows and not (0 <= rows[0] and rows[-1] < n):
         raise ParameterError("trace_rows", f"must be row indices in 0..{n - 1}")
-    slot = np.full(n, -1, dtype=np.int64)
-    for k, r in enumerate(rows):
-        slot[r] = k
-    steps = n_steps_of(table)
-    n_rec = int(max((steps[r] // every + 1 for r in rows), default=1))
-    traces = np.full((max(len(rows), 1), n_rec, L.N_TRACE), np.nan)
-    n_records = np.zeros(max(len(rows), 1), dtype=np.int64)
     metrics = np.empty((n, L.N_METRICS))
+    out = {}
     with threads(n_threads):
-        run_batch(table, metrics, slot, int(every), traces, n_records)
-    out = {r: traces[k, : n_records[k]] for k, r in enumerate(rows)}
+        if rows:
+            # traced rows: the scalar kernel, which records trajectories
+            sub = np.asarray(rows, dtype=np.int64)
+            steps = n_steps_of(table[sub])
+            n_rec = int((steps // every + 1).max())
+            traces = np.full((len(rows), n_rec, L.N_TRACE), np.nan)
+            n_records = np.zeros(len(rows), dtype=np.int64)
+            m_sub = np.empty((len(rows), L.N_METRICS))
+            run_batch(np.ascontiguousarray(table[sub]), m_sub, np.arange(len(rows), dtype=np.int64),
+                      int(every), traces, n_records)
+            metrics[sub] = m_sub
+            out = {r: traces[k, : n_records[k]] for k, r in enumerate(rows)}
+        rest = np.setdiff1d(np.arange(n), rows) if rows else None
+        if rest is None:
+            run_batch_blocked(table, metrics)
+        elif rest.size:
+            m_rest = np.empty((rest.size, L.N_METRICS))
+            run_batch_blocked(np.ascontiguousarray(table[rest]), m_rest)
+            metrics[rest] = m_rest
     return RunResult(metrics, out)
 
 
