@@ -406,10 +406,10 @@ def compare(
 
     Samples one disturbance amplitude per scenario (all channels), uniform on
     [0, --max], and runs every scenario under each controller with the same
-    seed. Writes one Parquet (with a 'controller' column), prints success
-    rate, median and 95th-percentile late RMS errors, chattering index and
-    control effort per controller, and draws success rate against amplitude and
-    the error distributions.
+    seed. Writes one Parquet (with a 'controller' column) and, beside it, the
+    comparison table as CSV (success rate, median and 95th-percentile late RMS
+    errors, chattering index and control effort per controller, also printed)
+    and the figures: success rate against amplitude, error distributions.
     """
     from . import results
     from .core import layout as L
@@ -430,10 +430,13 @@ def compare(
         df, _ = results.read_results(path)
         table = results.compare_table(df)
         _print_compare(table)
+        p = Path(path)
+        stem = p.name[:-len(".parquet")] if p.name.endswith(".parquet") else p.name
+        csv_path = p.parent / f"{stem}-compare.csv"
+        table.to_csv(csv_path, index=False)
+        typer.echo(f"table: {csv_path}")
         if plots:
             from .plots import compare_figures
-            p = Path(path)
-            stem = p.name[:-len(".parquet")] if p.name.endswith(".parquet") else p.name
             written = compare_figures(df, "dist.roll.amplitude", p.parent / stem,
                                       fmt=("png", "svg") if svg else ("png",))
             typer.echo(f"figures: {', '.join(str(w) for w in written)}")
