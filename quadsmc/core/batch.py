@@ -13,7 +13,7 @@ from .control import control_law, pid_integrate
 from .derive import derive
 from .dynamics import dhat_of, disturbance
 from .noise import gaussian
-from .integrate import rk4_step
+from .integrate import rk4_scratch, rk4_step
 from .jit import jit, pjit, prange
 from .layout import (
     D_DELAY, D_EVERY, D_KD_PLANT, D_KIND, D_KT_PLANT, D_LAG, D_MEAS, D_NOISE_ALT,
@@ -236,12 +236,7 @@ def run_batch(table, metrics, trace_slot, every, traces, n_records):
     n = table.shape[0]
     for i in prange(n):
         c = np.empty(N_DERIVED)
-        y = np.empty(N_STATE)
-        k1 = np.empty(N_STATE)
-        k2 = np.empty(N_STATE)
-        k3 = np.empty(N_STATE)
-        k4 = np.empty(N_STATE)
-        tmp = np.empty(N_STATE)
+        y, k1, k2, k3, k4, tmp = rk4_scratch()
         out = np.empty(12)
         slot = trace_slot[i]
         if slot >= 0:

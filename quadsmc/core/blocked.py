@@ -52,7 +52,7 @@ from numba.extending import intrinsic
 
 from .batch import init_state, run_batch
 from .derive import derive
-from .integrate import rk4_step
+from .integrate import rk4_scratch, rk4_step
 from .jit import DISABLED, ijit, jit, pjit, prange
 from .layout import (
     D_A1, D_A2, D_A3, D_A4, D_A5, D_B1, D_B2, D_B3, D_CA1, D_CA2, D_CA3, D_CA4,
@@ -944,12 +944,7 @@ def _run_blocks(table, rows, n_valid, n_total, nl, metrics):
         w = np.zeros(N_ROWS * LANES)
         dd = np.zeros(3 * DD_AT)
         c = np.empty(N_DERIVED)
-        y = np.empty(N_STATE)
-        k1 = np.empty(N_STATE)
-        k2 = np.empty(N_STATE)
-        k3 = np.empty(N_STATE)
-        k4 = np.empty(N_STATE)
-        tmp = np.empty(N_STATE)
+        y, k1, k2, k3, k4, tmp = rk4_scratch()
         _run_block(table, rows, b, n_total, nl, w, dd, c, y, k1, k2, k3, k4, tmp)
         for l in range(LANES):
             i = b * LANES + l

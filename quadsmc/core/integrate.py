@@ -1,4 +1,6 @@
 """Classic fixed-step RK4 over the augmented state with the inputs held (ZOH)."""
+import numpy as np
+
 from .dynamics import augmented_rhs
 from .jit import jit
 from .layout import N_STATE
@@ -25,3 +27,10 @@ def rk4_step(t, y, c, u1, u2, u3, u4, omr, dt, k1, k2, k3, k4, tmp):
     h6 = dt / 6.0
     for i in range(N_STATE):
         y[i] = y[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@jit
+def rk4_scratch():
+    """Fresh work arrays for :func:`rk4_step`: the state y and k1..k4, tmp."""
+    return (np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE),
+            np.empty(N_STATE), np.empty(N_STATE))
