@@ -309,13 +309,16 @@ class SweepDef:
         return Scenario(self.base).raw_row
 
     def table(self, values: Mapping[str, np.ndarray], start: int, stop: int,
-              base_row: np.ndarray | None = None) -> np.ndarray:
-        """Resolved, validated table of samples [start, stop)."""
+              base_row: np.ndarray | None = None, validate: bool = True) -> np.ndarray:
+        """Resolved table of samples [start, stop), validated unless the caller
+        already did (:meth:`validate_all`)."""
         row = self.base_row() if base_row is None else base_row
         t = np.tile(row, (stop - start, 1))
         for nm, col in values.items():
             t[:, column(nm)] = col[start:stop]
         resolve(t)
+        if not validate:
+            return t
         try:
             validate_table(t)
         except ParameterError as exc:
@@ -594,9 +597,10 @@ INFO = "_quadsmc.json"   # in a parts or dataset directory: the sweep, its diges
 
 
 def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None) -> np.ndarray:
-    """Metrics (b − a, M) of samples [a, b): the one unit of work of any backend."""
+    """Metrics (b − a, M) of samples [a, b): the one unit of work of any backend.
+    The rows were validated (``validate_all``) before any chunk was sent."""
     from .simulate import run_table
-    table = defn.table(values, a, b, row)
+    table = defn.table(values, a, b, row, validate=False)
     return run_table(table, n_threads=n_threads, validate=False).metrics
 
 
@@ -689,7 +693,7 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     try:
         with _Terminate():
             for a, b, metrics in (executor or local_executor)(todo, compute):
-                df = result_frame(defn, a, defn.table(values, a, b, row), metrics)
+                df = result_frame(defn, a, defn.table(values, a, b, row, validate=False), metrics)
                 results.write_parquet(df, parts / _part_name(a, b), part_meta)
                 bar.update(b - a)
     except KeyboardInterrupt as exc:
@@ -737,7 +741,7 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
     frames = []
     for a in range(0, defn.n_total, chunk_size):
         b = min(a + chunk_size, defn.n_total)
-        table = defn.table(values, a, b, row)
+        table = defn.table(values, a, b, row, validate=False)
         frames.append(result_frame(defn, a, table,
                                    run_table(table, n_threads=n_threads, validate=False).metrics))
     df = pd.concat(frames, ignore_index=True)
