@@ -12,7 +12,11 @@ __version__ = "0.1.0"
 
 import os as _os
 
-from ._cache import drop_stale_kernel_cache as _drop_stale_kernel_cache
+from ._cpu import prefer_wide_vectors as _prefer_wide_vectors
+
+_prefer_wide_vectors()  # before numba is imported: 512-bit vectors where the CPU has them
+
+from ._cache import drop_stale_kernel_cache as _drop_stale_kernel_cache  # noqa: E402
 
 if _os.environ.get("QUADSMC_NO_JIT", "") in ("", "0"):
     _drop_stale_kernel_cache()
