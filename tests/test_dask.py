@@ -3,7 +3,6 @@ import os
 import signal
 import sys
 
-import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
