@@ -187,6 +187,76 @@ def test_padding_and_grouping(kernels):
         run_batch_blocked(table, np.empty((2, L.N_METRICS)))
 
 
+# -- (b2) packing the live lanes between phases ------------------------------------
+def test_packing_moves_each_live_lane_whole_and_finishes_the_dead(kernels):
+    """_compact on three blocks with lanes marked dead: the live ones end up in
+    ceil(live / LANES) blocks, each with its whole column of the work array
+    and its table row, and every dead lane's metric row is written from its
+    own column."""
+    from quadsmc.core import blocked as B
+    n = 3 * LANES
+    table = make_table(n, {"sim.horizon": 1.0, "init.z": np.linspace(8.0, 12.0, n)})
+    W = np.zeros((3, B.N_ROWS * LANES))
+    slot = np.empty(n, dtype=np.int64)
+    alive = np.empty(3, dtype=np.int64)
+    modes = np.zeros((3, 4), dtype=np.int64)
+    B._init_blocks(table, np.arange(n, dtype=np.int64), W, slot, alive)
+    dead = np.zeros(n, bool)
+    dead[rng_dead := [0, 3, 4, 9, 15, 17, 20, 21, 22, 30]] = True    # 10 dead, 38 live
+    for s in rng_dead:
+        W[s // LANES, B.R_ALIVE * LANES + s % LANES] = 0.0
+        W[s // LANES, B.R_NDIV * LANES + s % LANES] = 100.0 + s
+    before = {s: W[s // LANES].reshape(B.N_ROWS, LANES)[:, s % LANES].copy() for s in range(n)}
+    metrics = np.full((n, L.N_METRICS), -7.0)
+    nb = B._compact(W, 3, 1000, slot, alive, modes, metrics, False)
+    assert nb == 3 and alive[:3].sum() == 38            # 38 live lanes need 3 blocks
+    nb = B._compact(W, 3, 1000, slot, alive, modes, metrics, False)
+    assert nb == 3
+    # kill 7 more in the first two blocks: 31 live lanes fit in 2 blocks
+    more = [s for s in range(2 * LANES) if slot[s] >= 0][:7]
+    for s in more:
+        W[s // LANES, B.R_ALIVE * LANES + s % LANES] = 0.0
+        W[s // LANES, B.R_NDIV * LANES + s % LANES] = 200.0
+    killed = {int(slot[s]) for s in more}
+    for r in killed:
+        before[r] = None
+    nb = B._compact(W, 3, 1000, slot, alive, modes, metrics, False)
+    assert nb == 2 and alive[:2].sum() == 31
+    live = sorted(int(r) for r in slot[:2 * LANES] if r >= 0)
+    assert live == sorted(set(range(n)) - set(rng_dead) - killed)
+    for s in range(2 * LANES):
+        if slot[s] >= 0:
+            np.testing.assert_array_equal(W[s // LANES].reshape(B.N_ROWS, LANES)[:, s % LANES],
+                                          before[int(slot[s])], err_msg=f"row {slot[s]}")
+    for r in rng_dead:
+        assert metrics[r, L.M_DIVERGED] == 1.0 and metrics[r, L.M_T_DIV] == (100.0 + r) * 1e-3
+    for r in killed:
+        assert metrics[r, L.M_T_DIV] == pytest.approx(0.2)
+    assert (metrics[live] == -7.0).all()                 # the live are not finished yet
+
+
+def test_lanes_packed_across_phases_keep_their_bits(kernels, rng):
+    """The amplitude study's mix, 1.5 s (six phases), and three rows that
+    diverge at once: about half of the rows diverge, in three phases or more, so live lanes move between
+    blocks; every row's metrics are those it gets alone, in any order."""
+    from quadsmc.core.blocked import PHASE
+    n = 3 * LANES + 5
+    table = make_table(n, {"sim.horizon": 1.5, **{f"dist.{ch}.amplitude": rng.uniform(0, 12, n)
+                                                  for ch in L.CHANNELS}})
+    table[[2, 20, 40], L.ch_col(3, L.F_AMP)] = 120.0        # these diverge in the first steps
+    assert round(1.5 / 1e-3) > 4 * PHASE
+    batch = blocked_metrics(table)
+    phases = np.unique(batch[batch[:, L.M_DIVERGED] == 1.0, L.M_T_DIV] // (PHASE * 1e-3))
+    assert len(phases) >= 3, phases
+    assert 0.2 < batch[:, L.M_DIVERGED].mean() < 0.8
+    alone = np.array([blocked_metrics(table[i:i + 1])[0] for i in range(n)])
+    np.testing.assert_array_equal(batch, alone)
+    perm = rng.permutation(n)
+    np.testing.assert_array_equal(blocked_metrics(table[perm]), batch[perm])
+    scalar = scalar_metrics(table)
+    np.testing.assert_array_equal(batch[:, L.M_DIVERGED], scalar[:, L.M_DIVERGED])
+
+
 # -- (c) divergence and the fallbacks ----------------------------------------------
 @pytest.mark.parametrize("switching", ["sign", "tanh"])
 def test_divergence_flagged_at_the_scalar_kernels_time(kernels, switching):

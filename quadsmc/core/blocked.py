@@ -37,12 +37,19 @@ only in blocks having such a lane, and so is the matched disturbance. Rows
 that use an extension this kernel lacks (see :func:`supported`) go to the
 scalar kernel.
 
-Bit-reproducibility: a lane's arithmetic depends on its own row only. The last
-block is padded with copies of a valid row (no scalar remainder path), block-
-wide decisions (fix-ups, the early exit once every lane has diverged) never
-change a lane's numbers, and fastmath stays off (no FMA contraction), so the
-vector and any scalar epilogue code give the same bits: a row's metrics are
-the same alone, in any batch, at any position and on any number of threads.
+Phases: the blocks run ``PHASE`` steps at a time; between phases the lanes
+still alive are packed into as few blocks as hold them (:func:`_compact`), so
+that samples which diverged early stop costing time in blocks whose other
+lanes live on, and a block whose lanes have all diverged stops.
+
+Bit-reproducibility: a lane's arithmetic depends on its own row only (all of
+its numbers are its column of the work array, which moves with it when lanes
+are packed). The last block is padded with dead lanes (no scalar remainder
+path), block-wide decisions (fix-ups, packing, the early exit once every lane
+has diverged) never change a lane's numbers, and fastmath stays off (no FMA
+contraction), so the vector and any scalar epilogue code give the same bits: a
+row's metrics are the same alone, in any batch, at any position and on any
+number of threads.
 """
 import math
 
@@ -881,29 +888,39 @@ def _fallback(w, n, c, y, k1, k2, k3, k4, tmp):
 # --------------------------------------------------------------------------
 # The driver.
 # --------------------------------------------------------------------------
+#: Steps per phase. Between phases every block stops at the same step and the
+#: lanes still alive are packed into as few blocks as hold them (_compact): a
+#: lane that diverged early (42 % of the default amplitude study, mostly within
+#: its first second) no longer keeps computing in a block whose other lanes
+#: live on. 250 steps: short enough to catch the early divergences, long
+#: enough that the phase barrier and the packing cost nothing measurable.
+PHASE = 250
+
+#: Largest number of blocks simulated together (their work arrays, 62 kB each,
+#: live side by side): 512 blocks = 8,192 rows = 32 MB.
+MAX_BLOCKS = 512
+
+
 @jit
-def _run_block(table, rows, b, n_total, nl, w, dd, c, y, k1, k2, k3, k4, tmp):
-    """All steps of block b (lanes = table rows rows[b*LANES : (b+1)*LANES]).
+def _run_steps(w, dd, n0, n1, n_total, nl, any_matched, any_pow, any_tanh, any_step,
+               c, y, k1, k2, k3, k4, tmp):
+    """Steps n0 <= n < n1 of the block whose work array is ``w``; returns the
+    number of its lanes alive afterwards (the scalar kernel's loop: control at
+    t_n, then one RK4 step; at n == n_total only the control and its metrics).
 
     ``nl`` is LANES, passed at run time so that LLVM vectorises the lane loops
     instead of unrolling them (numba leaves the SLP vectoriser off).
     """
-    any_matched = False
-    any_pow = False
-    any_tanh = False
-    any_step = False
+    n_alive = 0
     for l in range(LANES):
-        _init_lane(w, l, table[rows[b * LANES + l]], c, y)
-        for j in range(N_CH):
-            any_matched = any_matched or w[(_ch(j) + DC_MAMP) * LANES + l] != 0.0
-            any_pow = any_pow or w[(_ch(j) + DC_IS53) * LANES + l] == 0.0
-            any_step = any_step or w[(_ch(j) + DC_STEP) * LANES + l] != 0.0
-        any_tanh = any_tanh or w[(R_C + D_SWITCHING) * LANES + l] == SW_TANH
+        n_alive += 1 if w[R_ALIVE * LANES + l] != 0.0 else 0
     half = n_total // 2
     dt = w[(R_C + D_DT) * LANES]     # the same for every lane of the block
     h2 = 0.5 * dt
     h6 = dt / 6.0
-    for n in range(n_total + 1):
+    for n in range(n0, n1):
+        if n_alive == 0:
+            break       # every lane of the block has diverged
         n_far = (_loop_disturbance(w, dd, nl, n, True) if any_step
                  else _loop_disturbance(w, dd, nl, n, False))
         if n_far > 0:
@@ -933,23 +950,127 @@ def _run_block(table, rows, b, n_total, nl, w, dd, c, y, k1, k2, k3, k4, tmp):
         n_alive, n_far = _loop_last(w, nl, n, h6)
         if n_far > 0:
             n_alive = _fallback(w, n, c, y, k1, k2, k3, k4, tmp)
-        if n_alive == 0:
-            break       # every lane of the block has diverged
+    return n_alive
+
+
+@jit
+def _kill_lane(w, l):
+    """Mark lane l dead with a zero state (a padding lane, or as _loop_last
+    leaves a lane that diverged)."""
+    w[R_ALIVE * LANES + l] = 0.0
+    for k in range(N_STATE):
+        w[(R_Y + k) * LANES + l] = 0.0
+        w[(R_T + k) * LANES + l] = 0.0
 
 
 @pjit
-def _run_blocks(table, rows, n_valid, n_total, nl, metrics):
-    n_blocks = rows.shape[0] // LANES
-    for b in prange(n_blocks):
-        w = np.zeros(N_ROWS * LANES)
-        dd = np.zeros(3 * DD_AT)
+def _init_blocks(table, rows, W, slot, alive):
+    """Lane l of block b gets table row rows[b·LANES + l] (slot = that row), or,
+    past the end of ``rows``, a dead copy of the last one (slot −1)."""
+    n_rows = rows.shape[0]
+    for b in prange(W.shape[0]):
+        w = W[b]
         c = np.empty(N_DERIVED)
-        y, k1, k2, k3, k4, tmp = rk4_scratch()
-        _run_block(table, rows, b, n_total, nl, w, dd, c, y, k1, k2, k3, k4, tmp)
+        y = np.empty(N_STATE)
         for l in range(LANES):
             i = b * LANES + l
-            if i < n_valid:
-                _finish_lane(w, l, n_total, metrics[rows[i]])
+            _init_lane(w, l, table[rows[min(i, n_rows - 1)]], c, y)
+            if i < n_rows:
+                slot[i] = rows[i]
+            else:
+                slot[i] = -1
+                _kill_lane(w, l)
+        alive[b] = min(LANES, n_rows - b * LANES)
+
+
+@jit
+def _block_modes(w, slot, b, modes):
+    """Which fix-ups block b needs (matched disturbance, pow, tanh, steps), from
+    its live lanes."""
+    for k in range(4):
+        modes[b, k] = 0
+    for l in range(LANES):
+        if slot[b * LANES + l] < 0:
+            continue
+        for j in range(N_CH):
+            if w[(_ch(j) + DC_MAMP) * LANES + l] != 0.0:
+                modes[b, 0] = 1
+            if w[(_ch(j) + DC_IS53) * LANES + l] == 0.0:
+                modes[b, 1] = 1
+            if w[(_ch(j) + DC_STEP) * LANES + l] != 0.0:
+                modes[b, 3] = 1
+        if w[(R_C + D_SWITCHING) * LANES + l] == SW_TANH:
+            modes[b, 2] = 1
+
+
+@pjit
+def _phase(W, n_blocks, n0, n1, n_total, nl, modes, alive):
+    """Steps [n0, n1) of blocks 0 .. n_blocks − 1, in parallel."""
+    for b in prange(n_blocks):
+        if alive[b] > 0:
+            dd = np.zeros(3 * DD_AT)
+            c = np.empty(N_DERIVED)
+            y, k1, k2, k3, k4, tmp = rk4_scratch()
+            alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, modes[b, 0] != 0,
+                                  modes[b, 1] != 0, modes[b, 2] != 0, modes[b, 3] != 0,
+                                  c, y, k1, k2, k3, k4, tmp)
+
+
+@jit
+def _compact(W, n_blocks, n_total, slot, alive, modes, metrics, final):
+    """Write the metrics of the lanes that have died (of every lane if
+    ``final``), then move the live lanes of the last blocks into the dead lanes
+    of the first ones, so that ceil(live / LANES) blocks hold them all; returns
+    that number. A lane's numbers are its column of the work array, all of
+    which moves with it, so where it runs does not change them."""
+    n_live = 0
+    for b in range(n_blocks):
+        w = W[b]
+        for l in range(LANES):
+            s = b * LANES + l
+            if slot[s] >= 0 and (final or w[R_ALIVE * LANES + l] == 0.0):
+                _finish_lane(w, l, n_total, metrics[slot[s]])
+                slot[s] = -1
+            if slot[s] >= 0:
+                n_live += 1
+    nb = (n_live + LANES - 1) // LANES
+    d = 0
+    for s in range(nb * LANES, n_blocks * LANES):
+        if slot[s] < 0:
+            continue
+        while slot[d] >= 0:
+            d += 1
+        src, ls = W[s // LANES], s % LANES
+        dst, ld = W[d // LANES], d % LANES
+        for r in range(N_ROWS):
+            dst[r * LANES + ld] = src[r * LANES + ls]
+        slot[d] = slot[s]
+        slot[s] = -1
+    for b in range(nb):
+        alive[b] = 0
+        for l in range(LANES):
+            alive[b] += 1 if slot[b * LANES + l] >= 0 else 0
+        _block_modes(W[b], slot, b, modes)
+    return nb
+
+
+def _run_group(table, rows, n_total, metrics):
+    """Every step of the rows ``rows`` of ``table`` (one number of steps and
+    one dt), phase by phase, packing the live lanes between phases."""
+    n_blocks = -(-len(rows) // LANES)
+    W = np.zeros((n_blocks, N_ROWS * LANES))     # the metric sums start at 0
+    slot = np.empty(n_blocks * LANES, dtype=np.int64)
+    alive = np.empty(n_blocks, dtype=np.int64)
+    modes = np.zeros((n_blocks, 4), dtype=np.int64)
+    _init_blocks(table, rows, W, slot, alive)
+    for b in range(n_blocks):
+        _block_modes(W[b], slot, b, modes)
+    for n0 in range(0, n_total + 1, PHASE):
+        _phase(W, n_blocks, n0, min(n0 + PHASE, n_total + 1), n_total, LANES, modes, alive)
+        n_blocks = _compact(W, n_blocks, n_total, slot, alive, modes, metrics, False)
+        if n_blocks == 0:
+            break
+    _compact(W, n_blocks, n_total, slot, alive, modes, metrics, True)
 
 
 def supported(table):
@@ -972,9 +1093,9 @@ def run_batch_blocked(table, metrics):
     The metric row is that of :func:`quadsmc.core.batch.run_batch` (no traces:
     those keep the scalar kernel). Rows that :func:`supported` rejects run on
     the scalar kernel; the others are grouped by (number of steps, ``sim.dt``)
-    and each group padded to whole blocks with copies of its last row. The
-    number of threads is numba's (``numba.set_num_threads``). Returns
-    ``metrics``.
+    and each group (up to ``MAX_BLOCKS`` blocks at a time) run phase by phase
+    (:func:`_run_group`). The number of threads is numba's
+    (``numba.set_num_threads``). Returns ``metrics``.
     """
     table = np.ascontiguousarray(table, dtype=np.float64)
     if table.ndim != 2 or table.shape[1] != N_PARAMS:
@@ -996,7 +1117,6 @@ def run_batch_blocked(table, metrics):
     dts = table[:, P_DT]
     for n_total, dt in sorted(set(zip(steps[ok].tolist(), dts[ok].tolist()))):
         idx = np.flatnonzero(ok & (steps == n_total) & (dts == dt))
-        n_pad = -len(idx) % LANES
-        rows = np.concatenate((idx, np.full(n_pad, idx[-1], dtype=np.int64)))
-        _run_blocks(table, rows, len(idx), int(n_total), LANES, metrics)
+        for a in range(0, len(idx), MAX_BLOCKS * LANES):
+            _run_group(table, idx[a:a + MAX_BLOCKS * LANES], int(n_total), metrics)
     return metrics
