@@ -98,6 +98,9 @@ def _plan(args) -> list[dict]:
     threads2 = min(2, numba.config.NUMBA_NUM_THREADS)
     n, horizon, cfg = args.n, args.horizon, args.config
     repeats = 3 if args.quick else 1
+    # the blocked kernel takes seconds even at full size: best of 3 there too,
+    # since the shared machine's speed wanders by ±20 % from call to call
+    blocked_repeats = 3
     b_h = min(horizon, args.baseline_horizon)
     short = b_h < horizon
     note = (f"{b_h:g} s of the {horizon:g} s horizon (per-sample-step cost compared)"
@@ -111,9 +114,9 @@ def _plan(args) -> list[dict]:
     if (REPO / "quadsmc" / "core" / "blocked.py").exists() or args.gate_kernel == "blocked":
         rows += [
             {"kind": "blocked", "threads": 1, "n": n, "horizon": horizon, "config": cfg,
-             "repeats": repeats},
+             "repeats": blocked_repeats},
             {"kind": "blocked", "threads": threads2, "n": n, "horizon": horizon, "config": cfg,
-             "repeats": repeats, "is_gate_kernel": args.gate_kernel == "blocked"},
+             "repeats": blocked_repeats, "is_gate_kernel": args.gate_kernel == "blocked"},
         ]
     rows += [
         {"kind": "numpy", "n": n, "horizon": b_h, "config": cfg, "note": note},
@@ -222,7 +225,8 @@ def parse_args(argv=None):
     p.add_argument("--horizon", type=float, default=None,
                    help="simulated time per sample, s (default 20; 2 with --quick)")
     p.add_argument("--quick", action="store_true",
-                   help="CI mode: n = 2000, horizon 2 s, kernel best of 3")
+                   help="CI mode: n = 2000, horizon 2 s, every kernel best of 3 "
+                        "(the blocked kernel is best of 3 in either mode)")
     p.add_argument("--config", choices=sorted(TOLERANCE), default="paper",
                    help="paper: sign switching + Levant (default); smooth: tanh + model derivative")
     p.add_argument("--baseline-horizon", type=float, default=2.0,

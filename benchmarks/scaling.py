@@ -8,6 +8,13 @@ of steps (T = 1, 2, 4, 8 s) at N = 5,000. Prints ns per sample-step (wall
 time / (N · steps), best of 3) so that linearity shows as a flat column, and
 the time from a fresh process's start to its first finished sample (numba's
 cache warm).
+
+Then the headline study as a user runs it: the 5,000 rows of
+``quadsweep amplitude --n 5000`` (T = 20 s: 1e8 sample-steps nominal, of which
+the 42 % of samples that diverge skip most) through ``run_table`` (best of 3),
+and the command itself in a fresh process (import, sampling, the kernel,
+Parquet, summary; cache warm), with the time the command reports for its
+sweep. ``--no-study`` leaves the study out.
 """
 from __future__ import annotations
 
@@ -28,9 +35,42 @@ def _best(fn, reps=3):
     return best
 
 
+def _study() -> dict:
+    """The amplitude study's kernel time and the CLI's wall time."""
+    import re
+    import tempfile
+
+    import numpy as np
+
+    from quadsmc import run_table, studies
+    from quadsmc.core import layout as L
+    defn = studies.amplitude(5000)
+    table = defn.table(defn.varied_values(), 0, defn.n_total, defn.base_row(), validate=False)
+    run_table(table[:16])
+    res = []
+    wall = _best(lambda: res.append(run_table(table, validate=False)))
+    diverged = float(np.mean(res[-1].metrics[:, L.M_DIVERGED]))
+    nominal = len(table) * 20000
+    print(f"amplitude study, kernel (5000 x 20 s = 1e8 sample-steps nominal, {diverged:.1%} "
+          f"diverge): {wall:.2f} s = {wall / nominal * 1e9:.1f} ns per nominal sample-step")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "quadsmc.cli", "amplitude", "--n", "5000", "--quiet",
+               "--out", str(Path(tmp) / "amp.parquet")]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        cli = time.perf_counter() - t0
+    m = re.search(r"samples in ([0-9.]+) s", proc.stdout)
+    sweep_s = float(m.group(1)) if m else None
+    print(f"quadsweep amplitude --n 5000 (fresh process, cache warm): {cli:.2f} s end to end; "
+          f"its sweep (sampling, kernel, Parquet) {sweep_s} s")
+    return {"kernel_s": wall, "ns_per_nominal_sample_step": wall / nominal * 1e9,
+            "diverged": diverged, "cli_s": cli, "cli_sweep_s": sweep_s}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--no-study", action="store_true", help="skip the amplitude-study timings")
     args = ap.parse_args(argv)
     from quadsmc import make_table, run_table
 
@@ -61,6 +101,8 @@ def main(argv=None) -> int:
     print(f"fresh process to its first sample (cache warm): {outer:.2f} s "
           f"(of which import + first run {inner:.2f} s)")
     out["speedup_2_threads"] = speedup
+    if not args.no_study:
+        out["amplitude_study"] = _study()
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
     return 0

@@ -33,7 +33,8 @@ rounding, from:
 
 Modes are per-lane numbers as in the scalar kernel: sign/sat, the derivative
 sources and the 5/3 test are selects; tanh and pow are fix-up loops that run
-only in blocks having such a lane, and so is the matched disturbance. Rows
+only in blocks having such a lane, and so are the matched and the step
+disturbances. Rows
 that use an extension this kernel lacks (see :func:`supported`) go to the
 scalar kernel.
 
@@ -360,10 +361,10 @@ def _finish_lane(w, l, n_total, m):
 # which LLVM can tell apart from ``w`` with one run-time check.
 # --------------------------------------------------------------------------
 @ijit
-def _dist_values(w, dd, l, t, j, sd, cd, matched, steps):
-    """d_j (or the matched m_j) at the three stage times from sin, cos at t_n."""
+def _dist_values(w, dd, l, j, sd, cd, matched):
+    """d_j (or the matched m_j) at the three stage times from sin, cos at t_n
+    (the optional step is added by :func:`_fix_steps`)."""
     o = _ch(j)
-    dt = w[(R_C + D_DT) * LANES + l]
     if matched:
         amp = w[(o + DC_MAMP) * LANES + l]
         rot = R_MROT + 4 * j
@@ -380,13 +381,6 @@ def _dist_values(w, dd, l, t, j, sd, cd, matched, steps):
         d0 = _where(off, 0.0, d0)
         d1 = _where(off, 0.0, d1)
         d2 = _where(off, 0.0, d2)
-    elif steps:     # dynamics.disturbance: the optional step, once t >= step_time
-        step = w[(o + DC_STEP) * LANES + l]
-        t_step = w[(o + DC_STEP_T) * LANES + l]
-        on = step != 0.0
-        d0 = _where(on & (t >= t_step), d0 + step, d0)
-        d1 = _where(on & (t + 0.5 * dt >= t_step), d1 + step, d1)
-        d2 = _where(on & (t + dt >= t_step), d2 + step, d2)
     dd[row * LANES + l] = d0
     if not matched:
         w[(R_DIST + j) * LANES + l] = d0     # for the metrics at t_n (law 3)
@@ -395,41 +389,38 @@ def _dist_values(w, dd, l, t, j, sd, cd, matched, steps):
 
 
 @ijit
-def _dist_ch(w, dd, l, t, j, matched, steps):
+def _dist_ch(w, dd, l, t, j, matched):
     o = _ch(j)
     if matched:
         arg = w[(o + DC_MOMEGA) * LANES + l] * t + w[(o + DC_MPHASE) * LANES + l]
     else:
         arg = w[(o + DC_OMEGA) * LANES + l] * t + w[(o + DC_PHASE) * LANES + l]
     sd, cd = _sincos(arg)
-    _dist_values(w, dd, l, t, j, sd, cd, matched, steps)
+    _dist_values(w, dd, l, j, sd, cd, matched)
     return _where(abs(arg) > TRIG_LIMIT, 1, 0)
 
 
 @ijit
-def _dist_body(w, dd, nl, n, matched, steps):
+def _dist_body(w, dd, nl, n, matched):
     n_far = 0
     for l in range(nl):
         t = n * w[(R_C + D_DT) * LANES + l]
-        n_far += (_dist_ch(w, dd, l, t, 0, matched, steps)
-                  + _dist_ch(w, dd, l, t, 1, matched, steps)
-                  + _dist_ch(w, dd, l, t, 2, matched, steps)
-                  + _dist_ch(w, dd, l, t, 3, matched, steps))
+        n_far += (_dist_ch(w, dd, l, t, 0, matched) + _dist_ch(w, dd, l, t, 1, matched)
+                  + _dist_ch(w, dd, l, t, 2, matched) + _dist_ch(w, dd, l, t, 3, matched))
     return n_far
 
 
 @jit
-def _loop_disturbance(w, dd, nl, n, steps):
+def _loop_disturbance(w, dd, nl, n):
     """The disturbances at the stage times of step n for every lane; returns how
-    many arguments ω t_n + φ left TRIG_LIMIT. ``steps`` (a literal): some lane
-    of the block has a step disturbance."""
-    return _dist_body(w, dd, nl, n, False, steps)
+    many arguments ω t_n + φ left TRIG_LIMIT."""
+    return _dist_body(w, dd, nl, n, False)
 
 
 @jit
 def _loop_matched(w, dd, nl, n):
     """The same for the matched disturbances (blocks that have one)."""
-    return _dist_body(w, dd, nl, n, True, False)
+    return _dist_body(w, dd, nl, n, True)
 
 
 @jit
@@ -444,7 +435,29 @@ def _fix_disturbance(w, dd, n, matched):
             else:
                 arg = w[(o + DC_OMEGA) * LANES + l] * t + w[(o + DC_PHASE) * LANES + l]
             if abs(arg) > TRIG_LIMIT:
-                _dist_values(w, dd, l, t, j, math.sin(arg), math.cos(arg), matched, True)
+                _dist_values(w, dd, l, j, math.sin(arg), math.cos(arg), matched)
+
+
+@jit
+def _fix_steps(w, dd, n):
+    """dynamics.disturbance's optional step, added to d_j at each stage time
+    once it reaches step_time (blocks having a step: a scalar loop, so that the
+    vector loop needs no second compiled version)."""
+    for l in range(LANES):
+        dt = w[(R_C + D_DT) * LANES + l]
+        t = n * dt
+        for j in range(N_CH):
+            o = _ch(j)
+            step = w[(o + DC_STEP) * LANES + l]
+            if step != 0.0:
+                t_step = w[(o + DC_STEP_T) * LANES + l]
+                if t >= t_step:
+                    dd[j * LANES + l] = dd[j * LANES + l] + step
+                    w[(R_DIST + j) * LANES + l] = dd[j * LANES + l]
+                if t + 0.5 * dt >= t_step:
+                    dd[(2 * N_CH + j) * LANES + l] = dd[(2 * N_CH + j) * LANES + l] + step
+                if t + dt >= t_step:
+                    dd[(4 * N_CH + j) * LANES + l] = dd[(4 * N_CH + j) * LANES + l] + step
 
 
 # --------------------------------------------------------------------------
@@ -921,10 +934,10 @@ def _run_steps(w, dd, n0, n1, n_total, nl, any_matched, any_pow, any_tanh, any_s
     for n in range(n0, n1):
         if n_alive == 0:
             break       # every lane of the block has diverged
-        n_far = (_loop_disturbance(w, dd, nl, n, True) if any_step
-                 else _loop_disturbance(w, dd, nl, n, False))
-        if n_far > 0:
+        if _loop_disturbance(w, dd, nl, n) > 0:
             _fix_disturbance(w, dd, n, False)
+        if any_step:
+            _fix_steps(w, dd, n)
         if any_matched and _loop_matched(w, dd, nl, n) > 0:
             _fix_disturbance(w, dd, n, True)
         _loop_law1(w, nl)
@@ -963,15 +976,15 @@ def _kill_lane(w, l):
         w[(R_T + k) * LANES + l] = 0.0
 
 
-@pjit
+@jit
 def _init_blocks(table, rows, W, slot, alive):
     """Lane l of block b gets table row rows[b·LANES + l] (slot = that row), or,
     past the end of ``rows``, a dead copy of the last one (slot −1)."""
     n_rows = rows.shape[0]
-    for b in prange(W.shape[0]):
+    c = np.empty(N_DERIVED)
+    y = np.empty(N_STATE)
+    for b in range(W.shape[0]):
         w = W[b]
-        c = np.empty(N_DERIVED)
-        y = np.empty(N_STATE)
         for l in range(LANES):
             i = b * LANES + l
             _init_lane(w, l, table[rows[min(i, n_rows - 1)]], c, y)
@@ -1054,11 +1067,22 @@ def _compact(W, n_blocks, n_total, slot, alive, modes, metrics, final):
     return nb
 
 
+def _zeros_aligned(n, m):
+    """np.zeros((n, m)) starting on a 64-byte boundary (one cache line). numpy
+    aligns to 16 bytes only; a row of LANES doubles is then split over two
+    lines, and with 512-bit vectors every load and store of the lane loops
+    straddles a line boundary. m · 8 is a multiple of 64 (LANES = 16), so every
+    block's work array is aligned too."""
+    buf = np.zeros(n * m + 8)
+    k = (-buf.ctypes.data % 64) // 8
+    return buf[k:k + n * m].reshape(n, m)
+
+
 def _run_group(table, rows, n_total, metrics):
     """Every step of the rows ``rows`` of ``table`` (one number of steps and
     one dt), phase by phase, packing the live lanes between phases."""
     n_blocks = -(-len(rows) // LANES)
-    W = np.zeros((n_blocks, N_ROWS * LANES))     # the metric sums start at 0
+    W = _zeros_aligned(n_blocks, N_ROWS * LANES)  # the metric sums start at 0
     slot = np.empty(n_blocks * LANES, dtype=np.int64)
     alive = np.empty(n_blocks, dtype=np.int64)
     modes = np.zeros((n_blocks, 4), dtype=np.int64)
