@@ -48,8 +48,6 @@ N_CHECK = 64
 def _worker(spec: dict) -> dict:
     from benchmarks import baselines as B
     kind = spec["kind"]
-    if kind == "cold":
-        return {"cold_compile_s": B.cold_compile_seconds(spec.get("which", "batch"))}
     if kind == "check":
         return {"finals": [B.kernel_final_states(B.bench_table(n, h, spec["config"])).tolist()
                            for n, h in spec["sets"]]}
@@ -88,6 +86,26 @@ def _spawn(spec: dict, env_extra: dict | None = None, timeout: float = 7200) -> 
             tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
             return {"error": " | ".join(tail) or f"exit code {proc.returncode}"}
         return json.loads(out.read_text())
+
+
+def _cold(which: str, cache: str) -> dict:
+    """Cold compile time in a fresh ``python -c`` process whose numba cache is
+    the empty directory ``cache``: the process a user's first ``quadsweep``
+    call is. (The same compile timed inside a ``-m benchmarks.run --worker``
+    process took 53–60 s instead of 35–39 s, on every try, for a reason not
+    found: not the threading layer, not warnings, not ``-m`` itself; so this
+    row is not measured there.)"""
+    code = ("import sys; from benchmarks import baselines as B; "
+            "print(B.cold_compile_seconds(sys.argv[1]))")
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
+    proc = subprocess.run([sys.executable, "-c", code, which], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=3600)
+    try:
+        return {"cold_compile_s": float(proc.stdout.strip().splitlines()[-1])}
+    except (ValueError, IndexError):
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+        return {"error": " | ".join(tail) or f"exit code {proc.returncode}"}
 
 
 # --------------------------------------------------------------------------
@@ -267,7 +285,7 @@ def main(argv=None) -> int:
         if not any(s["kind"] == kind for s in rows):
             continue
         with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
-            res = _spawn({"kind": "cold", "which": which}, env_extra={"NUMBA_CACHE_DIR": cache})
+            res = _cold(which, cache)
         cold[kind] = res.get("cold_compile_s")
         print(f"  cold compile of {'run_batch' if which == 'batch' else 'run_batch_blocked'} "
               f"(empty NUMBA_CACHE_DIR): {_fmt(cold[kind])} s"
