@@ -100,7 +100,7 @@ def _cold(which: str, cache: str) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
     proc = subprocess.run([sys.executable, "-c", code, which], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=3600)
+                          capture_output=True, text=True, timeout=3600, check=False)
     try:
         return {"cold_compile_s": float(proc.stdout.strip().splitlines()[-1])}
     except (ValueError, IndexError):
