@@ -92,8 +92,8 @@ def _cold(which: str, cache: str) -> dict:
     """Cold compile time in a fresh ``python -c`` process whose numba cache is
     the empty directory ``cache``: the process a user's first ``quadsweep``
     call is. (The same compile timed inside a ``-m benchmarks.run --worker``
-    process took 53–60 s instead of 35–39 s, on every try, for a reason not
-    found: not the threading layer, not warnings, not ``-m`` itself; so this
+    process took 53–60 s instead of 35–39 s, on every try with the phased
+    kernel, for a reason not found: not the threading layer, not warnings, not ``-m`` itself; so this
     row is not measured there.)"""
     code = ("import sys; from benchmarks import baselines as B; "
             "print(B.cold_compile_seconds(sys.argv[1]))")

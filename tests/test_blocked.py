@@ -236,9 +236,10 @@ def test_packing_moves_each_live_lane_whole_and_finishes_the_dead(kernels):
 
 
 def test_lanes_packed_across_phases_keep_their_bits(kernels, rng):
-    """The amplitude study's mix, 1.5 s (six phases), and three rows that
-    diverge at once: about half of the rows diverge, in three phases or more, so live lanes move between
-    blocks; every row's metrics are those it gets alone, in any order."""
+    """The amplitude study's mix, 1.5 s (seven phases), and three rows that
+    diverge at once: about half of the rows diverge, in three phases or more,
+    so live lanes move between blocks; every row's metrics are those it gets
+    alone, in any order."""
     from quadsmc.core.blocked import PHASE
     n = 3 * LANES + 5
     table = make_table(n, {"sim.horizon": 1.5, **{f"dist.{ch}.amplitude": rng.uniform(0, 12, n)
@@ -255,6 +256,39 @@ def test_lanes_packed_across_phases_keep_their_bits(kernels, rng):
     np.testing.assert_array_equal(blocked_metrics(table[perm]), batch[perm])
     scalar = scalar_metrics(table)
     np.testing.assert_array_equal(batch[:, L.M_DIVERGED], scalar[:, L.M_DIVERGED])
+
+
+def test_moved_lanes_keep_their_fixups(kernels, rng):
+    """37 rows that diverge within the first phase, then 16 that hold and use
+    every per-block path: tanh and sat switching, the model derivative, p/q =
+    7/5 (pow), a matched disturbance, a step after the first phase, a yaw
+    beyond TRIG_LIMIT (libm fallback). The 16 sit in blocks 2 and 3, so after
+    the first phase all of them move into block 0, whose first lanes had none
+    of these modes: its fix-ups must follow the lanes that arrive."""
+    from quadsmc.core.blocked import PHASE
+    n_dead, n = 37, 37 + LANES
+    table = random_table(rng, n, 1.0, gains=False, **{"gain.roll.p": 5.0, "gain.roll.q": 3.0})
+    table[:n_dead, L.ch_col(3, L.F_AMP)] = 120.0      # against a 2 m bound: gone in a few steps
+    table[:n_dead, L.P_MAX_ALT_ERR] = 2.0
+    live = np.arange(n_dead, n)
+    table[live[:3], L.P_SWITCHING] = [L.SW_TANH, L.SW_TANH, L.SW_SAT]
+    table[live[3], L.P_DERIVATIVE] = L.DER_MODEL
+    table[live[4:6], L.ch_col(0, L.F_P)] = 7.0
+    table[live[4:6], L.ch_col(0, L.F_Q)] = 5.0
+    table[live[6:8], L.ch_col(1, L.F_MAMP)] = 1.0
+    table[live[8:10], L.ch_col(0, L.F_STEP)] = 0.5
+    table[live[8:10], L.ch_col(0, L.F_STEP_T)] = 0.6
+    table[live[10], L.P_INIT + L.X_PSI] = table[live[10], L.ch_col(2, L.F_REF)] = 2 * TRIG_LIMIT
+    batch = blocked_metrics(table)
+    assert (batch[:n_dead, L.M_DIVERGED] == 1.0).all()
+    assert (batch[:n_dead, L.M_T_DIV] < PHASE * 1e-3).all()
+    assert (batch[live, L.M_DIVERGED] == 0.0).all()
+    alone = np.array([blocked_metrics(table[i:i + 1])[0] for i in live])
+    np.testing.assert_array_equal(batch[live], alone)
+    # and the paths made a difference: the same rows without them differ
+    plain = table[live].copy()
+    plain[:, L.P_SWITCHING] = L.SW_SIGN
+    assert not np.array_equal(blocked_metrics(plain)[:3], alone[:3])
 
 
 # -- (c) divergence and the fallbacks ----------------------------------------------
