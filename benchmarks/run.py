@@ -71,20 +71,29 @@ def _worker(spec: dict) -> dict:
     raise ValueError(f"unknown worker kind {kind!r}")
 
 
-def _spawn(spec: dict, env_extra: dict | None = None, timeout: float = 7200) -> dict:
-    """Run one worker in a fresh interpreter and return its JSON result."""
+def _subprocess(cmd: list[str], env_extra: dict | None = None, timeout: float = 7200):
+    """Run ``cmd`` in the repository with it on PYTHONPATH (plus ``env_extra``)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
     env.update(env_extra or {})
+    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=timeout, check=False)
+
+
+def _error(proc) -> dict:
+    """The last lines a failed subprocess printed, as a result row's error."""
+    tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+    return {"error": " | ".join(tail) or f"exit code {proc.returncode}"}
+
+
+def _spawn(spec: dict, env_extra: dict | None = None, timeout: float = 7200) -> dict:
+    """Run one worker in a fresh interpreter and return its JSON result."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "result.json"
-        cmd = [sys.executable, "-m", "benchmarks.run", "--worker", json.dumps(spec),
-               "--worker-out", str(out)]
-        proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True,
-                              timeout=timeout)
+        proc = _subprocess([sys.executable, "-m", "benchmarks.run", "--worker", json.dumps(spec),
+                            "--worker-out", str(out)], env_extra, timeout)
         if proc.returncode != 0 or not out.exists():
-            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-            return {"error": " | ".join(tail) or f"exit code {proc.returncode}"}
+            return _error(proc)
         return json.loads(out.read_text())
 
 
@@ -93,19 +102,15 @@ def _cold(which: str, cache: str) -> dict:
     the empty directory ``cache``: the process a user's first ``quadsweep``
     call is. (The same compile timed inside a ``-m benchmarks.run --worker``
     process took 53–60 s instead of 35–39 s, on every try with the phased
-    kernel, for a reason not found: not the threading layer, not warnings, not ``-m`` itself; so this
-    row is not measured there.)"""
+    kernel, for a reason not found: not the threading layer, not warnings,
+    not ``-m`` itself; so this row is not measured there.)"""
     code = ("import sys; from benchmarks import baselines as B; "
             "print(B.cold_compile_seconds(sys.argv[1]))")
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
-    proc = subprocess.run([sys.executable, "-c", code, which], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=3600, check=False)
+    proc = _subprocess([sys.executable, "-c", code, which], {"NUMBA_CACHE_DIR": cache}, 3600)
     try:
         return {"cold_compile_s": float(proc.stdout.strip().splitlines()[-1])}
     except (ValueError, IndexError):
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-        return {"error": " | ".join(tail) or f"exit code {proc.returncode}"}
+        return _error(proc)
 
 
 # --------------------------------------------------------------------------

@@ -84,38 +84,33 @@ class Grid:
 
 @dataclass(frozen=True)
 class Uniform:
-    """Uniform on [low, high]."""
+    """Uniform on [low, high]. The base of the other two-bound distributions:
+    they change ``kind``, ``positive`` (low must be > 0) and ``draw``."""
 
     low: float
     high: float
     kind = "uniform"
+    positive = False
 
     def check(self, name):
-        _check_interval(name, self.kind, self.low, self.high)
+        _check_interval(name, self.kind, self.low, self.high, positive=self.positive)
 
     def draw(self, rng, n):
         return rng.uniform(self.low, self.high, n)
 
     def to_dict(self):
-        return {"dist": "uniform", "low": self.low, "high": self.high}
+        return {"dist": self.kind, "low": self.low, "high": self.high}
 
 
 @dataclass(frozen=True)
-class LogUniform:
+class LogUniform(Uniform):
     """Uniform in log between low > 0 and high."""
 
-    low: float
-    high: float
     kind = "loguniform"
-
-    def check(self, name):
-        _check_interval(name, self.kind, self.low, self.high, positive=True)
+    positive = True
 
     def draw(self, rng, n):
         return np.exp(rng.uniform(math.log(self.low), math.log(self.high), n))
-
-    def to_dict(self):
-        return {"dist": "loguniform", "low": self.low, "high": self.high}
 
 
 @dataclass(frozen=True)
@@ -164,9 +159,6 @@ class LatinHypercube(Uniform):
     def draw(self, rng, n):
         u = (rng.permutation(n) + rng.uniform(0.0, 1.0, n)) / n
         return self.low + (self.high - self.low) * u
-
-    def to_dict(self):
-        return {"dist": "lhs", "low": self.low, "high": self.high}
 
 
 DISTRIBUTIONS = {"grid": Grid, "uniform": Uniform, "normal": Normal,

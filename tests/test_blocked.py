@@ -200,7 +200,7 @@ def test_packing_moves_each_live_lane_whole_and_finishes_the_dead(kernels):
     slot = np.empty(n, dtype=np.int64)
     alive = np.empty(3, dtype=np.int64)
     modes = np.zeros((3, 4), dtype=np.int64)
-    B._init_blocks(table, np.arange(n, dtype=np.int64), W, slot, alive)
+    B._init_blocks(table, np.arange(n, dtype=np.int64), W, slot, alive, modes)
     dead = np.zeros(n, bool)
     dead[rng_dead := [0, 3, 4, 9, 15, 17, 20, 21, 22, 30]] = True    # 10 dead, 38 live
     for s in rng_dead:

@@ -149,25 +149,21 @@ if DISABLED:  # pragma: no cover - plain-Python debugging mode
     def _i2f(i):
         return float(np.int64(i).view(np.float64))
 else:
-    @intrinsic
-    def _f2i(typingctx, x):
-        """The bits of a float64 as an int64 (an LLVM bitcast: free, vectorises)."""
-        if x != types.float64:
-            return None
+    def _bitcast(src, dst):
+        """An intrinsic reinterpreting the bits of a ``src`` as a ``dst`` (an
+        LLVM bitcast: free, vectorises)."""
+        @intrinsic
+        def cast(typingctx, x):
+            if x != src:
+                return None
 
-        def codegen(context, builder, signature, args):
-            return builder.bitcast(args[0], context.get_value_type(types.int64))
-        return types.int64(types.float64), codegen
+            def codegen(context, builder, signature, args):
+                return builder.bitcast(args[0], context.get_value_type(dst))
+            return dst(src), codegen
+        return cast
 
-    @intrinsic
-    def _i2f(typingctx, i):
-        """The float64 whose bits are the int64 ``i``."""
-        if i != types.int64:
-            return None
-
-        def codegen(context, builder, signature, args):
-            return builder.bitcast(args[0], context.get_value_type(types.float64))
-        return types.float64(types.int64), codegen
+    _f2i = _bitcast(types.float64, types.int64)   # the bits of a float64 as an int64
+    _i2f = _bitcast(types.int64, types.float64)   # the float64 whose bits are an int64
 
     @intrinsic
     def _where(typingctx, cond, a, b):
@@ -915,18 +911,16 @@ MAX_BLOCKS = 512
 
 
 @jit
-def _run_steps(w, dd, n0, n1, n_total, nl, any_matched, any_pow, any_tanh, any_step,
-               c, y, k1, k2, k3, k4, tmp):
-    """Steps n0 <= n < n1 of the block whose work array is ``w``; returns the
-    number of its lanes alive afterwards (the scalar kernel's loop: control at
-    t_n, then one RK4 step; at n == n_total only the control and its metrics).
+def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, any_matched, any_pow, any_tanh,
+               any_step, c, y, k1, k2, k3, k4, tmp):
+    """Steps n0 <= n < n1 of the block whose work array is ``w`` and which has
+    ``n_alive`` live lanes; returns the number alive afterwards (the scalar
+    kernel's loop: control at t_n, then one RK4 step; at n == n_total only the
+    control and its metrics).
 
     ``nl`` is LANES, passed at run time so that LLVM vectorises the lane loops
     instead of unrolling them (numba leaves the SLP vectoriser off).
     """
-    n_alive = 0
-    for l in range(LANES):
-        n_alive += 1 if w[R_ALIVE * LANES + l] != 0.0 else 0
     half = n_total // 2
     dt = w[(R_C + D_DT) * LANES]     # the same for every lane of the block
     h2 = 0.5 * dt
@@ -977,9 +971,10 @@ def _kill_lane(w, l):
 
 
 @jit
-def _init_blocks(table, rows, W, slot, alive):
+def _init_blocks(table, rows, W, slot, alive, modes):
     """Lane l of block b gets table row rows[b·LANES + l] (slot = that row), or,
-    past the end of ``rows``, a dead copy of the last one (slot −1)."""
+    past the end of ``rows``, a dead copy of the last one (slot −1); then the
+    block's live-lane count and fix-up flags."""
     n_rows = rows.shape[0]
     c = np.empty(N_DERIVED)
     y = np.empty(N_STATE)
@@ -994,6 +989,7 @@ def _init_blocks(table, rows, W, slot, alive):
                 slot[i] = -1
                 _kill_lane(w, l)
         alive[b] = min(LANES, n_rows - b * LANES)
+        _block_modes(w, slot, b, modes)
 
 
 @jit
@@ -1024,7 +1020,7 @@ def _phase(W, n_blocks, n0, n1, n_total, nl, modes, alive):
             dd = np.zeros(3 * DD_AT)
             c = np.empty(N_DERIVED)
             y, k1, k2, k3, k4, tmp = rk4_scratch()
-            alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, modes[b, 0] != 0,
+            alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, alive[b], modes[b, 0] != 0,
                                   modes[b, 1] != 0, modes[b, 2] != 0, modes[b, 3] != 0,
                                   c, y, k1, k2, k3, k4, tmp)
 
@@ -1086,15 +1082,13 @@ def _run_group(table, rows, n_total, metrics):
     slot = np.empty(n_blocks * LANES, dtype=np.int64)
     alive = np.empty(n_blocks, dtype=np.int64)
     modes = np.zeros((n_blocks, 4), dtype=np.int64)
-    _init_blocks(table, rows, W, slot, alive)
-    for b in range(n_blocks):
-        _block_modes(W[b], slot, b, modes)
+    _init_blocks(table, rows, W, slot, alive, modes)
     for n0 in range(0, n_total + 1, PHASE):
-        _phase(W, n_blocks, n0, min(n0 + PHASE, n_total + 1), n_total, LANES, modes, alive)
-        n_blocks = _compact(W, n_blocks, n_total, slot, alive, modes, metrics, False)
+        n1 = min(n0 + PHASE, n_total + 1)
+        _phase(W, n_blocks, n0, n1, n_total, LANES, modes, alive)
+        n_blocks = _compact(W, n_blocks, n_total, slot, alive, modes, metrics, n1 > n_total)
         if n_blocks == 0:
             break
-    _compact(W, n_blocks, n_total, slot, alive, modes, metrics, True)
 
 
 def supported(table):
