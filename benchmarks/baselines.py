@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from quadsmc import simulate
 from quadsmc.core import layout as L
 from quadsmc.params import column, make_table
 
@@ -57,7 +58,8 @@ def bench_table(n: int, horizon: float, config: str = "paper", seed: int = 2018)
 
 
 def n_steps_of(table: np.ndarray) -> int:
-    return int(round(table[0, column("sim.horizon")] / table[0, column("sim.dt")]))
+    """Steps of the benchmark table (every row has the same horizon and dt)."""
+    return int(simulate.n_steps_of(table[:1])[0])
 
 
 # --------------------------------------------------------------------------
@@ -164,15 +166,6 @@ def run_kernel(table: np.ndarray, threads: int, repeats: int, n_check: int) -> d
 def _final_errors(metrics: np.ndarray) -> np.ndarray:
     """|e| of roll, pitch, yaw, alt at the last step, (N, 4), from metric rows."""
     return metrics[:, [L.M_CH + j * L.M_CH_STRIDE + L.M_FINAL_E for j in range(L.N_CH)]]
-
-
-def blocked_available() -> str | None:
-    """None if the lane-blocked kernel (quadsmc.core.blocked) can be imported."""
-    try:
-        from quadsmc.core.blocked import run_batch_blocked  # noqa: F401
-    except Exception as exc:  # absent or broken: skip the row, say why
-        return f"{type(exc).__name__}: {exc}"
-    return None
 
 
 def run_blocked(table: np.ndarray, threads: int, repeats: int, n_check: int) -> dict:

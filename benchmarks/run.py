@@ -55,9 +55,6 @@ def _worker(spec: dict) -> dict:
     if kind == "kernel":
         return B.run_kernel(table, spec["threads"], spec["repeats"], N_CHECK)
     if kind == "blocked":
-        reason = B.blocked_available()
-        if reason:
-            return {"skipped": f"quadsmc.core.blocked unavailable ({reason})"}
         return B.run_blocked(table, spec["threads"], spec["repeats"], N_CHECK)
     if kind == "numpy":
         return B.run_numpy(table, N_CHECK, note=spec.get("note", ""))
@@ -133,15 +130,10 @@ def _plan(args) -> list[dict]:
          "repeats": repeats},
         {"kind": "kernel", "threads": threads2, "n": n, "horizon": horizon, "config": cfg,
          "repeats": repeats, "is_gate_kernel": args.gate_kernel == "batch"},
-    ]
-    if (REPO / "quadsmc" / "core" / "blocked.py").exists() or args.gate_kernel == "blocked":
-        rows += [
-            {"kind": "blocked", "threads": 1, "n": n, "horizon": horizon, "config": cfg,
-             "repeats": blocked_repeats},
-            {"kind": "blocked", "threads": threads2, "n": n, "horizon": horizon, "config": cfg,
-             "repeats": blocked_repeats, "is_gate_kernel": args.gate_kernel == "blocked"},
-        ]
-    rows += [
+        {"kind": "blocked", "threads": 1, "n": n, "horizon": horizon, "config": cfg,
+         "repeats": blocked_repeats},
+        {"kind": "blocked", "threads": threads2, "n": n, "horizon": horizon, "config": cfg,
+         "repeats": blocked_repeats, "is_gate_kernel": args.gate_kernel == "blocked"},
         {"kind": "numpy", "n": n, "horizon": b_h, "config": cfg, "note": note},
         {"kind": "scipy", "n": args.scipy_samples, "horizon": min(horizon, args.scipy_horizon),
          "config": cfg, "rtol": 1e-3, "atol": 1e-6},

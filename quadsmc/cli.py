@@ -222,9 +222,8 @@ class Backend:
 
 
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
-               backend: Backend | None = None, report=None):
+               backend: Backend, report=None):
     from .sweep import SweepInterrupted, find_resumable, run_sweep
-    backend = backend or Backend("local", None, None, False)
     single = backend.single_file
     executor = backend.executor(defn, threads)   # checks that Dask is installed
     if out is None:
@@ -292,7 +291,7 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
         raise UserError(f"--metric {metric}: not a column of this result")
     fmt = ("png", "svg") if svg else ("png",)
     path = Path(path)
-    stem = path.name[:-len(".parquet")] if path.name.endswith(".parquet") else path.name
+    stem = path.name.removesuffix(".parquet")
     base = path.parent / stem
     written = []
     for p in xs:
@@ -330,11 +329,11 @@ def amplitude(
     paper scenario (or --set). Writes one Parquet row per sample (every
     parameter and metric) and prints the success rate and metric quantiles.
     """
-    from .params import parse_assignment
+    from .params import parse_assignments
     from .studies import amplitude as study
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
-    base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
+    base = parse_assignments(set_ or [])
     _run_study(study(n=n, seed=seed, amax=max_, base=base), out, chunk_size, threads, quiet,
                plot, resume, overwrite, Backend(backend, scheduler, workers, single_file))
 
@@ -355,9 +354,9 @@ def gains(
     [0.005, 0.5] (log-uniform; it acts only with --set control.switching=sat or
     tanh), each drawn once per sample and used on all four channels.
     """
-    from .params import parse_assignment
+    from .params import parse_assignments
     from .studies import gains as study
-    base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
+    base = parse_assignments(set_ or [])
     _run_study(study(n=n, seed=seed, base=base), out, chunk_size, threads, quiet, plot,
                resume, overwrite, Backend(backend, scheduler, workers, single_file))
 
@@ -413,7 +412,7 @@ def compare(
     """
     from . import results
     from .core import layout as L
-    from .params import parse_assignment
+    from .params import parse_assignments
     from .studies import compare as study
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
@@ -424,14 +423,14 @@ def compare(
                             f"choose from {', '.join(L.CONTROLLERS)}")
     if not kinds or len(set(kinds)) != len(kinds):
         raise UserError("--controllers: name each controller once")
-    base = {nm: v for a in (set_ or []) for nms, v in [parse_assignment(a)] for nm in nms}
+    base = parse_assignments(set_ or [])
 
     def report(path):
         df, _ = results.read_results(path)
         table = results.compare_table(df)
         _print_compare(table)
         p = Path(path)
-        stem = p.name[:-len(".parquet")] if p.name.endswith(".parquet") else p.name
+        stem = p.name.removesuffix(".parquet")
         csv_path = p.parent / f"{stem}-compare.csv"
         table.to_csv(csv_path, index=False)
         typer.echo(f"table: {csv_path}")
@@ -586,7 +585,7 @@ def plot(
     target = Path(file)
     if where:
         tag = "-".join(w.replace("=", "_").replace("/", "_") for w in where)
-        stem = target.name[:-len(".parquet")] if target.name.endswith(".parquet") else target.name
+        stem = target.name.removesuffix(".parquet")
         target = target.parent / f"{stem}-where-{tag}.parquet"
     written = _plots(df, meta, target, bins, svg, x, y, metric)
     for p in written:

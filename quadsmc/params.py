@@ -26,7 +26,7 @@ from .errors import ParameterError
 
 __all__ = [
     "ParameterError", "ParamSpec", "SPECS", "PARAM_NAMES", "N_PARAMS", "column",
-    "default_row", "expand_name", "parse_value", "parse_assignment", "resolve",
+    "default_row", "expand_name", "parse_value", "parse_assignment", "parse_assignments", "resolve",
     "validate_table", "make_table", "Scenario", "format_value",
 ]
 
@@ -90,10 +90,10 @@ def format_value(spec: ParamSpec, value: float) -> str:
 
 
 # the specs -----------------------------------------------------------------
-_ANGLE_UNIT = {"roll": "rad", "pitch": "rad", "yaw": "rad", "alt": "m"}
-_RATE_UNIT = {"roll": "rad/s", "pitch": "rad/s", "yaw": "rad/s", "alt": "m/s"}
+#: units per channel of the tracked output, of its rate, and of each state (also results.py)
+OUTPUT_UNIT = {"roll": "rad", "pitch": "rad", "yaw": "rad", "alt": "m"}
+RATE_UNIT = {"roll": "rad/s", "pitch": "rad/s", "yaw": "rad/s", "alt": "m/s"}
 _ACC_UNIT = {"roll": "rad/s^2", "pitch": "rad/s^2", "yaw": "rad/s^2", "alt": "m/s^2"}
-_INPUT = {"roll": "U2 [N·m]", "pitch": "U3 [N·m]", "yaw": "U4 [N·m]", "alt": "U1 [N]"}
 
 _GLOBAL_SPECS = {
     "sim.dt": (1e-3, "s", POS, "fixed RK4 step; the control is updated once per step (ZOH)"),
@@ -154,7 +154,7 @@ _MODE_SPECS = {
                            "the exogenous model C A xi-hat, or zero"),
 }
 _INIT_DEFAULT = {"z": 15.0}
-_INIT_UNIT = {
+STATE_UNIT = {
     "phi": "rad", "phi_dot": "rad/s", "theta": "rad", "theta_dot": "rad/s",
     "psi": "rad", "psi_dot": "rad/s", "z": "m", "z_dot": "m/s",
     "x": "m", "x_dot": "m/s", "y": "m", "y_dot": "m/s",
@@ -172,7 +172,7 @@ _PID_DEFAULT = {"roll": (48.0, 64.0, 12.0, 0.1), "pitch": (48.0, 64.0, 12.0, 0.1
 
 
 def _channel_specs(ch: str) -> dict[str, ParamSpec]:
-    a, r, acc = _ANGLE_UNIT[ch], _RATE_UNIT[ch], _ACC_UNIT[ch]
+    a, r, acc = OUTPUT_UNIT[ch], RATE_UNIT[ch], _ACC_UNIT[ch]
     rows = [
         ("dist.{ch}.amplitude", 0.5, r, NONNEG, "amplitude tau of the mismatched disturbance d = tau sin(w t + phase)", "", ""),
         ("dist.{ch}.frequency", 1.0, "rad/s", NONNEG, "true frequency w of d", "", ""),
@@ -236,7 +236,7 @@ def _build_specs() -> dict[str, ParamSpec]:
                                      extra_rule="a whole number of sim.dt")
     for s in L.STATE_NAMES:
         name = "init." + s
-        specs[name] = ParamSpec(name, _INIT_DEFAULT.get(s, 0.0), _INIT_UNIT[s], REAL,
+        specs[name] = ParamSpec(name, _INIT_DEFAULT.get(s, 0.0), STATE_UNIT[s], REAL,
                                 f"initial {s}")
     for ch in L.CHANNELS:
         specs.update(_channel_specs(ch))
@@ -312,6 +312,17 @@ def parse_assignment(text: str) -> tuple[list[str], float]:
     name = name.strip()
     names = expand_name(name)
     return names, parse_value(names[0], value.strip())
+
+
+def parse_assignments(texts: Iterable[str]) -> dict[str, float]:
+    """Several ``"name=value"`` strings → {name: value}, patterns expanded; a
+    later assignment to the same name wins."""
+    over: dict[str, float] = {}
+    for text in texts:
+        names, value = parse_assignment(text)
+        for name in names:
+            over[name] = value
+    return over
 
 
 def resolve(table: np.ndarray) -> np.ndarray:
@@ -455,12 +466,7 @@ class Scenario:
     @classmethod
     def from_assignments(cls, assignments: Iterable[str]) -> "Scenario":
         """From ``--set``-style strings ``"name=value"``."""
-        over: dict[str, float] = {}
-        for text in assignments:
-            names, value = parse_assignment(text)
-            for name in names:
-                over[name] = value
-        return cls(over)
+        return cls(parse_assignments(assignments))
 
     @property
     def row(self) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 
 from .core import layout as L
 from .errors import UserError
-from .params import SPECS
+from .params import OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT
 
 META_KEY = b"quadsmc"
 
@@ -25,16 +25,11 @@ META_KEY = b"quadsmc"
 # ---------------------------------------------------------------------------
 # units
 # ---------------------------------------------------------------------------
-_X_UNIT = {"roll": "rad", "pitch": "rad", "yaw": "rad", "alt": "m"}
-_V_UNIT = {"roll": "rad/s", "pitch": "rad/s", "yaw": "rad/s", "alt": "m/s"}
 _U_UNIT = {"roll": "N·m", "pitch": "N·m", "yaw": "N·m", "alt": "N"}
-_STATE_UNIT = {"phi": "rad", "phi_dot": "rad/s", "theta": "rad", "theta_dot": "rad/s",
-               "psi": "rad", "psi_dot": "rad/s", "z": "m", "z_dot": "m/s",
-               "x": "m", "x_dot": "m/s", "y": "m", "y_dot": "m/s"}
 _METRIC_UNIT = {
-    "max_abs_e": _X_UNIT, "rms_e": _X_UNIT, "rms_e_late": _X_UNIT, "final_abs_e": _X_UNIT,
+    "max_abs_e": OUTPUT_UNIT, "rms_e": OUTPUT_UNIT, "rms_e_late": OUTPUT_UNIT, "final_abs_e": OUTPUT_UNIT,
     "settle_time": dict.fromkeys(L.CHANNELS, "s"), "max_abs_u": _U_UNIT, "rms_u": _U_UNIT,
-    "tv_u": {ch: u + "/s" for ch, u in _U_UNIT.items()}, "rms_dtilde_late": _V_UNIT,
+    "tv_u": {ch: u + "/s" for ch, u in _U_UNIT.items()}, "rms_dtilde_late": RATE_UNIT,
 }
 _METRIC_HELP = {
     "max_abs_e": "largest |x - ref| over the run",
@@ -59,15 +54,15 @@ def unit_of(column: str) -> str:
     """The unit of any column quadsmc writes ("-" for dimensionless)."""
     if column in SPECS:
         return SPECS[column].unit
-    if column in _STATE_UNIT:
-        return _STATE_UNIT[column]
+    if column in STATE_UNIT:
+        return STATE_UNIT[column]
     if column in ("t", "t_diverged", "t_end"):
         return "s"
     if column in ("U1",):
         return "N"
     if column in ("U2", "U3", "U4"):
         return "N·m"
-    for prefix, units in (("dhat_", _V_UNIT), ("d_", _V_UNIT), ("s_", _X_UNIT)):
+    for prefix, units in (("dhat_", RATE_UNIT), ("d_", RATE_UNIT), ("s_", OUTPUT_UNIT)):
         if column.startswith(prefix) and column[len(prefix):] in units:
             return units[column[len(prefix):]]
     for m, units in _METRIC_UNIT.items():

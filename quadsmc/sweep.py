@@ -323,10 +323,10 @@ class SweepDef:
             raise ParameterError(exc.name, msg.split(": ", 1)[1]) from None
         return t
 
-    def validate_all(self, values=None) -> None:
+    def validate_all(self, values=None, row=None) -> None:
         """Build and check every sample's row (in chunks) before anything runs."""
         values = self.varied_values() if values is None else values
-        row = self.base_row()
+        row = self.base_row() if row is None else row
         for a in range(0, self.n_total, _VALIDATE_CHUNK):
             self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row)
 
@@ -387,17 +387,15 @@ class SweepDef:
 
 
 def _with_cli(data: dict, n, seed, overrides) -> dict:
-    from .params import parse_assignment
+    from .params import parse_assignments
     data = dict(data)
     if n is not None:
         data["n"] = n
     if seed is not None:
         data["seed"] = seed
     base = dict(data.get("base", {})) if isinstance(data.get("base", {}), Mapping) else data.get("base")
-    for text in overrides:
-        names, value = parse_assignment(text)
-        for nm in names:
-            base[nm] = value
+    for nm, value in parse_assignments(overrides).items():
+        base[nm] = value
     data["base"] = base
     return data
 
@@ -596,6 +594,16 @@ def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None) -
     return run_table(table, n_threads=n_threads, validate=False).metrics
 
 
+def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_threads=None):
+    """The result rows (:func:`result_frame`) of samples [a, b), simulating
+    them here unless a backend already did (``metrics``)."""
+    from .simulate import run_table
+    table = defn.table(values, a, b, row, validate=False)
+    if metrics is None:
+        metrics = run_table(table, n_threads=n_threads, validate=False).metrics
+    return result_frame(defn, a, table, metrics)
+
+
 def local_executor(todo, compute):
     """Run the chunks one after the other in this process."""
     for a, b in todo:
@@ -632,8 +640,8 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     out = Path(out)
     parts = parts_dir(out) if single_file else out
     values = defn.varied_values()
-    defn.validate_all(values)               # bad input: nothing written
     row = defn.base_row()
+    defn.validate_all(values, row)          # bad input: nothing written
 
     if resume and parts.exists():
         _check_parts(parts, defn)
@@ -685,7 +693,7 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     try:
         with _Terminate():
             for a, b, metrics in (executor or local_executor)(todo, compute):
-                df = result_frame(defn, a, defn.table(values, a, b, row, validate=False), metrics)
+                df = chunk_frame(defn, values, row, a, b, metrics)
                 results.write_parquet(df, parts / _part_name(a, b), part_meta)
                 bar.update(b - a)
     except KeyboardInterrupt as exc:
@@ -714,7 +722,6 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
     """
     import pandas as pd
 
-    from .simulate import run_table
     if isinstance(definition, (str, Path)):
         defn = SweepDef.from_toml(Path(definition), n=n, seed=seed)
     elif isinstance(definition, SweepDef):
@@ -728,14 +735,10 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
         df.attrs["quadsmc"] = meta
         return df
     values = defn.varied_values()
-    defn.validate_all(values)
     row = defn.base_row()
-    frames = []
-    for a in range(0, defn.n_total, chunk_size):
-        b = min(a + chunk_size, defn.n_total)
-        table = defn.table(values, a, b, row, validate=False)
-        frames.append(result_frame(defn, a, table,
-                                   run_table(table, n_threads=n_threads, validate=False).metrics))
+    defn.validate_all(values, row)
+    frames = [chunk_frame(defn, values, row, a, b, n_threads=n_threads)
+              for a, b in pending_chunks(defn.n_total, [], chunk_size)]
     df = pd.concat(frames, ignore_index=True)
     df.attrs["quadsmc"] = _meta(defn, row, complete=True, n_done=defn.n_total, chunk=chunk_size)
     return df
