@@ -245,13 +245,12 @@ def plant_rhs(t: float, y: np.ndarray, model: Model, U: np.ndarray,
     dy[L.X_PSI] = psid + d[2]
     dy[L.X_PSID] = model.a5 * phid * thetad + model.b3 * u4 + m[2]
     dy[L.X_Z] = y[L.X_ZD] + d[3]
-    dy[L.X_ZD] = -model.g + np.cos(phi) * np.cos(theta) * thrust + m[3]
+    cphi, sphi, sth, cpsi, spsi = np.cos(phi), np.sin(phi), np.sin(theta), np.cos(psi), np.sin(psi)
+    dy[L.X_ZD] = -model.g + cphi * np.cos(theta) * thrust + m[3]
     dy[L.X_X] = y[L.X_XD]
-    dy[L.X_XD] = (np.cos(phi) * np.sin(theta) * np.cos(psi)
-                  + np.sin(phi) * np.sin(psi)) * thrust
+    dy[L.X_XD] = (cphi * sth * cpsi + sphi * spsi) * thrust
     dy[L.X_Y] = y[L.X_YD]
-    dy[L.X_YD] = (np.cos(phi) * np.sin(theta) * np.sin(psi)
-                  - np.sin(phi) * np.cos(psi)) * thrust
+    dy[L.X_YD] = (cphi * sth * spsi - sphi * cpsi) * thrust
     return dy
 
 

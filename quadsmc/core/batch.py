@@ -21,12 +21,12 @@ from .layout import (
     D_CH, D_CH_STRIDE, D_DT, D_KD, D_KT, D_MAX_ALT_ERR, D_MAX_ANGLE, D_NSTEPS,
     D_WMAX2, D_WMIN2, DC_BAND, DC_K1, DC_K2, DC_REF, DIF, M_CH, M_CH_STRIDE, M_DIVERGED,
     M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_U, M_RMS_E, M_RMS_E_LATE, M_SAT,
-    M_SETTLE, M_T_DIV, M_T_END, M_TV_U, N_CH, N_DERIVED, N_PLANT, N_STATE, OBS,
+    M_SETTLE, M_T_DIV, M_T_END, M_TV_U, N_CH, N_DERIVED, N_OUT, N_PLANT, N_STATE, O_DHAT,
+    O_S, OBS,
     P_INIT, T_D, T_DHAT, T_S, T_STATE, T_T, T_U, X_PHI, X_THETA, X_Z,
 )
 from .rotor import command_speeds, omega_r, rotor_inputs
 
-# channel j is driven by input U[(j + 1) % 4]: roll→U2, pitch→U3, yaw→U4, alt→U1
 _NAN = math.nan
 
 
@@ -118,7 +118,6 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
     n_sat = 0
     n_rec = 0
     diverged = False
-    t_div = _NAN
     n = 0
     while True:
         t = n * dt
@@ -145,6 +144,7 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
         ua[0], ua[1], ua[2], ua[3] = rotor_inputs(wa1, wa2, wa3, wa4, ktp, kdp)
         omr = omega_r(wa1, wa2, wa3, wa4)
         # ---- online metrics at t_n (true state, applied inputs) ----
+        # channel j is driven by input U[(j + 1) % 4]: roll→U2, pitch→U3, yaw→U4, alt→U1
         late = n >= half
         for j in range(N_CH):
             o = D_CH + j * D_CH_STRIDE
@@ -165,7 +165,7 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
             u_prev[j] = u
             if late:
                 late_e2[j] += e * e
-                dtl = disturbance(t, c, j) - out[8 + j]
+                dtl = disturbance(t, c, j) - out[O_DHAT + j]
                 late_dt2[j] += dtl * dtl
         if late:
             n_late += 1
@@ -181,8 +181,8 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
                 rec[T_U + k] = ua[k]
             for j in range(N_CH):
                 rec[T_D + j] = disturbance(t, c, j)
-                rec[T_DHAT + j] = out[8 + j]
-                rec[T_S + j] = out[4 + j]
+                rec[T_DHAT + j] = out[O_DHAT + j]
+                rec[T_S + j] = out[O_S + j]
             n_rec += 1
         if n == n_total:
             break
@@ -195,35 +195,54 @@ def simulate_sample(row, c, y, k1, k2, k3, k4, tmp, out, m, trace, every, record
             acc += y[k]
         if (not math.isfinite(acc) or abs(y[X_PHI]) >= max_angle
                 or abs(y[X_THETA]) >= max_angle or abs(y[X_Z] - z_ref) > max_alt_err):
-            diverged = True
-            t_div = n * dt
+            diverged = True     # evaluated at t_0 .. t_{n-1}: n_eval == n
             break
 
     # ---- finish the metric row ----
+    t_last = finish_global(m, diverged, n_eval, n_sat, dt)
+    for j in range(N_CH):
+        finish_channel(m, j, diverged, n_eval, n_late, t_last, n_total, dt, max_e[j],
+                       sum_e2[j], late_e2[j], late_dt2[j], max_u[j], sum_u2[j], tv_u[j],
+                       e_last[j], last_out[j])
+    return n_rec
+
+
+# The metric row from the online sums (SPEC §7), shared with core/blocked.py.
+@jit
+def finish_global(m, diverged, n_eval, n_sat, dt):
+    """Divergence flag and time, rotor-saturation fraction and the last
+    evaluated time, from the ``n_eval`` steps evaluated (t_0 .. t_{n_eval−1};
+    a sample that diverged at step n was evaluated n times). Returns that
+    last time."""
     m[M_DIVERGED] = 1.0 if diverged else 0.0
-    m[M_T_DIV] = t_div
+    m[M_T_DIV] = n_eval * dt if diverged else _NAN
     m[M_SAT] = n_sat / n_eval
     t_last = (n_eval - 1) * dt
     m[M_T_END] = t_last
-    for j in range(N_CH):
-        b = M_CH + j * M_CH_STRIDE
-        m[b + M_MAX_E] = max_e[j]
-        m[b + M_RMS_E] = math.sqrt(sum_e2[j] / n_eval)
-        m[b + M_RMS_E_LATE] = math.sqrt(late_e2[j] / n_late) if n_late > 0 else _NAN
-        m[b + M_RMS_DT_LATE] = math.sqrt(late_dt2[j] / n_late) if n_late > 0 else _NAN
-        m[b + M_MAX_U] = max_u[j]
-        m[b + M_RMS_U] = math.sqrt(sum_u2[j] / n_eval)
-        m[b + M_TV_U] = tv_u[j] / t_last if t_last > 0.0 else 0.0
-        if diverged:
-            m[b + M_FINAL_E] = _NAN
-            m[b + M_SETTLE] = _NAN
-        else:
-            m[b + M_FINAL_E] = e_last[j]
-            if last_out[j] == n_total:
-                m[b + M_SETTLE] = _NAN
-            else:
-                m[b + M_SETTLE] = (last_out[j] + 1) * dt
-    return n_rec
+    return t_last
+
+
+@jit
+def finish_channel(m, j, diverged, n_eval, n_late, t_last, n_total, dt, max_e, sum_e2,
+                   late_e2, late_dt2, max_u, sum_u2, tv_u, e_last, last_out):
+    """Channel j's metrics from its sums over the evaluated steps (``n_late``
+    of them in the second half); ``last_out`` is the last step outside the
+    settling band (−1: never), so the channel settled unless that is the last
+    step or the sample diverged."""
+    b = M_CH + j * M_CH_STRIDE
+    m[b + M_MAX_E] = max_e
+    m[b + M_RMS_E] = math.sqrt(sum_e2 / n_eval)
+    m[b + M_RMS_E_LATE] = math.sqrt(late_e2 / n_late) if n_late > 0 else _NAN
+    m[b + M_RMS_DT_LATE] = math.sqrt(late_dt2 / n_late) if n_late > 0 else _NAN
+    m[b + M_MAX_U] = max_u
+    m[b + M_RMS_U] = math.sqrt(sum_u2 / n_eval)
+    m[b + M_TV_U] = tv_u / t_last if t_last > 0.0 else 0.0
+    if diverged:
+        m[b + M_FINAL_E] = _NAN
+        m[b + M_SETTLE] = _NAN
+    else:
+        m[b + M_FINAL_E] = e_last
+        m[b + M_SETTLE] = _NAN if last_out == n_total else (last_out + 1) * dt
 
 
 @pjit
@@ -237,7 +256,7 @@ def run_batch(table, metrics, trace_slot, every, traces, n_records):
     for i in prange(n):
         c = np.empty(N_DERIVED)
         y, k1, k2, k3, k4, tmp = rk4_scratch()
-        out = np.empty(12)
+        out = np.empty(N_OUT)
         slot = trace_slot[i]
         if slot >= 0:
             n_records[slot] = simulate_sample(

@@ -58,7 +58,7 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
-from .batch import init_state, run_batch
+from .batch import finish_channel, finish_global, init_state, run_batch
 from .derive import derive
 from .integrate import rk4_scratch, rk4_step
 from .jit import DISABLED, ijit, jit, pjit, prange
@@ -69,17 +69,13 @@ from .layout import (
     D_MAX_ALT_ERR, D_MAX_ANGLE, D_SWITCHING, D_WMAX2, D_WMIN2, DC_STEP, DC_STEP_T,
     DC_2MPQ, DC_BAND, DC_BETA, DC_INV_BETA, DC_INV_BL, DC_IS53, DC_K1, DC_K2,
     DC_L, DC_LAM0, DC_LAM1, DC_MAMP, DC_MOMEGA, DC_MPHASE, DC_OMEGA, DC_OOMEGA,
-    DC_PHASE, DC_PQ, DC_QP, DC_REF, DC_TAU, DER_LEVANT, DER_MODEL, DIF, M_CH,
-    M_CH_STRIDE, M_DIVERGED, M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_E,
-    M_RMS_E_LATE, M_RMS_U, M_SAT, M_SETTLE, M_T_DIV, M_T_END, M_TV_U, N_CH, N_DERIVED,
+    DC_PHASE, DC_PQ, DC_QP, DC_REF, DC_TAU, DER_LEVANT, DER_MODEL, DIF, N_CH, N_DERIVED,
     N_METRICS, N_PARAMS, N_STATE, N_TRACE, OBS, P_DELAY, P_DT, P_EVERY, P_HORIZON,
     P_KIND, P_NOISE_ALT, P_NOISE_ANGLE, P_NOISE_RATE, P_NOISE_VZ, P_TAU_M, F_AMP2,
     F_NOISE_STD, K_DO_NTSMC, ch_col, SW_SAT, SW_SIGN, SW_TANH,
     X_PHI, X_PHID, X_PSI, X_PSID, X_THETA, X_THETAD, X_X, X_XD, X_Y, X_YD, X_Z,
     X_ZD,
 )
-
-_NAN = math.nan
 
 #: Samples per block (8 and 32 were slower; see benchmarks/blocked_notes.md).
 LANES = 16
@@ -319,35 +315,21 @@ def _init_lane(w, l, row, c, y):
 
 @jit
 def _finish_lane(w, l, n_total, m):
-    """The metric row, with the scalar kernel's rules (batch.simulate_sample)."""
+    """The metric row from the lane's sums, by the scalar kernel's rules
+    (batch.finish_global, batch.finish_channel)."""
     half = n_total // 2
     dt = w[(R_C + D_DT) * LANES + l]
     diverged = w[R_NDIV * LANES + l] >= 0.0
     n_eval = int(w[R_NDIV * LANES + l]) if diverged else n_total + 1
     n_late = n_eval - half if n_eval > half else 0
-    m[M_DIVERGED] = 1.0 if diverged else 0.0
-    m[M_T_DIV] = int(w[R_NDIV * LANES + l]) * dt if diverged else _NAN
-    m[M_SAT] = w[R_NSAT * LANES + l] / n_eval
-    t_last = (n_eval - 1) * dt
-    m[M_T_END] = t_last
+    t_last = finish_global(m, diverged, n_eval, w[R_NSAT * LANES + l], dt)
     for j in range(N_CH):
-        b = M_CH + j * M_CH_STRIDE
-        m[b + M_MAX_E] = w[(R_MAXE + j) * LANES + l]
-        m[b + M_RMS_E] = math.sqrt(w[(R_SUME2 + j) * LANES + l] / n_eval)
-        m[b + M_RMS_E_LATE] = (math.sqrt(w[(R_LATEE2 + j) * LANES + l] / n_late)
-                               if n_late > 0 else _NAN)
-        m[b + M_RMS_DT_LATE] = (math.sqrt(w[(R_LATEDT2 + j) * LANES + l] / n_late)
-                                if n_late > 0 else _NAN)
-        m[b + M_MAX_U] = w[(R_MAXU + j) * LANES + l]
-        m[b + M_RMS_U] = math.sqrt(w[(R_SUMU2 + j) * LANES + l] / n_eval)
-        m[b + M_TV_U] = w[(R_TVU + j) * LANES + l] / t_last if t_last > 0.0 else 0.0
-        if diverged:
-            m[b + M_FINAL_E] = _NAN
-            m[b + M_SETTLE] = _NAN
-        else:
-            m[b + M_FINAL_E] = w[(R_ELAST + j) * LANES + l]
-            last_out = int(w[(R_LASTOUT + j) * LANES + l])
-            m[b + M_SETTLE] = _NAN if last_out == n_total else (last_out + 1) * dt
+        finish_channel(m, j, diverged, n_eval, n_late, t_last, n_total, dt,
+                       w[(R_MAXE + j) * LANES + l], w[(R_SUME2 + j) * LANES + l],
+                       w[(R_LATEE2 + j) * LANES + l], w[(R_LATEDT2 + j) * LANES + l],
+                       w[(R_MAXU + j) * LANES + l], w[(R_SUMU2 + j) * LANES + l],
+                       w[(R_TVU + j) * LANES + l], w[(R_ELAST + j) * LANES + l],
+                       int(w[(R_LASTOUT + j) * LANES + l]))
 
 
 # --------------------------------------------------------------------------
@@ -385,12 +367,17 @@ def _dist_values(w, dd, l, j, sd, cd, matched):
 
 
 @ijit
-def _dist_ch(w, dd, l, t, j, matched):
+def _dist_arg(w, l, t, j, matched):
+    """ω t + φ of channel j's disturbance (or its matched one)."""
     o = _ch(j)
     if matched:
-        arg = w[(o + DC_MOMEGA) * LANES + l] * t + w[(o + DC_MPHASE) * LANES + l]
-    else:
-        arg = w[(o + DC_OMEGA) * LANES + l] * t + w[(o + DC_PHASE) * LANES + l]
+        return w[(o + DC_MOMEGA) * LANES + l] * t + w[(o + DC_MPHASE) * LANES + l]
+    return w[(o + DC_OMEGA) * LANES + l] * t + w[(o + DC_PHASE) * LANES + l]
+
+
+@ijit
+def _dist_ch(w, dd, l, t, j, matched):
+    arg = _dist_arg(w, l, t, j, matched)
     sd, cd = _sincos(arg)
     _dist_values(w, dd, l, j, sd, cd, matched)
     return _where(abs(arg) > TRIG_LIMIT, 1, 0)
@@ -425,11 +412,7 @@ def _fix_disturbance(w, dd, n, matched):
     for l in range(LANES):
         t = n * w[(R_C + D_DT) * LANES + l]
         for j in range(N_CH):
-            o = _ch(j)
-            if matched:
-                arg = w[(o + DC_MOMEGA) * LANES + l] * t + w[(o + DC_MPHASE) * LANES + l]
-            else:
-                arg = w[(o + DC_OMEGA) * LANES + l] * t + w[(o + DC_PHASE) * LANES + l]
+            arg = _dist_arg(w, l, t, j, matched)
             if abs(arg) > TRIG_LIMIT:
                 _dist_values(w, dd, l, j, math.sin(arg), math.cos(arg), matched)
 
@@ -798,6 +781,16 @@ def _fold(w, h, first):
             w[R_T * LANES + i] = w[R_Y * LANES + i] + h * d
 
 
+@jit
+def _kill_lane(w, l):
+    """Mark lane l dead with a zero state (a padding lane, or one that diverged: its
+    frozen values must not keep the block on a slow path)."""
+    w[R_ALIVE * LANES + l] = 0.0
+    for k in range(N_STATE):
+        w[(R_Y + k) * LANES + l] = 0.0
+        w[(R_T + k) * LANES + l] = 0.0
+
+
 #: |y| below which 28 finite states cannot sum to ±inf (the divergence test)
 _SAFE = 1e300
 
@@ -857,9 +850,7 @@ def _loop_last(w, nl, n, h6):
     if n_died > 0:
         for l in range(nl):
             if w[R_NDIV * LANES + l] == n + 1:
-                for k in range(N_STATE):
-                    w[(R_Y + k) * LANES + l] = 0.0
-                    w[(R_T + k) * LANES + l] = 0.0
+                _kill_lane(w, l)
     return n_alive, n_far
 
 
@@ -885,10 +876,7 @@ def _fallback(w, n, c, y, k1, k2, k3, k4, tmp):
                 acc += y[k]
             if _diverged(w, l, acc, y[X_PHI], y[X_THETA], y[X_Z]):
                 w[R_NDIV * LANES + l] = float(n + 1)
-                w[R_ALIVE * LANES + l] = 0.0
-                for k in range(N_STATE):     # as _loop_last: a dead lane's state is 0
-                    w[(R_Y + k) * LANES + l] = 0.0
-                    w[(R_T + k) * LANES + l] = 0.0
+                _kill_lane(w, l)
         if w[R_ALIVE * LANES + l] != 0.0:
             n_alive += 1
     return n_alive
@@ -958,16 +946,6 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, any_matched, any_pow, any_ta
         if n_far > 0:
             n_alive = _fallback(w, n, c, y, k1, k2, k3, k4, tmp)
     return n_alive
-
-
-@jit
-def _kill_lane(w, l):
-    """Mark lane l dead with a zero state (a padding lane, or as _loop_last
-    leaves a lane that diverged)."""
-    w[R_ALIVE * LANES + l] = 0.0
-    for k in range(N_STATE):
-        w[(R_Y + k) * LANES + l] = 0.0
-        w[(R_T + k) * LANES + l] = 0.0
 
 
 @jit

@@ -20,7 +20,7 @@ from .layout import (
     D_CM, D_DERIVATIVE, D_G, D_KIND, D_SWITCHING, DC_LSMC_C, DC_PID_IMAX, DC_PID_KD,
     DC_PID_KI, DC_PID_KP, K_LINEAR_SMC, K_NTSMC_NO_DO, K_PID, DC_2MPQ, DC_BETA, DC_INV_BETA,
     DC_INV_BL, DC_IS53, DC_K2, DC_L, DC_LAM0, DC_OOMEGA, DC_PQ, DC_QP, DC_REF,
-    DER_LEVANT, DER_MODEL, DIF, OBS, SW_SAT, SW_SIGN, X_PHI, X_PHID, X_PSID,
+    DER_LEVANT, DER_MODEL, DIF, N_CH, O_DHAT, O_S, O_U, OBS, SW_SAT, SW_SIGN, X_PHI, X_PHID, X_PSID,
     X_THETA, X_THETAD,
 )
 
@@ -118,7 +118,7 @@ def pid_integrate(y, c, mem, period, saturated):
     integration: frozen while the rotors are clipped; clamped to ±pid_imax)."""
     if saturated:
         return
-    for j in range(4):
+    for j in range(N_CH):
         o = D_CH + j * D_CH_STRIDE
         acc = mem[j] + (measured(y, c, 2 * j) - c[o + DC_REF]) * period
         lim = c[o + DC_PID_IMAX]
@@ -127,8 +127,8 @@ def pid_integrate(y, c, mem, period, saturated):
 
 @jit
 def control_law(y, c, omr_prev, mem, out):
-    """All four channels. Writes out[0:4] = U1..U4 (commanded), out[4:8] = s,
-    out[8:12] = d̂. ``omr_prev`` is the Ωr of the speeds applied until now;
+    """All four channels. Writes out[O_U:O_U + 4] = U1..U4 (commanded),
+    out[O_S + j] = s and out[O_DHAT + j] = d̂ of channel j. ``omr_prev`` is the Ωr of the speeds applied until now;
     ``mem`` holds the PID integrals. Angles and rates are the measured ones."""
     phid = measured(y, c, X_PHID)
     thetad = measured(y, c, X_THETAD)
@@ -136,23 +136,23 @@ def control_law(y, c, omr_prev, mem, out):
     # roll → U2
     s, u, dh = channel_law(
         y, c, 0, c[D_CA1] * thetad * psid - c[D_CA2] * thetad * omr_prev, c[D_CB1], mem)
-    out[1] = u
-    out[4] = s
-    out[8] = dh
+    out[O_U + 1] = u
+    out[O_S + 0] = s
+    out[O_DHAT + 0] = dh
     # pitch → U3
     s, u, dh = channel_law(
         y, c, 1, c[D_CA3] * phid * psid + c[D_CA4] * phid * omr_prev, c[D_CB2], mem)
-    out[2] = u
-    out[5] = s
-    out[9] = dh
+    out[O_U + 2] = u
+    out[O_S + 1] = s
+    out[O_DHAT + 1] = dh
     # yaw → U4
     s, u, dh = channel_law(y, c, 2, c[D_CA5] * phid * thetad, c[D_CB3], mem)
-    out[3] = u
-    out[6] = s
-    out[10] = dh
+    out[O_U + 3] = u
+    out[O_S + 2] = s
+    out[O_DHAT + 2] = dh
     # altitude → U1, b = cos φ cos θ / m (Assumption 2 keeps it > 0)
     b_alt = math.cos(measured(y, c, X_PHI)) * math.cos(measured(y, c, X_THETA)) / c[D_CM]
     s, u, dh = channel_law(y, c, 3, -c[D_G], b_alt, mem)
-    out[0] = u
-    out[7] = s
-    out[11] = dh
+    out[O_U + 0] = u
+    out[O_S + 3] = s
+    out[O_DHAT + 3] = dh

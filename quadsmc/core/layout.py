@@ -39,6 +39,9 @@ DER_LEVANT, DER_MODEL, DER_ZERO = range(3)
 #: same observer; a PID per channel with anti-windup.
 CONTROLLERS = ("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")
 K_DO_NTSMC, K_NTSMC_NO_DO, K_LINEAR_SMC, K_PID = range(4)
+#: the control law's output vector (control.control_law): U1..U4 commanded,
+#: then s and d̂ per channel
+O_U, O_S, O_DHAT, N_OUT = 0, 4, 8, 12
 OFF_ON = ("off", "on")
 #: components of the band-limited disturbance noise (sum of random-phase sines)
 N_NOISE_TONES = 8
