@@ -29,9 +29,9 @@ import time
 
 import numpy as np
 
-from quadsmc import simulate
 from quadsmc.core import layout as L
 from quadsmc.params import column, make_table
+from quadsmc.simulate import n_steps_of as _steps_per_row
 
 # --------------------------------------------------------------------------
 # the workload
@@ -59,7 +59,7 @@ def bench_table(n: int, horizon: float, config: str = "paper", seed: int = 2018)
 
 def n_steps_of(table: np.ndarray) -> int:
     """Steps of the benchmark table (every row has the same horizon and dt)."""
-    return int(simulate.n_steps_of(table[:1])[0])
+    return int(_steps_per_row(table[:1])[0])
 
 
 # --------------------------------------------------------------------------
@@ -143,17 +143,11 @@ def run_kernel(table: np.ndarray, threads: int, repeats: int, n_check: int) -> d
     k = min(n_check, n)
     slots = np.full(n, -1, dtype=np.int64)
     slots[:k] = np.arange(k)
-    best, peak = np.inf, None
-    for _ in range(repeats):
-        metrics = np.zeros((n, L.N_METRICS))
-        traces = np.zeros((k, 2, L.N_TRACE))
-        n_records = np.zeros(k, dtype=np.int64)
-        with PeakMemory() as mem:
-            t0 = time.perf_counter()
-            run_batch(table, metrics, slots, n_steps, traces, n_records)
-            elapsed = time.perf_counter() - t0
-        best = min(best, elapsed)
-        peak = mem.mb if peak is None or (mem.mb is not None and mem.mb > peak) else peak
+    best, peak, (metrics, traces, n_records) = _best_of(
+        repeats,
+        lambda: (np.zeros((n, L.N_METRICS)), np.zeros((k, 2, L.N_TRACE)),
+                 np.zeros(k, dtype=np.int64)),
+        lambda m, tr, nr: run_batch(table, m, slots, n_steps, tr, nr))
     out = _result(f"quadsmc kernel, {threads} thread{'s' if threads > 1 else ''}", n, n_steps,
                   best, peak, None, traces[:, 1, L.T_STATE:L.T_STATE + L.N_PLANT],
                   note=f"best of {repeats}; metrics on; first call (cache load) {cache_load_s:.2f} s")
@@ -161,6 +155,22 @@ def run_kernel(table: np.ndarray, threads: int, repeats: int, n_check: int) -> d
     out["diverged"] = int(metrics[:, L.M_DIVERGED].sum())
     out["final_e"] = _final_errors(metrics[:k]).tolist()
     return out
+
+
+def _best_of(repeats: int, make, call):
+    """Best wall time and largest peak-memory rise of ``repeats`` runs of
+    ``call(*make())`` (the outputs ``make`` allocates are not timed), and the
+    last run's outputs."""
+    best, peak = np.inf, None
+    for _ in range(repeats):
+        outs = make()
+        with PeakMemory() as mem:
+            t0 = time.perf_counter()
+            call(*outs)
+            elapsed = time.perf_counter() - t0
+        best = min(best, elapsed)
+        peak = mem.mb if peak is None or (mem.mb is not None and mem.mb > peak) else peak
+    return best, peak, outs
 
 
 def _final_errors(metrics: np.ndarray) -> np.ndarray:
@@ -182,15 +192,8 @@ def run_blocked(table: np.ndarray, threads: int, repeats: int, n_check: int) -> 
     run_batch_blocked(table[:1].copy(), np.zeros((1, L.N_METRICS)))
     cache_load_s = time.perf_counter() - t0
     n, n_steps = table.shape[0], n_steps_of(table)
-    best, peak = np.inf, None
-    for _ in range(repeats):
-        metrics = np.zeros((n, L.N_METRICS))
-        with PeakMemory() as mem:
-            t0 = time.perf_counter()
-            run_batch_blocked(table, metrics)
-            elapsed = time.perf_counter() - t0
-        best = min(best, elapsed)
-        peak = mem.mb if peak is None or (mem.mb is not None and mem.mb > peak) else peak
+    best, peak, (metrics,) = _best_of(repeats, lambda: (np.zeros((n, L.N_METRICS)),),
+                                      lambda m: run_batch_blocked(table, m))
     out = _result(f"quadsmc blocked kernel, {threads} thread{'s' if threads > 1 else ''}", n,
                   n_steps, best, peak, None, [],
                   note=f"best of {repeats}; metrics only; first call (cache load) {cache_load_s:.2f} s")

@@ -236,6 +236,24 @@ def bin_labels(df, by: str, bins: int):
     return pd.Series(idx, index=df.index), spans
 
 
+def _rate_row(key, lo, hi, success: np.ndarray, diverged: np.ndarray) -> dict:
+    """One row of the rates table from a group's success/diverged flags."""
+    n = success.size
+    succ = int(success.sum())
+    return {"group": key, "lo": lo, "hi": hi, "n": n, "success": succ,
+            "success_rate": succ / n if n else np.nan,
+            "diverged_rate": float(diverged.mean()) if n else np.nan}
+
+
+def _quantile_row(key, lo, hi, metric: str, values: np.ndarray) -> dict:
+    """One row of the quantiles table: a group's finite values of ``metric``."""
+    v = values[np.isfinite(values)]
+    q = np.quantile(v, QUANTILES) if v.size else [np.nan] * len(QUANTILES)
+    return {"group": key, "lo": lo, "hi": hi, "metric": metric, "unit": unit_of(metric),
+            "count": int(v.size), "p5": q[0], "p50": q[1], "p95": q[2],
+            "max": float(v.max()) if v.size else np.nan}
+
+
 def summarize(df, by: str | None = None, bins: int = 10, metrics: list[str] | None = None):
     """Success rates and metric quantiles, overall or per bin of ``by``.
 
@@ -256,18 +274,9 @@ def summarize(df, by: str | None = None, bins: int = 10, metrics: list[str] | No
         groups = [(k, lo, hi, df[idx == k]) for k, (lo, hi) in enumerate(spans)]
     rates, quants = [], []
     for key, lo, hi, g in groups:
-        n = len(g)
-        succ = int(g["success"].sum())
-        rates.append({"group": key, "lo": lo, "hi": hi, "n": n, "success": succ,
-                      "success_rate": succ / n if n else np.nan,
-                      "diverged_rate": float(g["diverged"].mean()) if n else np.nan})
-        for m in metrics:
-            v = g[m].to_numpy(float)
-            v = v[np.isfinite(v)]
-            q = np.quantile(v, QUANTILES) if v.size else [np.nan] * len(QUANTILES)
-            quants.append({"group": key, "lo": lo, "hi": hi, "metric": m, "unit": unit_of(m),
-                           "count": int(v.size), "p5": q[0], "p50": q[1], "p95": q[2],
-                           "max": float(v.max()) if v.size else np.nan})
+        rates.append(_rate_row(key, lo, hi, g["success"].to_numpy(bool),
+                               g["diverged"].to_numpy(bool)))
+        quants += [_quantile_row(key, lo, hi, m, g[m].to_numpy(float)) for m in metrics]
     return pd.DataFrame(rates), pd.DataFrame(quants)
 
 
@@ -282,22 +291,9 @@ def summarize_file(path: Path, metrics: list[str]):
     def column(name):
         return np.concatenate([pq.read_table(f, columns=[name]).column(0).to_numpy()
                                for f in files])
-    success = column("success").astype(bool)
-    diverged = column("diverged").astype(bool)
-    n = success.size
-    rates = pd.DataFrame([{"group": "all", "lo": np.nan, "hi": np.nan, "n": n,
-                           "success": int(success.sum()),
-                           "success_rate": success.mean() if n else np.nan,
-                           "diverged_rate": diverged.mean() if n else np.nan}])
-    del success, diverged
-    quants = []
-    for m in metrics:
-        v = column(m).astype(float)
-        v = v[np.isfinite(v)]
-        q = np.quantile(v, QUANTILES) if v.size else [np.nan] * len(QUANTILES)
-        quants.append({"group": "all", "lo": np.nan, "hi": np.nan, "metric": m,
-                       "unit": unit_of(m), "count": int(v.size), "p5": q[0], "p50": q[1],
-                       "p95": q[2], "max": float(v.max()) if v.size else np.nan})
+    rates = pd.DataFrame([_rate_row("all", np.nan, np.nan, column("success").astype(bool),
+                                    column("diverged").astype(bool))])
+    quants = [_quantile_row("all", np.nan, np.nan, m, column(m).astype(float)) for m in metrics]
     return rates, pd.DataFrame(quants)
 
 
