@@ -224,16 +224,17 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
     return out
 
 
+#: rules beyond the kind, checked across columns in validate_table
+_EXTRA_RULES = {"sim.horizon": "a whole number of sim.dt"}
+
+
 def _build_specs() -> dict[str, ParamSpec]:
     specs: dict[str, ParamSpec] = {}
-    for name, (default, unit, kind, text) in _GLOBAL_SPECS.items():
-        specs[name] = ParamSpec(name, default, unit, kind, text)
-    for name, (default, unit, kind, text) in _ROBUST_SPECS.items():
-        specs[name] = ParamSpec(name, default, unit, kind, text)
+    for name, (default, unit, kind, text) in {**_GLOBAL_SPECS, **_ROBUST_SPECS}.items():
+        specs[name] = ParamSpec(name, default, unit, kind, text,
+                                extra_rule=_EXTRA_RULES.get(name, ""))
     for name, (choices, text) in _MODE_SPECS.items():
         specs[name] = ParamSpec(name, 0.0, "-", MODE, text, choices=choices)
-    specs["sim.horizon"] = ParamSpec("sim.horizon", 20.0, "s", POS, _GLOBAL_SPECS["sim.horizon"][3],
-                                     extra_rule="a whole number of sim.dt")
     for s in L.STATE_NAMES:
         name = "init." + s
         specs[name] = ParamSpec(name, _INIT_DEFAULT.get(s, 0.0), STATE_UNIT[s], REAL,
