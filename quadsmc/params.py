@@ -27,7 +27,7 @@ from .errors import ParameterError
 __all__ = [
     "ParameterError", "ParamSpec", "SPECS", "PARAM_NAMES", "N_PARAMS", "column",
     "default_row", "expand_name", "parse_value", "parse_assignment", "parse_assignments", "resolve",
-    "validate_table", "make_table", "Scenario", "format_value",
+    "validate_table", "make_table", "Scenario", "format_value", "DRIVERS", "check_driver",
 ]
 
 
@@ -59,6 +59,10 @@ class ParamSpec:
     choices: tuple[str, ...] = ()
     derived: str = ""   # how a NaN default is filled in, if it is derived
     extra_rule: str = ""
+    #: the drivers (``DRIVERS``) that honour this parameter; a driver refuses a
+    #: row that moves a parameter off its default unless it is named here
+    #: (fail closed: a parameter that declares nothing runs nowhere)
+    drivers: tuple[str, ...] = ()
 
     def __post_init__(self):
         if self.kind not in _RULE_TEXT:
@@ -67,6 +71,8 @@ class ParamSpec:
             raise ValueError(f"{self.name}: a mode needs its choices")
         if math.isnan(self.default) and not self.derived:
             raise ValueError(f"{self.name}: a NaN default must say how it is derived")
+        if not set(self.drivers) <= set(DRIVERS):
+            raise ValueError(f"{self.name}: unknown driver in {self.drivers}")
 
     @property
     def rule(self) -> str:
@@ -90,6 +96,10 @@ def format_value(spec: ParamSpec, value: float) -> str:
 
 
 # the specs -----------------------------------------------------------------
+#: The kernel's drivers (quadsmc.core.blocked): the lane-blocked one that sweeps
+#: use, and its one-lane form that records a trajectory. Both call the same
+#: equations (core/model.py), so today every parameter declares both.
+DRIVERS = ("blocked", "trace")
 #: units per channel of the tracked output, of its rate, and of each state (also results.py)
 OUTPUT_UNIT = {"roll": "rad", "pitch": "rad", "yaw": "rad", "alt": "m"}
 RATE_UNIT = {"roll": "rad/s", "pitch": "rad/s", "yaw": "rad/s", "alt": "m/s"}
@@ -220,7 +230,7 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
     for tmpl, default, unit, kind, text, derived, extra in rows:
         name = tmpl.format(ch=ch)
         out[name] = ParamSpec(name, default, unit, kind, text,
-                              derived=derived.format(ch=ch), extra_rule=extra)
+                              derived=derived.format(ch=ch), extra_rule=extra, drivers=DRIVERS)
     return out
 
 
@@ -232,13 +242,13 @@ def _build_specs() -> dict[str, ParamSpec]:
     specs: dict[str, ParamSpec] = {}
     for name, (default, unit, kind, text) in {**_GLOBAL_SPECS, **_ROBUST_SPECS}.items():
         specs[name] = ParamSpec(name, default, unit, kind, text,
-                                extra_rule=_EXTRA_RULES.get(name, ""))
+                                extra_rule=_EXTRA_RULES.get(name, ""), drivers=DRIVERS)
     for name, (choices, text) in _MODE_SPECS.items():
-        specs[name] = ParamSpec(name, 0.0, "-", MODE, text, choices=choices)
+        specs[name] = ParamSpec(name, 0.0, "-", MODE, text, choices=choices, drivers=DRIVERS)
     for s in L.STATE_NAMES:
         name = "init." + s
         specs[name] = ParamSpec(name, _INIT_DEFAULT.get(s, 0.0), STATE_UNIT[s], REAL,
-                                f"initial {s}")
+                                f"initial {s}", drivers=DRIVERS)
     for ch in L.CHANNELS:
         specs.update(_channel_specs(ch))
     missing = set(L.PARAM_NAMES) ^ set(specs)
@@ -251,6 +261,9 @@ SPECS: dict[str, ParamSpec] = _build_specs()
 PARAM_NAMES: tuple[str, ...] = L.PARAM_NAMES
 N_PARAMS: int = L.N_PARAMS
 _INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
+#: per driver, the columns it does not honour
+_UNHONOURED = {d: tuple(i for i, n in enumerate(PARAM_NAMES) if d not in SPECS[n].drivers)
+               for d in DRIVERS}
 
 
 def column(name: str) -> int:
@@ -412,6 +425,30 @@ def validate_table(table: np.ndarray) -> None:
         if bad.any():
             _fail(n, f"gain.{ch}.k2", bad, k2,
                   "such that w_obs² + w_obs·k2 > 0 (A - K C Hurwitz)")
+
+
+def check_driver(table: np.ndarray, driver: str) -> None:
+    """Refuse a table in which some row moves a parameter that ``driver`` does
+    not honour (its spec does not name it) away from its default: one
+    :class:`ParameterError` naming the parameter, never a silently ignored
+    value."""
+    if driver not in DRIVERS:
+        raise ValueError(f"unknown driver {driver!r}; one of {DRIVERS}")
+    for i in _UNHONOURED[driver]:
+        name = PARAM_NAMES[i]
+        spec = SPECS[name]
+        col = table[:, i]
+        if spec.derived:   # moved: not what its sources give
+            ref = table.copy()
+            ref[:, [j for j, nm in enumerate(PARAM_NAMES) if SPECS[nm].derived]] = np.nan
+            moved = col != resolve(ref)[:, i]
+        else:
+            moved = col != spec.default
+        if moved.any():
+            idx = int(np.flatnonzero(moved)[0])
+            where = f" (sample {idx})" if table.shape[0] > 1 else ""
+            raise ParameterError(name, f"is not honoured by the {driver} driver; leave it at "
+                                       f"its default{where}")
 
 
 def make_table(n: int, overrides: Mapping[str, float | Iterable[float]] | None = None,

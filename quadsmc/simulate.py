@@ -14,9 +14,8 @@ import numba
 import numpy as np
 
 from .core import layout as L
-from .core.batch import run_batch
-from .core.blocked import run_batch_blocked
-from .params import N_PARAMS, ParameterError, Scenario, column, validate_table
+from .core.blocked import run_batch_blocked, run_traced
+from .params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads"]
 
@@ -80,11 +79,10 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
               n_threads: int | None = None, validate: bool = True) -> RunResult:
     """Simulate every row of a resolved parameter table.
 
-    Untraced rows run on the lane-blocked kernel (``core/blocked.py``; rows
-    using an extension it lacks fall back to the scalar kernel inside it);
-    traced rows run on the scalar kernel (``core/batch.py``), which records
-    trajectories. Either way a row's metrics depend on that row alone, bit
-    for bit, whatever the batch and the thread count.
+    Every row runs on the lane-blocked driver (``core/blocked.py``); traced
+    rows run on its one-lane form, which calls the same step function and
+    records the trajectory. A row's metrics depend on that row alone, bit for
+    bit, whatever the batch, the thread count, and whether it is traced.
 
     Parameters
     ----------
@@ -106,26 +104,28 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
     rows = sorted(set(int(r) for r in trace_rows))
     if rows and not (0 <= rows[0] and rows[-1] < n):
         raise ParameterError("trace_rows", f"must be row indices in 0..{n - 1}")
-    metrics = np.empty((n, L.N_METRICS))
+    if rows:
+        check_driver(table[rows], "trace")
+    if len(rows) < n:
+        check_driver(table, "blocked")
+    metrics = np.full((n, L.N_METRICS), np.nan)
     out = {}
     with threads(n_threads):
         if rows:
-            # traced rows: the scalar kernel, which records trajectories
             sub = np.asarray(rows, dtype=np.int64)
             steps = n_steps_of(table[sub])
             n_rec = int((steps // every + 1).max())
             traces = np.full((len(rows), n_rec, L.N_TRACE), np.nan)
             n_records = np.zeros(len(rows), dtype=np.int64)
-            m_sub = np.empty((len(rows), L.N_METRICS))
-            run_batch(np.ascontiguousarray(table[sub]), m_sub, np.arange(len(rows), dtype=np.int64),
-                      int(every), traces, n_records)
+            m_sub = np.full((len(rows), L.N_METRICS), np.nan)
+            run_traced(np.ascontiguousarray(table[sub]), int(every), traces, n_records, m_sub)
             metrics[sub] = m_sub
             out = {r: traces[k, : n_records[k]] for k, r in enumerate(rows)}
         rest = np.setdiff1d(np.arange(n), rows) if rows else None
         if rest is None:
             run_batch_blocked(table, metrics)
         elif rest.size:
-            m_rest = np.empty((rest.size, L.N_METRICS))
+            m_rest = np.full((rest.size, L.N_METRICS), np.nan)
             run_batch_blocked(np.ascontiguousarray(table[rest]), m_rest)
             metrics[rest] = m_rest
     return RunResult(metrics, out)

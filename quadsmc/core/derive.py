@@ -1,29 +1,11 @@
-"""Per-sample derived constants (SPEC.md §1, §3, §5), computed once before the
-time loop so that the step never divides by an inertia or takes p/q again."""
+"""Per-sample derived constants (SPEC.md §1–5, §10), computed once before the
+time loop so that the step never divides by an inertia, takes p/q again or
+evaluates a sine of a constant."""
 import math
 
+from . import layout as L
 from .jit import jit
 from .noise import uniform
-from .layout import (
-    D_AX, D_AY, D_AZ, D_DELAY, D_DRAG, D_EVERY, D_KD_PLANT, D_KIND, D_KT_PLANT,
-    D_LAG, D_MEAS, D_NOISE_ALT, D_NOISE_ANGLE, D_NOISE_RATE, D_NOISE_SEED, D_NOISE_VZ,
-    DC_LSMC_C, DC_NOISE_AMP, DC_OMEGA2, DC_PHASE2, DC_PID_IMAX, DC_PID_KD, DC_PID_KI,
-    DC_PID_KP, DC_STEP, DC_STEP_T, DC_TAU2, DC_TONE_P, DC_TONE_W, F_AMP2, F_FREQ2,
-    F_LSMC_C, F_NOISE_BW, F_NOISE_STD, F_PHASE2, F_PID_IMAX, F_PID_KD, F_PID_KI,
-    F_PID_KP, F_STEP, F_STEP_T, N_NOISE_TONES, P_AX, P_AY, P_AZ, P_DELAY, P_DRAG,
-    P_EVERY, P_IXX_SCALE, P_IYY_SCALE, P_IZZ_SCALE, P_KD_SCALE, P_KIND, P_KT_SCALE,
-    P_MASS_SCALE, P_NOISE_ALT, P_NOISE_ANGLE, P_NOISE_RATE, P_NOISE_SEED, P_NOISE_VZ,
-    P_TAU_M,
-    D_A1, D_CA1, D_CH, D_CH_STRIDE, D_CM, D_DERIVATIVE, D_DT, D_G,
-    D_KD, D_KT, D_M, D_MAX_ALT_ERR, D_MAX_ANGLE, D_NSTEPS, D_SWITCHING, D_WMAX2,
-    D_WMIN2, DC_2MPQ, DC_BAND, DC_BETA, DC_INV_BETA, DC_INV_BL, DC_IS53, DC_K1,
-    DC_K2, DC_L, DC_LAM0, DC_LAM1, DC_MAMP, DC_MOMEGA, DC_MPHASE, DC_OMEGA,
-    DC_OOMEGA, DC_PHASE, DC_PQ, DC_QP, DC_REF, DC_TAU, F_AMP, F_BAND, F_BETA,
-    F_BL, F_FREQ, F_K1, F_K2, F_L, F_LAM0, F_LAM1, F_MAMP, F_MFREQ, F_MPHASE,
-    F_OBS_FREQ, F_P, F_PHASE, F_Q, F_REF, N_CH, P_ARM, P_CH, P_CH_STRIDE,
-    P_DERIVATIVE, P_DT, P_G, P_HORIZON, P_IXX, P_IYY, P_IZZ, P_JR, P_KD, P_KT,
-    P_MASS, P_MAX_ALT_ERR, P_MAX_ANGLE, P_SWITCHING, P_WMAX, P_WMIN,
-)
 
 
 @jit
@@ -46,101 +28,148 @@ def inertia_constants(ixx, iyy, izz, arm, jr, c, at):
 
 
 @jit
+def rotations(omega, dt, c, at):
+    """cos, sin of ω·dt/2 and of ω·dt into c[at:at + 4]: they carry
+    sin(ω t + φ) from t_n to the RK4 stage times by exact angle addition."""
+    c[at] = math.cos(omega * 0.5 * dt)
+    c[at + 1] = math.sin(omega * 0.5 * dt)
+    c[at + 2] = math.cos(omega * dt)
+    c[at + 3] = math.sin(omega * dt)
+
+
+@jit
 def derive(row, c):
     """Fill ``c`` (length ``N_DERIVED``) from one parameter row.
 
     The row must be resolved (``observer_frequency``, ``k1``, ``k2`` explicit)
-    and validated; ``quadsmc.params`` does both. ``c[D_MEAS:D_MEAS + 8]`` is
-    the one mutable part: the measurement noise held over the current step.
+    and validated; ``quadsmc.params`` does both.
     """
-    dt = row[P_DT]
-    c[D_DT] = dt
-    c[D_NSTEPS] = n_steps(dt, row[P_HORIZON])
-    c[D_MAX_ANGLE] = row[P_MAX_ANGLE]
-    c[D_MAX_ALT_ERR] = row[P_MAX_ALT_ERR]
-    c[D_SWITCHING] = row[P_SWITCHING]
-    c[D_DERIVATIVE] = row[P_DERIVATIVE]
-    c[D_G] = row[P_G]
+    dt = row[L.P_DT]
+    c[L.D_DT] = dt
+    c[L.D_NSTEPS] = n_steps(dt, row[L.P_HORIZON])
+    c[L.D_MAX_ANGLE] = row[L.P_MAX_ANGLE]
+    c[L.D_MAX_ALT_ERR] = row[L.P_MAX_ALT_ERR]
+    c[L.D_SWITCHING] = row[L.P_SWITCHING]
+    c[L.D_DERIVATIVE] = row[L.P_DERIVATIVE]
+    g = row[L.P_G]
+    c[L.D_G] = g
 
     # SPEC §1: a1..a5, b1..b3. The controller uses the nominal vehicle; the
     # plant may differ from it by the plant.*_scale factors (model error).
-    m = row[P_MASS]
-    ixx = row[P_IXX]
-    iyy = row[P_IYY]
-    izz = row[P_IZZ]
-    c[D_CM] = m
-    inertia_constants(ixx, iyy, izz, row[P_ARM], row[P_JR], c, D_CA1)
-    mp = m * row[P_MASS_SCALE]
-    c[D_M] = mp
-    inertia_constants(ixx * row[P_IXX_SCALE], iyy * row[P_IYY_SCALE], izz * row[P_IZZ_SCALE],
-                      row[P_ARM], row[P_JR], c, D_A1)
+    m = row[L.P_MASS]
+    ixx = row[L.P_IXX]
+    iyy = row[L.P_IYY]
+    izz = row[L.P_IZZ]
+    c[L.D_CM] = m
+    inertia_constants(ixx, iyy, izz, row[L.P_ARM], row[L.P_JR], c, L.D_CA1)
+    mp = m * row[L.P_MASS_SCALE]
+    c[L.D_M] = mp
+    inertia_constants(ixx * row[L.P_IXX_SCALE], iyy * row[L.P_IYY_SCALE],
+                      izz * row[L.P_IZZ_SCALE], row[L.P_ARM], row[L.P_JR], c, L.D_A1)
+    # divisions by per-sample constants become products with these
+    c[L.D_INV_M] = 1.0 / mp
+    c[L.D_INV_MG] = 1.0 / (mp * g)
+    for k in range(3):
+        c[L.D_INV_CB + k] = 1.0 / c[L.D_CB1 + k]
+    c[L.D_INV_CM] = 1.0 / m
 
-    c[D_KT] = row[P_KT]
-    c[D_KD] = row[P_KD]
-    c[D_WMIN2] = row[P_WMIN] * row[P_WMIN]
-    c[D_WMAX2] = row[P_WMAX] * row[P_WMAX]
-    c[D_KT_PLANT] = row[P_KT] * row[P_KT_SCALE]
-    c[D_KD_PLANT] = row[P_KD] * row[P_KD_SCALE]
+    kt = row[L.P_KT]
+    kd = row[L.P_KD]
+    c[L.D_KT] = kt
+    c[L.D_KD] = kd
+    c[L.D_INV_KT] = 1.0 / kt
+    c[L.D_INV_KD] = 1.0 / kd
+    wmin2 = row[L.P_WMIN] * row[L.P_WMIN]
+    c[L.D_WLO2] = wmin2 if wmin2 > 0.0 else 0.0
+    c[L.D_WMAX2] = row[L.P_WMAX] * row[L.P_WMAX]
+    c[L.D_KT_PLANT] = kt * row[L.P_KT_SCALE]
+    c[L.D_KD_PLANT] = kd * row[L.P_KD_SCALE]
 
-    c[D_KIND] = row[P_KIND]
-    c[D_EVERY] = row[P_EVERY]
-    c[D_DELAY] = row[P_DELAY]
-    tau_m = row[P_TAU_M]
+    c[L.D_KIND] = row[L.P_KIND]
+    c[L.D_EVERY] = row[L.P_EVERY]
+    c[L.D_DELAY] = row[L.P_DELAY]
+    tau_m = row[L.P_TAU_M]
     # discrete first-order lag of the rotor speeds over one step (0: no lag)
-    c[D_LAG] = math.exp(-dt / tau_m) if tau_m > 0.0 else 0.0
-    c[D_DRAG] = row[P_DRAG]
-    c[D_AX] = row[P_AX] / mp
-    c[D_AY] = row[P_AY] / mp
-    c[D_AZ] = row[P_AZ] / mp
-    seed = row[P_NOISE_SEED]
-    c[D_NOISE_SEED] = seed
-    c[D_NOISE_ANGLE] = row[P_NOISE_ANGLE]
-    c[D_NOISE_RATE] = row[P_NOISE_RATE]
-    c[D_NOISE_ALT] = row[P_NOISE_ALT]
-    c[D_NOISE_VZ] = row[P_NOISE_VZ]
-    for k in range(2 * N_CH):
-        c[D_MEAS + k] = 0.0
+    c[L.D_LAG] = math.exp(-dt / tau_m) if tau_m > 0.0 else 0.0
+    c[L.D_DRAG] = row[L.P_DRAG]
+    c[L.D_AX] = row[L.P_AX] / mp
+    c[L.D_AY] = row[L.P_AY] / mp
+    c[L.D_AZ] = row[L.P_AZ] / mp
+    seed = row[L.P_NOISE_SEED]
+    c[L.D_NOISE_SEED] = seed
+    # measurement noise std of channel j's output (2j) and rate (2j + 1)
+    on = 0.0
+    for j in range(L.N_CH):
+        s_pos = row[L.P_NOISE_ALT] if j == 3 else row[L.P_NOISE_ANGLE]
+        s_vel = row[L.P_NOISE_VZ] if j == 3 else row[L.P_NOISE_RATE]
+        c[L.D_NOISE_STD + 2 * j] = s_pos
+        c[L.D_NOISE_STD + 2 * j + 1] = s_vel
+        if s_pos != 0.0 or s_vel != 0.0:
+            on = 1.0
+    c[L.D_NOISE_ON] = on
 
-    for j in range(N_CH):
-        r = P_CH + j * P_CH_STRIDE
-        o = D_CH + j * D_CH_STRIDE
-        c[o + DC_TAU] = row[r + F_AMP]
-        c[o + DC_OMEGA] = row[r + F_FREQ]
-        c[o + DC_PHASE] = row[r + F_PHASE]
-        c[o + DC_MAMP] = row[r + F_MAMP]
-        c[o + DC_MOMEGA] = row[r + F_MFREQ]
-        c[o + DC_MPHASE] = row[r + F_MPHASE]
-        c[o + DC_OOMEGA] = row[r + F_OBS_FREQ]
-        c[o + DC_K1] = row[r + F_K1]
-        c[o + DC_K2] = row[r + F_K2]
-        beta = row[r + F_BETA]
-        p = row[r + F_P]
-        q = row[r + F_Q]
-        c[o + DC_BETA] = beta
-        c[o + DC_INV_BETA] = 1.0 / beta
-        c[o + DC_PQ] = p / q
-        c[o + DC_QP] = q / p
-        c[o + DC_2MPQ] = 2.0 - p / q
-        c[o + DC_IS53] = 1.0 if (p == 5.0 and q == 3.0) else 0.0
-        c[o + DC_L] = row[r + F_L]
-        c[o + DC_LAM0] = row[r + F_LAM0]
-        c[o + DC_LAM1] = row[r + F_LAM1]
-        c[o + DC_INV_BL] = 1.0 / row[r + F_BL]
-        c[o + DC_REF] = row[r + F_REF]
-        c[o + DC_BAND] = row[r + F_BAND]
-        c[o + DC_TAU2] = row[r + F_AMP2]
-        c[o + DC_OMEGA2] = row[r + F_FREQ2]
-        c[o + DC_PHASE2] = row[r + F_PHASE2]
-        c[o + DC_STEP] = row[r + F_STEP]
-        c[o + DC_STEP_T] = row[r + F_STEP_T]
+    any_pow = 0.0
+    any_matched = 0.0
+    any_harm2 = 0.0
+    any_dnoise = 0.0
+    for j in range(L.N_CH):
+        r = L.P_CH + j * L.P_CH_STRIDE
+        o = L.D_CH + j * L.D_CH_STRIDE
+        c[o + L.DC_TAU] = row[r + L.F_AMP]
+        c[o + L.DC_OMEGA] = row[r + L.F_FREQ]
+        c[o + L.DC_PHASE] = row[r + L.F_PHASE]
+        rotations(row[r + L.F_FREQ], dt, c, o + L.DC_ROT)
+        c[o + L.DC_MAMP] = row[r + L.F_MAMP]
+        c[o + L.DC_MOMEGA] = row[r + L.F_MFREQ]
+        c[o + L.DC_MPHASE] = row[r + L.F_MPHASE]
+        rotations(row[r + L.F_MFREQ], dt, c, o + L.DC_MROT)
+        c[o + L.DC_TAU2] = row[r + L.F_AMP2]
+        c[o + L.DC_OMEGA2] = row[r + L.F_FREQ2]
+        c[o + L.DC_PHASE2] = row[r + L.F_PHASE2]
+        rotations(row[r + L.F_FREQ2], dt, c, o + L.DC_ROT2)
+        c[o + L.DC_STEP] = row[r + L.F_STEP]
+        c[o + L.DC_STEP_T] = row[r + L.F_STEP_T]
         # band-limited noise: N tones of random frequency in (0, bandwidth) and
         # phase, each of amplitude std·sqrt(2/N) so that the sum has that std
-        c[o + DC_NOISE_AMP] = row[r + F_NOISE_STD] * math.sqrt(2.0 / N_NOISE_TONES)
-        for k in range(N_NOISE_TONES):
-            c[o + DC_TONE_W + k] = row[r + F_NOISE_BW] * uniform(seed, 1000 + 16 * j + k, 0)
-            c[o + DC_TONE_P + k] = 2.0 * math.pi * uniform(seed, 1000 + 16 * j + k, 1)
-        c[o + DC_LSMC_C] = row[r + F_LSMC_C]
-        c[o + DC_PID_KP] = row[r + F_PID_KP]
-        c[o + DC_PID_KI] = row[r + F_PID_KI]
-        c[o + DC_PID_KD] = row[r + F_PID_KD]
-        c[o + DC_PID_IMAX] = row[r + F_PID_IMAX]
+        c[o + L.DC_NOISE_AMP] = row[r + L.F_NOISE_STD] * math.sqrt(2.0 / L.N_NOISE_TONES)
+        for k in range(L.N_NOISE_TONES):
+            wk = row[r + L.F_NOISE_BW] * uniform(seed, 1000 + 16 * j + k, 0)
+            c[o + L.DC_TONE_W + k] = wk
+            c[o + L.DC_TONE_P + k] = 2.0 * math.pi * uniform(seed, 1000 + 16 * j + k, 1)
+            rotations(wk, dt, c, o + L.DC_TONE_ROT + 4 * k)
+        c[o + L.DC_OOMEGA] = row[r + L.F_OBS_FREQ]
+        c[o + L.DC_K1] = row[r + L.F_K1]
+        c[o + L.DC_K2] = row[r + L.F_K2]
+        beta = row[r + L.F_BETA]
+        p = row[r + L.F_P]
+        q = row[r + L.F_Q]
+        c[o + L.DC_BETA] = beta
+        c[o + L.DC_INV_BETA] = 1.0 / beta
+        c[o + L.DC_PQ] = p / q
+        c[o + L.DC_QP] = q / p
+        c[o + L.DC_2MPQ] = 2.0 - p / q
+        is53 = p == 5.0 and q == 3.0
+        c[o + L.DC_IS53] = 1.0 if is53 else 0.0
+        c[o + L.DC_L] = row[r + L.F_L]
+        c[o + L.DC_LAM0] = row[r + L.F_LAM0]
+        c[o + L.DC_LAM1] = row[r + L.F_LAM1]
+        c[o + L.DC_INV_BL] = 1.0 / row[r + L.F_BL]
+        c[o + L.DC_REF] = row[r + L.F_REF]
+        c[o + L.DC_BAND] = row[r + L.F_BAND]
+        c[o + L.DC_LSMC_C] = row[r + L.F_LSMC_C]
+        c[o + L.DC_PID_KP] = row[r + L.F_PID_KP]
+        c[o + L.DC_PID_KI] = row[r + L.F_PID_KI]
+        c[o + L.DC_PID_KD] = row[r + L.F_PID_KD]
+        c[o + L.DC_PID_IMAX] = row[r + L.F_PID_IMAX]
+        if not is53:
+            any_pow = 1.0
+        if row[r + L.F_MAMP] != 0.0:
+            any_matched = 1.0
+        if row[r + L.F_AMP2] != 0.0:
+            any_harm2 = 1.0
+        if row[r + L.F_NOISE_STD] != 0.0:
+            any_dnoise = 1.0
+    c[L.D_ANY_POW] = any_pow
+    c[L.D_ANY_MATCHED] = any_matched
+    c[L.D_ANY_HARM2] = any_harm2
+    c[L.D_ANY_DNOISE] = any_dnoise

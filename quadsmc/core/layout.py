@@ -1,8 +1,11 @@
 """Where everything lives: the augmented state, the parameter row, the derived
 constants, the metric row and the trace signals.
 
-Every index used by a kernel comes from this module (STYLE.md habit 4): no bare
-``12``, ``20`` or ``28`` anywhere else. The module holds plain Python ints and
+Every index used by a kernel comes from this module (STYLE.md habit 4), and
+every index here comes from a declarative table: a tuple of names, or of
+``(name, width)`` fields, whose running offsets :func:`declare` turns into the
+module's constants. No count is written by hand; a table and the names unpacked
+from it that disagree fail at import. The module holds plain Python ints and
 tuples only, so numba freezes them as compile-time constants.
 
 Channel order everywhere is ``roll, pitch, yaw, alt`` (j = 0..3). Channel j's
@@ -10,7 +13,24 @@ plant output is state ``2j`` and its rate ``2j + 1`` (SPEC.md §1).
 """
 
 CHANNELS = ("roll", "pitch", "yaw", "alt")
-N_CH = 4
+N_CH = len(CHANNELS)
+
+
+def declare(prefix, fields, start=0, scope=None):
+    """Give each field of ``fields`` — a name (width 1) or ``(name, width)`` —
+    a constant ``prefix + name`` holding its first index, counted from
+    ``start``, in the module dict ``scope`` (default: this module's); return
+    the index after the last field."""
+    k = start
+    scope = globals() if scope is None else scope
+    for f in fields:
+        name, width = (f, 1) if isinstance(f, str) else f
+        if prefix + name in scope:
+            raise RuntimeError(f"layout: {prefix + name} declared twice")
+        scope[prefix + name] = k
+        k += width
+    return k
+
 
 # --------------------------------------------------------------------------
 # Augmented state (SPEC.md §1, §3, §4): 12 plant + 8 observer + 8 differentiator
@@ -19,85 +39,79 @@ STATE_NAMES = (
     "phi", "phi_dot", "theta", "theta_dot", "psi", "psi_dot",
     "z", "z_dot", "x", "x_dot", "y", "y_dot",
 )
-N_PLANT = len(STATE_NAMES)  # 12
-X_PHI, X_PHID, X_THETA, X_THETAD, X_PSI, X_PSID, X_Z, X_ZD, X_X, X_XD, X_Y, X_YD = range(N_PLANT)
-OBS = N_PLANT            # observer state z of channel j at OBS + 2j, OBS + 2j + 1
-N_OBS = 2 * N_CH
-DIF = OBS + N_OBS        # differentiator r0, r1 of channel j at DIF + 2j, DIF + 2j + 1
-N_DIF = 2 * N_CH
-N_STATE = DIF + N_DIF    # 28
+N_PLANT = declare("X_", ("PHI", "PHID", "THETA", "THETAD", "PSI", "PSID",
+                          "Z", "ZD", "X", "XD", "Y", "YD"))
+# observer z0, z1 of channel j at OBS + 2j, OBS + 2j + 1; differentiator r0, r1 at DIF + 2j (+1)
+N_STATE = declare("", (("OBS", 2 * N_CH), ("DIF", 2 * N_CH)), N_PLANT)
+N_OBS = N_DIF = 2 * N_CH
 
 # --------------------------------------------------------------------------
 # Modes: numbers in the parameter row, so one compiled kernel serves all.
 # --------------------------------------------------------------------------
 SWITCHING = ("sign", "sat", "tanh")
-SW_SIGN, SW_SAT, SW_TANH = range(3)
+declare("SW_", tuple(s.upper() for s in SWITCHING))
 DERIVATIVE = ("levant", "model", "zero")
-DER_LEVANT, DER_MODEL, DER_ZERO = range(3)
+declare("DER_", tuple(s.upper() for s in DERIVATIVE))
 #: controller.kind: the paper's DO-based NTSMC; the same without its observer
 #: (d̂ = 0, dd̂/dt = 0); a linear sliding surface s = c e1 + (x2 + d̂) with the
 #: same observer; a PID per channel with anti-windup.
 CONTROLLERS = ("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")
-K_DO_NTSMC, K_NTSMC_NO_DO, K_LINEAR_SMC, K_PID = range(4)
-#: the control law's output vector (control.control_law): U1..U4 commanded,
-#: then s and d̂ per channel
-O_U, O_S, O_DHAT, N_OUT = 0, 4, 8, 12
+declare("K_", ("DO_NTSMC", "NTSMC_NO_DO", "LINEAR_SMC", "PID"))
 OFF_ON = ("off", "on")
 #: components of the band-limited disturbance noise (sum of random-phase sines)
 N_NOISE_TONES = 8
+#: the input that drives channel j: roll→U2, pitch→U3, yaw→U4, alt→U1 (SPEC §5)
+INPUT_OF_CHANNEL = (1, 2, 3, 0)
 
 # --------------------------------------------------------------------------
 # Parameter row. Global names first, then one block of CH_FIELDS per channel.
-# params.py attaches defaults, units and rules to these names.
+# params.py attaches defaults, units, rules and drivers to these names.
 # --------------------------------------------------------------------------
-GLOBAL_PARAMS = (
-    "sim.dt", "sim.horizon", "sim.max_angle", "sim.max_alt_error",
-    "vehicle.gravity", "vehicle.mass", "vehicle.arm_length",
-    "vehicle.thrust_coeff", "vehicle.drag_coeff", "vehicle.rotor_inertia",
-    "vehicle.ixx", "vehicle.iyy", "vehicle.izz",
-    "vehicle.drag_x", "vehicle.drag_y", "vehicle.drag_z",
-    "rotor.omega_min", "rotor.omega_max",
-    "control.switching", "control.derivative",
-) + tuple("init." + s for s in STATE_NAMES) + (
-    # robustness extensions (neutral by default: the paper scenario)
-    "control.kind", "control.every", "control.delay",
-    "rotor.time_constant", "plant.drag",
-    "plant.mass_scale", "plant.ixx_scale", "plant.iyy_scale", "plant.izz_scale",
-    "plant.thrust_scale", "plant.torque_scale",
-    "noise.seed", "noise.angle_std", "noise.rate_std", "noise.alt_std", "noise.vz_std",
+_GLOBAL_FIELDS = (
+    ("sim.dt", "DT"), ("sim.horizon", "HORIZON"), ("sim.max_angle", "MAX_ANGLE"),
+    ("sim.max_alt_error", "MAX_ALT_ERR"),
+    ("vehicle.gravity", "G"), ("vehicle.mass", "MASS"), ("vehicle.arm_length", "ARM"),
+    ("vehicle.thrust_coeff", "KT"), ("vehicle.drag_coeff", "KD"),
+    ("vehicle.rotor_inertia", "JR"),
+    ("vehicle.ixx", "IXX"), ("vehicle.iyy", "IYY"), ("vehicle.izz", "IZZ"),
+    ("vehicle.drag_x", "AX"), ("vehicle.drag_y", "AY"), ("vehicle.drag_z", "AZ"),
+    ("rotor.omega_min", "WMIN"), ("rotor.omega_max", "WMAX"),
+    ("control.switching", "SWITCHING"), ("control.derivative", "DERIVATIVE"),
+) + tuple(("init." + s, "INIT_" + s.upper()) for s in STATE_NAMES) + (
+    # robustness extensions (neutral by default: the paper scenario; SPEC §10)
+    ("control.kind", "KIND"), ("control.every", "EVERY"), ("control.delay", "DELAY"),
+    ("rotor.time_constant", "TAU_M"), ("plant.drag", "DRAG"),
+    ("plant.mass_scale", "MASS_SCALE"), ("plant.ixx_scale", "IXX_SCALE"),
+    ("plant.iyy_scale", "IYY_SCALE"), ("plant.izz_scale", "IZZ_SCALE"),
+    ("plant.thrust_scale", "KT_SCALE"), ("plant.torque_scale", "KD_SCALE"),
+    ("noise.seed", "NOISE_SEED"), ("noise.angle_std", "NOISE_ANGLE"),
+    ("noise.rate_std", "NOISE_RATE"), ("noise.alt_std", "NOISE_ALT"),
+    ("noise.vz_std", "NOISE_VZ"),
 )
+GLOBAL_PARAMS = tuple(name for name, _ in _GLOBAL_FIELDS)
+P_CH = declare("P_", tuple(key for _, key in _GLOBAL_FIELDS))   # first per-channel column
+P_INIT = P_INIT_PHI   # noqa: F821  (declared above) init.<state k> at P_INIT + k
 
-(P_DT, P_HORIZON, P_MAX_ANGLE, P_MAX_ALT_ERR,
- P_G, P_MASS, P_ARM, P_KT, P_KD, P_JR, P_IXX, P_IYY, P_IZZ,
- P_AX, P_AY, P_AZ, P_WMIN, P_WMAX, P_SWITCHING, P_DERIVATIVE) = range(20)
-P_INIT = 20  # init.<state k> at P_INIT + k
-(P_KIND, P_EVERY, P_DELAY, P_TAU_M, P_DRAG,
- P_MASS_SCALE, P_IXX_SCALE, P_IYY_SCALE, P_IZZ_SCALE, P_KT_SCALE, P_KD_SCALE,
- P_NOISE_SEED, P_NOISE_ANGLE, P_NOISE_RATE, P_NOISE_ALT, P_NOISE_VZ) = range(
-    P_INIT + 12, P_INIT + 12 + 16)
-
-CH_FIELDS = (
-    "dist.{ch}.amplitude", "dist.{ch}.frequency", "dist.{ch}.phase",
-    "dist.{ch}.observer_frequency",
-    "dist.{ch}.matched_amplitude", "dist.{ch}.matched_frequency",
-    "dist.{ch}.matched_phase",
-    "gain.{ch}.beta", "gain.{ch}.p", "gain.{ch}.q", "gain.{ch}.L",
-    "gain.{ch}.observer_pole", "gain.{ch}.k1", "gain.{ch}.k2",
-    "gain.{ch}.lambda0", "gain.{ch}.lambda1", "gain.{ch}.boundary_layer",
-    "ref.{ch}", "metric.{ch}.band",
-    "dist.{ch}.amplitude2", "dist.{ch}.frequency2", "dist.{ch}.phase2",
-    "dist.{ch}.step", "dist.{ch}.step_time",
-    "dist.{ch}.noise_std", "dist.{ch}.noise_bandwidth",
-    "gain.{ch}.lsmc_c", "gain.{ch}.pid_kp", "gain.{ch}.pid_ki", "gain.{ch}.pid_kd",
-    "gain.{ch}.pid_imax",
+_CH_FIELDS = (
+    ("dist.{ch}.amplitude", "AMP"), ("dist.{ch}.frequency", "FREQ"),
+    ("dist.{ch}.phase", "PHASE"), ("dist.{ch}.observer_frequency", "OBS_FREQ"),
+    ("dist.{ch}.matched_amplitude", "MAMP"), ("dist.{ch}.matched_frequency", "MFREQ"),
+    ("dist.{ch}.matched_phase", "MPHASE"),
+    ("gain.{ch}.beta", "BETA"), ("gain.{ch}.p", "P"), ("gain.{ch}.q", "Q"),
+    ("gain.{ch}.L", "L"), ("gain.{ch}.observer_pole", "POLE"), ("gain.{ch}.k1", "K1"),
+    ("gain.{ch}.k2", "K2"), ("gain.{ch}.lambda0", "LAM0"), ("gain.{ch}.lambda1", "LAM1"),
+    ("gain.{ch}.boundary_layer", "BL"),
+    ("ref.{ch}", "REF"), ("metric.{ch}.band", "BAND"),
+    ("dist.{ch}.amplitude2", "AMP2"), ("dist.{ch}.frequency2", "FREQ2"),
+    ("dist.{ch}.phase2", "PHASE2"), ("dist.{ch}.step", "STEP"),
+    ("dist.{ch}.step_time", "STEP_T"),
+    ("dist.{ch}.noise_std", "NOISE_STD"), ("dist.{ch}.noise_bandwidth", "NOISE_BW"),
+    ("gain.{ch}.lsmc_c", "LSMC_C"), ("gain.{ch}.pid_kp", "PID_KP"),
+    ("gain.{ch}.pid_ki", "PID_KI"), ("gain.{ch}.pid_kd", "PID_KD"),
+    ("gain.{ch}.pid_imax", "PID_IMAX"),
 )
-(F_AMP, F_FREQ, F_PHASE, F_OBS_FREQ, F_MAMP, F_MFREQ, F_MPHASE,
- F_BETA, F_P, F_Q, F_L, F_POLE, F_K1, F_K2, F_LAM0, F_LAM1, F_BL,
- F_REF, F_BAND,
- F_AMP2, F_FREQ2, F_PHASE2, F_STEP, F_STEP_T, F_NOISE_STD, F_NOISE_BW,
- F_LSMC_C, F_PID_KP, F_PID_KI, F_PID_KD, F_PID_IMAX) = range(len(CH_FIELDS))
-P_CH = len(GLOBAL_PARAMS)        # first per-channel column
-P_CH_STRIDE = len(CH_FIELDS)     # columns per channel
+CH_FIELDS = tuple(name for name, _ in _CH_FIELDS)
+P_CH_STRIDE = declare("F_", tuple(key for _, key in _CH_FIELDS))  # columns per channel
 
 PARAM_NAMES = GLOBAL_PARAMS + tuple(
     f.format(ch=ch) for ch in CHANNELS for f in CH_FIELDS
@@ -113,26 +127,32 @@ def ch_col(j, field):
 # --------------------------------------------------------------------------
 # Derived constants, computed once per sample from its row (core/derive.py).
 # --------------------------------------------------------------------------
-(D_DT, D_NSTEPS, D_MAX_ANGLE, D_MAX_ALT_ERR, D_SWITCHING, D_DERIVATIVE,
- D_G,
- # plant-side constants (SPEC §1)
- D_M, D_A1, D_A2, D_A3, D_A4, D_A5, D_B1, D_B2, D_B3,
- # controller-side (nominal) constants; equal to the plant's until model error
- D_CM, D_CA1, D_CA2, D_CA3, D_CA4, D_CA5, D_CB1, D_CB2, D_CB3,
- D_KT, D_KD, D_WMIN2, D_WMAX2) = range(29)
-# robustness extensions
-(D_KIND, D_EVERY, D_DELAY, D_LAG, D_DRAG, D_AX, D_AY, D_AZ, D_KT_PLANT, D_KD_PLANT,
- D_NOISE_SEED, D_NOISE_ANGLE, D_NOISE_RATE, D_NOISE_ALT, D_NOISE_VZ) = range(29, 44)
-D_MEAS = 44      # measurement noise held over the step: channel j at D_MEAS + 2j (+1)
-D_CH = D_MEAS + 2 * N_CH
-(DC_TAU, DC_OMEGA, DC_PHASE, DC_MAMP, DC_MOMEGA, DC_MPHASE, DC_OOMEGA,
- DC_K1, DC_K2, DC_BETA, DC_INV_BETA, DC_PQ, DC_QP, DC_2MPQ, DC_IS53,
- DC_L, DC_LAM0, DC_LAM1, DC_INV_BL, DC_REF, DC_BAND,
- DC_TAU2, DC_OMEGA2, DC_PHASE2, DC_STEP, DC_STEP_T, DC_NOISE_AMP,
- DC_LSMC_C, DC_PID_KP, DC_PID_KI, DC_PID_KD, DC_PID_IMAX) = range(32)
-DC_TONE_W = 32                      # noise tone frequencies, N_NOISE_TONES of them
-DC_TONE_P = DC_TONE_W + N_NOISE_TONES   # and their phases
-D_CH_STRIDE = DC_TONE_P + N_NOISE_TONES
+D_CH = declare("D_", (
+    "DT", "NSTEPS", "MAX_ANGLE", "MAX_ALT_ERR", "SWITCHING", "DERIVATIVE", "G",
+    # plant-side constants (SPEC §1): m, a1..a5, b1..b3, and reciprocals
+    "M", "A1", "A2", "A3", "A4", "A5", "B1", "B2", "B3", "INV_M", "INV_MG",
+    # controller-side (nominal) constants; equal to the plant's until model error
+    "CM", "CA1", "CA2", "CA3", "CA4", "CA5", "CB1", "CB2", "CB3",
+    ("INV_CB", 3), "INV_CM", "INV_KT", "INV_KD",
+    "KT", "KD", "WLO2", "WMAX2",
+    # robustness extensions (SPEC §10)
+    "KIND", "EVERY", "DELAY", "LAG", "DRAG", "AX", "AY", "AZ", "KT_PLANT", "KD_PLANT",
+    "NOISE_SEED", ("NOISE_STD", 2 * N_CH), "NOISE_ON",
+    # flags of the block-level paths a sample needs (0/1)
+    "ANY_POW", "ANY_MATCHED", "ANY_HARM2", "ANY_DNOISE",
+))
+#: per channel; each ROT block: cos, sin of ω·dt/2 and of ω·dt (RK4 stage times)
+D_CH_STRIDE = declare("DC_", (
+    "TAU", "OMEGA", "PHASE", ("ROT", 4),
+    "MAMP", "MOMEGA", "MPHASE", ("MROT", 4),
+    "TAU2", "OMEGA2", "PHASE2", ("ROT2", 4),
+    "STEP", "STEP_T",
+    "NOISE_AMP", ("TONE_W", N_NOISE_TONES), ("TONE_P", N_NOISE_TONES),
+    ("TONE_ROT", 4 * N_NOISE_TONES),
+    "OOMEGA", "K1", "K2", "BETA", "INV_BETA", "PQ", "QP", "2MPQ", "IS53",
+    "L", "LAM0", "LAM1", "INV_BL", "REF", "BAND",
+    "LSMC_C", "PID_KP", "PID_KI", "PID_KD", "PID_IMAX",
+))
 N_DERIVED = D_CH + N_CH * D_CH_STRIDE
 
 # --------------------------------------------------------------------------
@@ -142,12 +162,10 @@ CH_METRICS = (
     "max_abs_e", "rms_e", "rms_e_late", "final_abs_e", "settle_time",
     "max_abs_u", "tv_u", "rms_dtilde_late", "rms_u",
 )
-(M_MAX_E, M_RMS_E, M_RMS_E_LATE, M_FINAL_E, M_SETTLE, M_MAX_U, M_TV_U,
- M_RMS_DT_LATE, M_RMS_U) = range(len(CH_METRICS))
+M_CH_STRIDE = declare("M_", ("MAX_E", "RMS_E", "RMS_E_LATE", "FINAL_E", "SETTLE",
+                              "MAX_U", "TV_U", "RMS_DT_LATE", "RMS_U"))
 GLOBAL_METRICS = ("diverged", "t_diverged", "sat_fraction", "t_end")
-M_DIVERGED, M_T_DIV, M_SAT, M_T_END = range(len(GLOBAL_METRICS))
-M_CH = len(GLOBAL_METRICS)
-M_CH_STRIDE = len(CH_METRICS)
+M_CH = declare("M_", ("DIVERGED", "T_DIV", "SAT", "T_END"))
 METRIC_NAMES = GLOBAL_METRICS + tuple(
     f"{m}_{ch}" for ch in CHANNELS for m in CH_METRICS
 )
@@ -162,10 +180,19 @@ TRACE_NAMES = (
     + tuple(f"dhat_{ch}" for ch in CHANNELS)
     + tuple(f"s_{ch}" for ch in CHANNELS)
 )
-T_T = 0
-T_STATE = 1
-T_U = T_STATE + N_PLANT
-T_D = T_U + 4
-T_DHAT = T_D + N_CH
-T_S = T_DHAT + N_CH
-N_TRACE = T_S + N_CH
+N_TRACE = declare("T_", ("T", ("STATE", N_PLANT), ("U", 4), ("D", N_CH),
+                          ("DHAT", N_CH), ("S", N_CH)))
+
+
+def _check():
+    """The name tuples and the declared tables must agree in length."""
+    pairs = ((len(STATE_NAMES), N_PLANT), (len(CH_METRICS), M_CH_STRIDE),
+             (len(GLOBAL_METRICS), M_CH), (len(TRACE_NAMES), N_TRACE),
+             (len(SWITCHING), SW_TANH + 1), (len(DERIVATIVE), DER_ZERO + 1),  # noqa: F821
+             (len(CONTROLLERS), K_PID + 1))  # noqa: F821
+    for a, b in pairs:
+        if a != b:
+            raise RuntimeError(f"layout: a name table and its declaration disagree ({a} != {b})")
+
+
+_check()

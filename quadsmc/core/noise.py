@@ -3,13 +3,16 @@ stream, counter), independent of batch composition, chunking and threads.
 
 SplitMix64 (Steele, Lea & Flood 2014) finalises a 64-bit key built from the
 three integers; uniforms take its top 53 bits, Gaussians come from the
-Box–Muller transform of two uniforms.
+Box–Muller transform of two uniforms (SPEC.md §10). Everything is integer
+arithmetic, :func:`fmath.log` and :func:`fmath.sincos`, so that a lane loop
+drawing noise for 16 samples at once vectorises.
 """
 import math
 
 import numpy as np
 
-from .jit import jit
+from . import fmath
+from .jit import ijit
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -21,7 +24,7 @@ _S11 = np.uint64(11)
 _TWO53 = 1.0 / 9007199254740992.0
 
 
-@jit
+@ijit
 def mix64(z):
     """SplitMix64's finaliser (uint64 -> uint64)."""
     z = (z ^ (z >> _S30)) * _M1
@@ -29,17 +32,22 @@ def mix64(z):
     return z ^ (z >> _S31)
 
 
-@jit
+@ijit
 def uniform(seed, stream, counter):
-    """A uniform number in (0, 1) from three whole numbers (floats allowed)."""
-    k = mix64(np.uint64(seed) * _GOLDEN + np.uint64(stream))
-    k = mix64(k ^ (np.uint64(counter) * _GOLDEN))
+    """A uniform number in (0, 1) from three whole numbers (floats allowed).
+
+    The key is ``mix((seed + 1)·γ + stream)`` and the number
+    ``mix(key ⊕ (counter + 1)·γ)``: the ``+ 1`` keeps both arguments of the
+    finaliser away from 0, its fixed point (without them, seed = stream =
+    counter = 0 gave u = 2⁻⁵³ and a first Gaussian draw of −8.6 σ)."""
+    k = mix64((np.uint64(seed) + np.uint64(1)) * _GOLDEN + np.uint64(stream))
+    k = mix64(k ^ ((np.uint64(counter) + np.uint64(1)) * _GOLDEN))
     return ((k >> _S11) + np.uint64(1)) * _TWO53 * (1.0 - _TWO53)
 
 
-@jit
+@ijit
 def gaussian(seed, stream, counter):
     """A standard normal number (Box–Muller on two counter-based uniforms)."""
     u1 = uniform(seed, 2 * stream, counter)
     u2 = uniform(seed, 2 * stream + 1, counter)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    return math.sqrt(-2.0 * fmath.log(u1)) * fmath.sincos(2.0 * math.pi * u2)[1]

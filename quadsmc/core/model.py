@@ -1,0 +1,317 @@
+"""The closed loop, equation by equation: each written once, as a function of
+plain floats that returns floats or tuples (STYLE.md habit 7).
+
+No function here indexes a work array, allocates, or calls anything but
+:mod:`math` and :mod:`.fmath`; modes are selects (:func:`fmath.where`), not
+branches. The drivers in :mod:`.blocked` load a sample's numbers, call these
+and store the results: the lane-blocked sweep driver for 16 samples at a time
+(LLVM vectorises the loops, since everything here is inlined and
+branch-free), the trace driver for one. The same source would compile as a
+``numba.cuda`` device function.
+
+Section numbers refer to docs/SPEC.md.
+"""
+import math
+
+from .fmath import clamp, powr, sign, tanh, where
+from .jit import ijit, jit
+from .layout import (
+    DER_LEVANT, DER_MODEL, K_LINEAR_SMC, K_NTSMC_NO_DO, K_PID, M_CH, M_CH_STRIDE,
+    M_DIVERGED, M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_E, M_RMS_E_LATE,
+    M_RMS_U, M_SAT, M_SETTLE, M_T_DIV, M_T_END, M_TV_U, SW_SAT, SW_SIGN,
+)
+
+_NAN = math.nan
+
+
+# --------------------------------------------------------------------------
+# §2, §10: disturbances
+# --------------------------------------------------------------------------
+@ijit
+def harmonic_stages(amp, s0, c0, ch, sh, cdt, sdt):
+    """amp·sin(ω t + φ) at the RK4 stage times t_n, t_n + dt/2 and t_n + dt,
+    from s0, c0 = sin, cos(ω t_n + φ) and the rotations ch, sh = cos, sin(ω dt/2)
+    and cdt, sdt = cos, sin(ω dt) (exact angle addition)."""
+    return amp * s0, amp * (s0 * ch + c0 * sh), amp * (s0 * cdt + c0 * sdt)
+
+
+@ijit
+def with_step(d, t, step, t_step):
+    """d plus the step disturbance once t reaches t_step (§10)."""
+    return where((step != 0.0) & (t >= t_step), d + step, d)
+
+
+# --------------------------------------------------------------------------
+# §1: plant (paper eq. 7)
+# --------------------------------------------------------------------------
+@ijit
+def attitude_rhs(phid, thetad, psid, omr, a1, a2, a3, a4, a5, b1, b2, b3,
+                 u2, u3, u4, d1, d2, d3, m1, m2, m3):
+    """φ̇, φ̈, θ̇, θ̈, ψ̇, ψ̈: the rotational rows of eq. 7 with the mismatched
+    disturbances d on the kinematic rows and the matched m on the input rows."""
+    return (phid + d1,
+            a1 * thetad * psid - a2 * thetad * omr + b1 * u2 + m1,
+            thetad + d2,
+            a3 * phid * psid + a4 * phid * omr + b2 * u3 + m2,
+            psid + d3,
+            a5 * phid * thetad + b3 * u4 + m3)
+
+
+@ijit
+def translational_rhs(xd, yd, zd, sphi, cphi, sth, cth, spsi, cpsi, u1m, u1mg, g,
+                      d4, m4, drag, ax, ay, az):
+    """ż, z̈, ẋ, ẍ, ẏ, ÿ of eq. 7 (U1/m = ``u1m``, U1/(m g) = ``u1mg``), with the
+    optional translational drag −A·v/m (§10; ``ax`` = Ax/m ...).
+
+    z̈ is written g (cφ cθ U1/(m g) − 1): exactly 0 at hover (U1 = m g, level)
+    and exactly −g with no thrust, which −g + cφ cθ U1/m does not guarantee in
+    floating point."""
+    zdd = g * (cphi * cth * u1mg - 1.0) + m4
+    xdd = (cphi * sth * cpsi + sphi * spsi) * u1m
+    ydd = (cphi * sth * spsi - sphi * cpsi) * u1m
+    return (zd + d4, where(drag, zdd - az * zd, zdd),
+            xd, where(drag, xdd - ax * xd, xdd),
+            yd, where(drag, ydd - ay * yd, ydd))
+
+
+# --------------------------------------------------------------------------
+# §3: disturbance observer (Chen 2004); §4: Levant differentiator
+# --------------------------------------------------------------------------
+@ijit
+def observer_rhs(x1, x2, z0, z1, w, k1, k2):
+    """ż = (A − K C) z + A K x1 − K (C K x1 + x2) with A = [[0, ω], [−ω, 0]],
+    C = [1, 0], K = [k1, k2]ᵀ, which gives ė = (A − KC) e for e = ξ − ξ̂
+    whatever the plant does."""
+    ckx = k1 * x1 + x2          # C K x1 + x2
+    return (-k1 * z0 + w * z1 + w * k2 * x1 - k1 * ckx,
+            -(w + k2) * z0 - w * k1 * x1 - k2 * ckx)
+
+
+@ijit
+def dhat_of(z0, x1, k1):
+    """d̂ = C ξ̂ = z0 + k1 x1 (§3)."""
+    return z0 + k1 * x1
+
+
+@ijit
+def levant_v0(r0, r1, f, lam0):
+    """v0 = −λ0 |r0 − f|^(1/2) sign(r0 − f) + r1, the derivative estimate (§4)."""
+    e = r0 - f
+    return -lam0 * math.sqrt(abs(e)) * sign(e) + r1
+
+
+@ijit
+def levant_rhs(r0, r1, f, lam0, lam1):
+    """ṙ0 = v0, ṙ1 = −λ1 sign(r0 − f): Levant's first-order differentiator on f."""
+    return levant_v0(r0, r1, f, lam0), -lam1 * sign(r0 - f)
+
+
+@ijit
+def dhat_rate(mode, levant, z1, x1, w, k2):
+    """The law's estimate of dd̂/dt (control.derivative): Levant's v0, the
+    exogenous model's C A ξ̂ = ω (z1 + k2 x1), or 0 (§4)."""
+    return where(mode == DER_LEVANT, levant, where(mode == DER_MODEL, w * (z1 + k2 * x1), 0.0))
+
+
+# --------------------------------------------------------------------------
+# §5, §10: the control laws
+# --------------------------------------------------------------------------
+@ijit
+def sig_powers_53(r):
+    """sig^(5/3)(v) = r^5 and sig^(1/3)(v) = r from r = cbrt(v) (p/q = 5/3;
+    the caller takes the cube root, see blocked._loop_law1)."""
+    r2 = r * r
+    return r2 * r2 * r, r
+
+
+@ijit
+def sig_powers(v, pq, two_m_pq):
+    """sig^(p/q)(v) and sig^(2 − p/q)(v) for any p/q, sig^a(y) = sign(y)|y|^a."""
+    av = abs(v)
+    sv = sign(v)
+    return sv * powr(av, pq), sv * powr(av, two_m_pq)
+
+
+@ijit
+def switch_sign_sat(s, mode, inv_bl):
+    """sw(s) for sign(s) and sat(s/Φ); 0 for tanh (see :func:`switch_tanh`)."""
+    x = s * inv_bl
+    return where(mode == SW_SIGN, sign(s), where(mode == SW_SAT, clamp(x, -1.0, 1.0), 0.0))
+
+
+@ijit
+def switch_tanh(s, inv_bl):
+    """sw(s) = tanh(s/Φ)."""
+    return tanh(s * inv_bl)
+
+
+@ijit
+def surface(kind, e1, v, inv_beta, sig_pq, lsmc_c):
+    """The sliding variable of each controller kind: s = e1 + (1/β) sig^(p/q)(v)
+    (§5; also without observer), c·e1 + v (linear SMC), e1 (PID, reported)."""
+    return where(kind == K_LINEAR_SMC, lsmc_c * e1 + v,
+                 where(kind == K_PID, e1, e1 + inv_beta * sig_pq))
+
+
+@ijit
+def law_bracket(kind, a, a0, v, e1, x2, sig_2m, ddhat, sw, beta, qp, gain_l, lsmc_c,
+                kp, ki, kd, integral):
+    """B such that the channel's input is u = −B / b:
+
+    * do_ntsmc, ntsmc_no_observer (§5): a + β (q/p) sig^(2−p/q)(v) + dd̂/dt + L sw(s);
+    * linear_smc (§10): a + c v + dd̂/dt + L sw(s), which gives
+      ṡ = c (d − d̂) − L sw(s) + (dd̂/dt error);
+    * pid (§10): a0 + kp e1 + ki ∫e1 + kd x2, i.e. u = (ν − a0)/b with
+      ν = −(kp e1 + ki ∫e1 + kd x2) and a0 = −g for altitude, 0 for the angles.
+    """
+    return where(kind == K_LINEAR_SMC, a + lsmc_c * v + ddhat + gain_l * sw,
+                 where(kind == K_PID, a0 + kp * e1 + ki * integral + kd * x2,
+                       a + beta * qp * sig_2m + ddhat + gain_l * sw))
+
+
+@ijit
+def without_observer(kind, dhat, ddhat):
+    """d̂ and dd̂/dt as the law sees them: 0 for ntsmc_no_observer."""
+    off = kind == K_NTSMC_NO_DO
+    return where(off, 0.0, dhat), where(off, 0.0, ddhat)
+
+
+@ijit
+def reported_dhat(kind, dhat):
+    """The d̂ a controller reports (and the d − d̂ metric uses): 0 for PID."""
+    return where(kind == K_PID, 0.0, dhat)
+
+
+@ijit
+def pid_integral(integral, e1, period, saturated, imax):
+    """∫e1 advanced by one control period, frozen while a rotor is clipped and
+    clamped to ±imax (conditional integration, §10)."""
+    return where(saturated, integral, clamp(integral + e1 * period, -imax, imax))
+
+
+@ijit
+def roll_pitch_yaw_a(phid, thetad, psid, omr, a1, a2, a3, a4, a5):
+    """a(x) of the roll, pitch and yaw channels (§5)."""
+    return (a1 * thetad * psid - a2 * thetad * omr,
+            a3 * phid * psid + a4 * phid * omr,
+            a5 * phid * thetad)
+
+
+# --------------------------------------------------------------------------
+# §1, §10: rotors
+# --------------------------------------------------------------------------
+@ijit
+def clip_w(w, lo, hi):
+    """One squared speed clipped to [lo, hi]; 1 if it was clipped."""
+    return where(w < lo, lo, where(w > hi, hi, w)), where((w < lo) | (w > hi), 1, 0)
+
+
+@ijit
+def allocate(u1, u2, u3, u4, inv_k, inv_b, lo, hi):
+    """Commanded U → squared rotor speeds through the exact inverse of
+    :func:`rotor_inputs` (nominal k, b), clipped to [lo, hi]. Returns
+    ``(w1, w2, w3, w4, saturated)``."""
+    s = u1 * inv_k          # w1 + w2 + w3 + w4
+    dd = u4 * inv_b         # (w2 + w4) − (w1 + w3)
+    even = 0.5 * (s + dd)   # w2 + w4
+    odd = 0.5 * (s - dd)    # w1 + w3
+    w4, c4 = clip_w(0.5 * (even + u2 * inv_k), lo, hi)
+    w2, c2 = clip_w(0.5 * (even - u2 * inv_k), lo, hi)
+    w3, c3 = clip_w(0.5 * (odd + u3 * inv_k), lo, hi)
+    w1, c1 = clip_w(0.5 * (odd - u3 * inv_k), lo, hi)
+    return w1, w2, w3, w4, (c1 + c2 + c3 + c4) > 0
+
+
+@ijit
+def rotor_inputs(w1, w2, w3, w4, k, b):
+    """U1 [N], U2, U3, U4 [N·m] from squared rotor speeds (§1)."""
+    return (k * (w1 + w2 + w3 + w4), k * (w4 - w2), k * (w3 - w1),
+            b * (w2 + w4 - w1 - w3))
+
+
+@ijit
+def speed(w):
+    """Ω from Ω² (>= 0). Written sqrt(|w|), the same number, so that LLVM sees
+    no negative argument and may use the vector square root instead of libm's."""
+    return math.sqrt(abs(w))
+
+
+@ijit
+def omega_r(w1, w2, w3, w4):
+    """Ωr = Ω2 + Ω4 − Ω1 − Ω3 from squared speeds."""
+    return speed(w2) + speed(w4) - speed(w1) - speed(w3)
+
+
+@ijit
+def lagged(omega, target, lag, first):
+    """A rotor speed after one step of the first-order motor lag,
+    Ω ← Ω_cmd + λ (Ω − Ω_cmd), λ = exp(−dt/τ); Ω_cmd itself at the first step."""
+    return where(first, target, target + lag * (omega - target))
+
+
+# --------------------------------------------------------------------------
+# §7: online metrics and the end-of-run rules
+# --------------------------------------------------------------------------
+@ijit
+def metric_step(e, u, dtl, n, live, late, first, band,
+                max_e, e_last, sum_e2, last_out, max_u, sum_u2, tv_u, u_prev, late_e2, late_dt2):
+    """One channel's running sums after step n (error e on the true state, the
+    applied input u, dtl = d − d̂); nothing changes for a sample no longer live.
+    Returns the ten sums in the order they are passed."""
+    ae = abs(e)
+    au = abs(u)
+    return (where(live & (ae > max_e), ae, max_e),
+            where(live, ae, e_last),
+            where(live, sum_e2 + e * e, sum_e2),
+            where(live & (ae >= band), float(n), last_out),
+            where(live & (au > max_u), au, max_u),
+            where(live, sum_u2 + u * u, sum_u2),
+            where(live & (not first), tv_u + abs(u - u_prev), tv_u),
+            where(live, u, u_prev),
+            where(live & late, late_e2 + e * e, late_e2),
+            where(live & late, late_dt2 + dtl * dtl, late_dt2))
+
+
+@ijit
+def diverged(acc, phi, theta, z, z_ref, max_angle, max_alt_err):
+    """The divergence test on y_{n+1} (§7): a non-finite state (acc, the sum of
+    its entries), |φ| or |θ| at sim.max_angle, or |z − ref| past sim.max_alt_error."""
+    return ((not math.isfinite(acc)) | (abs(phi) >= max_angle) | (abs(theta) >= max_angle)
+            | (abs(z - z_ref) > max_alt_err))
+
+
+@jit
+def finish_global(m, diverged_, n_eval, n_sat, dt):
+    """Divergence flag and time, rotor-saturation fraction and the last
+    evaluated time into the metric row ``m``, from the ``n_eval`` steps
+    evaluated (t_0 .. t_{n_eval−1}; a sample that diverged at step n was
+    evaluated n times). Returns that last time."""
+    m[M_DIVERGED] = 1.0 if diverged_ else 0.0
+    m[M_T_DIV] = n_eval * dt if diverged_ else _NAN
+    m[M_SAT] = n_sat / n_eval
+    t_last = (n_eval - 1) * dt
+    m[M_T_END] = t_last
+    return t_last
+
+
+@jit
+def finish_channel(m, j, diverged_, n_eval, n_late, t_last, n_total, dt, max_e, sum_e2,
+                   late_e2, late_dt2, max_u, sum_u2, tv_u, e_last, last_out):
+    """Channel j's metrics from its sums over the evaluated steps (``n_late``
+    of them in the second half); ``last_out`` is the last step outside the
+    settling band (−1: never), so the channel settled unless that is the last
+    step or the sample diverged."""
+    b = M_CH + j * M_CH_STRIDE
+    m[b + M_MAX_E] = max_e
+    m[b + M_RMS_E] = math.sqrt(sum_e2 / n_eval)
+    m[b + M_RMS_E_LATE] = math.sqrt(late_e2 / n_late) if n_late > 0 else _NAN
+    m[b + M_RMS_DT_LATE] = math.sqrt(late_dt2 / n_late) if n_late > 0 else _NAN
+    m[b + M_MAX_U] = max_u
+    m[b + M_RMS_U] = math.sqrt(sum_u2 / n_eval)
+    m[b + M_TV_U] = tv_u / t_last if t_last > 0.0 else 0.0
+    if diverged_:
+        m[b + M_FINAL_E] = _NAN
+        m[b + M_SETTLE] = _NAN
+    else:
+        m[b + M_FINAL_E] = e_last
+        m[b + M_SETTLE] = _NAN if last_out == n_total else (last_out + 1) * dt

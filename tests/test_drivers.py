@@ -1,0 +1,176 @@
+"""Every parameter is honoured, and both drivers agree on it bit for bit.
+
+The registry below holds, for every entry of ``quadsmc.params.SPECS``, a valid
+value away from its default (and the context it needs to matter: a PID gain
+needs ``control.kind = pid``). A parameter added to SPECS without an entry here
+fails :func:`test_every_parameter_has_an_entry` (python-control's
+``kwargs_test.py`` idea, STYLE.md habit 8); one that some driver ignores fails
+:func:`test_moving_each_parameter_changes_the_run`; one on which the drivers
+disagree fails :func:`test_trace_and_blocked_drivers_agree_bit_for_bit`.
+"""
+import numpy as np
+import pytest
+
+from quadsmc import ParameterError, make_table, params, run_table
+from quadsmc.core import layout as L
+
+#: a state away from hover with every channel moving, so that every term of
+#: the right-hand side and of the law is exercised within the short horizon
+BUSY = {
+    "sim.horizon": 0.3,
+    "init.phi": 0.05, "init.phi_dot": 0.3, "init.theta": -0.04, "init.theta_dot": 0.4,
+    "init.psi": 0.1, "init.psi_dot": 0.25, "init.z": 13.0, "init.z_dot": -0.5,
+    "init.x": 0.3, "init.x_dot": 0.1, "init.y": -0.2, "init.y_dot": 0.05,
+    "dist.*.phase": 0.7,
+}
+
+#: name -> (moved value, context). Context keys are set in both rows.
+GLOBAL = {
+    "sim.dt": (5e-4, {}),
+    "sim.horizon": (0.2, {}),
+    "sim.max_angle": (0.06, {}),
+    "sim.max_alt_error": (1.0, {}),
+    "vehicle.gravity": (9.7, {}),
+    "vehicle.mass": (0.5, {}),
+    "vehicle.arm_length": (0.2, {}),
+    "vehicle.thrust_coeff": (3.1e-6, {}),
+    "vehicle.drag_coeff": (1.2e-7, {}),
+    "vehicle.rotor_inertia": (4e-4, {}),
+    "vehicle.ixx": (5e-3, {}),
+    "vehicle.iyy": (5e-3, {}),
+    "vehicle.izz": (9e-3, {}),
+    "vehicle.drag_x": (0.5, {"plant.drag": "on"}),
+    "vehicle.drag_y": (0.5, {"plant.drag": "on"}),
+    "vehicle.drag_z": (0.5, {"plant.drag": "on"}),
+    "rotor.omega_min": (600.0, {}),
+    "rotor.omega_max": (640.0, {}),
+    "control.switching": ("sat", {}),
+    "control.derivative": ("model", {}),
+    "init.phi": (0.02, {}), "init.phi_dot": (0.1, {}), "init.theta": (0.01, {}),
+    "init.theta_dot": (0.1, {}), "init.psi": (0.3, {}), "init.psi_dot": (0.0, {}),
+    "init.z": (12.0, {}), "init.z_dot": (0.1, {}), "init.x": (1.0, {}),
+    "init.x_dot": (0.5, {}), "init.y": (1.0, {}), "init.y_dot": (0.5, {}),
+    "control.kind": ("pid", {}),
+    "control.every": (3, {}),
+    "control.delay": ("on", {}),
+    "rotor.time_constant": (0.02, {}),
+    "plant.drag": ("on", {}),
+    "plant.mass_scale": (1.1, {}),
+    "plant.ixx_scale": (0.9, {}),
+    "plant.iyy_scale": (1.1, {}),
+    "plant.izz_scale": (0.9, {}),
+    "plant.thrust_scale": (1.05, {}),
+    "plant.torque_scale": (0.9, {}),
+    "noise.seed": (7, {"noise.angle_std": 1e-4}),
+    "noise.angle_std": (1e-4, {}),
+    "noise.rate_std": (1e-3, {}),
+    "noise.alt_std": (1e-3, {}),
+    "noise.vz_std": (1e-3, {}),
+}
+CHANNEL = {
+    "dist.{ch}.amplitude": (0.9, {}),
+    "dist.{ch}.frequency": (2.0, {}),
+    "dist.{ch}.phase": (0.2, {}),
+    "dist.{ch}.observer_frequency": (1.4, {}),
+    "dist.{ch}.matched_amplitude": (0.3, {}),
+    "dist.{ch}.matched_frequency": (2.0, {"dist.{ch}.matched_amplitude": 0.3}),
+    "dist.{ch}.matched_phase": (0.5, {"dist.{ch}.matched_amplitude": 0.3}),
+    "gain.{ch}.beta": (2.5, {}),
+    "gain.{ch}.p": (9, {"gain.{ch}.p": 7, "gain.{ch}.q": 5}),
+    "gain.{ch}.q": (7, {"gain.{ch}.p": 9, "gain.{ch}.q": 5}),
+    "gain.{ch}.L": (3.0, {}),
+    "gain.{ch}.observer_pole": (6.0, {}),
+    "gain.{ch}.k1": (12.0, {}),
+    "gain.{ch}.k2": (20.0, {}),
+    "gain.{ch}.lambda0": (7.0, {}),
+    "gain.{ch}.lambda1": (9.0, {}),
+    "gain.{ch}.boundary_layer": (0.1, {"control.switching": "tanh"}),
+    "ref.{ch}": (0.05, {}),
+    "metric.{ch}.band": (5.0, {}),
+    "dist.{ch}.amplitude2": (0.3, {}),
+    "dist.{ch}.frequency2": (4.0, {"dist.{ch}.amplitude2": 0.3}),
+    "dist.{ch}.phase2": (1.0, {"dist.{ch}.amplitude2": 0.3}),
+    "dist.{ch}.step": (0.3, {"dist.{ch}.step_time": 0.1}),
+    "dist.{ch}.step_time": (0.15, {"dist.{ch}.step": 0.3}),
+    "dist.{ch}.noise_std": (0.2, {}),
+    "dist.{ch}.noise_bandwidth": (8.0, {"dist.{ch}.noise_std": 0.2}),
+    "gain.{ch}.lsmc_c": (3.0, {"control.kind": "linear_smc"}),
+    "gain.{ch}.pid_kp": (30.0, {"control.kind": "pid"}),
+    "gain.{ch}.pid_ki": (20.0, {"control.kind": "pid"}),
+    "gain.{ch}.pid_kd": (8.0, {"control.kind": "pid"}),
+    "gain.{ch}.pid_imax": (1e-4, {"control.kind": "pid"}),
+}
+
+
+def registry():
+    out = dict(GLOBAL)
+    for ch in L.CHANNELS:
+        for tmpl, (value, ctx) in CHANNEL.items():
+            moved = value
+            if tmpl == "ref.{ch}" and ch == "alt":
+                moved = 11.0
+            out[tmpl.format(ch=ch)] = (moved, {k.format(ch=ch): v for k, v in ctx.items()})
+    return out
+
+
+REGISTRY = registry()
+NAMES = sorted(REGISTRY)
+
+
+def test_every_parameter_has_an_entry():
+    assert set(REGISTRY) == set(params.SPECS), (
+        "parameters without a registry entry: "
+        f"{sorted(set(params.SPECS) - set(REGISTRY))}; unknown entries: "
+        f"{sorted(set(REGISTRY) - set(params.SPECS))}")
+
+
+def _rows():
+    """(context row, moved row) for every registry entry, as one table."""
+    rows = []
+    for name in NAMES:
+        value, ctx = REGISTRY[name]
+        base = {**BUSY, **ctx}
+        rows.append(make_table(1, base)[0])
+        rows.append(make_table(1, {**base, name: value})[0])
+    return np.array(rows)
+
+
+@pytest.fixture(scope="module")
+def both_drivers():
+    table = _rows()
+    blocked = run_table(table).metrics
+    traced = run_table(table, trace_rows=range(table.shape[0]))
+    return table, blocked, traced
+
+
+def test_trace_and_blocked_drivers_agree_bit_for_bit(both_drivers):
+    _, blocked, traced = both_drivers
+    bad = [NAMES[i // 2] for i in range(blocked.shape[0])
+           if not np.array_equal(blocked[i], traced.metrics[i], equal_nan=True)]
+    assert not bad, f"the drivers disagree on rows moving {bad}"
+
+
+def test_moving_each_parameter_changes_the_run(both_drivers):
+    _, blocked, traced = both_drivers
+    same = []
+    for k, name in enumerate(NAMES):
+        a, b = 2 * k, 2 * k + 1
+        ta, tb = traced.traces[a], traced.traces[b]
+        trace_same = ta.shape == tb.shape and np.array_equal(ta, tb, equal_nan=True)
+        if trace_same and np.array_equal(blocked[a], blocked[b], equal_nan=True):
+            same.append(name)
+    assert not same, f"moving these parameters changed nothing: {same}"
+
+
+def test_a_parameter_no_driver_honours_is_refused(monkeypatch):
+    name = "gain.roll.L"
+    spec = params.SPECS[name]
+    from dataclasses import replace
+    monkeypatch.setitem(params.SPECS, name, replace(spec, drivers=("trace",)))
+    monkeypatch.setitem(params._UNHONOURED, "blocked", (params.column(name),))
+    table = make_table(3, {"sim.horizon": 0.01, name: [2.0, 2.0, 3.0]})
+    with pytest.raises(ParameterError, match=r"gain\.roll\.L.*not honoured by the blocked driver.*sample 2"):
+        run_table(table)
+    # rows at its default run; the trace driver, which honours it, runs the moved one
+    assert run_table(table[:2]).metrics.shape == (2, L.N_METRICS)
+    assert run_table(table[2:], trace_rows=[0]).traces[0].shape[0] == 11
