@@ -298,6 +298,13 @@ def test_random_smooth_batch(run_kernel):
 
 
 def test_reference_refuses_what_it_does_not_model():
+    """Every column is read or inert today; a column the reference ignored
+    would have to hold its default (the guard for columns added later)."""
     table = make_table(1, {"sim.horizon": 0.01, "plant.mass_scale": 1.1})
-    with pytest.raises(ValueError, match="plant.mass_scale"):
-        reference.simulate(table)
+    read = set()
+    reference.Model.from_table(table, read)
+    assert "plant.mass_scale" in read
+    with pytest.raises(ValueError, match="plant.mass_scale.*does not model"):
+        reference._check_modelled(table, read - {"plant.mass_scale"})
+    reference._check_modelled(make_table(1, {"plant.mass_scale": 1.0}),
+                              read - {"plant.mass_scale"})
