@@ -32,6 +32,23 @@ differentiator ``r0, r1`` per channel; channel order roll, pitch, yaw, alt.
 Channel j's output is state ``2j`` and its rate ``2j + 1``, so the measured
 quantities are exactly the first eight plant states.
 
+Readings of SPEC §10 where its text leaves a choice (the kernel agrees with
+each; ``tests/test_reference_options.py``):
+
+* measurement noise starts at update 0: the initial observer and
+  differentiator states (``z(0) = −K x1(0)``, ``r0(0) = d̂(0)``) use the true
+  x1(0);
+* between updates the recorded s and d̂ are those of the latest update;
+* "the Ωr of the rotor speeds applied until then" is that of the speeds
+  applied during the previous *step* (with motor lag they move every step);
+* PID anti-windup under ``control.delay``: "the previous update's command" is
+  the command *computed* at update k − 1 (whose allocation clipped a rotor),
+  not the one applied during the previous interval; "clipped" means a squared
+  speed strictly outside ``[w_lo, w_hi]`` before the clip;
+* motor lag acts on the speeds Ω (not Ω²), and the applied U uses Ω·Ω;
+* a disturbance step is on at the stage times ``n·dt + dt/2`` etc. that
+  satisfy ``t ≥ step_time``.
+
 What the reference does not model: divergence detection (a diverged sample
 runs on with non-finite values; ``sim.max_angle`` and ``sim.max_alt_error``
 never change a trajectory that stays finite) and the metrics of SPEC §7
@@ -231,8 +248,8 @@ class Channel:
     ref: np.ndarray
 
 
-#: Tone stream of channel j and tone k: ``1000 + 16 j + k`` (SPEC §10).
 def _tone_stream(j: int, k: int) -> int:
+    """Generator stream of tone k of channel j's disturbance noise (SPEC §10)."""
     return 1000 + 16 * j + k
 
 
@@ -366,6 +383,13 @@ def measurement_noise(model: Model, update: np.ndarray) -> np.ndarray:
     Row ``2j`` is ``σ_pos·G(seed, 2j, k)``, row ``2j + 1`` is
     ``σ_vel·G(seed, 2j + 1, k)`` with k the update index (per sample); a σ of
     0 gives exactly 0 (rad, rad/s; m, m/s for altitude).
+
+    Notes
+    -----
+    With seed 0, stream 0 and update 0 the generator's hash is exactly 0
+    (``mix(0) = 0``), so ``U = 2⁻⁵³`` and the roll-angle noise of update 0 is
+    ``G(0, 0, 0) ≈ −8.5`` standard deviations: a property of SPEC §10's
+    generator at the default seed, reproduced here as specified.
     """
     noise = np.empty((N_MEAS, model.seed.shape[0]))
     for j, ch in enumerate(model.channels):
@@ -672,6 +696,11 @@ def control_law(y: np.ndarray, xm: np.ndarray, model: Model,
     return U, s_all, dhat_all, e1_all
 
 
+def _imax(model: Model) -> np.ndarray:
+    """The PID integral clamps of the four channels, ``(4, N)``."""
+    return np.stack([ch.imax for ch in model.channels])
+
+
 # ---------------------------------------------------------------------------
 # Rotors (SPEC §1, §10)
 # ---------------------------------------------------------------------------
@@ -903,7 +932,3 @@ def simulate(table: np.ndarray, record_every: int = 1,
     out["final_state"] = np.ascontiguousarray(y.T)
     return out
 
-
-def _imax(model: Model) -> np.ndarray:
-    """The PID integral clamps of the four channels, ``(4, N)``."""
-    return np.stack([ch.imax for ch in model.channels])
