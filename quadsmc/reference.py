@@ -102,7 +102,7 @@ def splitmix64(z: np.ndarray) -> np.ndarray:
 def uniform(seed, stream, counter) -> np.ndarray:
     """``U(seed, s, k)`` in (0, 1), a float64 array (SPEC §10).
 
-    ``h = mix(mix(seed·γ + s) ⊕ (k·γ))`` in uint64 arithmetic, then
+    ``h = mix(mix((seed + 1)·γ + s) ⊕ ((k + 1)·γ))`` in uint64 arithmetic, then
     ``U = ((h >> 11) + 1)·2⁻⁵³·(1 − 2⁻⁵³)``.
 
     Parameters
@@ -114,7 +114,8 @@ def uniform(seed, stream, counter) -> np.ndarray:
     stream = np.atleast_1d(np.asarray(stream, dtype=np.uint64))
     counter = np.atleast_1d(np.asarray(counter, dtype=np.uint64))
     with np.errstate(over="ignore"):
-        h = splitmix64(splitmix64(seed * _GAMMA + stream) ^ (counter * _GAMMA))
+        one = np.uint64(1)
+        h = splitmix64(splitmix64((seed + one) * _GAMMA + stream) ^ ((counter + one) * _GAMMA))
     top = ((h >> np.uint64(11)) + np.uint64(1)).astype(np.float64)   # 1 .. 2**53, exact
     return top * _TWO_M53 * (1.0 - _TWO_M53)
 
@@ -383,13 +384,6 @@ def measurement_noise(model: Model, update: np.ndarray) -> np.ndarray:
     Row ``2j`` is ``σ_pos·G(seed, 2j, k)``, row ``2j + 1`` is
     ``σ_vel·G(seed, 2j + 1, k)`` with k the update index (per sample); a σ of
     0 gives exactly 0 (rad, rad/s; m, m/s for altitude).
-
-    Notes
-    -----
-    With seed 0, stream 0 and update 0 the generator's hash is exactly 0
-    (``mix(0) = 0``), so ``U = 2⁻⁵³`` and the roll-angle noise of update 0 is
-    ``G(0, 0, 0) ≈ −8.5`` standard deviations: a property of SPEC §10's
-    generator at the default seed, reproduced here as specified.
     """
     noise = np.empty((N_MEAS, model.seed.shape[0]))
     for j, ch in enumerate(model.channels):

@@ -1,35 +1,39 @@
-"""The lane-blocked kernel (core/blocked.py) against the scalar one (core/batch.py).
+"""The lane-blocked driver (core/blocked.py): bit-reproducibility, packing,
+grouping, divergence and the libm fix-ups.
 
-* smooth switching (tanh, model derivative): the same metrics to 1e-10 relative;
-* the paper's sign switching: within the spread that the scalar kernel itself
-  shows when one input is moved by one ulp (sign switching chatters, and a
-  chattering loop amplifies rounding differences; the blocked kernel's sin, cos
-  and cbrt differ from libm's by an ulp or two);
-* bit for bit the same row alone, inside a batch of 64, on 1 or 2 threads;
-* divergence flagged at the same time; the libm fallbacks beyond TRIG_LIMIT;
-  rows using extensions the blocked kernel lacks go to the scalar kernel.
+* bit for bit the same row alone, inside a batch of 64, on 1 or 2 threads, at
+  any position, and the same as the trace driver (its one-lane form) gives;
+* lanes packed between phases keep their bits and their option loops;
+* divergence flagged where the trajectory leaves its bounds; arguments beyond
+  TRIG_LIMIT handled by libm (checked against the NumPy reference).
 
-Horizons are short; every kernel compiles (or loads from numba's cache) once
-per module through the ``kernels`` fixture.
+The agreement of the equations with SPEC is tested against the independent
+reference in test_reference.py and test_reference_options.py. Horizons are
+short; the drivers compile (or load from numba's cache) once per module
+through the ``kernels`` fixture.
 """
 import numba
 import numpy as np
 import pytest
 
+from quadsmc import reference
 from quadsmc.core import layout as L
-from quadsmc.core.batch import run_batch
-from quadsmc.core.blocked import LANES, TRIG_LIMIT, run_batch_blocked, supported
+from quadsmc.core.blocked import LANES, N_PATHS, run_batch_blocked, run_traced
+from quadsmc.core.fmath import TRIG_LIMIT
 from quadsmc.params import make_table
 
 SMOOTH = {"control.switching": "tanh", "control.derivative": "model"}
 
 
-def scalar_metrics(table):
+def traced_metrics(table, every=1):
+    """Metrics of every row through the trace driver (and the traces)."""
     n = len(table)
+    steps = np.rint(table[:, L.P_HORIZON] / table[:, L.P_DT]).astype(int)
+    traces = np.zeros((n, int(steps.max()) // every + 1, L.N_TRACE))
+    n_rec = np.zeros(n, dtype=np.int64)
     m = np.empty((n, L.N_METRICS))
-    run_batch(table, m, np.full(n, -1, dtype=np.int64), 1, np.empty((1, 1, L.N_TRACE)),
-              np.zeros(1, dtype=np.int64))
-    return m
+    run_traced(table, every, traces, n_rec, m)
+    return m, [traces[i, :n_rec[i]] for i in range(n)]
 
 
 def blocked_metrics(table):
@@ -39,11 +43,11 @@ def blocked_metrics(table):
 
 @pytest.fixture(scope="module")
 def kernels():
-    """Compile (or load) both kernels once, on a table that takes every path."""
+    """Compile (or load) both drivers once, on a table that takes every path."""
     table = make_table(2, {"sim.horizon": 0.002, "control.switching": [0, 2],
                            "gain.roll.p": [5.0, 7.0], "gain.roll.q": [3.0, 5.0],
                            "dist.roll.matched_amplitude": [0.0, 1.0]})
-    scalar_metrics(table)
+    traced_metrics(table)
     blocked_metrics(table)
     yield
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
@@ -54,22 +58,6 @@ def rng():
     """This module's own generator (not the session's), so that its tables do
     not depend on which other tests ran first."""
     return np.random.default_rng(20180707)
-
-
-def rel_diff(a, b):
-    """|a − b| / max(|a|, |b|), 0 where both are equal or both NaN."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = np.abs(a - b) / np.maximum(np.abs(a), np.abs(b))
-    r[(a == b) | (np.isnan(a) & np.isnan(b))] = 0.0
-    return r
-
-
-def assert_close(blocked, scalar, rtol, what):
-    assert np.array_equal(np.isnan(blocked), np.isnan(scalar)), f"{what}: NaN pattern differs"
-    r = rel_diff(blocked, scalar)
-    i, k = np.unravel_index(np.argmax(r), r.shape)
-    assert r[i, k] <= rtol, (f"{what}: row {i} {L.METRIC_NAMES[k]} blocked {blocked[i, k]!r} "
-                             f"scalar {scalar[i, k]!r} (rel {r[i, k]:.2e} > {rtol:.0e})")
 
 
 def random_table(rng, n, horizon, gains=True, **fixed):
@@ -94,60 +82,11 @@ def random_table(rng, n, horizon, gains=True, **fixed):
     return make_table(n, over)
 
 
-# -- (a) agreement with the scalar kernel --------------------------------------
-def ulp_spread(table):
-    """Per row, how far the scalar kernel's own metrics move (the largest
-    relative change over all metrics) when one input moves by one ulp — init.z,
-    init.phi, init.psi, the mass, every disturbance phase or every amplitude:
-    what rounding alone does to this closed loop."""
-    base = scalar_metrics(table)
-    spread = np.zeros(len(table))
-    probes = [[L.P_INIT + L.X_Z], [L.P_INIT + L.X_PHI], [L.P_INIT + L.X_PSI], [L.P_MASS],
-              [L.ch_col(j, L.F_PHASE) for j in range(L.N_CH)],
-              [L.ch_col(j, L.F_AMP) for j in range(L.N_CH)]]
-    for cols in probes:
-        moved = table.copy()
-        moved[:, cols] = np.nextafter(moved[:, cols], np.inf)
-        spread = np.maximum(spread, rel_diff(scalar_metrics(moved), base).max(axis=1))
-    return spread
-
-
-def test_paper_scenario_smooth_agrees_to_1e10(kernels):
-    table = make_table(2, {**SMOOTH, "sim.horizon": 3.0, "plant.drag": [0, 1]})
-    assert_close(blocked_metrics(table), scalar_metrics(table), 1e-10, "paper, tanh")
-
-
-def test_smooth_switching_agrees_to_1e10(kernels, rng):
-    """Random disturbances, initial states and extensions with tanh switching.
-
-    Most rows agree to 1e-10. A few do not, and neither does the scalar kernel
-    with itself: tanh switching with Φ = 0.05 still chatters for some
-    disturbances, and then tv_u and rms_u move by up to 1e-2 when one input
-    moves by one ulp (ulp_spread). Those rows are held to 100 times that."""
-    n = 48
-    table = random_table(rng, n, 1.0, gains=False, **SMOOTH,
-                         **{"dist.pitch.matched_amplitude": rng.choice([0.0, 0.0, 0.0, 1.5], n),
-                            "dist.yaw.step": rng.choice([0.0, 0.3], n),
-                            "dist.yaw.step_time": 0.4, "plant.drag": rng.integers(0, 2, n),
-                            "plant.mass_scale": rng.uniform(0.9, 1.1, n),
-                            "plant.thrust_scale": rng.uniform(0.95, 1.05, n)})
-    assert supported(table).all()
-    blocked, scalar = blocked_metrics(table), scalar_metrics(table)
-    assert np.array_equal(np.isnan(blocked), np.isnan(scalar))
-    spread = ulp_spread(table)
-    tol = np.maximum(1e-10, 100.0 * spread)
-    r = rel_diff(blocked, scalar).max(axis=1)
-    bad = np.flatnonzero(r > tol)
-    assert not bad.size, [(i, r[i], spread[i]) for i in bad]
-    assert (spread <= 1e-12).mean() > 0.6, "the 1e-10 bound must hold for most rows"
-    np.testing.assert_array_less(r[spread <= 1e-12], 1e-10)
-
-
 # -- (b) bit-reproducibility -------------------------------------------------------
 def mixed_table(rng, n):
     """Every mode, both power paths, matched/step/drag on some rows, a row that
-    diverges, one whose yaw is beyond TRIG_LIMIT, and rows the blocked kernel
-    hands to the scalar one (PID, control.every = 2)."""
+    diverges, one whose yaw is beyond TRIG_LIMIT, every controller kind, the
+    control timing options, measurement and disturbance noise, a motor lag."""
     table = random_table(rng, n, 0.3, **{
         "control.switching": rng.integers(0, 3, n),
         "control.derivative": rng.integers(0, 3, n),
@@ -158,14 +97,20 @@ def mixed_table(rng, n):
     table[3, L.P_MAX_ALT_ERR] = 1.0
     table[5, L.P_INIT + L.X_PSI] = table[5, L.ch_col(2, L.F_REF)] = 2 * TRIG_LIMIT
     table[7, L.P_KIND] = L.K_PID
+    table[8, L.P_KIND] = L.K_LINEAR_SMC
+    table[9, L.P_KIND] = L.K_NTSMC_NO_DO
     table[11, L.P_EVERY] = 2.0
+    table[12, L.P_DELAY] = 1.0
+    table[13, L.P_TAU_M] = 0.02
+    table[14, L.P_NOISE_ANGLE] = 1e-4
+    table[15, L.ch_col(0, L.F_NOISE_STD)] = 0.2
+    table[16, L.ch_col(1, L.F_AMP2)] = 0.3
     return table
 
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_batch_of_64_equals_each_row_alone_bit_for_bit(kernels, rng, threads):
     table = mixed_table(rng, 64)
-    assert not supported(table)[[7, 11]].any()
     numba.set_num_threads(1)
     alone = np.array([blocked_metrics(table[i:i + 1])[0] for i in range(len(table))])
     numba.set_num_threads(threads)
@@ -176,13 +121,19 @@ def test_batch_of_64_equals_each_row_alone_bit_for_bit(kernels, rng, threads):
     # a row's place in its block does not matter either
     perm = rng.permutation(len(table))
     np.testing.assert_array_equal(blocked_metrics(table[perm]), batch[perm])
+    # and the trace driver, the same step function on one lane, gives the same bits
+    np.testing.assert_array_equal(traced_metrics(table)[0], batch)
 
 
 def test_padding_and_grouping(kernels):
     """N not a multiple of LANES, and rows of two horizons and two steps."""
     table = make_table(LANES + 3, {**SMOOTH, "sim.horizon": [0.2] * LANES + [0.1, 0.2, 0.2],
                                    "sim.dt": [1e-3] * (LANES + 1) + [5e-4, 1e-3]})
-    assert_close(blocked_metrics(table), scalar_metrics(table), 1e-10, "groups")
+    blocked = blocked_metrics(table)
+    np.testing.assert_array_equal(blocked, traced_metrics(table)[0])
+    assert blocked[LANES, L.M_T_END] == pytest.approx(0.1)
+    assert blocked[LANES + 1, L.M_T_END] == pytest.approx(0.2)
+    assert not np.isnan(blocked[:, L.M_CH + L.M_RMS_E]).any()
     with pytest.raises(ValueError):
         run_batch_blocked(table, np.empty((2, L.N_METRICS)))
 
@@ -199,7 +150,7 @@ def test_packing_moves_each_live_lane_whole_and_finishes_the_dead(kernels):
     W = np.zeros((3, B.N_ROWS * LANES))
     slot = np.empty(n, dtype=np.int64)
     alive = np.empty(3, dtype=np.int64)
-    modes = np.zeros((3, 4), dtype=np.int64)
+    modes = np.zeros((3, N_PATHS), dtype=np.int64)
     B._init_blocks(table, np.arange(n, dtype=np.int64), W, slot, alive, modes)
     dead = np.zeros(n, bool)
     dead[rng_dead := [0, 3, 4, 9, 15, 17, 20, 21, 22, 30]] = True    # 10 dead, 38 live
@@ -254,17 +205,16 @@ def test_lanes_packed_across_phases_keep_their_bits(kernels, rng):
     np.testing.assert_array_equal(batch, alone)
     perm = rng.permutation(n)
     np.testing.assert_array_equal(blocked_metrics(table[perm]), batch[perm])
-    scalar = scalar_metrics(table)
-    np.testing.assert_array_equal(batch[:, L.M_DIVERGED], scalar[:, L.M_DIVERGED])
 
 
 def test_moved_lanes_keep_their_fixups(kernels, rng):
     """37 rows that diverge within the first phase, then 16 that hold and use
-    every per-block path: tanh and sat switching, the model derivative, p/q =
+    every block-level path: tanh and sat switching, the model derivative, p/q =
     7/5 (pow), a matched disturbance, a step after the first phase, a yaw
-    beyond TRIG_LIMIT (libm fallback). The 16 sit in blocks 2 and 3, so after
-    the first phase all of them move into block 0, whose first lanes had none
-    of these modes: its fix-ups must follow the lanes that arrive."""
+    beyond TRIG_LIMIT (libm fix-up), measurement noise, a second harmonic,
+    disturbance noise. The 16 sit in blocks 2 and 3, so after the first phase
+    all of them move into block 0, whose first lanes had none of these
+    modes: its option loops must follow the lanes that arrive."""
     from quadsmc.core.blocked import PHASE
     n_dead, n = 37, 37 + LANES
     table = random_table(rng, n, 1.0, gains=False, **{"gain.roll.p": 5.0, "gain.roll.q": 3.0})
@@ -279,6 +229,9 @@ def test_moved_lanes_keep_their_fixups(kernels, rng):
     table[live[8:10], L.ch_col(0, L.F_STEP)] = 0.5
     table[live[8:10], L.ch_col(0, L.F_STEP_T)] = 0.6
     table[live[10], L.P_INIT + L.X_PSI] = table[live[10], L.ch_col(2, L.F_REF)] = 2 * TRIG_LIMIT
+    table[live[11], L.P_NOISE_RATE] = 1e-3
+    table[live[12], L.ch_col(2, L.F_AMP2)] = 0.4
+    table[live[13], L.ch_col(3, L.F_NOISE_STD)] = 0.2
     batch = blocked_metrics(table)
     assert (batch[:n_dead, L.M_DIVERGED] == 1.0).all()
     assert (batch[:n_dead, L.M_T_DIV] < PHASE * 1e-3).all()
@@ -293,72 +246,42 @@ def test_moved_lanes_keep_their_fixups(kernels, rng):
 
 # -- (c) divergence and the fallbacks ----------------------------------------------
 @pytest.mark.parametrize("switching", ["sign", "tanh"])
-def test_divergence_flagged_at_the_scalar_kernels_time(kernels, switching):
-    # a huge altitude disturbance against a 2 m bound, and a roll kicked out of
-    # a tight sim.max_angle; both diverge after a few steps
+def test_divergence_flagged_where_the_trajectory_leaves_its_bounds(kernels, switching):
+    # a huge altitude disturbance against a 6 m bound (z starts 5 m off), and a
+    # roll kicked out of a tight sim.max_angle; both diverge after a few steps
     alt = make_table(3, {"sim.horizon": 1.0, "control.switching": switching,
-                         "dist.alt.amplitude": [30.0, 60.0, 120.0], "sim.max_alt_error": 2.0})
+                         "dist.alt.amplitude": [30.0, 60.0, 120.0], "sim.max_alt_error": 6.0})
     roll = make_table(3, {"sim.horizon": 1.0, "control.switching": switching,
                           "sim.max_angle": 0.2, "init.phi": [0.19, 0.199, 0.1999],
                           "init.phi_dot": [3.0, 1.0, 0.5]})
-    for table in (alt, roll):
-        blocked, scalar = blocked_metrics(table), scalar_metrics(table)
-        assert (scalar[:, L.M_DIVERGED] == 1.0).all()
-        np.testing.assert_array_equal(blocked[:, L.M_DIVERGED], scalar[:, L.M_DIVERGED])
-        np.testing.assert_array_equal(blocked[:, L.M_T_DIV], scalar[:, L.M_T_DIV])
-        np.testing.assert_array_equal(blocked[:, L.M_T_END], scalar[:, L.M_T_END])
+    for table, leaves in ((alt, lambda tr: np.abs(tr[:, L.T_STATE + L.X_Z] - 10.0) > 6.0),
+                          (roll, lambda tr: np.abs(tr[:, L.T_STATE + L.X_PHI]) >= 0.2)):
+        blocked = blocked_metrics(table)
+        traced, traces = traced_metrics(table)
+        np.testing.assert_array_equal(blocked, traced)
+        assert (blocked[:, L.M_DIVERGED] == 1.0).all()
         assert np.isnan(blocked[:, L.M_CH + L.M_SETTLE]).all()
+        for i, tr in enumerate(traces):
+            # every recorded state is inside the bounds; the step after the
+            # last one left them, at t_diverged = (records) · dt
+            assert not leaves(tr).any()
+            assert blocked[i, L.M_T_DIV] == pytest.approx(len(tr) * 1e-3)
+            assert blocked[i, L.M_T_END] == pytest.approx((len(tr) - 1) * 1e-3)
 
 
 def test_beyond_trig_limit_uses_libm(kernels):
-    """A yaw held at 2e6 rad (the attitude fallback, every step) and disturbance
-    phases past TRIG_LIMIT (the disturbance fix-up). 1e-9: at |ω t + φ| ~ 5e6
-    the stage-time arguments themselves carry rounding errors of 1e-10."""
+    """A yaw held at 2e6 rad (the attitude fix-up, every stage) and disturbance
+    phases past TRIG_LIMIT (the disturbance fix-up), against the NumPy
+    reference. 1e-9: at |ω t + φ| ~ 5e6 the stage-time arguments themselves
+    carry rounding errors of 1e-10."""
     table = make_table(3, {**SMOOTH, "sim.horizon": 0.5,
                            "init.psi": [2e6, 0.0, 0.0], "ref.yaw": [2e6, 0.0, 0.0],
                            "dist.roll.phase": [0.0, 3e6, -5e6]})
-    assert_close(blocked_metrics(table), scalar_metrics(table), 1e-9, "trig limit")
-
-
-def test_unsupported_rows_run_on_the_scalar_kernel(kernels):
-    table = make_table(3, {"sim.horizon": 0.2, "control.kind": [3, 1, 0],
-                           "dist.roll.amplitude2": [0.0, 0.0, 0.5]})
-    assert not supported(table).any()
-    np.testing.assert_array_equal(blocked_metrics(table), scalar_metrics(table))
-
-
-# ---------------------------------------------------------------------------
-# every extension either runs in the vector code or is sent to the scalar one
-# ---------------------------------------------------------------------------
-EXTENSIONS = [
-    {"plant.drag": "on", "init.x_dot": 1.0}, {"plant.mass_scale": 1.1},
-    {"plant.ixx_scale": 1.2, "plant.izz_scale": 0.9}, {"plant.thrust_scale": 0.95},
-    {"plant.torque_scale": 1.05}, {"dist.roll.step": 0.3, "dist.roll.step_time": 0.4},
-    {"dist.pitch.matched_amplitude": 0.5}, {"rotor.omega_max": 540.0},
-    {"rotor.omega_min": 560.0}, {"dist.yaw.observer_frequency": 1.3},
-    {"control.kind": "linear_smc"}, {"control.kind": "pid"},
-    {"control.kind": "ntsmc_no_observer"}, {"control.every": 3}, {"control.delay": "on"},
-    {"rotor.time_constant": 0.02}, {"noise.angle_std": 1e-4}, {"noise.vz_std": 1e-3},
-    {"dist.alt.amplitude2": 0.2}, {"dist.roll.noise_std": 0.1},
-    {"gain.roll.p": 7, "gain.roll.q": 5}, {"sim.max_alt_error": 4.0},
-]
-
-
-@pytest.mark.parametrize("over", EXTENSIONS, ids=lambda o: ",".join(o))
-def test_no_extension_is_silently_ignored(over):
-    """Each option, on a smooth configuration, gives the blocked kernel the
-    scalar kernel's metrics (to 1e-6) — whether the vector code implements it
-    or hands the row over. An option the vector code neither implements nor
-    rejects in ``supported`` would show up here as a gross difference."""
-    from quadsmc.core.batch import run_batch
-    table = make_table(1, {"sim.horizon": 1.0, "control.switching": "tanh",
-                           "control.derivative": "model", **over})
-    ms = np.empty((1, L.N_METRICS))
-    run_batch(table, ms, np.full(1, -1, np.int64), 1, np.empty((1, 1, L.N_TRACE)),
-              np.zeros(1, np.int64))
-    mb = run_batch_blocked(table, np.empty((1, L.N_METRICS)))
-    base = make_table(1, {"sim.horizon": 1.0, "control.switching": "tanh",
-                          "control.derivative": "model"})
-    m0 = run_batch_blocked(base, np.empty((1, L.N_METRICS)))
-    np.testing.assert_allclose(mb, ms, rtol=1e-6, atol=1e-12)
-    assert not np.array_equal(mb, m0, equal_nan=True), "the option changed nothing"
+    _, traces = traced_metrics(table)
+    ref = reference.simulate(table)
+    for i in range(3):
+        k = [L.T_STATE + s for s in range(L.N_PLANT)]
+        np.testing.assert_allclose(traces[i][:, k], ref["state"][i, :, :L.N_PLANT], rtol=1e-9,
+                                   atol=1e-9, err_msg=f"row {i}")
+        np.testing.assert_allclose(traces[i][:, L.T_D:L.T_D + L.N_CH], ref["d"][i], rtol=1e-9,
+                                   atol=1e-12, err_msg=f"row {i}")

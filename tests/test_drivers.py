@@ -43,7 +43,7 @@ GLOBAL = {
     "vehicle.drag_y": (0.5, {"plant.drag": "on"}),
     "vehicle.drag_z": (0.5, {"plant.drag": "on"}),
     "rotor.omega_min": (600.0, {}),
-    "rotor.omega_max": (640.0, {}),
+    "rotor.omega_max": (622.0, {}),
     "control.switching": ("sat", {}),
     "control.derivative": ("model", {}),
     "init.phi": (0.02, {}), "init.phi_dot": (0.1, {}), "init.theta": (0.01, {}),
@@ -109,6 +109,8 @@ def registry():
             moved = value
             if tmpl == "ref.{ch}" and ch == "alt":
                 moved = 11.0
+            if tmpl == "gain.{ch}.boundary_layer" and ch == "alt":
+                moved = 20.0    # the altitude's s (metres) saturates tanh(s/0.1)
             out[tmpl.format(ch=ch)] = (moved, {k.format(ch=ch): v for k, v in ctx.items()})
     return out
 

@@ -7,7 +7,8 @@ from scipy.linalg import expm
 
 from quadsmc import simulate
 from quadsmc.core import layout as L
-from quadsmc.core.dynamics import levant_v0, sign
+from quadsmc.core.fmath import sign
+from quadsmc.core.model import levant_v0
 
 
 def _error_closed_form(t, tau, phase, w, pole):

@@ -4,20 +4,40 @@ import pytest
 
 from quadsmc.core import layout as L
 from quadsmc.core.derive import derive
-from quadsmc.core.dynamics import plant_rhs
-from quadsmc.core.rotor import apply_rotors, rotor_inputs, rotor_speeds_squared
+from quadsmc.core.model import (
+    allocate, attitude_rhs, omega_r, rotor_inputs, translational_rhs,
+)
 from quadsmc.params import make_table
 
 
 def _accel(overrides, u1, u2=0.0, u3=0.0, u4=0.0):
+    """The plant's right-hand side (core/model.py) at the initial state of a
+    scenario without disturbance, as a state-derivative vector."""
     row = make_table(1, {**overrides, "dist.*.amplitude": 0.0})[0]
     c = np.empty(L.N_DERIVED)
     derive(row, c)
-    y = np.zeros(L.N_STATE)
-    y[: L.N_PLANT] = row[L.P_INIT: L.P_INIT + L.N_PLANT]
-    dy = np.zeros(L.N_STATE)
-    plant_rhs(0.0, y, c, u1, u2, u3, u4, 0.0, dy)
+    y = row[L.P_INIT: L.P_INIT + L.N_PLANT]
+    dy = np.zeros(L.N_PLANT)
+    dy[[L.X_PHI, L.X_PHID, L.X_THETA, L.X_THETAD, L.X_PSI, L.X_PSID]] = attitude_rhs(
+        y[L.X_PHID], y[L.X_THETAD], y[L.X_PSID], 0.0,
+        *(c[L.D_A1 + k] for k in range(8)), u2, u3, u4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    phi, theta, psi = y[L.X_PHI], y[L.X_THETA], y[L.X_PSI]
+    dy[[L.X_Z, L.X_ZD, L.X_X, L.X_XD, L.X_Y, L.X_YD]] = translational_rhs(
+        y[L.X_XD], y[L.X_YD], y[L.X_ZD], np.sin(phi), np.cos(phi), np.sin(theta),
+        np.cos(theta), np.sin(psi), np.cos(psi), u1 * c[L.D_INV_M], u1 / c[L.D_MG],
+        c[L.D_G], 0.0, 0.0, False, 0.0, 0.0, 0.0)
     return dy
+
+
+def rotor_speeds_squared(u1, u2, u3, u4, k, b):
+    w1, w2, w3, w4, _ = allocate(u1, u2, u3, u4, 1.0 / k, 1.0 / b, 0.0, np.inf)
+    return w1, w2, w3, w4
+
+
+def apply_rotors(u1, u2, u3, u4, k, b, lo, hi):
+    """Commanded U → clipped squared speeds → applied U and Ωr (model.py)."""
+    w1, w2, w3, w4, sat = allocate(u1, u2, u3, u4, 1.0 / k, 1.0 / b, lo, hi)
+    return (*rotor_inputs(w1, w2, w3, w4, k, b), omega_r(w1, w2, w3, w4), sat)
 
 
 @pytest.mark.parametrize("mass", [0.468, 0.3, 1.7, 2.345, 0.0123])

@@ -7,10 +7,18 @@ from typer.testing import CliRunner
 from quadsmc import ParameterError, Scenario, make_table, run_table, simulate
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.core.rotor import rotor_speeds_squared
 
 runner = CliRunner()
 K, B = 2.980e-6, 1.140e-7
+
+
+def rotor_speeds_squared(u1, u2, u3, u4, k, b):
+    """Inverse of SPEC §1's rotor map U1 = kΣw, U2 = k(w4 − w2), U3 = k(w3 − w1),
+    U4 = b(w2 + w4 − w1 − w3), solved by hand (w = Ω²)."""
+    s, dd = u1 / k, u4 / b
+    even, odd = 0.5 * (s + dd), 0.5 * (s - dd)
+    return (0.5 * (odd - u3 / k), 0.5 * (even - u2 / k), 0.5 * (odd + u3 / k),
+            0.5 * (even + u2 / k))
 
 
 def metrics(over, horizon=10.0):
@@ -122,7 +130,9 @@ def test_second_harmonic_step_and_noise_disturbances():
     traj = simulate({"dist.roll.step": 0.4, "dist.roll.step_time": 4.0, "sim.horizon": 6.0},
                     every=1).frame
     jump = traj.d_roll.to_numpy() - 0.5 * np.sin(traj.t.to_numpy())
-    assert np.all(jump[traj.t < 4.0] == 0.0) and np.allclose(jump[traj.t >= 4.0], 0.4)
+    # 1e-15: the kernel's vectorised sine is within 2 ulp of numpy's
+    assert np.all(np.abs(jump[traj.t < 4.0]) < 1e-15)
+    np.testing.assert_allclose(jump[traj.t >= 4.0], 0.4, rtol=1e-14)
     # a step is outside the harmonic observer's model: d̂ keeps an error after it
     err = (traj.d_roll - traj.dhat_roll).abs()
     assert err[traj.t < 4.0].iloc[-1] < 1e-6 and err[traj.t > 5.0].max() > 1e-2

@@ -56,7 +56,7 @@ def run_kernel():
 
     The first call compiles (or loads from numba's cache) once per module.
     """
-    from quadsmc.core.batch import run_batch
+    from quadsmc.core.blocked import run_traced
 
     def run(table, every=1):
         n = table.shape[0]
@@ -65,7 +65,7 @@ def run_kernel():
         traces = np.zeros((n, n_rec, L.N_TRACE))
         n_records = np.zeros(n, dtype=np.int64)
         metrics = np.zeros((n, L.N_METRICS))
-        run_batch(table, metrics, np.arange(n, dtype=np.int64), every, traces, n_records)
+        run_traced(table, every, traces, n_records, metrics)
         assert (n_records == n_rec).all(), n_records
         assert (metrics[:, L.M_DIVERGED] == 0).all(), "a test scenario diverged"
         return traces

@@ -204,11 +204,11 @@ def test_splitmix64_finaliser_matches_the_published_sequence():
 
 
 def test_uniform_and_normal_streams():
-    # h = 0 (seed 0, stream 0, counter 0) gives the smallest U, 2⁻⁵³(1 − 2⁻⁵³)
-    assert reference.uniform(0, 0, 0)[0] == 2.0 ** -53 * (1.0 - 2.0 ** -53)
-    # ... so the default seed's first roll-angle noise is an 8.5-sigma draw
-    # (SPEC §10 as written; the kernel does the same, case measurement-noise-seed0)
-    assert reference.normal(0, 0, 0)[0] == pytest.approx(-8.4993, abs=1e-4)
+    # the finaliser's fixed point is 0; the +1s of SPEC §10 keep the default
+    # seed's first draws ordinary (without them U(0, 0, 0) = 2⁻⁵³, a −8.5σ draw)
+    first = reference.normal(0, np.arange(8), 0)
+    assert (np.abs(first) < 4.0).all(), first
+    assert reference.uniform(0, 0, 0)[0] > 1e-6
     k = np.arange(200_000)
     u = reference.uniform(12345, 3, k)
     assert ((u > 0) & (u < 1)).all()
