@@ -696,7 +696,7 @@ def _loop_law3(w, nl, n):
         w[(R_U + 2) * LANES + l] = a3
         w[(R_U + 3) * LANES + l] = a4
         w[R_U1M * LANES + l] = a1 * w[(R_C + L.D_INV_M) * LANES + l]
-        w[R_U1MG * LANES + l] = a1 / w[(R_C + L.D_MG) * LANES + l]
+        w[R_U1MG * LANES + l] = a1 * w[(R_C + L.D_INV_MG) * LANES + l]
         w[R_OMR * LANES + l] = omega_r(wa1, wa2, wa3, wa4)
         old = w[R_NSAT * LANES + l]
         w[R_NSAT * LANES + l] = where(live & satc, old + 1.0, old)

@@ -66,10 +66,9 @@ def derive(row, c):
     c[L.D_M] = mp
     inertia_constants(ixx * row[L.P_IXX_SCALE], iyy * row[L.P_IYY_SCALE],
                       izz * row[L.P_IZZ_SCALE], row[L.P_ARM], row[L.P_JR], c, L.D_A1)
-    # divisions by per-sample constants become products with these, except
-    # U1/(m g), which stays a division: it is exactly 1 at hover (model.translational_rhs)
+    # divisions by per-sample constants become products with these
     c[L.D_INV_M] = 1.0 / mp
-    c[L.D_MG] = mp * g
+    c[L.D_INV_MG] = 1.0 / (mp * g)
     for k in range(3):
         c[L.D_INV_CB + k] = 1.0 / c[L.D_CB1 + k]
     c[L.D_INV_CM] = 1.0 / m

@@ -130,7 +130,7 @@ def ch_col(j, field):
 D_CH = declare("D_", (
     "DT", "NSTEPS", "MAX_ANGLE", "MAX_ALT_ERR", "SWITCHING", "DERIVATIVE", "G",
     # plant-side constants (SPEC §1): m, a1..a5, b1..b3, and reciprocals
-    "M", "A1", "A2", "A3", "A4", "A5", "B1", "B2", "B3", "INV_M", "MG",
+    "M", "A1", "A2", "A3", "A4", "A5", "B1", "B2", "B3", "INV_M", "INV_MG",
     # controller-side (nominal) constants; equal to the plant's until model error
     "CM", "CA1", "CA2", "CA3", "CA4", "CA5", "CB1", "CB2", "CB3",
     ("INV_CB", 3), "INV_CM", "INV_KT", "INV_KD",

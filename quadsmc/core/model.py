@@ -63,9 +63,10 @@ def translational_rhs(xd, yd, zd, sphi, cphi, sth, cth, spsi, cpsi, u1m, u1mg, g
     """ż, z̈, ẋ, ẍ, ẏ, ÿ of eq. 7 (U1/m = ``u1m``, U1/(m g) = ``u1mg``), with the
     optional translational drag −A·v/m (§10; ``ax`` = Ax/m ...).
 
-    z̈ is written g (cφ cθ U1/(m g) − 1): exactly 0 at hover (U1 = m g, level)
-    and exactly −g with no thrust, which −g + cφ cθ U1/m does not guarantee in
-    floating point."""
+    z̈ is written g (cφ cθ U1/(m g) − 1): exactly −g with no thrust and within
+    an ulp of g of 0 at hover (U1 = m g, level; U1/(m g) is U1 times the
+    reciprocal 1/(m g), itself rounded), which −g + cφ cθ U1/m does not
+    guarantee."""
     zdd = g * (cphi * cth * u1mg - 1.0) + m4
     xdd = (cphi * sth * cpsi + sphi * spsi) * u1m
     ydd = (cphi * sth * spsi - sphi * cpsi) * u1m
