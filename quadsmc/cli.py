@@ -38,6 +38,18 @@ SetOpt = Annotated[Optional[list[str]], typer.Option(
          "the channel, e.g. gain.*.L=3. Modes take labels: control.switching=tanh.")]
 
 
+ParamsOpt = Annotated[Optional[Path], typer.Option(
+    "--params", metavar="FILE",
+    help="A parameter file of NAME = VALUE lines (e.g. the best.toml of 'quadsweep tune'), "
+         "applied before --set, which still overrides it.")]
+
+
+def with_params(params_file: Optional[Path], set_: Optional[list[str]]) -> list[str]:
+    """--params FILE then --set, as one list of NAME=VALUE (a later entry wins)."""
+    from .paramfile import with_params_file
+    return with_params_file(params_file, set_)
+
+
 def user_errors(func):
     """Turn a QuadsmcError into one line on stderr and exit code 2."""
     @functools.wraps(func)
@@ -118,7 +130,7 @@ def params(
 @app.command()
 @user_errors
 def simulate(
-    set_: SetOpt = None,
+    set_: SetOpt = None, params_file: ParamsOpt = None,
     out: Annotated[Optional[Path], typer.Option(
         "--out", "-o", help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
     every: Annotated[int, typer.Option(
@@ -139,7 +151,7 @@ def simulate(
 
     if every < 1:
         raise UserError(f"--every: must be a positive whole number; got {every}")
-    scenario = Scenario.from_assignments(set_ or [])
+    scenario = Scenario.from_assignments(with_params(params_file, set_))
     out = out if out is not None else fresh_path("simulate")
     check_writable_target(out, overwrite)
     traj = run_one(scenario, every=every)
@@ -318,7 +330,8 @@ def amplitude(
                       "Default 10: one channel alone holds up to about 13 (angles) or 9.5 (altitude), "
                       "but drawn together the axes couple and the rotors clip from about 6 on, "
                       "and at 10 about half of the samples hold.")] = 10.0,
-    seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
+    seed: SeedOpt = 0, set_: SetOpt = None, params_file: ParamsOpt = None, out: OutOpt = None,
+    chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
@@ -333,7 +346,7 @@ def amplitude(
     from .studies import amplitude as study
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
-    base = parse_assignments(set_ or [])
+    base = parse_assignments(with_params(params_file, set_))
     _run_study(study(n=n, seed=seed, amax=max_, base=base), out, chunk_size, threads, quiet,
                plot, resume, overwrite, Backend(backend, scheduler, workers, single_file))
 
@@ -367,7 +380,8 @@ def run(
     file: Annotated[Path, typer.Argument(help="A sweep file (TOML); see sweeps/*.toml.")],
     n: Annotated[Optional[int], typer.Option("--n", "-n", help="Replace the file's n.", min=1)] = None,
     seed: Annotated[Optional[int], typer.Option(help="Replace the file's seed.")] = None,
-    set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
+    set_: SetOpt = None, params_file: ParamsOpt = None, out: OutOpt = None,
+    chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
@@ -379,7 +393,7 @@ def run(
     normal, loguniform or lhs (Latin hypercube).
     """
     from .sweep import SweepDef
-    defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=set_ or [])
+    defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=with_params(params_file, set_))
     _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                Backend(backend, scheduler, workers, single_file))
 
@@ -394,8 +408,8 @@ def compare(
     controllers: Annotated[str, typer.Option(
         help="Comma-separated controller kinds to compare (see 'quadsweep params control.kind').")]
         = ",".join(("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")),
-    seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
-    threads: ThreadsOpt = None, quiet: QuietOpt = False,
+    seed: SeedOpt = 0, set_: SetOpt = None, params_file: ParamsOpt = None, out: OutOpt = None,
+    chunk_size: ChunkOpt = 1000, threads: ThreadsOpt = None, quiet: QuietOpt = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the comparison figures.")] = True,
     svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
@@ -423,7 +437,7 @@ def compare(
                             f"choose from {', '.join(L.CONTROLLERS)}")
     if not kinds or len(set(kinds)) != len(kinds):
         raise UserError("--controllers: name each controller once")
-    base = parse_assignments(set_ or [])
+    base = parse_assignments(with_params(params_file, set_))
 
     def report(path):
         df, _ = results.read_results(path)
@@ -590,6 +604,56 @@ def plot(
     written = _plots(df, meta, target, bins, svg, x, y, metric)
     for p in written:
         typer.echo(str(p))
+
+
+# ---------------------------------------------------------------------------
+# tuning (quadsmc/tune.py)
+# ---------------------------------------------------------------------------
+@app.command()
+@user_errors
+def tune(
+    file: Annotated[Path, typer.Argument(help="A tuning definition (TOML); see sweeps/tune.toml.")],
+    trials: Annotated[Optional[int], typer.Option(
+        help="Complete trials the study should hold (default: the file's 'trials'); "
+             "a rerun continues up to this number.", min=0)] = None,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", "-o", help="Directory of the outputs and of the default SQLite study "
+                            "(default: results/<name>; the same command continues it).")] = None,
+    storage: Annotated[Optional[str], typer.Option(
+        help="Optuna storage URL (default: sqlite:///OUT/study.db), e.g. "
+             "postgresql://user:pw@host/db to share one study between hosts.")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Replace the file's sampler seed.")] = None,
+    sampler: Annotated[Optional[str], typer.Option(
+        help="Replace the file's sampler: auto (TPE for one objective, NSGA-II for several), "
+             "tpe, nsga2, cmaes or random.")] = None,
+    set_: SetOpt = None, params_file: ParamsOpt = None, threads: ThreadsOpt = None,
+    quiet: QuietOpt = False,
+    validate: Annotated[bool, typer.Option(
+        "--validate/--no-validate", help="Score the best gains and the defaults on held-out "
+                                         "scenarios (another seed) afterwards.")] = True,
+    svg: Annotated[bool, typer.Option("--svg", help="Write SVG figures as well as PNG.")] = False,
+):
+    """Tune gains over a Monte-Carlo scenario set with Optuna (pip install 'quadsmc[tune]').
+
+    Each trial runs the candidate on every scenario of the set (the same
+    scenarios each time). The study lives in an Optuna storage, so Ctrl-C keeps
+    the finished trials and the same command continues; several processes may
+    share one --storage. Writes OUT/trials.parquet, history.png (and pareto.png
+    with several objectives), best.toml (for --params), validation.csv.
+    """
+    from .tune import TuneDef, TuneInterrupted, import_optuna, run_tune
+    import_optuna()
+    defn = TuneDef.from_toml(file, overrides=with_params(params_file, set_), seed=seed,
+                             sampler=sampler)
+    out = out if out is not None else Path("results") / defn.name
+    progress = None if quiet else (lambda line: typer.echo(line, err=True))
+    try:
+        run_tune(defn, out, storage=storage, trials=trials, n_threads=threads,
+                 validate=validate, svg=svg, echo=typer.echo, progress=progress)
+    except KeyboardInterrupt as exc:
+        typer.echo("interrupted: the finished trials are kept in the study; run the same "
+                   "command again to continue", err=True)
+        raise typer.Exit(143 if isinstance(exc, TuneInterrupted) else 130) from None
 
 
 def main():  # console-script entry point
