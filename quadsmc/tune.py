@@ -224,10 +224,12 @@ class Constraint:
 
 
 def _pattern_label(names: Sequence[str]) -> str:
-    stems = {re.sub(r"_(roll|pitch|yaw|alt)$", "_*", n) for n in names}
-    if len(stems) == 1 and len(names) == len(CHANNELS):
-        return stems.pop()
-    return "worst(" + ",".join(names) + ")"
+    """tv_u_* for the four channels, tv_u_roll+pitch+yaw for some, else a+b."""
+    m = [re.fullmatch(r"(.+)_(roll|pitch|yaw|alt)", n) for n in names]
+    if all(m) and len({x.group(1) for x in m}) == 1:
+        chs = [x.group(2) for x in m]
+        return f"{m[0].group(1)}_" + ("*" if len(set(chs)) == len(CHANNELS) else "+".join(chs))
+    return "+".join(names)
 
 
 def _evaluate(cols, metric, how, worst) -> float:
@@ -769,6 +771,32 @@ def open_storage(url: str):
         raise UserError(f"--storage {_mask(url)}: cannot open ({msg[:160]})") from None
 
 
+class _Deferred:
+    """Hold SIGINT/SIGTERM during a storage transaction (claiming or finishing a
+    trial), then raise: a trial is never left half-claimed, without its process."""
+
+    def __enter__(self):
+        self.got, self.old = None, {}
+        for sig in (signal.SIGINT, getattr(signal, "SIGTERM", None)):
+            if sig is None:
+                continue
+            try:
+                self.old[sig] = signal.signal(sig, self._hold)
+            except ValueError:  # not the main thread: nothing to defer
+                pass
+        return self
+
+    def _hold(self, signum, frame):
+        self.got = signum
+
+    def __exit__(self, exc_type, *exc):
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        if self.got is not None and exc_type is None:
+            raise TuneInterrupted() if self.got != signal.SIGINT else KeyboardInterrupt()
+        return False
+
+
 @contextlib.contextmanager
 def _claim_lock(url: str):
     """Serialise claiming trials between the processes sharing one SQLite file
@@ -899,7 +927,7 @@ def optimize(tdef: TuneDef, study, scorer: Scorer, url: str, n_trials: int, optu
     try:
         while True:
             t0 = time.perf_counter()
-            with _claim_lock(url):
+            with _Deferred(), _claim_lock(url):
                 trials = study.get_trials(deepcopy=False)
                 busy = sum(t.state in (TS.COMPLETE, TS.RUNNING) for t in trials)
                 if busy >= n_trials:
@@ -915,7 +943,7 @@ def optimize(tdef: TuneDef, study, scorer: Scorer, url: str, n_trials: int, optu
                 columns.update(p.columns(trial.params[p.name]))
             s = scorer.score(columns)
             t2 = time.perf_counter()
-            with _claim_lock(url):
+            with _Deferred(), _claim_lock(url):
                 # one attribute write: each is a storage transaction
                 trial.set_user_attr("score", {
                     "aggregates": json.loads(results.dumps(s.raw)), "constraints": s.violations,
