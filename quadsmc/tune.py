@@ -763,12 +763,38 @@ def open_storage(url: str):
     path = sqlite_path(url)
     if url.startswith("sqlite") and path is not None and not path.parent.is_dir():
         raise UserError(f"--storage {_mask(url)}: cannot open (no directory {path.parent})")
-    try:
-        kw = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {}
-        return optuna.storages.RDBStorage(url, engine_kwargs=kw)
-    except Exception as exc:  # sqlalchemy and drivers raise many kinds
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise UserError(f"--storage {_mask(url)}: cannot open ({msg[:160]})") from None
+    kw = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {}
+    for attempt in range(3):
+        try:
+            # under the SQLite lock: two processes creating the tables at once collide
+            with _claim_lock(url):
+                st = optuna.storages.RDBStorage(url, engine_kwargs=kw)
+                if url.startswith("sqlite"):
+                    _sqlite_wal(st)
+                return st
+        except Exception as exc:  # sqlalchemy and drivers raise many kinds
+            if "IntegrityError" in type(exc).__name__ + str(exc) and attempt < 2:
+                time.sleep(1.0)   # another host created the schema meanwhile: retry
+                continue
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise UserError(f"--storage {_mask(url)}: cannot open ({msg[:160]})") from None
+
+
+def _sqlite_wal(storage) -> None:
+    """Write-ahead log, synced at checkpoints: a trial's few small transactions then
+    cost well under a millisecond each instead of an fsync each (still safe for
+    several processes of one host; a power cut can lose the last trials only)."""
+    from sqlalchemy import event, text
+
+    def pragmas(conn, _record):
+        cur = conn.cursor()
+        cur.execute("PRAGMA journal_mode=WAL")
+        cur.execute("PRAGMA synchronous=NORMAL")
+        cur.close()
+    event.listen(storage.engine, "connect", pragmas)
+    storage.engine.dispose()          # reconnect with the pragmas
+    with storage.engine.connect() as c:
+        c.execute(text("SELECT 1"))
 
 
 class _Deferred:
@@ -1311,8 +1337,9 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
         raise UserError(f"--out {out}: cannot create ({exc.strerror})") from None
     if storage is None:
         storage_obj = open_storage(url)
-    study = load_study(tdef, storage_obj, optuna)
-    stale = fail_stale_trials(study, optuna)
+    with _claim_lock(url):
+        study = load_study(tdef, storage_obj, optuna)
+        stale = fail_stale_trials(study, optuna)
     if stale:
         echo(f"marked {stale} trial(s) of a killed run as FAIL")
     n_before = sum(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False))

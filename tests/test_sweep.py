@@ -24,6 +24,8 @@ from quadsmc.sweep import (Grid, LatinHypercube, LogUniform, Normal, SweepDef, U
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "sweeps"
+#: the sweep files (tune.toml is a tuning definition, tested in test_tune.py)
+SWEEP_FILES = sorted(p for p in SWEEPS.glob("*.toml") if p.name != "tune.toml")
 runner = CliRunner()
 SHORT = {"sim.horizon": 0.4}
 
@@ -76,7 +78,7 @@ def test_tied_pattern_gives_every_channel_the_same_value():
 def test_shipped_sweep_files_parse_and_match_the_builtin_studies():
     files = sorted(p.name for p in SWEEPS.glob("*.toml"))
     assert {"amplitude.toml", "gains.toml", "frequency_mismatch.toml", "paper.toml"} <= set(files)
-    for p in SWEEPS.glob("*.toml"):
+    for p in SWEEP_FILES:
         SweepDef.from_toml(p).validate_all()
     assert SweepDef.from_toml(SWEEPS / "amplitude.toml").digest == amplitude().digest
     assert SweepDef.from_toml(SWEEPS / "gains.toml").digest == gains().digest
@@ -237,7 +239,7 @@ def test_gains_and_run_commands(tmp_path):
     df = pd.read_parquet(tmp_path / "g.parquet")
     assert df["gain.roll.beta"].between(0.5, 8).all()
     np.testing.assert_array_equal(df["gain.yaw.L"], df["gain.roll.L"])
-    for f in sorted(SWEEPS.glob("*.toml")):
+    for f in SWEEP_FILES:
         out = tmp_path / f"{f.stem}.parquet"
         r = invoke("run", f, "--n", 2, "--set", "sim.horizon=0.2", "--out", out)
         assert r.exit_code == 0, (f.name, r.output)
