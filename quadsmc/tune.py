@@ -1443,6 +1443,8 @@ def _pct(x) -> str:
 def _print_validation(tdef: TuneDef, vt, vdef: SweepDef, tset: SweepDef, echo) -> None:
     echo(f"validation: {vdef.n_total} held-out scenarios (seed {vdef.seed}) against the "
          f"{tset.n_total} tuning scenarios (seed {tset.seed}); success with its 95 % Wilson interval")
+    echo("defaults: " + ", ".join(f"{k} = {_fmt(v) if isinstance(v, float) else v}"
+                                  for k, v in default_report(tdef).items()))
     head = f"{'gains':12} {'trial':>5}  {'success tuning':>22}  {'success held-out':>22}"
     for o in tdef.objectives:
         head += f"  {o.label + ' tuning':>24} {'held-out':>10} {'gap':>10}"
