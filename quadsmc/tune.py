@@ -33,7 +33,6 @@ import os
 import re
 import signal
 import socket
-import sys
 import time
 import tomllib
 import warnings
