@@ -467,3 +467,25 @@ def test_missing_optuna_is_a_clear_exit_2(tmp_path, monkeypatch):
     r = invoke("tune", f, "--out", tmp_path / "o")
     assert r.exit_code == 2 and "pip install 'quadsmc[tune]'" in r.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.toml"]
+
+
+def test_a_binding_constraint_keeps_the_best_feasible_and_tune_takes_params(tmp_path):
+    d = {**L_PROBLEM, "trials": 14,
+         "constraints": [{"metric": "rms_u_roll", "aggregate": "mean", "max": 0.05}]}
+    f = write_toml(tmp_path / "t.toml", d)
+    (tmp_path / "p.toml").write_text('"gain.*.beta" = 2.5\n')
+    out = tmp_path / "o"
+    r = invoke("tune", f, "--out", out, "-q", "--no-validate", "--params", tmp_path / "p.toml")
+    assert r.exit_code == 0, r.output
+    assert '"gain.yaw.beta" = 2.5' in (out / "scenarios.toml").read_text()
+    t = pd.read_parquet(out / "trials.parquet")
+    assert t["feasible"].any() and not t["feasible"].all()
+    assert (t["feasible"] == (t["rms_u_roll.mean"] <= 0.05)).all()
+    best = t.loc[t[t["feasible"]]["value:rms_e_roll.mean"].idxmin()]
+    # the constraint binds: some infeasible trial scores better than the best feasible one
+    assert (t[~t["feasible"]]["value:rms_e_roll.mean"] < best["value:rms_e_roll.mean"]).any()
+    assert f'"gain.*.L" = {float(best["gain.*.L"])!r}' in (out / "best.toml").read_text()
+    # Optuna saw the constraint (its samplers avoid infeasible regions)
+    trial = study_trials(f"sqlite:///{out / 'study.db'}", "lproblem")[0]
+    if hasattr(optuna.trial.Trial, "set_constraint"):
+        assert any(k.startswith("constraints") for k in trial.system_attrs)
