@@ -878,13 +878,17 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def fail_stale_trials(study, optuna) -> int:
-    """Mark FAIL the running trials of dead processes of this host (a killed run)."""
+def fail_stale_trials(study, optuna, locked: bool = False) -> int:
+    """Mark FAIL the running trials of dead processes of this host (a killed run).
+    Under the SQLite claim lock, a running trial without its process was killed
+    in the middle of being claimed (live claims finish before the lock is let go)."""
     host = socket.gethostname()
     n = 0
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        proc = t.user_attrs.get("process", {})
-        if proc.get("host") == host and not _pid_alive(int(proc.get("pid", -1))):
+        proc = t.user_attrs.get("process")
+        dead = (proc is None and locked) or (
+            proc is not None and proc.get("host") == host and not _pid_alive(int(proc.get("pid", -1))))
+        if dead:
             study.tell(t.number, state=optuna.trial.TrialState.FAIL, skip_if_finished=True)
             n += 1
     return n
@@ -1330,15 +1334,22 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
     url = storage or f"sqlite:///{out / 'study.db'}"
     if storage is not None:
         storage_obj = open_storage(url)          # before anything is written
+    created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"--out {out}: cannot create ({exc.strerror})") from None
-    if storage is None:
-        storage_obj = open_storage(url)
-    with _claim_lock(url):
-        study = load_study(tdef, storage_obj, optuna)
-        stale = fail_stale_trials(study, optuna)
+    try:
+        if storage is None:
+            storage_obj = open_storage(url)
+        with _claim_lock(url):
+            study = load_study(tdef, storage_obj, optuna)
+            stale = fail_stale_trials(study, optuna, locked=sqlite_path(url) is not None)
+    except UserError:
+        if created:                  # bad input: leave nothing behind
+            import shutil
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     if stale:
         echo(f"marked {stale} trial(s) of a killed run as FAIL")
     n_before = sum(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False))

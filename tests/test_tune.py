@@ -489,3 +489,28 @@ def test_a_binding_constraint_keeps_the_best_feasible_and_tune_takes_params(tmp_
     trial = study_trials(f"sqlite:///{out / 'study.db'}", "lproblem")[0]
     if hasattr(optuna.trial.Trial, "set_constraint"):
         assert any(k.startswith("constraints") for k in trial.system_attrs)
+
+
+def test_a_killed_run_leaves_no_trial_running_after_the_rerun(tmp_path):
+    f = write_toml(tmp_path / "t.toml", {**L_PROBLEM, "trials": 400})
+    out = tmp_path / "o"
+    url = f"sqlite:///{out / 'study.db'}"
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen(_tune_cmd(f, "--out", out, "--no-validate", "-q"), cwd=tmp_path,
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline, done = time.time() + 120, 0
+    while time.time() < deadline and done < 2:
+        time.sleep(0.3)
+        try:
+            done = sum(t.state.name == "COMPLETE" for t in study_trials(url, "lproblem"))
+        except Exception:  # noqa: BLE001 - the study may not exist yet
+            done = 0
+    proc.kill()                      # SIGKILL: no handler runs
+    proc.wait(timeout=30)
+    kept = sum(t.state.name == "COMPLETE" for t in study_trials(url, "lproblem"))
+    r = subprocess.run(_tune_cmd(f, "--out", out, "--no-validate", "-q", "--trials", kept + 1),
+                       cwd=tmp_path, env=env, capture_output=True, timeout=120)
+    assert r.returncode == 0, r.stderr.decode()
+    after = study_trials(url, "lproblem")
+    assert sum(t.state.name == "COMPLETE" for t in after) == kept + 1
+    assert not any(t.state.name == "RUNNING" for t in after)
