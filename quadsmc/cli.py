@@ -130,7 +130,7 @@ def params(
 @app.command()
 @user_errors
 def simulate(
-    set_: SetOpt = None, params_file: ParamsOpt = None,
+    set_: SetOpt = None,
     out: Annotated[Optional[Path], typer.Option(
         "--out", "-o", help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
     every: Annotated[int, typer.Option(
@@ -138,6 +138,7 @@ def simulate(
     plots: Annotated[bool, typer.Option(
         "--plots/--no-plots", help="Write the paper's figures 4–15 and overview.png.")] = True,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
+    params_file: ParamsOpt = None,
 ):
     """Run one scenario (the paper's unless --set changes it) and write its trajectory.
 
@@ -330,11 +331,11 @@ def amplitude(
                       "Default 10: one channel alone holds up to about 13 (angles) or 9.5 (altitude), "
                       "but drawn together the axes couple and the rotors clip from about 6 on, "
                       "and at 10 about half of the samples hold.")] = 10.0,
-    seed: SeedOpt = 0, set_: SetOpt = None, params_file: ParamsOpt = None, out: OutOpt = None,
-    chunk_size: ChunkOpt = 1000,
+    seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
+    params_file: ParamsOpt = None,
 ):
     """The headline study: the four disturbance amplitudes, uniform on [0, --max].
 
@@ -380,11 +381,11 @@ def run(
     file: Annotated[Path, typer.Argument(help="A sweep file (TOML); see sweeps/*.toml.")],
     n: Annotated[Optional[int], typer.Option("--n", "-n", help="Replace the file's n.", min=1)] = None,
     seed: Annotated[Optional[int], typer.Option(help="Replace the file's seed.")] = None,
-    set_: SetOpt = None, params_file: ParamsOpt = None, out: OutOpt = None,
-    chunk_size: ChunkOpt = 1000,
+    set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
+    params_file: ParamsOpt = None,
 ):
     """Run any sweep defined in a TOML file (see sweeps/*.toml).
 
@@ -408,12 +409,13 @@ def compare(
     controllers: Annotated[str, typer.Option(
         help="Comma-separated controller kinds to compare (see 'quadsweep params control.kind').")]
         = ",".join(("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")),
-    seed: SeedOpt = 0, set_: SetOpt = None, params_file: ParamsOpt = None, out: OutOpt = None,
-    chunk_size: ChunkOpt = 1000, threads: ThreadsOpt = None, quiet: QuietOpt = False,
+    seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
+    threads: ThreadsOpt = None, quiet: QuietOpt = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the comparison figures.")] = True,
     svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
+    params_file: ParamsOpt = None,
 ):
     """The same sampled scenarios under each controller, side by side.
 
