@@ -121,12 +121,16 @@ def uniform(seed, stream, counter) -> np.ndarray:
 
 
 def normal(seed, stream, counter) -> np.ndarray:
-    """Standard normal ``G(seed, s, k)`` by Box–Muller (SPEC §10):
-    ``√(−2 ln U(seed, 2s, k)) · cos(2π U(seed, 2s + 1, k))``."""
+    """Standard normal ``G(seed, s, k)`` (SPEC §10): stream s is one half of
+    the Box–Muller pair i = s // 2, ``r·cos θ`` for even s and ``r·sin θ`` for
+    odd s, with ``r = √(−2 ln U(seed, 2i, k))`` and ``θ = 2π U(seed, 2i + 1, k)``."""
     stream = np.asarray(stream, dtype=np.uint64)
-    u1 = uniform(seed, np.uint64(2) * stream, counter)
-    u2 = uniform(seed, np.uint64(2) * stream + np.uint64(1), counter)
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+    pair = stream // np.uint64(2)
+    u1 = uniform(seed, np.uint64(2) * pair, counter)
+    u2 = uniform(seed, np.uint64(2) * pair + np.uint64(1), counter)
+    r = np.sqrt(-2.0 * np.log(u1))
+    theta = 2.0 * np.pi * u2
+    return np.where(stream % np.uint64(2) == 0, r * np.cos(theta), r * np.sin(theta))
 
 
 # ---------------------------------------------------------------------------

@@ -215,6 +215,9 @@ def test_uniform_and_normal_streams():
     assert abs(u.mean() - 0.5) < 0.005
     g = reference.normal(12345, 3, k)
     assert abs(g.mean()) < 0.01 and abs(g.std() - 1.0) < 0.01
+    # the two halves of a Box–Muller pair (streams 2i, 2i + 1) are uncorrelated
+    g_odd = reference.normal(12345, 2, k)
+    assert abs(np.corrcoef(g, g_odd)[0, 1]) < 0.01 and abs(g_odd.std() - 1.0) < 0.01
     # counter-based: one draw does not depend on the others
     assert reference.normal(12345, 3, 777)[0] == g[777]
     # streams and seeds differ

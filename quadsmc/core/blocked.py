@@ -61,7 +61,10 @@ from .model import (
     sig_powers_53, surface, switch_sign_sat, switch_tanh, translational_rhs, with_step,
     without_observer,
 )
-from .noise import gaussian
+from .noise import gaussian_pair
+
+if L.N_NOISE_TONES != 8:  # pragma: no cover - _dnoise_ch spells the tones out
+    raise RuntimeError("blocked._dnoise_ch sums 8 noise tones; update it with N_NOISE_TONES")
 
 
 N_CH = L.N_CH
@@ -93,6 +96,7 @@ N_ROWS = L.declare("R_", (
     ("WNEXT", 4),          # with control.delay: the command waiting for the next update
     ("OM", 4),             # lagged rotor speeds (rotor.time_constant > 0)
     ("PIDI", N_CH),        # PID integrals
+    ("TONE", 2 * N_CH * L.N_NOISE_TONES),   # sin, cos of w_k t_n + p_k of each noise tone
     "SATC",                # 1: the last command clipped a rotor
     "CNT",                 # steps to the next control update
     "NUPD",                # control updates so far (the noise counter)
@@ -140,6 +144,11 @@ def _init_lane(w, l, row, c):
         w[(R_Y + L.DIF + 2 * j) * LANES + l] = dhat_of(z0, x1, c[o + L.DC_K1])
         w[(R_Y + L.DIF + 2 * j + 1) * LANES + l] = 0.0
         w[(R_LASTOUT + j) * LANES + l] = -1.0
+        for k in range(L.N_NOISE_TONES):
+            r = R_TONE + 2 * (j * L.N_NOISE_TONES + k)
+            p = c[o + L.DC_TONE_P + k]
+            w[r * LANES + l] = math.sin(p)
+            w[(r + 1) * LANES + l] = math.cos(p)
     for k in range(N_STATE):
         w[(R_T + k) * LANES + l] = w[(R_Y + k) * LANES + l]
     w[R_OMR * LANES + l] = 0.0       # rotors equal at the start: Ωr = 0
@@ -258,25 +267,57 @@ def _loop_harmonic2(w, dd, nl, n):
     return n_far
 
 
+@ijit
+def _tone(w, l, j, k, amp):
+    """Noise tone k of channel j at the three stage times (model.harmonic_stages)
+    from the lane's phasor sin, cos(w_k t_n + p_k), which it then carries to
+    t_{n+1} by the same exact angle addition: no sine to evaluate, and an
+    argument that never grows (the phasor's rounding drift is about
+    sqrt(n) ulp, 1e-14 after 20 s of 1 ms steps)."""
+    r = R_TONE + 2 * (j * L.N_NOISE_TONES + k)
+    rot = _ch(j) + L.DC_TONE_ROT + 4 * k
+    s = w[r * LANES + l]
+    c = w[(r + 1) * LANES + l]
+    cdt = w[(rot + 2) * LANES + l]
+    sdt = w[(rot + 3) * LANES + l]
+    d0, d1, d2 = harmonic_stages(amp, s, c, w[rot * LANES + l], w[(rot + 1) * LANES + l],
+                                 cdt, sdt)
+    w[r * LANES + l] = s * cdt + c * sdt
+    w[(r + 1) * LANES + l] = c * cdt - s * sdt
+    return d0, d1, d2
+
+
+@ijit
+def _dnoise_ch(w, dd, l, j):
+    amp = w[(_ch(j) + L.DC_NOISE_AMP) * LANES + l]
+    a0, a1, a2 = _tone(w, l, j, 0, amp)
+    b0, b1, b2 = _tone(w, l, j, 1, amp)
+    a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    b0, b1, b2 = _tone(w, l, j, 2, amp)
+    a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    b0, b1, b2 = _tone(w, l, j, 3, amp)
+    a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    b0, b1, b2 = _tone(w, l, j, 4, amp)
+    a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    b0, b1, b2 = _tone(w, l, j, 5, amp)
+    a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    b0, b1, b2 = _tone(w, l, j, 6, amp)
+    a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    b0, b1, b2 = _tone(w, l, j, 7, amp)
+    a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
+    _add_stages(dd, l, j, a0, a1, a2, amp != 0.0)
+    w[(R_DIST + j) * LANES + l] = dd[j * LANES + l]
+
+
 @jit
-def _loop_disturbance_noise(w, dd, nl, n):
-    """Band-limited noise Σ_k a sin(w_k t + p_k) added to d_j (blocks that have
-    it): one lane loop per channel and tone, whose body is one sinusoid."""
-    n_far = 0
-    for j in range(N_CH):
-        o = _ch(j)
-        for k in range(L.N_NOISE_TONES):
-            for l in range(nl):
-                t = n * w[(R_C + L.D_DT) * LANES + l]
-                d0, d1, d2, far = _harmonic(w, l, t, o + L.DC_NOISE_AMP, o + L.DC_TONE_W + k,
-                                            o + L.DC_TONE_P + k, o + L.DC_TONE_ROT + 4 * k)
-                on = w[(o + L.DC_NOISE_AMP) * LANES + l] != 0.0
-                _add_stages(dd, l, j, d0, d1, d2, on)
-                n_far += where(on, far, 0)
-    for j in range(N_CH):
-        for l in range(nl):
-            w[(R_DIST + j) * LANES + l] = dd[j * LANES + l]
-    return n_far
+def _loop_disturbance_noise(w, dd, nl):
+    """Band-limited noise Σ_k a sin(w_k t + p_k), N_NOISE_TONES = 8 tones per
+    channel, added to d_j (blocks that have it), after every other term."""
+    for l in range(nl):
+        _dnoise_ch(w, dd, l, 0)
+        _dnoise_ch(w, dd, l, 1)
+        _dnoise_ch(w, dd, l, 2)
+        _dnoise_ch(w, dd, l, 3)
 
 
 @ijit
@@ -318,7 +359,7 @@ def _far(w, l, t, o_omega, o_phase):
 def _fix_disturbance(w, dd, n):
     """The whole disturbance of each lane that has an argument beyond
     TRIG_LIMIT, again with libm (the same terms, in the same order, as the
-    loops above)."""
+    loops above; the noise tones, which need no sine, come after)."""
     for l in range(LANES):
         dt = w[(R_C + L.D_DT) * LANES + l]
         t = n * dt
@@ -328,8 +369,6 @@ def _fix_disturbance(w, dd, n):
             far |= _far(w, l, t, o + L.DC_OMEGA, o + L.DC_PHASE)
             far |= _far(w, l, t, o + L.DC_MOMEGA, o + L.DC_MPHASE)
             far |= _far(w, l, t, o + L.DC_OMEGA2, o + L.DC_PHASE2)
-            for k in range(L.N_NOISE_TONES):
-                far |= _far(w, l, t, o + L.DC_TONE_W + k, o + L.DC_TONE_P + k)
         if not far:
             continue
         for j in range(N_CH):
@@ -347,19 +386,6 @@ def _fix_disturbance(w, dd, n):
                 d0 += e0
                 d1 += e1
                 d2 += e2
-            if w[(o + L.DC_NOISE_AMP) * LANES + l] != 0.0:
-                s0 = 0.0
-                s1 = 0.0
-                s2 = 0.0
-                for k in range(L.N_NOISE_TONES):
-                    e0, e1, e2 = _libm_harmonic(w, l, t, o + L.DC_NOISE_AMP, o + L.DC_TONE_W + k,
-                                                o + L.DC_TONE_P + k, o + L.DC_TONE_ROT + 4 * k)
-                    s0 += e0
-                    s1 += e1
-                    s2 += e2
-                d0 += s0
-                d1 += s1
-                d2 += s2
             _store_stages(dd, l, j, d0, d1, d2)
             w[(R_DIST + j) * LANES + l] = d0
             if w[(o + L.DC_MAMP) * LANES + l] != 0.0:
@@ -372,11 +398,16 @@ def _fix_disturbance(w, dd, n):
 # Measurement noise (SPEC §10) and the trigonometry of a state.
 # --------------------------------------------------------------------------
 @ijit
-def _noise_one(w, l, i, upd, seed, k):
-    sd = w[(R_C + L.D_NOISE_STD + i) * LANES + l]
-    x = where(sd > 0.0, sd * gaussian(seed, i, k), 0.0)
-    old = w[(R_MEAS + i) * LANES + l]
-    w[(R_MEAS + i) * LANES + l] = where(upd, x, old)
+def _noise_ch(w, l, j, upd, seed, k):
+    """Channel j's output and rate noise of update k: streams 2j and 2j + 1,
+    one Box–Muller pair; 0 where the std is 0; held where not ``upd``."""
+    g_pos, g_vel = gaussian_pair(seed, j, k)
+    sd = w[(R_C + L.D_NOISE_STD + 2 * j) * LANES + l]
+    old = w[(R_MEAS + 2 * j) * LANES + l]
+    w[(R_MEAS + 2 * j) * LANES + l] = where(upd, where(sd > 0.0, sd * g_pos, 0.0), old)
+    sd = w[(R_C + L.D_NOISE_STD + 2 * j + 1) * LANES + l]
+    old = w[(R_MEAS + 2 * j + 1) * LANES + l]
+    w[(R_MEAS + 2 * j + 1) * LANES + l] = where(upd, where(sd > 0.0, sd * g_vel, 0.0), old)
 
 
 @jit
@@ -388,14 +419,10 @@ def _loop_noise(w, nl):
         upd = (w[R_CNT * LANES + l] == 0.0) & (w[(R_C + L.D_NOISE_ON) * LANES + l] != 0.0)
         seed = w[(R_C + L.D_NOISE_SEED) * LANES + l]
         k = w[R_NUPD * LANES + l]
-        _noise_one(w, l, 0, upd, seed, k)
-        _noise_one(w, l, 1, upd, seed, k)
-        _noise_one(w, l, 2, upd, seed, k)
-        _noise_one(w, l, 3, upd, seed, k)
-        _noise_one(w, l, 4, upd, seed, k)
-        _noise_one(w, l, 5, upd, seed, k)
-        _noise_one(w, l, 6, upd, seed, k)
-        _noise_one(w, l, 7, upd, seed, k)
+        _noise_ch(w, l, 0, upd, seed, k)
+        _noise_ch(w, l, 1, upd, seed, k)
+        _noise_ch(w, l, 2, upd, seed, k)
+        _noise_ch(w, l, 3, upd, seed, k)
 
 
 @ijit
@@ -880,12 +907,12 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
         n_far = _loop_disturbance(w, dd, nl, n)
         if harm2:
             n_far += _loop_harmonic2(w, dd, nl, n)
-        if dnoise:
-            n_far += _loop_disturbance_noise(w, dd, nl, n)
         if matched:
             n_far += _loop_matched(w, dd, nl, n)
         if n_far > 0:
             _fix_disturbance(w, dd, n)
+        if dnoise:
+            _loop_disturbance_noise(w, dd, nl)
         if noise:
             _loop_noise(w, nl)
             _loop_measured_trig(w, nl)

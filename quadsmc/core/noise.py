@@ -46,8 +46,12 @@ def uniform(seed, stream, counter):
 
 
 @ijit
-def gaussian(seed, stream, counter):
-    """A standard normal number (Box–Muller on two counter-based uniforms)."""
-    u1 = uniform(seed, 2 * stream, counter)
-    u2 = uniform(seed, 2 * stream + 1, counter)
-    return math.sqrt(-2.0 * fmath.log(u1)) * fmath.sincos(2.0 * math.pi * u2)[1]
+def gaussian_pair(seed, pair, counter):
+    """Standard normal numbers of streams 2·pair and 2·pair + 1: the two
+    halves, r cos θ and r sin θ, of one Box–Muller transform of
+    U(seed, 2·pair, counter) and U(seed, 2·pair + 1, counter) (SPEC §10)."""
+    u1 = uniform(seed, 2 * pair, counter)
+    u2 = uniform(seed, 2 * pair + 1, counter)
+    r = math.sqrt(-2.0 * fmath.log(u1))
+    sn, cs = fmath.sincos(2.0 * math.pi * u2)
+    return r * cs, r * sn
