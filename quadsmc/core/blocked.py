@@ -236,13 +236,15 @@ def _loop_disturbance(w, dd, nl, n):
 
 @ijit
 def _add_stages(dd, l, j, d0, d1, d2, on):
-    """Add a term to the stage values of d_j where ``on``."""
+    """Add a term to the stage values of d_j where ``on``; returns d_j(t_n)."""
     a = dd[j * LANES + l]
-    dd[j * LANES + l] = where(on, a + d0, a)
+    d = where(on, a + d0, a)
+    dd[j * LANES + l] = d
     a = dd[(2 * N_CH + j) * LANES + l]
     dd[(2 * N_CH + j) * LANES + l] = where(on, a + d1, a)
     a = dd[(4 * N_CH + j) * LANES + l]
     dd[(4 * N_CH + j) * LANES + l] = where(on, a + d2, a)
+    return d
 
 
 @ijit
@@ -251,8 +253,7 @@ def _harm2_ch(w, dd, l, t, j):
     d0, d1, d2, far = _harmonic(w, l, t, o + L.DC_TAU2, o + L.DC_OMEGA2, o + L.DC_PHASE2,
                                 o + L.DC_ROT2)
     on = w[(o + L.DC_TAU2) * LANES + l] != 0.0
-    _add_stages(dd, l, j, d0, d1, d2, on)
-    w[(R_DIST + j) * LANES + l] = dd[j * LANES + l]
+    w[(R_DIST + j) * LANES + l] = _add_stages(dd, l, j, d0, d1, d2, on)
     return where(on, far, 0)
 
 
@@ -305,18 +306,22 @@ def _dnoise_ch(w, dd, l, j):
     a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
     b0, b1, b2 = _tone(w, l, j, 7, amp)
     a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
-    _add_stages(dd, l, j, a0, a1, a2, amp != 0.0)
-    w[(R_DIST + j) * LANES + l] = dd[j * LANES + l]
+    w[(R_DIST + j) * LANES + l] = _add_stages(dd, l, j, a0, a1, a2, amp != 0.0)
 
 
 @jit
 def _loop_disturbance_noise(w, dd, nl):
     """Band-limited noise Σ_k a sin(w_k t + p_k), N_NOISE_TONES = 8 tones per
     channel, added to d_j (blocks that have it), after every other term."""
+    # one lane loop per channel: with all 32 tones in one loop body LLVM's
+    # dependence analysis gives up and the loop stays scalar
     for l in range(nl):
         _dnoise_ch(w, dd, l, 0)
+    for l in range(nl):
         _dnoise_ch(w, dd, l, 1)
+    for l in range(nl):
         _dnoise_ch(w, dd, l, 2)
+    for l in range(nl):
         _dnoise_ch(w, dd, l, 3)
 
 
@@ -1111,9 +1116,12 @@ def run_batch_blocked(table, metrics):
     return metrics
 
 
-@pjit
+@jit
 def _run_traced(table, rows, every, traces, n_records, metrics):
-    for i in prange(rows.shape[0]):
+    """One lane per row, one step at a time (see :func:`run_traced`): not a
+    parallel loop, which would cost a parfor's compile time for what is
+    usually one traced sample."""
+    for i in range(rows.shape[0]):
         W = np.zeros((1, N_ROWS * LANES))
         slot = np.empty(LANES, dtype=np.int64)
         alive = np.empty(1, dtype=np.int64)
@@ -1126,13 +1134,16 @@ def _run_traced(table, rows, every, traces, n_records, metrics):
         tr = traces[i]
         k = 0
         a = 1
+        # LANES at run time: the constant itself would make numba compile
+        # _run_steps and every lane loop again, for a literal 16
+        nl = slot.shape[0]
         for n in range(n_total + 1):
             rec = n % every == 0
             if rec:
                 tr[k, L.T_T] = n * dt
                 for s in range(L.N_PLANT):
                     tr[k, L.T_STATE + s] = w[(R_Y + s) * LANES]
-            a = _run_steps(w, dd, n, n + 1, n_total, LANES, a, paths[0])
+            a = _run_steps(w, dd, n, n + 1, n_total, nl, a, paths[0])
             if rec:
                 for s in range(4):
                     tr[k, L.T_U + s] = w[(R_U + s) * LANES]
