@@ -155,8 +155,8 @@ def test_packing_moves_each_live_lane_whole_and_finishes_the_dead(kernels):
     dead = np.zeros(n, bool)
     dead[rng_dead := [0, 3, 4, 9, 15, 17, 20, 21, 22, 30]] = True    # 10 dead, 38 live
     for s in rng_dead:
-        W[s // LANES, B.R_ALIVE * LANES + s % LANES] = 0.0
-        W[s // LANES, B.R_NDIV * LANES + s % LANES] = 100.0 + s
+        W[s // LANES, L.R_ALIVE * LANES + s % LANES] = 0.0
+        W[s // LANES, L.R_NDIV * LANES + s % LANES] = 100.0 + s
     before = {s: W[s // LANES].reshape(B.N_ROWS, LANES)[:, s % LANES].copy() for s in range(n)}
     metrics = np.full((n, L.N_METRICS), -7.0)
     nb = B._compact(W, 3, 1000, slot, alive, modes, metrics, False)
@@ -166,8 +166,8 @@ def test_packing_moves_each_live_lane_whole_and_finishes_the_dead(kernels):
     # kill 7 more in the first two blocks: 31 live lanes fit in 2 blocks
     more = [s for s in range(2 * LANES) if slot[s] >= 0][:7]
     for s in more:
-        W[s // LANES, B.R_ALIVE * LANES + s % LANES] = 0.0
-        W[s // LANES, B.R_NDIV * LANES + s % LANES] = 200.0
+        W[s // LANES, L.R_ALIVE * LANES + s % LANES] = 0.0
+        W[s // LANES, L.R_NDIV * LANES + s % LANES] = 200.0
     killed = {int(slot[s]) for s in more}
     for r in killed:
         before[r] = None

@@ -1,10 +1,10 @@
 """The drivers: the lane-blocked sweep driver and the trace driver, both made
 of the equations of :mod:`.model` (each written once there).
 
-Samples run in blocks of ``LANES`` that share ``sim.dt`` and the horizon. A
+Samples run in blocks of ``L.LANES`` that share ``sim.dt`` and the horizon. A
 block's working set is one flat array ``w``: structure of arrays, one row of
-LANES values per quantity (state, RK4 sums, derived constants, control memory,
-metric sums), indexed ``w[row * LANES + lane]``; the rows are declared once
+L.LANES values per quantity (state, RK4 sums, derived constants, control memory,
+metric sums), indexed ``w[row * L.LANES + lane]``; the rows are declared once
 below (``R_*``). Each part of a step is a loop over the lanes whose body only
 loads the lane's numbers, calls the model's functions (inlined, branch-free)
 and stores the results, so that LLVM vectorises it (``<8 x double>`` with
@@ -69,57 +69,14 @@ if L.N_NOISE_TONES != 8:  # pragma: no cover - _dnoise_ch spells the tones out
 
 N_CH = L.N_CH
 N_STATE = L.N_STATE
-
-#: Samples per block (8 and 32 were slower; see benchmarks/blocked_notes.md).
-LANES = 16
-
-# --------------------------------------------------------------------------
-# Rows of a block's work array w (N_ROWS · LANES, flat); per channel j at row + j.
-# --------------------------------------------------------------------------
-N_ROWS = L.declare("R_", (
-    ("Y", N_STATE),        # state y_n
-    ("T", N_STATE),        # RK4 stage state (y_n at the start of a step)
-    ("K", N_STATE),        # k1 + 2 k2 + 2 k3 accumulated stage by stage
-    ("D", N_STATE),        # the current stage's derivative
-    ("C", L.N_DERIVED),    # derived constants (core/derive.py), one column per lane
-    ("DIST", N_CH),        # d_j(t_n), for the metrics
-    ("TRIG", 6),           # sin, cos of φ, θ, ψ at the stage state
-    ("MTRIG", 2),          # cos φ, cos θ of the measured state (noise on)
-    ("U", 4),              # applied U1..U4 over the step
-    "U1M", "U1MG",         # U1/m and U1/(m g) over the step (plant's m)
-    "OMR",                 # Ωr of the applied speeds
-    ("DHAT", N_CH), ("DDHAT", N_CH), ("V", N_CH),     # control-law intermediates
-    ("SIGPQ", N_CH), ("SIG2M", N_CH), ("S", N_CH), ("SW", N_CH),
-    ("DHATH", N_CH), ("SH", N_CH),    # d̂ and s of the last control update (held)
-    ("MEAS", 2 * N_CH),    # measurement noise of the last update: channel j at 2j, 2j + 1
-    ("WAPP", 4),           # squared speeds commanded and applied since the last update
-    ("WNEXT", 4),          # with control.delay: the command waiting for the next update
-    ("OM", 4),             # lagged rotor speeds (rotor.time_constant > 0)
-    ("PIDI", N_CH),        # PID integrals
-    ("TONE", 2 * N_CH * L.N_NOISE_TONES),   # sin, cos of w_k t_n + p_k of each noise tone
-    "SATC",                # 1: the last command clipped a rotor
-    "CNT",                 # steps to the next control update
-    "NUPD",                # control updates so far (the noise counter)
-    ("MAXE", N_CH), ("ELAST", N_CH), ("SUME2", N_CH), ("LASTOUT", N_CH),   # online metrics,
-    ("MAXU", N_CH), ("SUMU2", N_CH), ("TVU", N_CH), ("UPREV", N_CH),       # in model.metric_step's
-    ("LATEE2", N_CH), ("LATEDT2", N_CH),                                   # order
-    "NSAT",                # steps with a rotor clipped
-    "ALIVE",               # 1 until the lane diverges
-    "NDIV",                # step count at divergence, -1 if none
-    "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
-), scope=globals())
-#: the disturbance array dd: d_j then m_j for each stage time (t_n, + h/2, + h)
-DD_AT = 2 * N_CH * LANES
-
-#: the block-level option loops, and the derived constant each is read from
-BLOCK_PATHS = ("POW", "TANH", "NOISE", "MATCHED", "HARM2", "DNOISE")
-N_PATHS = L.declare("B_", BLOCK_PATHS, scope=globals())
+#: the work-array layout (core/layout.py), under the names callers know
+LANES, N_ROWS, N_PATHS, DD_AT = L.LANES, L.N_ROWS, L.N_PATHS, L.DD_AT
 
 
 @ijit
 def _ch(j):
     """Row of channel j's first derived constant."""
-    return R_C + L.D_CH + j * L.D_CH_STRIDE
+    return L.R_C + L.D_CH + j * L.D_CH_STRIDE
 
 
 # --------------------------------------------------------------------------
@@ -132,79 +89,79 @@ def _init_lane(w, l, row, c):
     the differentiator at r0(0) = d̂(0), r1(0) = 0."""
     derive(row, c)
     for k in range(L.N_DERIVED):
-        w[(R_C + k) * LANES + l] = c[k]
+        w[(L.R_C + k) * L.LANES + l] = c[k]
     for k in range(L.N_PLANT):
-        w[(R_Y + k) * LANES + l] = row[L.P_INIT + k]
+        w[(L.R_Y + k) * L.LANES + l] = row[L.P_INIT + k]
     for j in range(N_CH):
         o = L.D_CH + j * L.D_CH_STRIDE
         x1 = row[L.P_INIT + 2 * j]
         z0 = -c[o + L.DC_K1] * x1
-        w[(R_Y + L.OBS + 2 * j) * LANES + l] = z0
-        w[(R_Y + L.OBS + 2 * j + 1) * LANES + l] = -c[o + L.DC_K2] * x1
-        w[(R_Y + L.DIF + 2 * j) * LANES + l] = dhat_of(z0, x1, c[o + L.DC_K1])
-        w[(R_Y + L.DIF + 2 * j + 1) * LANES + l] = 0.0
-        w[(R_LASTOUT + j) * LANES + l] = -1.0
+        w[(L.R_Y + L.OBS + 2 * j) * L.LANES + l] = z0
+        w[(L.R_Y + L.OBS + 2 * j + 1) * L.LANES + l] = -c[o + L.DC_K2] * x1
+        w[(L.R_Y + L.DIF + 2 * j) * L.LANES + l] = dhat_of(z0, x1, c[o + L.DC_K1])
+        w[(L.R_Y + L.DIF + 2 * j + 1) * L.LANES + l] = 0.0
+        w[(L.R_LASTOUT + j) * L.LANES + l] = -1.0
         for k in range(L.N_NOISE_TONES):
-            r = R_TONE + 2 * (j * L.N_NOISE_TONES + k)
+            r = L.R_TONE + 2 * (j * L.N_NOISE_TONES + k)
             p = c[o + L.DC_TONE_P + k]
-            w[r * LANES + l] = math.sin(p)
-            w[(r + 1) * LANES + l] = math.cos(p)
+            w[r * L.LANES + l] = math.sin(p)
+            w[(r + 1) * L.LANES + l] = math.cos(p)
     for k in range(N_STATE):
-        w[(R_T + k) * LANES + l] = w[(R_Y + k) * LANES + l]
-    w[R_OMR * LANES + l] = 0.0       # rotors equal at the start: Ωr = 0
-    w[R_ALIVE * LANES + l] = 1.0
-    w[R_NDIV * LANES + l] = -1.0
+        w[(L.R_T + k) * L.LANES + l] = w[(L.R_Y + k) * L.LANES + l]
+    w[L.R_OMR * L.LANES + l] = 0.0       # rotors equal at the start: Ωr = 0
+    w[L.R_ALIVE * L.LANES + l] = 1.0
+    w[L.R_NDIV * L.LANES + l] = -1.0
 
 
 @jit
 def _finish_lane(w, l, n_total, m):
     """The metric row from the lane's sums (model.finish_global, finish_channel)."""
     half = n_total // 2
-    dt = w[(R_C + L.D_DT) * LANES + l]
-    div = w[R_NDIV * LANES + l] >= 0.0
-    n_eval = int(w[R_NDIV * LANES + l]) if div else n_total + 1
+    dt = w[(L.R_C + L.D_DT) * L.LANES + l]
+    div = w[L.R_NDIV * L.LANES + l] >= 0.0
+    n_eval = int(w[L.R_NDIV * L.LANES + l]) if div else n_total + 1
     n_late = n_eval - half if n_eval > half else 0
-    t_last = finish_global(m, div, n_eval, w[R_NSAT * LANES + l], dt)
+    t_last = finish_global(m, div, n_eval, w[L.R_NSAT * L.LANES + l], dt)
     for j in range(N_CH):
         finish_channel(m, j, div, n_eval, n_late, t_last, n_total, dt,
-                       w[(R_MAXE + j) * LANES + l], w[(R_SUME2 + j) * LANES + l],
-                       w[(R_LATEE2 + j) * LANES + l], w[(R_LATEDT2 + j) * LANES + l],
-                       w[(R_MAXU + j) * LANES + l], w[(R_SUMU2 + j) * LANES + l],
-                       w[(R_TVU + j) * LANES + l], w[(R_ELAST + j) * LANES + l],
-                       int(w[(R_LASTOUT + j) * LANES + l]))
+                       w[(L.R_MAXE + j) * L.LANES + l], w[(L.R_SUME2 + j) * L.LANES + l],
+                       w[(L.R_LATEE2 + j) * L.LANES + l], w[(L.R_LATEDT2 + j) * L.LANES + l],
+                       w[(L.R_MAXU + j) * L.LANES + l], w[(L.R_SUMU2 + j) * L.LANES + l],
+                       w[(L.R_TVU + j) * L.LANES + l], w[(L.R_ELAST + j) * L.LANES + l],
+                       int(w[(L.R_LASTOUT + j) * L.LANES + l]))
 
 
 @jit
 def _kill_lane(w, l):
     """Mark lane l dead with a zero state (a padding lane, or one that diverged:
     its frozen values must not keep the block on a slow path)."""
-    w[R_ALIVE * LANES + l] = 0.0
+    w[L.R_ALIVE * L.LANES + l] = 0.0
     for k in range(N_STATE):
-        w[(R_Y + k) * LANES + l] = 0.0
-        w[(R_T + k) * LANES + l] = 0.0
+        w[(L.R_Y + k) * L.LANES + l] = 0.0
+        w[(L.R_T + k) * L.LANES + l] = 0.0
 
 
 # --------------------------------------------------------------------------
 # Disturbances (SPEC §2, §10) at the three stage times t_n, t_n + h/2, t_n + h
-# into their own array ``dd`` (3, 2 N_CH, LANES): a stage reads its slice.
+# into their own array ``dd`` (3, 2 N_CH, L.LANES): a stage reads its slice.
 # --------------------------------------------------------------------------
 @ijit
 def _harmonic(w, l, t, o_amp, o_omega, o_phase, o_rot):
     """One sinusoid of a lane at the three stage times, by model.harmonic_stages
     from sin, cos of ω t_n + φ; and 1 if that argument is beyond TRIG_LIMIT."""
-    arg = w[o_omega * LANES + l] * t + w[o_phase * LANES + l]
+    arg = w[o_omega * L.LANES + l] * t + w[o_phase * L.LANES + l]
     s, c = sincos(arg)
-    d0, d1, d2 = harmonic_stages(w[o_amp * LANES + l], s, c, w[o_rot * LANES + l],
-                                 w[(o_rot + 1) * LANES + l], w[(o_rot + 2) * LANES + l],
-                                 w[(o_rot + 3) * LANES + l])
+    d0, d1, d2 = harmonic_stages(w[o_amp * L.LANES + l], s, c, w[o_rot * L.LANES + l],
+                                 w[(o_rot + 1) * L.LANES + l], w[(o_rot + 2) * L.LANES + l],
+                                 w[(o_rot + 3) * L.LANES + l])
     return d0, d1, d2, where(abs(arg) > TRIG_LIMIT, 1, 0)
 
 
 @ijit
 def _store_stages(dd, l, row, d0, d1, d2):
-    dd[row * LANES + l] = d0
-    dd[(2 * N_CH + row) * LANES + l] = d1
-    dd[(4 * N_CH + row) * LANES + l] = d2
+    dd[row * L.LANES + l] = d0
+    dd[(2 * N_CH + row) * L.LANES + l] = d1
+    dd[(4 * N_CH + row) * L.LANES + l] = d2
 
 
 @ijit
@@ -212,12 +169,12 @@ def _dist_ch(w, dd, l, t, dt, j):
     o = _ch(j)
     d0, d1, d2, far = _harmonic(w, l, t, o + L.DC_TAU, o + L.DC_OMEGA, o + L.DC_PHASE,
                                 o + L.DC_ROT)
-    step = w[(o + L.DC_STEP) * LANES + l]
-    ts = w[(o + L.DC_STEP_T) * LANES + l]
+    step = w[(o + L.DC_STEP) * L.LANES + l]
+    ts = w[(o + L.DC_STEP_T) * L.LANES + l]
     d0 = with_step(d0, t, step, ts)
     _store_stages(dd, l, j, d0, with_step(d1, t + 0.5 * dt, step, ts),
                   with_step(d2, t + dt, step, ts))
-    w[(R_DIST + j) * LANES + l] = d0
+    w[(L.R_DIST + j) * L.LANES + l] = d0
     return far
 
 
@@ -227,7 +184,7 @@ def _loop_disturbance(w, dd, nl, n):
     step n, every lane; returns how many arguments left TRIG_LIMIT."""
     n_far = 0
     for l in range(nl):
-        dt = w[(R_C + L.D_DT) * LANES + l]
+        dt = w[(L.R_C + L.D_DT) * L.LANES + l]
         t = n * dt
         n_far += (_dist_ch(w, dd, l, t, dt, 0) + _dist_ch(w, dd, l, t, dt, 1)
                   + _dist_ch(w, dd, l, t, dt, 2) + _dist_ch(w, dd, l, t, dt, 3))
@@ -237,13 +194,13 @@ def _loop_disturbance(w, dd, nl, n):
 @ijit
 def _add_stages(dd, l, j, d0, d1, d2, on):
     """Add a term to the stage values of d_j where ``on``; returns d_j(t_n)."""
-    a = dd[j * LANES + l]
+    a = dd[j * L.LANES + l]
     d = where(on, a + d0, a)
-    dd[j * LANES + l] = d
-    a = dd[(2 * N_CH + j) * LANES + l]
-    dd[(2 * N_CH + j) * LANES + l] = where(on, a + d1, a)
-    a = dd[(4 * N_CH + j) * LANES + l]
-    dd[(4 * N_CH + j) * LANES + l] = where(on, a + d2, a)
+    dd[j * L.LANES + l] = d
+    a = dd[(2 * N_CH + j) * L.LANES + l]
+    dd[(2 * N_CH + j) * L.LANES + l] = where(on, a + d1, a)
+    a = dd[(4 * N_CH + j) * L.LANES + l]
+    dd[(4 * N_CH + j) * L.LANES + l] = where(on, a + d2, a)
     return d
 
 
@@ -252,8 +209,8 @@ def _harm2_ch(w, dd, l, t, j):
     o = _ch(j)
     d0, d1, d2, far = _harmonic(w, l, t, o + L.DC_TAU2, o + L.DC_OMEGA2, o + L.DC_PHASE2,
                                 o + L.DC_ROT2)
-    on = w[(o + L.DC_TAU2) * LANES + l] != 0.0
-    w[(R_DIST + j) * LANES + l] = _add_stages(dd, l, j, d0, d1, d2, on)
+    on = w[(o + L.DC_TAU2) * L.LANES + l] != 0.0
+    w[(L.R_DIST + j) * L.LANES + l] = _add_stages(dd, l, j, d0, d1, d2, on)
     return where(on, far, 0)
 
 
@@ -262,7 +219,7 @@ def _loop_harmonic2(w, dd, nl, n):
     """The second harmonic τ2 sin(ω2 t + φ2) added to d_j (blocks that have one)."""
     n_far = 0
     for l in range(nl):
-        t = n * w[(R_C + L.D_DT) * LANES + l]
+        t = n * w[(L.R_C + L.D_DT) * L.LANES + l]
         n_far += (_harm2_ch(w, dd, l, t, 0) + _harm2_ch(w, dd, l, t, 1)
                   + _harm2_ch(w, dd, l, t, 2) + _harm2_ch(w, dd, l, t, 3))
     return n_far
@@ -275,22 +232,22 @@ def _tone(w, l, j, k, amp):
     t_{n+1} by the same exact angle addition: no sine to evaluate, and an
     argument that never grows (the phasor's rounding drift is about
     sqrt(n) ulp, 1e-14 after 20 s of 1 ms steps)."""
-    r = R_TONE + 2 * (j * L.N_NOISE_TONES + k)
+    r = L.R_TONE + 2 * (j * L.N_NOISE_TONES + k)
     rot = _ch(j) + L.DC_TONE_ROT + 4 * k
-    s = w[r * LANES + l]
-    c = w[(r + 1) * LANES + l]
-    cdt = w[(rot + 2) * LANES + l]
-    sdt = w[(rot + 3) * LANES + l]
-    d0, d1, d2 = harmonic_stages(amp, s, c, w[rot * LANES + l], w[(rot + 1) * LANES + l],
+    s = w[r * L.LANES + l]
+    c = w[(r + 1) * L.LANES + l]
+    cdt = w[(rot + 2) * L.LANES + l]
+    sdt = w[(rot + 3) * L.LANES + l]
+    d0, d1, d2 = harmonic_stages(amp, s, c, w[rot * L.LANES + l], w[(rot + 1) * L.LANES + l],
                                  cdt, sdt)
-    w[r * LANES + l] = s * cdt + c * sdt
-    w[(r + 1) * LANES + l] = c * cdt - s * sdt
+    w[r * L.LANES + l] = s * cdt + c * sdt
+    w[(r + 1) * L.LANES + l] = c * cdt - s * sdt
     return d0, d1, d2
 
 
 @ijit
 def _dnoise_ch(w, dd, l, j):
-    amp = w[(_ch(j) + L.DC_NOISE_AMP) * LANES + l]
+    amp = w[(_ch(j) + L.DC_NOISE_AMP) * L.LANES + l]
     a0, a1, a2 = _tone(w, l, j, 0, amp)
     b0, b1, b2 = _tone(w, l, j, 1, amp)
     a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
@@ -306,7 +263,7 @@ def _dnoise_ch(w, dd, l, j):
     a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
     b0, b1, b2 = _tone(w, l, j, 7, amp)
     a0, a1, a2 = a0 + b0, a1 + b1, a2 + b2
-    w[(R_DIST + j) * LANES + l] = _add_stages(dd, l, j, a0, a1, a2, amp != 0.0)
+    w[(L.R_DIST + j) * L.LANES + l] = _add_stages(dd, l, j, a0, a1, a2, amp != 0.0)
 
 
 @jit
@@ -330,7 +287,7 @@ def _matched_ch(w, dd, l, t, j):
     o = _ch(j)
     d0, d1, d2, far = _harmonic(w, l, t, o + L.DC_MAMP, o + L.DC_MOMEGA, o + L.DC_MPHASE,
                                 o + L.DC_MROT)
-    on = w[(o + L.DC_MAMP) * LANES + l] != 0.0
+    on = w[(o + L.DC_MAMP) * L.LANES + l] != 0.0
     _store_stages(dd, l, N_CH + j, where(on, d0, 0.0), where(on, d1, 0.0), where(on, d2, 0.0))
     return where(on, far, 0)
 
@@ -340,7 +297,7 @@ def _loop_matched(w, dd, nl, n):
     """The matched disturbances m_j (blocks that have one; 0 in the others)."""
     n_far = 0
     for l in range(nl):
-        t = n * w[(R_C + L.D_DT) * LANES + l]
+        t = n * w[(L.R_C + L.D_DT) * L.LANES + l]
         n_far += (_matched_ch(w, dd, l, t, 0) + _matched_ch(w, dd, l, t, 1)
                   + _matched_ch(w, dd, l, t, 2) + _matched_ch(w, dd, l, t, 3))
     return n_far
@@ -349,15 +306,15 @@ def _loop_matched(w, dd, nl, n):
 @jit
 def _libm_harmonic(w, l, t, o_amp, o_omega, o_phase, o_rot):
     """:func:`_harmonic` with libm's sin and cos (arguments beyond TRIG_LIMIT)."""
-    arg = w[o_omega * LANES + l] * t + w[o_phase * LANES + l]
-    return harmonic_stages(w[o_amp * LANES + l], math.sin(arg), math.cos(arg),
-                           w[o_rot * LANES + l], w[(o_rot + 1) * LANES + l],
-                           w[(o_rot + 2) * LANES + l], w[(o_rot + 3) * LANES + l])
+    arg = w[o_omega * L.LANES + l] * t + w[o_phase * L.LANES + l]
+    return harmonic_stages(w[o_amp * L.LANES + l], math.sin(arg), math.cos(arg),
+                           w[o_rot * L.LANES + l], w[(o_rot + 1) * L.LANES + l],
+                           w[(o_rot + 2) * L.LANES + l], w[(o_rot + 3) * L.LANES + l])
 
 
 @jit
 def _far(w, l, t, o_omega, o_phase):
-    return abs(w[o_omega * LANES + l] * t + w[o_phase * LANES + l]) > TRIG_LIMIT
+    return abs(w[o_omega * L.LANES + l] * t + w[o_phase * L.LANES + l]) > TRIG_LIMIT
 
 
 @jit
@@ -365,8 +322,8 @@ def _fix_disturbance(w, dd, n):
     """The whole disturbance of each lane that has an argument beyond
     TRIG_LIMIT, again with libm (the same terms, in the same order, as the
     loops above; the noise tones, which need no sine, come after)."""
-    for l in range(LANES):
-        dt = w[(R_C + L.D_DT) * LANES + l]
+    for l in range(L.LANES):
+        dt = w[(L.R_C + L.D_DT) * L.LANES + l]
         t = n * dt
         far = False
         for j in range(N_CH):
@@ -380,20 +337,20 @@ def _fix_disturbance(w, dd, n):
             o = _ch(j)
             d0, d1, d2 = _libm_harmonic(w, l, t, o + L.DC_TAU, o + L.DC_OMEGA,
                                         o + L.DC_PHASE, o + L.DC_ROT)
-            step = w[(o + L.DC_STEP) * LANES + l]
-            ts = w[(o + L.DC_STEP_T) * LANES + l]
+            step = w[(o + L.DC_STEP) * L.LANES + l]
+            ts = w[(o + L.DC_STEP_T) * L.LANES + l]
             d0 = with_step(d0, t, step, ts)
             d1 = with_step(d1, t + 0.5 * dt, step, ts)
             d2 = with_step(d2, t + dt, step, ts)
-            if w[(o + L.DC_TAU2) * LANES + l] != 0.0:
+            if w[(o + L.DC_TAU2) * L.LANES + l] != 0.0:
                 e0, e1, e2 = _libm_harmonic(w, l, t, o + L.DC_TAU2, o + L.DC_OMEGA2,
                                             o + L.DC_PHASE2, o + L.DC_ROT2)
                 d0 += e0
                 d1 += e1
                 d2 += e2
             _store_stages(dd, l, j, d0, d1, d2)
-            w[(R_DIST + j) * LANES + l] = d0
-            if w[(o + L.DC_MAMP) * LANES + l] != 0.0:
+            w[(L.R_DIST + j) * L.LANES + l] = d0
+            if w[(o + L.DC_MAMP) * L.LANES + l] != 0.0:
                 e0, e1, e2 = _libm_harmonic(w, l, t, o + L.DC_MAMP, o + L.DC_MOMEGA,
                                             o + L.DC_MPHASE, o + L.DC_MROT)
                 _store_stages(dd, l, N_CH + j, e0, e1, e2)
@@ -407,12 +364,12 @@ def _noise_ch(w, l, j, upd, seed, k):
     """Channel j's output and rate noise of update k: streams 2j and 2j + 1,
     one Box–Muller pair; 0 where the std is 0; held where not ``upd``."""
     g_pos, g_vel = gaussian_pair(seed, j, k)
-    sd = w[(R_C + L.D_NOISE_STD + 2 * j) * LANES + l]
-    old = w[(R_MEAS + 2 * j) * LANES + l]
-    w[(R_MEAS + 2 * j) * LANES + l] = where(upd, where(sd > 0.0, sd * g_pos, 0.0), old)
-    sd = w[(R_C + L.D_NOISE_STD + 2 * j + 1) * LANES + l]
-    old = w[(R_MEAS + 2 * j + 1) * LANES + l]
-    w[(R_MEAS + 2 * j + 1) * LANES + l] = where(upd, where(sd > 0.0, sd * g_vel, 0.0), old)
+    sd = w[(L.R_C + L.D_NOISE_STD + 2 * j) * L.LANES + l]
+    old = w[(L.R_MEAS + 2 * j) * L.LANES + l]
+    w[(L.R_MEAS + 2 * j) * L.LANES + l] = where(upd, where(sd > 0.0, sd * g_pos, 0.0), old)
+    sd = w[(L.R_C + L.D_NOISE_STD + 2 * j + 1) * L.LANES + l]
+    old = w[(L.R_MEAS + 2 * j + 1) * L.LANES + l]
+    w[(L.R_MEAS + 2 * j + 1) * L.LANES + l] = where(upd, where(sd > 0.0, sd * g_vel, 0.0), old)
 
 
 @jit
@@ -421,9 +378,9 @@ def _loop_noise(w, nl):
     lane whose noise is on (blocks that have such a lane); held otherwise:
     output of channel j in stream 2j, its rate in 2j + 1, counter = update."""
     for l in range(nl):
-        upd = (w[R_CNT * LANES + l] == 0.0) & (w[(R_C + L.D_NOISE_ON) * LANES + l] != 0.0)
-        seed = w[(R_C + L.D_NOISE_SEED) * LANES + l]
-        k = w[R_NUPD * LANES + l]
+        upd = (w[L.R_CNT * L.LANES + l] == 0.0) & (w[(L.R_C + L.D_NOISE_ON) * L.LANES + l] != 0.0)
+        seed = w[(L.R_C + L.D_NOISE_SEED) * L.LANES + l]
+        k = w[L.R_NUPD * L.LANES + l]
         _noise_ch(w, l, 0, upd, seed, k)
         _noise_ch(w, l, 1, upd, seed, k)
         _noise_ch(w, l, 2, upd, seed, k)
@@ -432,16 +389,16 @@ def _loop_noise(w, nl):
 
 @ijit
 def _trig_one(w, l, k):
-    x = w[(R_T + 2 * k) * LANES + l]
+    x = w[(L.R_T + 2 * k) * L.LANES + l]
     s, c = sincos(x)
-    w[(R_TRIG + 2 * k) * LANES + l] = s
-    w[(R_TRIG + 2 * k + 1) * LANES + l] = c
+    w[(L.R_TRIG + 2 * k) * L.LANES + l] = s
+    w[(L.R_TRIG + 2 * k + 1) * L.LANES + l] = c
     return where(abs(x) > TRIG_LIMIT, 1, 0)
 
 
 @jit
 def _loop_trig(w, nl):
-    """sin, cos of φ, θ, ψ of the stage state (rows R_T) into R_TRIG; returns
+    """sin, cos of φ, θ, ψ of the stage state (rows L.R_T) into L.R_TRIG; returns
     how many angles are beyond TRIG_LIMIT."""
     n_far = 0
     for l in range(nl):
@@ -452,19 +409,19 @@ def _loop_trig(w, nl):
 @jit
 def _fix_trig(w):
     """libm's sin, cos for the angles beyond TRIG_LIMIT."""
-    for l in range(LANES):
+    for l in range(L.LANES):
         for k in range(3):
-            x = w[(R_T + 2 * k) * LANES + l]
+            x = w[(L.R_T + 2 * k) * L.LANES + l]
             if abs(x) > TRIG_LIMIT:
-                w[(R_TRIG + 2 * k) * LANES + l] = math.sin(x)
-                w[(R_TRIG + 2 * k + 1) * LANES + l] = math.cos(x)
+                w[(L.R_TRIG + 2 * k) * L.LANES + l] = math.sin(x)
+                w[(L.R_TRIG + 2 * k + 1) * L.LANES + l] = math.cos(x)
 
 
 @ijit
 def _mtrig_one(w, l, k):
-    x = w[(R_Y + 2 * k) * LANES + l] + w[(R_MEAS + 2 * k) * LANES + l]
+    x = w[(L.R_Y + 2 * k) * L.LANES + l] + w[(L.R_MEAS + 2 * k) * L.LANES + l]
     s, c = sincos(x)
-    w[(R_MTRIG + k) * LANES + l] = c
+    w[(L.R_MTRIG + k) * L.LANES + l] = c
     return where(abs(x) > TRIG_LIMIT, 1, 0)
 
 
@@ -476,11 +433,11 @@ def _loop_measured_trig(w, nl):
     for l in range(nl):
         n_far += _mtrig_one(w, l, 0) + _mtrig_one(w, l, 1)
     if n_far > 0:
-        for l in range(LANES):
+        for l in range(L.LANES):
             for k in range(2):
-                x = w[(R_Y + 2 * k) * LANES + l] + w[(R_MEAS + 2 * k) * LANES + l]
+                x = w[(L.R_Y + 2 * k) * L.LANES + l] + w[(L.R_MEAS + 2 * k) * L.LANES + l]
                 if abs(x) > TRIG_LIMIT:
-                    w[(R_MTRIG + k) * LANES + l] = math.cos(x)
+                    w[(L.R_MTRIG + k) * L.LANES + l] = math.cos(x)
 
 
 # --------------------------------------------------------------------------
@@ -491,33 +448,33 @@ def _loop_measured_trig(w, nl):
 def _measured(w, l, k):
     """Plant state k as the controller and observers see it: the truth plus
     the measurement noise of the last update (0 unless noise.* is set)."""
-    return w[(R_Y + k) * LANES + l] + w[(R_MEAS + k) * LANES + l]
+    return w[(L.R_Y + k) * L.LANES + l] + w[(L.R_MEAS + k) * L.LANES + l]
 
 
 @ijit
 def _law1_ch(w, l, j, kind, mode):
     o = _ch(j)
     x1 = _measured(w, l, 2 * j)
-    k1 = w[(o + L.DC_K1) * LANES + l]
-    dh = dhat_of(w[(R_Y + L.OBS + 2 * j) * LANES + l], x1, k1)
-    ddh = dhat_rate(mode, levant_v0(w[(R_Y + L.DIF + 2 * j) * LANES + l],
-                                    w[(R_Y + L.DIF + 2 * j + 1) * LANES + l], dh,
-                                    w[(o + L.DC_LAM0) * LANES + l]),
-                    w[(R_Y + L.OBS + 2 * j + 1) * LANES + l], x1,
-                    w[(o + L.DC_OOMEGA) * LANES + l], w[(o + L.DC_K2) * LANES + l])
+    k1 = w[(o + L.DC_K1) * L.LANES + l]
+    dh = dhat_of(w[(L.R_Y + L.OBS + 2 * j) * L.LANES + l], x1, k1)
+    ddh = dhat_rate(mode, levant_v0(w[(L.R_Y + L.DIF + 2 * j) * L.LANES + l],
+                                    w[(L.R_Y + L.DIF + 2 * j + 1) * L.LANES + l], dh,
+                                    w[(o + L.DC_LAM0) * L.LANES + l]),
+                    w[(L.R_Y + L.OBS + 2 * j + 1) * L.LANES + l], x1,
+                    w[(o + L.DC_OOMEGA) * L.LANES + l], w[(o + L.DC_K2) * L.LANES + l])
     dh, ddh = without_observer(kind, dh, ddh)
     v = _measured(w, l, 2 * j + 1) + dh
-    w[(R_DHAT + j) * LANES + l] = dh
-    w[(R_DDHAT + j) * LANES + l] = ddh
-    w[(R_V + j) * LANES + l] = v
+    w[(L.R_DHAT + j) * L.LANES + l] = dh
+    w[(L.R_DDHAT + j) * L.LANES + l] = ddh
+    w[(L.R_V + j) * L.LANES + l] = v
     return v
 
 
 @ijit
 def _store_powers(w, l, j, r):
     sig_pq, sig_2m = sig_powers_53(r)
-    w[(R_SIGPQ + j) * LANES + l] = sig_pq
-    w[(R_SIG2M + j) * LANES + l] = sig_2m
+    w[(L.R_SIGPQ + j) * L.LANES + l] = sig_pq
+    w[(L.R_SIG2M + j) * L.LANES + l] = sig_2m
 
 
 @jit
@@ -525,8 +482,8 @@ def _loop_law1(w, nl):
     """d̂, its derivative and v = x2 + d̂ on the measured state, per kind; the
     5/3 powers of v (other p/q: :func:`_loop_pow`)."""
     for l in range(nl):
-        kind = w[(R_C + L.D_KIND) * LANES + l]
-        mode = w[(R_C + L.D_DERIVATIVE) * LANES + l]
+        kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
+        mode = w[(L.R_C + L.D_DERIVATIVE) * L.LANES + l]
         # the cube roots are taken here, not inside a helper: numba's nested
         # inlining of their integer operations keeps LLVM from vectorising
         _store_powers(w, l, 0, cbrt(_law1_ch(w, l, 0, kind, mode)))
@@ -538,13 +495,13 @@ def _loop_law1(w, nl):
 @ijit
 def _pow_ch(w, l, j):
     o = _ch(j)
-    general = w[(o + L.DC_IS53) * LANES + l] == 0.0
-    sig_pq, sig_2m = sig_powers(w[(R_V + j) * LANES + l], w[(o + L.DC_PQ) * LANES + l],
-                                w[(o + L.DC_2MPQ) * LANES + l])
-    old = w[(R_SIGPQ + j) * LANES + l]
-    w[(R_SIGPQ + j) * LANES + l] = where(general, sig_pq, old)
-    old = w[(R_SIG2M + j) * LANES + l]
-    w[(R_SIG2M + j) * LANES + l] = where(general, sig_2m, old)
+    general = w[(o + L.DC_IS53) * L.LANES + l] == 0.0
+    sig_pq, sig_2m = sig_powers(w[(L.R_V + j) * L.LANES + l], w[(o + L.DC_PQ) * L.LANES + l],
+                                w[(o + L.DC_2MPQ) * L.LANES + l])
+    old = w[(L.R_SIGPQ + j) * L.LANES + l]
+    w[(L.R_SIGPQ + j) * L.LANES + l] = where(general, sig_pq, old)
+    old = w[(L.R_SIG2M + j) * L.LANES + l]
+    w[(L.R_SIG2M + j) * L.LANES + l] = where(general, sig_2m, old)
 
 
 @jit
@@ -560,19 +517,19 @@ def _loop_pow(w, nl):
 @ijit
 def _law2_ch(w, l, j, kind, mode):
     o = _ch(j)
-    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * LANES + l]
-    s = surface(kind, e1, w[(R_V + j) * LANES + l], w[(o + L.DC_INV_BETA) * LANES + l],
-                w[(R_SIGPQ + j) * LANES + l], w[(o + L.DC_LSMC_C) * LANES + l])
-    w[(R_S + j) * LANES + l] = s
-    w[(R_SW + j) * LANES + l] = switch_sign_sat(s, mode, w[(o + L.DC_INV_BL) * LANES + l])
+    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
+    s = surface(kind, e1, w[(L.R_V + j) * L.LANES + l], w[(o + L.DC_INV_BETA) * L.LANES + l],
+                w[(L.R_SIGPQ + j) * L.LANES + l], w[(o + L.DC_LSMC_C) * L.LANES + l])
+    w[(L.R_S + j) * L.LANES + l] = s
+    w[(L.R_SW + j) * L.LANES + l] = switch_sign_sat(s, mode, w[(o + L.DC_INV_BL) * L.LANES + l])
 
 
 @jit
 def _loop_law2(w, nl):
     """The sliding variable s of each kind and sw(s) for sign and sat."""
     for l in range(nl):
-        kind = w[(R_C + L.D_KIND) * LANES + l]
-        mode = w[(R_C + L.D_SWITCHING) * LANES + l]
+        kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
+        mode = w[(L.R_C + L.D_SWITCHING) * L.LANES + l]
         _law2_ch(w, l, 0, kind, mode)
         _law2_ch(w, l, 1, kind, mode)
         _law2_ch(w, l, 2, kind, mode)
@@ -581,16 +538,16 @@ def _loop_law2(w, nl):
 
 @ijit
 def _tanh_ch(w, l, j, on):
-    sw = switch_tanh(w[(R_S + j) * LANES + l], w[(_ch(j) + L.DC_INV_BL) * LANES + l])
-    old = w[(R_SW + j) * LANES + l]
-    w[(R_SW + j) * LANES + l] = where(on, sw, old)
+    sw = switch_tanh(w[(L.R_S + j) * L.LANES + l], w[(_ch(j) + L.DC_INV_BL) * L.LANES + l])
+    old = w[(L.R_SW + j) * L.LANES + l]
+    w[(L.R_SW + j) * L.LANES + l] = where(on, sw, old)
 
 
 @jit
 def _loop_tanh(w, nl):
     """sw(s) = tanh(s/Φ) for the lanes that switch by tanh."""
     for l in range(nl):
-        on = w[(R_C + L.D_SWITCHING) * LANES + l] == L.SW_TANH
+        on = w[(L.R_C + L.D_SWITCHING) * L.LANES + l] == L.SW_TANH
         _tanh_ch(w, l, 0, on)
         _tanh_ch(w, l, 1, on)
         _tanh_ch(w, l, 2, on)
@@ -601,14 +558,14 @@ def _loop_tanh(w, nl):
 def _input(w, l, j, kind, a, a0, rate):
     """−B of channel j's law (model.law_bracket): u = that over b."""
     o = _ch(j)
-    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * LANES + l]
-    return -law_bracket(kind, a, a0, w[(R_V + j) * LANES + l], e1, rate,
-                        w[(R_SIG2M + j) * LANES + l], w[(R_DDHAT + j) * LANES + l],
-                        w[(R_SW + j) * LANES + l], w[(o + L.DC_BETA) * LANES + l],
-                        w[(o + L.DC_QP) * LANES + l], w[(o + L.DC_L) * LANES + l],
-                        w[(o + L.DC_LSMC_C) * LANES + l], w[(o + L.DC_PID_KP) * LANES + l],
-                        w[(o + L.DC_PID_KI) * LANES + l], w[(o + L.DC_PID_KD) * LANES + l],
-                        w[(R_PIDI + j) * LANES + l])
+    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
+    return -law_bracket(kind, a, a0, w[(L.R_V + j) * L.LANES + l], e1, rate,
+                        w[(L.R_SIG2M + j) * L.LANES + l], w[(L.R_DDHAT + j) * L.LANES + l],
+                        w[(L.R_SW + j) * L.LANES + l], w[(o + L.DC_BETA) * L.LANES + l],
+                        w[(o + L.DC_QP) * L.LANES + l], w[(o + L.DC_L) * L.LANES + l],
+                        w[(o + L.DC_LSMC_C) * L.LANES + l], w[(o + L.DC_PID_KP) * L.LANES + l],
+                        w[(o + L.DC_PID_KI) * L.LANES + l], w[(o + L.DC_PID_KD) * L.LANES + l],
+                        w[(L.R_PIDI + j) * L.LANES + l])
 
 
 @ijit
@@ -616,26 +573,26 @@ def _hold_ch(w, l, j, kind, upd, pid, period, sat_prev):
     """At an update: channel j's PID integral (after the law), and the d̂ and s
     that the metrics and the trace report until the next update."""
     o = _ch(j)
-    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * LANES + l]
-    old = w[(R_PIDI + j) * LANES + l]
-    new = pid_integral(old, e1, period, sat_prev, w[(o + L.DC_PID_IMAX) * LANES + l])
-    w[(R_PIDI + j) * LANES + l] = where(pid, new, old)
-    old = w[(R_DHATH + j) * LANES + l]
-    w[(R_DHATH + j) * LANES + l] = where(upd, reported_dhat(kind, w[(R_DHAT + j) * LANES + l]), old)
-    old = w[(R_SH + j) * LANES + l]
-    w[(R_SH + j) * LANES + l] = where(upd, w[(R_S + j) * LANES + l], old)
+    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
+    old = w[(L.R_PIDI + j) * L.LANES + l]
+    new = pid_integral(old, e1, period, sat_prev, w[(o + L.DC_PID_IMAX) * L.LANES + l])
+    w[(L.R_PIDI + j) * L.LANES + l] = where(pid, new, old)
+    old = w[(L.R_DHATH + j) * L.LANES + l]
+    w[(L.R_DHATH + j) * L.LANES + l] = where(upd, reported_dhat(kind, w[(L.R_DHAT + j) * L.LANES + l]), old)
+    old = w[(L.R_SH + j) * L.LANES + l]
+    w[(L.R_SH + j) * L.LANES + l] = where(upd, w[(L.R_S + j) * L.LANES + l], old)
 
 
 @ijit
 def _rotor(w, l, i, wi, upd, delayed, lag, first):
     """Rotor i: the squared speed commanded (held between updates; the previous
     update's with control.delay), then the motor lag; returns the applied Ω²."""
-    nxt = w[(R_WNEXT + i) * LANES + l]
-    cmd = where(upd, where(delayed, nxt, wi), w[(R_WAPP + i) * LANES + l])
-    w[(R_WAPP + i) * LANES + l] = cmd
-    w[(R_WNEXT + i) * LANES + l] = where(upd, wi, nxt)
-    om = lagged(w[(R_OM + i) * LANES + l], speed(cmd), lag, first)
-    w[(R_OM + i) * LANES + l] = om
+    nxt = w[(L.R_WNEXT + i) * L.LANES + l]
+    cmd = where(upd, where(delayed, nxt, wi), w[(L.R_WAPP + i) * L.LANES + l])
+    w[(L.R_WAPP + i) * L.LANES + l] = cmd
+    w[(L.R_WNEXT + i) * L.LANES + l] = where(upd, wi, nxt)
+    om = lagged(w[(L.R_OM + i) * L.LANES + l], speed(cmd), lag, first)
+    w[(L.R_OM + i) * L.LANES + l] = om
     return where(lag > 0.0, om * om, cmd)
 
 
@@ -645,25 +602,25 @@ def _metrics_ch(w, l, j, i, n, live, late, first):
     U[i], the d̂ of the last update."""
     o = _ch(j)
     sums = metric_step(
-        w[(R_Y + 2 * j) * LANES + l] - w[(o + L.DC_REF) * LANES + l],
-        w[(R_U + i) * LANES + l],
-        w[(R_DIST + j) * LANES + l] - w[(R_DHATH + j) * LANES + l], n, live, late, first,
-        w[(o + L.DC_BAND) * LANES + l],
-        w[(R_MAXE + j) * LANES + l], w[(R_ELAST + j) * LANES + l],
-        w[(R_SUME2 + j) * LANES + l], w[(R_LASTOUT + j) * LANES + l],
-        w[(R_MAXU + j) * LANES + l], w[(R_SUMU2 + j) * LANES + l],
-        w[(R_TVU + j) * LANES + l], w[(R_UPREV + j) * LANES + l],
-        w[(R_LATEE2 + j) * LANES + l], w[(R_LATEDT2 + j) * LANES + l])
-    w[(R_MAXE + j) * LANES + l] = sums[0]
-    w[(R_ELAST + j) * LANES + l] = sums[1]
-    w[(R_SUME2 + j) * LANES + l] = sums[2]
-    w[(R_LASTOUT + j) * LANES + l] = sums[3]
-    w[(R_MAXU + j) * LANES + l] = sums[4]
-    w[(R_SUMU2 + j) * LANES + l] = sums[5]
-    w[(R_TVU + j) * LANES + l] = sums[6]
-    w[(R_UPREV + j) * LANES + l] = sums[7]
-    w[(R_LATEE2 + j) * LANES + l] = sums[8]
-    w[(R_LATEDT2 + j) * LANES + l] = sums[9]
+        w[(L.R_Y + 2 * j) * L.LANES + l] - w[(o + L.DC_REF) * L.LANES + l],
+        w[(L.R_U + i) * L.LANES + l],
+        w[(L.R_DIST + j) * L.LANES + l] - w[(L.R_DHATH + j) * L.LANES + l], n, live, late, first,
+        w[(o + L.DC_BAND) * L.LANES + l],
+        w[(L.R_MAXE + j) * L.LANES + l], w[(L.R_ELAST + j) * L.LANES + l],
+        w[(L.R_SUME2 + j) * L.LANES + l], w[(L.R_LASTOUT + j) * L.LANES + l],
+        w[(L.R_MAXU + j) * L.LANES + l], w[(L.R_SUMU2 + j) * L.LANES + l],
+        w[(L.R_TVU + j) * L.LANES + l], w[(L.R_UPREV + j) * L.LANES + l],
+        w[(L.R_LATEE2 + j) * L.LANES + l], w[(L.R_LATEDT2 + j) * L.LANES + l])
+    w[(L.R_MAXE + j) * L.LANES + l] = sums[0]
+    w[(L.R_ELAST + j) * L.LANES + l] = sums[1]
+    w[(L.R_SUME2 + j) * L.LANES + l] = sums[2]
+    w[(L.R_LASTOUT + j) * L.LANES + l] = sums[3]
+    w[(L.R_MAXU + j) * L.LANES + l] = sums[4]
+    w[(L.R_SUMU2 + j) * L.LANES + l] = sums[5]
+    w[(L.R_TVU + j) * L.LANES + l] = sums[6]
+    w[(L.R_UPREV + j) * L.LANES + l] = sums[7]
+    w[(L.R_LATEE2 + j) * L.LANES + l] = sums[8]
+    w[(L.R_LATEDT2 + j) * L.LANES + l] = sums[9]
 
 
 @jit
@@ -676,62 +633,62 @@ def _loop_law3(w, nl, n):
     lag, and the applied U and Ωr through the plant's coefficients."""
     first = n == 0
     for l in range(nl):
-        live = w[R_ALIVE * LANES + l] != 0.0
-        kind = w[(R_C + L.D_KIND) * LANES + l]
-        every = w[(R_C + L.D_EVERY) * LANES + l]
-        cnt = w[R_CNT * LANES + l]
+        live = w[L.R_ALIVE * L.LANES + l] != 0.0
+        kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
+        every = w[(L.R_C + L.D_EVERY) * L.LANES + l]
+        cnt = w[L.R_CNT * L.LANES + l]
         upd = cnt == 0.0
-        w[R_CNT * LANES + l] = where(upd, every - 1.0, cnt - 1.0)
-        w[R_NUPD * LANES + l] = w[R_NUPD * LANES + l] + where(upd, 1.0, 0.0)
+        w[L.R_CNT * L.LANES + l] = where(upd, every - 1.0, cnt - 1.0)
+        w[L.R_NUPD * L.LANES + l] = w[L.R_NUPD * L.LANES + l] + where(upd, 1.0, 0.0)
         phid = _measured(w, l, L.X_PHID)
         thetad = _measured(w, l, L.X_THETAD)
         psid = _measured(w, l, L.X_PSID)
         a_roll, a_pitch, a_yaw = roll_pitch_yaw_a(
-            phid, thetad, psid, w[R_OMR * LANES + l], w[(R_C + L.D_CA1) * LANES + l],
-            w[(R_C + L.D_CA2) * LANES + l], w[(R_C + L.D_CA3) * LANES + l],
-            w[(R_C + L.D_CA4) * LANES + l], w[(R_C + L.D_CA5) * LANES + l])
+            phid, thetad, psid, w[L.R_OMR * L.LANES + l], w[(L.R_C + L.D_CA1) * L.LANES + l],
+            w[(L.R_C + L.D_CA2) * L.LANES + l], w[(L.R_C + L.D_CA3) * L.LANES + l],
+            w[(L.R_C + L.D_CA4) * L.LANES + l], w[(L.R_C + L.D_CA5) * L.LANES + l])
         # u = −B / b; for roll, pitch, yaw 1/b is a constant
-        u2 = _input(w, l, 0, kind, a_roll, 0.0, phid) * w[(R_C + L.D_INV_CB) * LANES + l]
-        u3 = _input(w, l, 1, kind, a_pitch, 0.0, thetad) * w[(R_C + L.D_INV_CB + 1) * LANES + l]
-        u4 = _input(w, l, 2, kind, a_yaw, 0.0, psid) * w[(R_C + L.D_INV_CB + 2) * LANES + l]
+        u2 = _input(w, l, 0, kind, a_roll, 0.0, phid) * w[(L.R_C + L.D_INV_CB) * L.LANES + l]
+        u3 = _input(w, l, 1, kind, a_pitch, 0.0, thetad) * w[(L.R_C + L.D_INV_CB + 1) * L.LANES + l]
+        u4 = _input(w, l, 2, kind, a_yaw, 0.0, psid) * w[(L.R_C + L.D_INV_CB + 2) * L.LANES + l]
         # altitude: b = cos φ cos θ / m of the measured angles (Assumption 2 keeps it > 0)
-        noisy = w[(R_C + L.D_NOISE_ON) * LANES + l] != 0.0
-        cphi = where(noisy, w[R_MTRIG * LANES + l], w[(R_TRIG + 1) * LANES + l])
-        cth = where(noisy, w[(R_MTRIG + 1) * LANES + l], w[(R_TRIG + 3) * LANES + l])
-        b_alt = cphi * cth * w[(R_C + L.D_INV_CM) * LANES + l]
-        g = w[(R_C + L.D_G) * LANES + l]
+        noisy = w[(L.R_C + L.D_NOISE_ON) * L.LANES + l] != 0.0
+        cphi = where(noisy, w[L.R_MTRIG * L.LANES + l], w[(L.R_TRIG + 1) * L.LANES + l])
+        cth = where(noisy, w[(L.R_MTRIG + 1) * L.LANES + l], w[(L.R_TRIG + 3) * L.LANES + l])
+        b_alt = cphi * cth * w[(L.R_C + L.D_INV_CM) * L.LANES + l]
+        g = w[(L.R_C + L.D_G) * L.LANES + l]
         u1 = _input(w, l, 3, kind, -g, -g, _measured(w, l, L.X_ZD)) / b_alt
         # the command's rotor speeds (nominal allocation, clipped)
         w1, w2, w3, w4, sat = allocate(
-            u1, u2, u3, u4, w[(R_C + L.D_INV_KT) * LANES + l], w[(R_C + L.D_INV_KD) * LANES + l],
-            w[(R_C + L.D_WLO2) * LANES + l], w[(R_C + L.D_WMAX2) * LANES + l])
+            u1, u2, u3, u4, w[(L.R_C + L.D_INV_KT) * L.LANES + l], w[(L.R_C + L.D_INV_KD) * L.LANES + l],
+            w[(L.R_C + L.D_WLO2) * L.LANES + l], w[(L.R_C + L.D_WMAX2) * L.LANES + l])
         pid = upd & (kind == L.K_PID)
-        period = every * w[(R_C + L.D_DT) * LANES + l]
-        sat_prev = w[R_SATC * LANES + l] != 0.0
+        period = every * w[(L.R_C + L.D_DT) * L.LANES + l]
+        sat_prev = w[L.R_SATC * L.LANES + l] != 0.0
         _hold_ch(w, l, 0, kind, upd, pid, period, sat_prev)
         _hold_ch(w, l, 1, kind, upd, pid, period, sat_prev)
         _hold_ch(w, l, 2, kind, upd, pid, period, sat_prev)
         _hold_ch(w, l, 3, kind, upd, pid, period, sat_prev)
         satc = where(upd, sat, sat_prev)
-        w[R_SATC * LANES + l] = where(satc, 1.0, 0.0)
-        delayed = upd & (w[(R_C + L.D_DELAY) * LANES + l] != 0.0) & (not first)
-        lag = w[(R_C + L.D_LAG) * LANES + l]
+        w[L.R_SATC * L.LANES + l] = where(satc, 1.0, 0.0)
+        delayed = upd & (w[(L.R_C + L.D_DELAY) * L.LANES + l] != 0.0) & (not first)
+        lag = w[(L.R_C + L.D_LAG) * L.LANES + l]
         wa1 = _rotor(w, l, 0, w1, upd, delayed, lag, first)
         wa2 = _rotor(w, l, 1, w2, upd, delayed, lag, first)
         wa3 = _rotor(w, l, 2, w3, upd, delayed, lag, first)
         wa4 = _rotor(w, l, 3, w4, upd, delayed, lag, first)
         # applied inputs through the plant's coefficients
-        a1, a2, a3, a4 = rotor_inputs(wa1, wa2, wa3, wa4, w[(R_C + L.D_KT_PLANT) * LANES + l],
-                                      w[(R_C + L.D_KD_PLANT) * LANES + l])
-        w[R_U * LANES + l] = a1
-        w[(R_U + 1) * LANES + l] = a2
-        w[(R_U + 2) * LANES + l] = a3
-        w[(R_U + 3) * LANES + l] = a4
-        w[R_U1M * LANES + l] = a1 * w[(R_C + L.D_INV_M) * LANES + l]
-        w[R_U1MG * LANES + l] = a1 * w[(R_C + L.D_INV_MG) * LANES + l]
-        w[R_OMR * LANES + l] = omega_r(wa1, wa2, wa3, wa4)
-        old = w[R_NSAT * LANES + l]
-        w[R_NSAT * LANES + l] = where(live & satc, old + 1.0, old)
+        a1, a2, a3, a4 = rotor_inputs(wa1, wa2, wa3, wa4, w[(L.R_C + L.D_KT_PLANT) * L.LANES + l],
+                                      w[(L.R_C + L.D_KD_PLANT) * L.LANES + l])
+        w[L.R_U * L.LANES + l] = a1
+        w[(L.R_U + 1) * L.LANES + l] = a2
+        w[(L.R_U + 2) * L.LANES + l] = a3
+        w[(L.R_U + 3) * L.LANES + l] = a4
+        w[L.R_U1M * L.LANES + l] = a1 * w[(L.R_C + L.D_INV_M) * L.LANES + l]
+        w[L.R_U1MG * L.LANES + l] = a1 * w[(L.R_C + L.D_INV_MG) * L.LANES + l]
+        w[L.R_OMR * L.LANES + l] = omega_r(wa1, wa2, wa3, wa4)
+        old = w[L.R_NSAT * L.LANES + l]
+        w[L.R_NSAT * L.LANES + l] = where(live & satc, old + 1.0, old)
 
 
 @jit
@@ -740,7 +697,7 @@ def _loop_metrics(w, nl, n, late):
     _loop_law3, whose stores it reads, the loop is not vectorised."""
     first = n == 0
     for l in range(nl):
-        live = w[R_ALIVE * LANES + l] != 0.0
+        live = w[L.R_ALIVE * L.LANES + l] != 0.0
         # channel j is driven by U[i]: roll→U2, pitch→U3, yaw→U4, alt→U1
         # (layout.INPUT_OF_CHANNEL; spelled out: a tuple lookup is a switch)
         _metrics_ch(w, l, 0, 1, n, live, late, first)
@@ -751,56 +708,56 @@ def _loop_metrics(w, nl, n, late):
 
 # --------------------------------------------------------------------------
 # One RK4 stage of the 28-state right-hand side (SPEC §1, §3, §4) at the
-# stage state (rows R_T) into rows R_D, then the stage's RK4 bookkeeping.
+# stage state (rows L.R_T) into rows L.R_D, then the stage's RK4 bookkeeping.
 # --------------------------------------------------------------------------
 @ijit
 def _estimators_ch(w, l, j):
     """Observer (SPEC §3) and Levant differentiator (§4) derivatives of channel
     j, on the measured x1, x2."""
     o = _ch(j)
-    x1 = w[(R_T + 2 * j) * LANES + l] + w[(R_MEAS + 2 * j) * LANES + l]
-    x2 = w[(R_T + 2 * j + 1) * LANES + l] + w[(R_MEAS + 2 * j + 1) * LANES + l]
-    z0 = w[(R_T + L.OBS + 2 * j) * LANES + l]
-    k1 = w[(o + L.DC_K1) * LANES + l]
-    dz0, dz1 = observer_rhs(x1, x2, z0, w[(R_T + L.OBS + 2 * j + 1) * LANES + l],
-                            w[(o + L.DC_OOMEGA) * LANES + l], k1, w[(o + L.DC_K2) * LANES + l])
-    dr0, dr1 = levant_rhs(w[(R_T + L.DIF + 2 * j) * LANES + l],
-                          w[(R_T + L.DIF + 2 * j + 1) * LANES + l], dhat_of(z0, x1, k1),
-                          w[(o + L.DC_LAM0) * LANES + l], w[(o + L.DC_LAM1) * LANES + l])
-    w[(R_D + L.OBS + 2 * j) * LANES + l] = dz0
-    w[(R_D + L.OBS + 2 * j + 1) * LANES + l] = dz1
-    w[(R_D + L.DIF + 2 * j) * LANES + l] = dr0
-    w[(R_D + L.DIF + 2 * j + 1) * LANES + l] = dr1
+    x1 = w[(L.R_T + 2 * j) * L.LANES + l] + w[(L.R_MEAS + 2 * j) * L.LANES + l]
+    x2 = w[(L.R_T + 2 * j + 1) * L.LANES + l] + w[(L.R_MEAS + 2 * j + 1) * L.LANES + l]
+    z0 = w[(L.R_T + L.OBS + 2 * j) * L.LANES + l]
+    k1 = w[(o + L.DC_K1) * L.LANES + l]
+    dz0, dz1 = observer_rhs(x1, x2, z0, w[(L.R_T + L.OBS + 2 * j + 1) * L.LANES + l],
+                            w[(o + L.DC_OOMEGA) * L.LANES + l], k1, w[(o + L.DC_K2) * L.LANES + l])
+    dr0, dr1 = levant_rhs(w[(L.R_T + L.DIF + 2 * j) * L.LANES + l],
+                          w[(L.R_T + L.DIF + 2 * j + 1) * L.LANES + l], dhat_of(z0, x1, k1),
+                          w[(o + L.DC_LAM0) * L.LANES + l], w[(o + L.DC_LAM1) * L.LANES + l])
+    w[(L.R_D + L.OBS + 2 * j) * L.LANES + l] = dz0
+    w[(L.R_D + L.OBS + 2 * j + 1) * L.LANES + l] = dz1
+    w[(L.R_D + L.DIF + 2 * j) * L.LANES + l] = dr0
+    w[(L.R_D + L.DIF + 2 * j + 1) * L.LANES + l] = dr1
 
 
 @jit
 def _loop_stage(w, ds, nl):
     """Plant, observers and differentiators at the stage state, every lane;
-    ``ds`` holds the disturbances at the stage time, R_TRIG its trigonometry."""
+    ``ds`` holds the disturbances at the stage time, L.R_TRIG its trigonometry."""
     for l in range(nl):
-        (w[(R_D + L.X_PHI) * LANES + l], w[(R_D + L.X_PHID) * LANES + l],
-         w[(R_D + L.X_THETA) * LANES + l], w[(R_D + L.X_THETAD) * LANES + l],
-         w[(R_D + L.X_PSI) * LANES + l], w[(R_D + L.X_PSID) * LANES + l]) = attitude_rhs(
-            w[(R_T + L.X_PHID) * LANES + l], w[(R_T + L.X_THETAD) * LANES + l],
-            w[(R_T + L.X_PSID) * LANES + l], w[R_OMR * LANES + l],
-            w[(R_C + L.D_A1) * LANES + l], w[(R_C + L.D_A2) * LANES + l],
-            w[(R_C + L.D_A3) * LANES + l], w[(R_C + L.D_A4) * LANES + l],
-            w[(R_C + L.D_A5) * LANES + l], w[(R_C + L.D_B1) * LANES + l],
-            w[(R_C + L.D_B2) * LANES + l], w[(R_C + L.D_B3) * LANES + l],
-            w[(R_U + 1) * LANES + l], w[(R_U + 2) * LANES + l], w[(R_U + 3) * LANES + l],
-            ds[l], ds[LANES + l], ds[2 * LANES + l],
-            ds[N_CH * LANES + l], ds[(N_CH + 1) * LANES + l], ds[(N_CH + 2) * LANES + l])
-        (w[(R_D + L.X_Z) * LANES + l], w[(R_D + L.X_ZD) * LANES + l],
-         w[(R_D + L.X_X) * LANES + l], w[(R_D + L.X_XD) * LANES + l],
-         w[(R_D + L.X_Y) * LANES + l], w[(R_D + L.X_YD) * LANES + l]) = translational_rhs(
-            w[(R_T + L.X_XD) * LANES + l], w[(R_T + L.X_YD) * LANES + l],
-            w[(R_T + L.X_ZD) * LANES + l],
-            w[R_TRIG * LANES + l], w[(R_TRIG + 1) * LANES + l], w[(R_TRIG + 2) * LANES + l],
-            w[(R_TRIG + 3) * LANES + l], w[(R_TRIG + 4) * LANES + l], w[(R_TRIG + 5) * LANES + l],
-            w[R_U1M * LANES + l], w[R_U1MG * LANES + l], w[(R_C + L.D_G) * LANES + l],
-            ds[3 * LANES + l], ds[(N_CH + 3) * LANES + l],
-            w[(R_C + L.D_DRAG) * LANES + l] != 0.0, w[(R_C + L.D_AX) * LANES + l],
-            w[(R_C + L.D_AY) * LANES + l], w[(R_C + L.D_AZ) * LANES + l])
+        (w[(L.R_D + L.X_PHI) * L.LANES + l], w[(L.R_D + L.X_PHID) * L.LANES + l],
+         w[(L.R_D + L.X_THETA) * L.LANES + l], w[(L.R_D + L.X_THETAD) * L.LANES + l],
+         w[(L.R_D + L.X_PSI) * L.LANES + l], w[(L.R_D + L.X_PSID) * L.LANES + l]) = attitude_rhs(
+            w[(L.R_T + L.X_PHID) * L.LANES + l], w[(L.R_T + L.X_THETAD) * L.LANES + l],
+            w[(L.R_T + L.X_PSID) * L.LANES + l], w[L.R_OMR * L.LANES + l],
+            w[(L.R_C + L.D_A1) * L.LANES + l], w[(L.R_C + L.D_A2) * L.LANES + l],
+            w[(L.R_C + L.D_A3) * L.LANES + l], w[(L.R_C + L.D_A4) * L.LANES + l],
+            w[(L.R_C + L.D_A5) * L.LANES + l], w[(L.R_C + L.D_B1) * L.LANES + l],
+            w[(L.R_C + L.D_B2) * L.LANES + l], w[(L.R_C + L.D_B3) * L.LANES + l],
+            w[(L.R_U + 1) * L.LANES + l], w[(L.R_U + 2) * L.LANES + l], w[(L.R_U + 3) * L.LANES + l],
+            ds[l], ds[L.LANES + l], ds[2 * L.LANES + l],
+            ds[N_CH * L.LANES + l], ds[(N_CH + 1) * L.LANES + l], ds[(N_CH + 2) * L.LANES + l])
+        (w[(L.R_D + L.X_Z) * L.LANES + l], w[(L.R_D + L.X_ZD) * L.LANES + l],
+         w[(L.R_D + L.X_X) * L.LANES + l], w[(L.R_D + L.X_XD) * L.LANES + l],
+         w[(L.R_D + L.X_Y) * L.LANES + l], w[(L.R_D + L.X_YD) * L.LANES + l]) = translational_rhs(
+            w[(L.R_T + L.X_XD) * L.LANES + l], w[(L.R_T + L.X_YD) * L.LANES + l],
+            w[(L.R_T + L.X_ZD) * L.LANES + l],
+            w[L.R_TRIG * L.LANES + l], w[(L.R_TRIG + 1) * L.LANES + l], w[(L.R_TRIG + 2) * L.LANES + l],
+            w[(L.R_TRIG + 3) * L.LANES + l], w[(L.R_TRIG + 4) * L.LANES + l], w[(L.R_TRIG + 5) * L.LANES + l],
+            w[L.R_U1M * L.LANES + l], w[L.R_U1MG * L.LANES + l], w[(L.R_C + L.D_G) * L.LANES + l],
+            ds[3 * L.LANES + l], ds[(N_CH + 3) * L.LANES + l],
+            w[(L.R_C + L.D_DRAG) * L.LANES + l] != 0.0, w[(L.R_C + L.D_AX) * L.LANES + l],
+            w[(L.R_C + L.D_AY) * L.LANES + l], w[(L.R_C + L.D_AZ) * L.LANES + l])
         _estimators_ch(w, l, 0)
         _estimators_ch(w, l, 1)
         _estimators_ch(w, l, 2)
@@ -813,15 +770,15 @@ def _fold(w, h, first):
     K + 2 k_i, and the next stage state y + h k_i. The block shares dt, so this
     is one flat loop over the contiguous rows of all states and lanes."""
     if first:
-        for i in range(N_STATE * LANES):
-            d = w[R_D * LANES + i]
-            w[R_K * LANES + i] = d
-            w[R_T * LANES + i] = w[R_Y * LANES + i] + h * d
+        for i in range(N_STATE * L.LANES):
+            d = w[L.R_D * L.LANES + i]
+            w[L.R_K * L.LANES + i] = d
+            w[L.R_T * L.LANES + i] = w[L.R_Y * L.LANES + i] + h * d
     else:
-        for i in range(N_STATE * LANES):
-            d = w[R_D * LANES + i]
-            w[R_K * LANES + i] = w[R_K * LANES + i] + 2.0 * d
-            w[R_T * LANES + i] = w[R_Y * LANES + i] + h * d
+        for i in range(N_STATE * L.LANES):
+            d = w[L.R_D * L.LANES + i]
+            w[L.R_K * L.LANES + i] = w[L.R_K * L.LANES + i] + 2.0 * d
+            w[L.R_T * L.LANES + i] = w[L.R_Y * L.LANES + i] + h * d
 
 
 #: |y| below which 28 finite states cannot sum to ±inf (the divergence test)
@@ -830,53 +787,53 @@ _SAFE = 1e300
 
 @jit
 def _loop_last(w, nl, n, h6):
-    """y_{n+1} = y + dt/6 (k1 + 2 k2 + 2 k3 + k4), stored in R_Y and R_T where
+    """y_{n+1} = y + dt/6 (k1 + 2 k2 + 2 k3 + k4), stored in L.R_Y and L.R_T where
     the lane is live; then the divergence test (model.diverged) on the
     left-to-right sum of y_{n+1}, which is finite when every |y| < _SAFE and
     only otherwise formed. A lane that diverges gets a zero state. Returns the
     lanes alive."""
     small = 1
-    for i in range(N_STATE * LANES):
-        y1 = w[R_Y * LANES + i] + h6 * (w[R_K * LANES + i] + w[R_D * LANES + i])
-        w[R_T * LANES + i] = y1
+    for i in range(N_STATE * L.LANES):
+        y1 = w[L.R_Y * L.LANES + i] + h6 * (w[L.R_K * L.LANES + i] + w[L.R_D * L.LANES + i])
+        w[L.R_T * L.LANES + i] = y1
         small &= where(abs(y1) < _SAFE, 1, 0)
     if small == 0:
         for l in range(nl):
-            w[R_ACC * LANES + l] = 0.0
+            w[L.R_ACC * L.LANES + l] = 0.0
         for k in range(N_STATE):
             for l in range(nl):
-                w[R_ACC * LANES + l] = w[R_ACC * LANES + l] + w[(R_T + k) * LANES + l]
+                w[L.R_ACC * L.LANES + l] = w[L.R_ACC * L.LANES + l] + w[(L.R_T + k) * L.LANES + l]
     n_live = 0
     for l in range(nl):
-        n_live += where(w[R_ALIVE * LANES + l] != 0.0, 1, 0)
+        n_live += where(w[L.R_ALIVE * L.LANES + l] != 0.0, 1, 0)
     if n_live == nl:
-        for i in range(N_STATE * LANES):
-            w[R_Y * LANES + i] = w[R_T * LANES + i]
+        for i in range(N_STATE * L.LANES):
+            w[L.R_Y * L.LANES + i] = w[L.R_T * L.LANES + i]
     else:
         for k in range(N_STATE):
             for l in range(nl):
-                keep = w[R_ALIVE * LANES + l] == 0.0
-                y = where(keep, w[(R_Y + k) * LANES + l], w[(R_T + k) * LANES + l])
-                w[(R_Y + k) * LANES + l] = y
-                w[(R_T + k) * LANES + l] = y
+                keep = w[L.R_ALIVE * L.LANES + l] == 0.0
+                y = where(keep, w[(L.R_Y + k) * L.LANES + l], w[(L.R_T + k) * L.LANES + l])
+                w[(L.R_Y + k) * L.LANES + l] = y
+                w[(L.R_T + k) * L.LANES + l] = y
     n_alive = 0
     n_died = 0
     for l in range(nl):
-        live = w[R_ALIVE * LANES + l] != 0.0
-        acc = where(small != 0, 0.0, w[R_ACC * LANES + l])
-        div = live & diverged(acc, w[(R_Y + L.X_PHI) * LANES + l],
-                              w[(R_Y + L.X_THETA) * LANES + l], w[(R_Y + L.X_Z) * LANES + l],
-                              w[(_ch(3) + L.DC_REF) * LANES + l],
-                              w[(R_C + L.D_MAX_ANGLE) * LANES + l],
-                              w[(R_C + L.D_MAX_ALT_ERR) * LANES + l])
-        old = w[R_NDIV * LANES + l]
-        w[R_NDIV * LANES + l] = where(div, float(n + 1), old)
-        w[R_ALIVE * LANES + l] = where(live & (not div), 1.0, 0.0)
+        live = w[L.R_ALIVE * L.LANES + l] != 0.0
+        acc = where(small != 0, 0.0, w[L.R_ACC * L.LANES + l])
+        div = live & diverged(acc, w[(L.R_Y + L.X_PHI) * L.LANES + l],
+                              w[(L.R_Y + L.X_THETA) * L.LANES + l], w[(L.R_Y + L.X_Z) * L.LANES + l],
+                              w[(_ch(3) + L.DC_REF) * L.LANES + l],
+                              w[(L.R_C + L.D_MAX_ANGLE) * L.LANES + l],
+                              w[(L.R_C + L.D_MAX_ALT_ERR) * L.LANES + l])
+        old = w[L.R_NDIV * L.LANES + l]
+        w[L.R_NDIV * L.LANES + l] = where(div, float(n + 1), old)
+        w[L.R_ALIVE * L.LANES + l] = where(live & (not div), 1.0, 0.0)
         n_alive += where(live & (not div), 1, 0)
         n_died += where(div, 1, 0)
     if n_died > 0:
         for l in range(nl):
-            if w[R_NDIV * LANES + l] == n + 1:
+            if w[L.R_NDIV * L.LANES + l] == n + 1:
                 _kill_lane(w, l)
     return n_alive
 
@@ -891,21 +848,21 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
     the disturbances at the stage times, the control law at t_n (measurement
     noise first, at an update), its metrics, then one classic RK4 step with U
     and Ωr held; at n == n_total only the law and its metrics. ``paths`` says
-    which block-level option loops this block needs (``BLOCK_PATHS``).
+    which block-level option loops this block needs (``L.BLOCK_PATHS``).
 
-    ``nl`` is LANES, passed at run time so that LLVM vectorises the lane loops
+    ``nl`` is L.LANES, passed at run time so that LLVM vectorises the lane loops
     instead of unrolling them (numba leaves the SLP vectoriser off).
     """
     half = n_total // 2
-    dt = w[(R_C + L.D_DT) * LANES]     # the same for every lane of the block
+    dt = w[(L.R_C + L.D_DT) * L.LANES]     # the same for every lane of the block
     h2 = 0.5 * dt
     h6 = dt / 6.0
-    pow_ = paths[B_POW] != 0
-    tanh_ = paths[B_TANH] != 0
-    noise = paths[B_NOISE] != 0
-    matched = paths[B_MATCHED] != 0
-    harm2 = paths[B_HARM2] != 0
-    dnoise = paths[B_DNOISE] != 0
+    pow_ = paths[L.B_POW] != 0
+    tanh_ = paths[L.B_TANH] != 0
+    noise = paths[L.B_NOISE] != 0
+    matched = paths[L.B_MATCHED] != 0
+    harm2 = paths[L.B_HARM2] != 0
+    dnoise = paths[L.B_DNOISE] != 0
     for n in range(n0, n1):
         if n_alive == 0:
             break       # every lane of the block has diverged
@@ -934,19 +891,19 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
         if n == n_total:
             break
         # classic RK4 with U and Ωr held
-        _loop_stage(w, dd[:DD_AT], nl)
+        _loop_stage(w, dd[:L.DD_AT], nl)
         _fold(w, h2, True)
         if _loop_trig(w, nl) > 0:
             _fix_trig(w)
-        _loop_stage(w, dd[DD_AT:2 * DD_AT], nl)
+        _loop_stage(w, dd[L.DD_AT:2 * L.DD_AT], nl)
         _fold(w, h2, False)
         if _loop_trig(w, nl) > 0:
             _fix_trig(w)
-        _loop_stage(w, dd[DD_AT:2 * DD_AT], nl)
+        _loop_stage(w, dd[L.DD_AT:2 * L.DD_AT], nl)
         _fold(w, dt, False)
         if _loop_trig(w, nl) > 0:
             _fix_trig(w)
-        _loop_stage(w, dd[2 * DD_AT:], nl)
+        _loop_stage(w, dd[2 * L.DD_AT:], nl)
         n_alive = _loop_last(w, nl, n, h6)
     return n_alive
 
@@ -954,43 +911,43 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
 @jit
 def _block_paths(w, slot, b, paths):
     """Which option loops block b needs, from its live lanes."""
-    for k in range(N_PATHS):
+    for k in range(L.N_PATHS):
         paths[b, k] = 0
-    for l in range(LANES):
-        if slot[b * LANES + l] < 0:
+    for l in range(L.LANES):
+        if slot[b * L.LANES + l] < 0:
             continue
-        if w[(R_C + L.D_ANY_POW) * LANES + l] != 0.0:
-            paths[b, B_POW] = 1
-        if w[(R_C + L.D_SWITCHING) * LANES + l] == L.SW_TANH:
-            paths[b, B_TANH] = 1
-        if w[(R_C + L.D_NOISE_ON) * LANES + l] != 0.0:
-            paths[b, B_NOISE] = 1
-        if w[(R_C + L.D_ANY_MATCHED) * LANES + l] != 0.0:
-            paths[b, B_MATCHED] = 1
-        if w[(R_C + L.D_ANY_HARM2) * LANES + l] != 0.0:
-            paths[b, B_HARM2] = 1
-        if w[(R_C + L.D_ANY_DNOISE) * LANES + l] != 0.0:
-            paths[b, B_DNOISE] = 1
+        if w[(L.R_C + L.D_ANY_POW) * L.LANES + l] != 0.0:
+            paths[b, L.B_POW] = 1
+        if w[(L.R_C + L.D_SWITCHING) * L.LANES + l] == L.SW_TANH:
+            paths[b, L.B_TANH] = 1
+        if w[(L.R_C + L.D_NOISE_ON) * L.LANES + l] != 0.0:
+            paths[b, L.B_NOISE] = 1
+        if w[(L.R_C + L.D_ANY_MATCHED) * L.LANES + l] != 0.0:
+            paths[b, L.B_MATCHED] = 1
+        if w[(L.R_C + L.D_ANY_HARM2) * L.LANES + l] != 0.0:
+            paths[b, L.B_HARM2] = 1
+        if w[(L.R_C + L.D_ANY_DNOISE) * L.LANES + l] != 0.0:
+            paths[b, L.B_DNOISE] = 1
 
 
 @jit
 def _init_blocks(table, rows, W, slot, alive, paths):
-    """Lane l of block b gets table row rows[b·LANES + l] (slot = that row), or,
+    """Lane l of block b gets table row rows[b·L.LANES + l] (slot = that row), or,
     past the end of ``rows``, a dead copy of the last one (slot −1); then the
     block's live-lane count and option paths."""
     n_rows = rows.shape[0]
     c = np.empty(L.N_DERIVED)
     for b in range(W.shape[0]):
         w = W[b]
-        for l in range(LANES):
-            i = b * LANES + l
+        for l in range(L.LANES):
+            i = b * L.LANES + l
             _init_lane(w, l, table[rows[min(i, n_rows - 1)]], c)
             if i < n_rows:
                 slot[i] = rows[i]
             else:
                 slot[i] = -1
                 _kill_lane(w, l)
-        alive[b] = min(LANES, n_rows - b * LANES)
+        alive[b] = min(L.LANES, n_rows - b * L.LANES)
         _block_paths(w, slot, b, paths)
 
 
@@ -999,7 +956,7 @@ def _phase(W, n_blocks, n0, n1, n_total, nl, paths, alive):
     """Steps [n0, n1) of blocks 0 .. n_blocks − 1, in parallel."""
     for b in prange(n_blocks):
         if alive[b] > 0:
-            dd = np.zeros(3 * DD_AT)
+            dd = np.zeros(3 * L.DD_AT)
             alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, alive[b], paths[b])
 
 
@@ -1007,36 +964,36 @@ def _phase(W, n_blocks, n0, n1, n_total, nl, paths, alive):
 def _compact(W, n_blocks, n_total, slot, alive, paths, metrics, final):
     """Write the metrics of the lanes that have died (of every lane if
     ``final``), then move the live lanes of the last blocks into the dead lanes
-    of the first ones, so that ceil(live / LANES) blocks hold them all; returns
+    of the first ones, so that ceil(live / L.LANES) blocks hold them all; returns
     that number. A lane's numbers are its column of the work array, all of
     which moves with it, so where it runs does not change them."""
     n_live = 0
     for b in range(n_blocks):
         w = W[b]
-        for l in range(LANES):
-            s = b * LANES + l
-            if slot[s] >= 0 and (final or w[R_ALIVE * LANES + l] == 0.0):
+        for l in range(L.LANES):
+            s = b * L.LANES + l
+            if slot[s] >= 0 and (final or w[L.R_ALIVE * L.LANES + l] == 0.0):
                 _finish_lane(w, l, n_total, metrics[slot[s]])
                 slot[s] = -1
             if slot[s] >= 0:
                 n_live += 1
-    nb = (n_live + LANES - 1) // LANES
+    nb = (n_live + L.LANES - 1) // L.LANES
     d = 0
-    for s in range(nb * LANES, n_blocks * LANES):
+    for s in range(nb * L.LANES, n_blocks * L.LANES):
         if slot[s] < 0:
             continue
         while slot[d] >= 0:
             d += 1
-        src, ls = W[s // LANES], s % LANES
-        dst, ld = W[d // LANES], d % LANES
-        for r in range(N_ROWS):
-            dst[r * LANES + ld] = src[r * LANES + ls]
+        src, ls = W[s // L.LANES], s % L.LANES
+        dst, ld = W[d // L.LANES], d % L.LANES
+        for r in range(L.N_ROWS):
+            dst[r * L.LANES + ld] = src[r * L.LANES + ls]
         slot[d] = slot[s]
         slot[s] = -1
     for b in range(nb):
         alive[b] = 0
-        for l in range(LANES):
-            alive[b] += 1 if slot[b * LANES + l] >= 0 else 0
+        for l in range(L.LANES):
+            alive[b] += 1 if slot[b * L.LANES + l] >= 0 else 0
         _block_paths(W[b], slot, b, paths)
     return nb
 
@@ -1059,7 +1016,7 @@ MAX_BLOCKS = 512
 
 def _zeros_aligned(n, m):
     """np.zeros((n, m)) starting on a 64-byte boundary (one cache line). numpy
-    aligns to 16 bytes only; a row of LANES doubles is then split over two
+    aligns to 16 bytes only; a row of L.LANES doubles is then split over two
     lines, and with 512-bit vectors every load and store of the lane loops
     straddles a line boundary. m · 8 is a multiple of 64 (LANES = 16), so every
     block's work array is aligned too."""
@@ -1071,15 +1028,15 @@ def _zeros_aligned(n, m):
 def _run_group(table, rows, n_total, metrics):
     """Every step of the rows ``rows`` of ``table`` (one number of steps and
     one dt), phase by phase, packing the live lanes between phases."""
-    n_blocks = -(-len(rows) // LANES)
-    W = _zeros_aligned(n_blocks, N_ROWS * LANES)  # the sums and the memory start at 0
-    slot = np.empty(n_blocks * LANES, dtype=np.int64)
+    n_blocks = -(-len(rows) // L.LANES)
+    W = _zeros_aligned(n_blocks, L.N_ROWS * L.LANES)  # the sums and the memory start at 0
+    slot = np.empty(n_blocks * L.LANES, dtype=np.int64)
     alive = np.empty(n_blocks, dtype=np.int64)
-    paths = np.zeros((n_blocks, N_PATHS), dtype=np.int64)
+    paths = np.zeros((n_blocks, L.N_PATHS), dtype=np.int64)
     _init_blocks(table, rows, W, slot, alive, paths)
     for n0 in range(0, n_total + 1, PHASE):
         n1 = min(n0 + PHASE, n_total + 1)
-        _phase(W, n_blocks, n0, n1, n_total, LANES, paths, alive)
+        _phase(W, n_blocks, n0, n1, n_total, L.LANES, paths, alive)
         n_blocks = _compact(W, n_blocks, n_total, slot, alive, paths, metrics, n1 > n_total)
         if n_blocks == 0:
             break
@@ -1111,8 +1068,8 @@ def run_batch_blocked(table, metrics):
     dts = table[:, L.P_DT]
     for n_total, dt in sorted(set(zip(steps.tolist(), dts.tolist()))):
         idx = np.flatnonzero((steps == n_total) & (dts == dt))
-        for a in range(0, len(idx), MAX_BLOCKS * LANES):
-            _run_group(table, idx[a:a + MAX_BLOCKS * LANES], int(n_total), metrics)
+        for a in range(0, len(idx), MAX_BLOCKS * L.LANES):
+            _run_group(table, idx[a:a + MAX_BLOCKS * L.LANES], int(n_total), metrics)
     return metrics
 
 
@@ -1122,19 +1079,19 @@ def _run_traced(table, rows, every, traces, n_records, metrics):
     parallel loop, which would cost a parfor's compile time for what is
     usually one traced sample."""
     for i in range(rows.shape[0]):
-        W = np.zeros((1, N_ROWS * LANES))
-        slot = np.empty(LANES, dtype=np.int64)
+        W = np.zeros((1, L.N_ROWS * L.LANES))
+        slot = np.empty(L.LANES, dtype=np.int64)
         alive = np.empty(1, dtype=np.int64)
-        paths = np.zeros((1, N_PATHS), dtype=np.int64)
+        paths = np.zeros((1, L.N_PATHS), dtype=np.int64)
         _init_blocks(table, rows[i:i + 1], W, slot, alive, paths)
         w = W[0]
-        dd = np.zeros(3 * DD_AT)
-        dt = w[(R_C + L.D_DT) * LANES]
-        n_total = int(w[(R_C + L.D_NSTEPS) * LANES])
+        dd = np.zeros(3 * L.DD_AT)
+        dt = w[(L.R_C + L.D_DT) * L.LANES]
+        n_total = int(w[(L.R_C + L.D_NSTEPS) * L.LANES])
         tr = traces[i]
         k = 0
         a = 1
-        # LANES at run time: the constant itself would make numba compile
+        # L.LANES at run time: the constant itself would make numba compile
         # _run_steps and every lane loop again, for a literal 16
         nl = slot.shape[0]
         for n in range(n_total + 1):
@@ -1142,15 +1099,15 @@ def _run_traced(table, rows, every, traces, n_records, metrics):
             if rec:
                 tr[k, L.T_T] = n * dt
                 for s in range(L.N_PLANT):
-                    tr[k, L.T_STATE + s] = w[(R_Y + s) * LANES]
+                    tr[k, L.T_STATE + s] = w[(L.R_Y + s) * L.LANES]
             a = _run_steps(w, dd, n, n + 1, n_total, nl, a, paths[0])
             if rec:
                 for s in range(4):
-                    tr[k, L.T_U + s] = w[(R_U + s) * LANES]
+                    tr[k, L.T_U + s] = w[(L.R_U + s) * L.LANES]
                 for j in range(N_CH):
-                    tr[k, L.T_D + j] = w[(R_DIST + j) * LANES]
-                    tr[k, L.T_DHAT + j] = w[(R_DHATH + j) * LANES]
-                    tr[k, L.T_S + j] = w[(R_SH + j) * LANES]
+                    tr[k, L.T_D + j] = w[(L.R_DIST + j) * L.LANES]
+                    tr[k, L.T_DHAT + j] = w[(L.R_DHATH + j) * L.LANES]
+                    tr[k, L.T_S + j] = w[(L.R_SH + j) * L.LANES]
                 k += 1
             if a == 0:
                 break

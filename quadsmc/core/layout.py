@@ -49,9 +49,9 @@ N_OBS = N_DIF = 2 * N_CH
 # Modes: numbers in the parameter row, so one compiled kernel serves all.
 # --------------------------------------------------------------------------
 SWITCHING = ("sign", "sat", "tanh")
-declare("SW_", tuple(s.upper() for s in SWITCHING))
+declare("SW_", tuple(s.upper() for s in SWITCHING))   # SW_SIGN, SW_SAT, SW_TANH
 DERIVATIVE = ("levant", "model", "zero")
-declare("DER_", tuple(s.upper() for s in DERIVATIVE))
+declare("DER_", tuple(s.upper() for s in DERIVATIVE))   # DER_LEVANT, DER_MODEL, DER_ZERO
 #: controller.kind: the paper's DO-based NTSMC; the same without its observer
 #: (d̂ = 0, dd̂/dt = 0); a linear sliding surface s = c e1 + (x2 + d̂) with the
 #: same observer; a PID per channel with anti-windup.
@@ -90,7 +90,7 @@ _GLOBAL_FIELDS = (
 )
 GLOBAL_PARAMS = tuple(name for name, _ in _GLOBAL_FIELDS)
 P_CH = declare("P_", tuple(key for _, key in _GLOBAL_FIELDS))   # first per-channel column
-P_INIT = P_INIT_PHI   # noqa: F821  (declared above) init.<state k> at P_INIT + k
+P_INIT = GLOBAL_PARAMS.index("init.phi")   # init.<state k> at P_INIT + k
 
 _CH_FIELDS = (
     ("dist.{ch}.amplitude", "AMP"), ("dist.{ch}.frequency", "FREQ"),
@@ -184,12 +184,58 @@ N_TRACE = declare("T_", ("T", ("STATE", N_PLANT), ("U", 4), ("D", N_CH),
                           ("DHAT", N_CH), ("S", N_CH)))
 
 
+# --------------------------------------------------------------------------
+# The drivers' work array (core/blocked.py): samples run in blocks of LANES;
+# a block's numbers are one flat array w, row r of lane l at w[r * LANES + l].
+# --------------------------------------------------------------------------
+#: Samples per block (8 and 32 were slower; see benchmarks/blocked_notes.md).
+LANES = 16
+
+N_ROWS = declare("R_", (
+    ("Y", N_STATE),        # state y_n
+    ("T", N_STATE),        # RK4 stage state (y_n at the start of a step)
+    ("K", N_STATE),        # k1 + 2 k2 + 2 k3 accumulated stage by stage
+    ("D", N_STATE),        # the current stage's derivative
+    ("C", N_DERIVED),    # derived constants (core/derive.py), one column per lane
+    ("DIST", N_CH),        # d_j(t_n), for the metrics
+    ("TRIG", 6),           # sin, cos of φ, θ, ψ at the stage state
+    ("MTRIG", 2),          # cos φ, cos θ of the measured state (noise on)
+    ("U", 4),              # applied U1..U4 over the step
+    "U1M", "U1MG",         # U1/m and U1/(m g) over the step (plant's m)
+    "OMR",                 # Ωr of the applied speeds
+    ("DHAT", N_CH), ("DDHAT", N_CH), ("V", N_CH),     # control-law intermediates
+    ("SIGPQ", N_CH), ("SIG2M", N_CH), ("S", N_CH), ("SW", N_CH),
+    ("DHATH", N_CH), ("SH", N_CH),    # d̂ and s of the last control update (held)
+    ("MEAS", 2 * N_CH),    # measurement noise of the last update: channel j at 2j, 2j + 1
+    ("WAPP", 4),           # squared speeds commanded and applied since the last update
+    ("WNEXT", 4),          # with control.delay: the command waiting for the next update
+    ("OM", 4),             # lagged rotor speeds (rotor.time_constant > 0)
+    ("PIDI", N_CH),        # PID integrals
+    ("TONE", 2 * N_CH * N_NOISE_TONES),   # sin, cos of w_k t_n + p_k of each noise tone
+    "SATC",                # 1: the last command clipped a rotor
+    "CNT",                 # steps to the next control update
+    "NUPD",                # control updates so far (the noise counter)
+    ("MAXE", N_CH), ("ELAST", N_CH), ("SUME2", N_CH), ("LASTOUT", N_CH),   # online metrics,
+    ("MAXU", N_CH), ("SUMU2", N_CH), ("TVU", N_CH), ("UPREV", N_CH),       # in model.metric_step's
+    ("LATEE2", N_CH), ("LATEDT2", N_CH),                                   # order
+    "NSAT",                # steps with a rotor clipped
+    "ALIVE",               # 1 until the lane diverges
+    "NDIV",                # step count at divergence, -1 if none
+    "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
+))
+#: the disturbance array dd: d_j then m_j for each stage time (t_n, + h/2, + h)
+DD_AT = 2 * N_CH * LANES
+
+#: the block-level option loops, and the derived constant each is read from
+BLOCK_PATHS = ("POW", "TANH", "NOISE", "MATCHED", "HARM2", "DNOISE")
+N_PATHS = declare("B_", BLOCK_PATHS)
+
+
+
 def _check():
     """The name tuples and the declared tables must agree in length."""
     pairs = ((len(STATE_NAMES), N_PLANT), (len(CH_METRICS), M_CH_STRIDE),
-             (len(GLOBAL_METRICS), M_CH), (len(TRACE_NAMES), N_TRACE),
-             (len(SWITCHING), SW_TANH + 1), (len(DERIVATIVE), DER_ZERO + 1),  # noqa: F821
-             (len(CONTROLLERS), K_PID + 1))  # noqa: F821
+             (len(GLOBAL_METRICS), M_CH), (len(TRACE_NAMES), N_TRACE))
     for a, b in pairs:
         if a != b:
             raise RuntimeError(f"layout: a name table and its declaration disagree ({a} != {b})")

@@ -6,8 +6,11 @@ No function here indexes a work array, allocates, or calls anything but
 branches. The drivers in :mod:`.blocked` load a sample's numbers, call these
 and store the results: the lane-blocked sweep driver for 16 samples at a time
 (LLVM vectorises the loops, since everything here is inlined and
-branch-free), the trace driver for one. The same source would compile as a
-``numba.cuda`` device function.
+branch-free), the trace driver for one. They are written under the rules of
+a ``numba.cuda`` device function (no allocation, no arrays, no Python objects,
+only :mod:`math` and the select and bit-cast primitives of :mod:`.fmath`);
+those primitives are numba intrinsics registered for the CPU target today, so a
+GPU driver would register the same three for CUDA and reuse this module.
 
 Section numbers refer to docs/SPEC.md.
 """
