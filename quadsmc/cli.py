@@ -2,22 +2,71 @@
 
 Bad input (a parameter that breaks its rule, an unknown name, a path that
 cannot be written, a file that is not ours) prints one line on stderr and
-exits with code 2; nothing is left half-written.
+exits with code 2; nothing is left half-written. Click's own usage errors and
+any warning are one line too (docs/data-safety.md).
 """
 from __future__ import annotations
 
 import functools
 import json
 import math
+import os
 import shutil
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from typer.core import TyperGroup
+
+try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones raised
+    from typer._click import exceptions as _cx
+    from typer._click import echo as _echo
+except ImportError:  # pragma: no cover - older Typer on the real Click
+    from click import exceptions as _cx
+    from click import echo as _echo
 
 from .errors import QuadsmcError, UserError
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """Any warning as one line on stderr."""
+    sys.stderr.write(f"warning: {_one_line(message)}\n")
+
+
+class OneLineGroup(TyperGroup):
+    """The command group: Click's usage errors (a bad option value, an unknown
+    option, a missing argument) become one line, ``error: ...``, exit code 2;
+    warnings become one line each."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line
+            try:
+                rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+            except _cx.NoArgsIsHelpError as exc:
+                _echo(exc.ctx.get_help())
+                sys.exit(0)
+            except _cx.UsageError as exc:
+                cmd = exc.ctx.command_path if exc.ctx is not None else "quadsweep"
+                _echo(f"error: {_one_line(exc.format_message())} (see '{cmd} --help')",
+                           err=True)
+                sys.exit(2)
+            except _cx.ClickException as exc:
+                _echo(f"error: {_one_line(exc.format_message())}", err=True)
+                sys.exit(exc.exit_code)
+            except _cx.Abort:
+                _echo("aborted", err=True)
+                sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
 app = typer.Typer(
     name="quadsweep",
@@ -29,6 +78,7 @@ app = typer.Typer(
     add_completion=False,
     rich_markup_mode=None,
     pretty_exceptions_enable=False,
+    cls=OneLineGroup,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
@@ -39,13 +89,18 @@ SetOpt = Annotated[Optional[list[str]], typer.Option(
 
 
 def user_errors(func):
-    """Turn a QuadsmcError into one line on stderr and exit code 2."""
+    """Turn a QuadsmcError, or an OSError from the disk (full, a file-size
+    limit, ...), into one line on stderr and exit code 2."""
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
         except QuadsmcError as exc:
-            typer.echo(f"error: {exc}", err=True)
+            typer.echo(f"error: {_one_line(exc)}", err=True)
+            raise typer.Exit(2) from None
+        except OSError as exc:
+            where = f"{exc.filename}: " if exc.filename else ""
+            typer.echo(f"error: {where}{_one_line(exc.strerror or exc)}", err=True)
             raise typer.Exit(2) from None
     return wrapper
 
@@ -61,22 +116,6 @@ def fresh_path(stem: str, suffix: str = "", root: Path = Path("results")) -> Pat
         path = base.with_name(f"{base.name}-{k}{suffix}")
         k += 1
     return path
-
-
-def check_writable_target(path: Path, overwrite: bool) -> None:
-    """Refuse an existing target without --overwrite and an unwritable parent."""
-    if path.exists() and not overwrite:
-        raise UserError(f"--out {path}: exists; pass --overwrite to replace it")
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"--out {path}: cannot create {parent} ({exc.strerror})") from None
-    try:
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=".quadsmc-probe-"):
-            pass
-    except OSError as exc:
-        raise UserError(f"--out {path}: cannot write in {parent} ({exc.strerror})") from None
 
 
 def _fmt(x: float, unit: str = "") -> str:
@@ -137,29 +176,35 @@ def simulate(
     from .params import Scenario
     from .simulate import simulate as run_one
 
-    if every < 1:
-        raise UserError(f"--every: must be a positive whole number; got {every}")
-    scenario = Scenario.from_assignments(set_ or [])
-    out = out if out is not None else fresh_path("simulate")
-    check_writable_target(out, overwrite)
-    traj = run_one(scenario, every=every)
+    from . import budget, outputs
 
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
-        meta = results.provenance(kind="trajectory", overrides=scenario.overrides,
-                                  every=every, dt=scenario["sim.dt"],
-                                  horizon=scenario["sim.horizon"], metrics=traj.metrics)
-        results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
-        if plots:
-            from .plots import trajectory_figures
-            refs = {ch: scenario[f"ref.{ch}"] for ch in L.CHANNELS}
-            trajectory_figures(traj.frame, refs, tmp)
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
+    budget.whole_number("--every", every, 1)
+    scenario = Scenario.from_assignments(set_ or [])
+    budget.check_run(scenario.row[None, :], [0], every)   # the trace fits its budget
+    out = out if out is not None else fresh_path("simulate")
+    outputs.check_target(out, overwrite=overwrite)
+    with outputs.OutputLock(out):
+        outputs.check_target(out, overwrite=overwrite)   # again, under the lock
+        traj = run_one(scenario, every=every)
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+        try:
+            meta = results.provenance(kind="trajectory", overrides=scenario.overrides,
+                                      every=every, dt=scenario["sim.dt"],
+                                      horizon=scenario["sim.horizon"], metrics=traj.metrics)
+            results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
+            if plots:
+                from .plots import trajectory_figures
+                refs = {ch: scenario[f"ref.{ch}"] for ch in L.CHANNELS}
+                trajectory_figures(traj.frame, refs, tmp)
+            # the marker: what quadsmc wrote here, so --overwrite may replace it
+            (tmp / outputs.MARKER).write_text(results.dumps(
+                {"kind": "trajectory", "files": sorted(os.listdir(tmp)), "meta": meta}))
+            if os.path.lexists(out):
+                outputs.remove(out)
+            tmp.rename(out)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
 
     m = traj.metrics
     typer.echo(f"status: {traj.status.message}"
@@ -232,8 +277,6 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
             raise UserError(f"--resume: no interrupted '{defn.name}' sweep with these arguments "
                             "under results/; pass --out FILE")
         out = out or fresh_path(defn.name, ".parquet" if single else "")
-    elif not resume:
-        check_writable_target(out, overwrite)
     progress = sys.stderr.isatty() and not quiet
     try:
         res = run_sweep(defn, out, chunk_size=chunk_size, n_threads=threads, resume=resume,
@@ -284,11 +327,19 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     xs = [x] if x else varied
     if not xs:
         raise UserError("plot: the file names no varied parameter; pass --x PARAM")
+    from .budget import MAX_BINS, whole_number
+    from .results import is_numeric
+    whole_number("--bins", bins, 1, MAX_BINS)
     for p in xs + ([y] if y else []):
         if p not in df.columns:
             raise UserError(f"--x/--y {p}: not a column of this result")
+        if not is_numeric(df[p]):
+            raise UserError(f"--x/--y {p}: holds labels, not numbers, so it cannot be an axis; "
+                            f"use --where {p}=... for one of them, or summarize --by {p}")
     if metric and metric not in df.columns:
         raise UserError(f"--metric {metric}: not a column of this result")
+    if metric and not is_numeric(df[metric]):
+        raise UserError(f"--metric {metric}: holds labels, not numbers")
     fmt = ("png", "svg") if svg else ("png",)
     path = Path(path)
     stem = path.name.removesuffix(".parquet")
@@ -483,7 +534,11 @@ def summarize(
     not diverged and every channel settled into its band (metric.<ch>.band).
     """
     from . import results
+    from .budget import MAX_BINS, whole_number
     from .core import layout as L
+    whole_number("--bins", bins, 1, MAX_BINS)
+    if csv and as_json:
+        raise UserError("--csv and --json: choose one")
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
@@ -515,7 +570,9 @@ def summarize(
     from .params import MODE, SPECS, format_value
     spec = SPECS.get(by)
     for r in rates.itertuples():
-        if spec is not None and spec.kind == MODE:
+        if isinstance(r.lo, str):
+            span = r.lo
+        elif spec is not None and spec.kind == MODE:
             span = format_value(spec, r.lo)
         else:
             span = f"{r.lo:.4g}" if r.lo == r.hi else f"[{r.lo:.4g}, {r.hi:.4g}]"

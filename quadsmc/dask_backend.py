@@ -12,9 +12,13 @@ Needs the optional extra: ``pip install 'quadsmc[dask]'``.
 """
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
+import re
 from collections import OrderedDict
 
+from .budget import MAX_WORKERS, SCHEDULER_TIMEOUT, whole_number
 from .errors import UserError
 
 __all__ = ["DaskExecutor", "require_distributed"]
@@ -50,6 +54,32 @@ def run_chunk_task(sweep: dict, digest: str, a: int, b: int, n_threads: int | No
     return a, b, compute_chunk(defn, values, row, a, b, n_threads)
 
 
+_ADDRESS = re.compile(r"(?:(tcp|tls)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
+
+
+def check_address(address) -> str:
+    """A scheduler address ``[tcp|tls://]HOST:PORT``, or a one-line UserError."""
+    m = _ADDRESS.fullmatch(str(address).strip()) if isinstance(address, str) else None
+    if m is None or not 1 <= int(m.group(3)) <= 65535:
+        raise UserError(f"--scheduler {address}: not a scheduler address; expected "
+                        "tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786")
+    return address.strip() if m.group(1) else "tcp://" + address.strip()
+
+
+@contextlib.contextmanager
+def _quiet_logs():
+    """Dask's own log lines (several per failed connection) are not ours to print."""
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    old = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for lg, lv in zip(loggers, old):
+            lg.setLevel(lv)
+
+
 def _worker_pid():
     return os.getpid()
 
@@ -74,28 +104,66 @@ class DaskExecutor:
         if scheduler is not None and workers is not None:
             raise UserError("--scheduler and --workers: give one (an existing cluster, "
                             "or the size of a local one)")
-        if workers is not None and workers < 1:
-            raise UserError(f"--workers: must be a positive whole number; got {workers}")
+        if workers is not None:
+            workers = whole_number("--workers", workers, 1, MAX_WORKERS)
         self.defn = defn
-        self.scheduler = scheduler
+        self.scheduler = check_address(scheduler) if scheduler is not None else None
+        self.address = scheduler
         self.workers = workers if workers is not None else (os.cpu_count() or 1)
         self.retries = retries
         self.n_threads = n_threads
         self.client = None
         self.cluster = None
 
-    def _connect(self):
+    def start(self):
+        """Connect (or start the local cluster) before the sweep writes anything;
+        a scheduler that does not answer within ``SCHEDULER_TIMEOUT`` s is one line."""
+        if self.client is not None:
+            return
         d = self.distributed
         if self.scheduler is not None:
-            try:
-                self.client = d.Client(self.scheduler, timeout="20s")
-            except (OSError, TimeoutError) as exc:
-                raise UserError(f"--scheduler {self.scheduler}: cannot connect ({exc})") from None
+            self.client = self._client_within_timeout()
         else:
             self.cluster = d.LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                           processes=True, dashboard_address=None,
                                           silence_logs=40)
             self.client = d.Client(self.cluster)
+
+    _connect = start
+
+    def _client_within_timeout(self):
+        """A Client of ``self.scheduler``, or a one-line UserError within
+        ``SCHEDULER_TIMEOUT`` s: a closed port fails at once; a server that
+        accepts but does not speak Dask's protocol (an HTTP server, say) is
+        given up on when the time is out (Dask's own timeout does not cover it)."""
+        import socket
+        import threading
+        m = _ADDRESS.fullmatch(self.scheduler)
+        host, port = m.group(2).strip("[]"), int(m.group(3))
+        where = f"--scheduler {self.address}"
+        try:
+            socket.create_connection((host, port), timeout=SCHEDULER_TIMEOUT).close()
+        except OSError as exc:
+            raise UserError(f"{where}: cannot connect ({exc.strerror or exc})") from None
+        box = {}
+
+        def connect():
+            try:
+                with _quiet_logs():
+                    box["client"] = self.distributed.Client(
+                        self.scheduler, timeout=f"{SCHEDULER_TIMEOUT:g}s", set_as_default=False)
+            except BaseException as exc:  # OSError, TimeoutError, CommClosedError, ...
+                box["error"] = exc
+        t = threading.Thread(target=connect, name="quadsmc-connect", daemon=True)
+        t.start()
+        t.join(SCHEDULER_TIMEOUT + 1.0)
+        if "client" in box:
+            return box["client"]
+        exc = box.get("error")
+        reason = (" ".join(str(exc).split())[:160] or type(exc).__name__) if exc is not None \
+            else f"{host}:{port} accepts connections but does not answer as a Dask scheduler"
+        raise UserError(f"{where}: no Dask scheduler answered within {SCHEDULER_TIMEOUT:g} s "
+                        f"({reason})")
 
     def worker_pids(self) -> dict:
         """Worker address -> process id (for tests and diagnostics)."""
@@ -111,7 +179,7 @@ class DaskExecutor:
 
     def __call__(self, todo, compute):
         """Submit every chunk; yield ``(a, b, metrics)`` as they finish."""
-        self._connect()
+        self.start()
         try:
             sweep, digest = self.defn.to_dict(), self.defn.digest
             futures = [self.client.submit(run_chunk_task, sweep, digest, a, b, self.n_threads,

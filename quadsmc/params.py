@@ -378,9 +378,9 @@ def validate_table(table: np.ndarray) -> None:
         if bad.any():
             _fail(n, name, bad, v, spec.rule)
     # cross-parameter rules
-    dt = table[:, column("sim.dt")]
+    from .budget import steps as checked_steps
     horizon = table[:, column("sim.horizon")]
-    steps = horizon / dt
+    steps = checked_steps(table)          # finite, 1 .. budget.MAX_STEPS
     bad = np.abs(steps - np.round(steps)) > 1e-9 * np.maximum(1.0, steps)
     if bad.any():
         _fail(n, "sim.horizon", bad, horizon, "a whole number of sim.dt steps")

@@ -86,6 +86,36 @@ def trajectory_figures(frame, refs: dict[str, float], out_dir: Path) -> list[Pat
 # ---------------------------------------------------------------------------
 # sweep figures
 # ---------------------------------------------------------------------------
+def _axis(x: np.ndarray, bins: int):
+    """How a parameter is binned on an axis: ``(index per sample, edges,
+    centers, tick labels or None)``; index -1 for NaN.
+
+    A parameter with at most ``bins`` distinct values, or one holding ±inf (a
+    grid over ``rotor.omega_max`` includes inf = no limit), is put on an axis
+    of its levels, one cell each, labelled with the values; otherwise
+    ``bins`` equal-width bins span its finite values."""
+    values = np.unique(x[~np.isnan(x)])
+    finite = values[np.isfinite(values)]
+    if values.size and (values.size <= bins or (finite.size < values.size and values.size <= 100)):
+        idx = np.where(np.isnan(x), -1, np.searchsorted(values, x))
+        k = values.size
+        labels = [f"{v:.4g}" for v in values]
+        return idx, np.arange(k + 1) - 0.5, np.arange(k, dtype=float), labels
+    lo, hi = (finite[0], finite[-1]) if finite.size else (0.0, 1.0)
+    if lo == hi:
+        lo, hi = lo - 0.5, hi + 0.5
+    edges = np.linspace(lo, hi, bins + 1)
+    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+    idx = np.where(np.isfinite(x), idx, -1)      # ±inf among many values: not drawn
+    return idx, edges, 0.5 * (edges[1:] + edges[:-1]), None
+
+
+def _ticks(set_ticks, set_labels, centers, labels):
+    if labels is not None:
+        set_ticks(centers)
+        set_labels(labels, fontsize=7, rotation=45 if len(labels) > 8 else 0)
+
+
 def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("png",)):
     """Binned median and 5–95 % band of ``metric`` against ``param``; failed
     samples marked along the bottom."""
@@ -93,11 +123,8 @@ def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("pn
     x = df[param].to_numpy(float)
     y = df[metric].to_numpy(float)
     ok = df["success"].to_numpy(bool)
-    edges = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
-    if edges[0] == edges[-1]:
-        edges = np.array([edges[0] - 0.5, edges[0] + 0.5])
-    centers = 0.5 * (edges[1:] + edges[:-1])
-    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(centers) - 1)
+    idx, edges, centers, labels = _axis(x, bins)
+    xpos = centers[np.maximum(idx, 0)] if labels is not None else x
     med, lo, hi = (np.full(len(centers), np.nan) for _ in range(3))
     for b in range(len(centers)):
         v = y[(idx == b) & np.isfinite(y)]
@@ -109,16 +136,18 @@ def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("pn
     fin = y[np.isfinite(y)]
     if fin.size and np.nanmin(fin) > 0 and np.nanmax(fin) / np.nanmin(fin) > 100:
         ax.set_yscale("log")
-    if (~ok).any():
+    bad = ~ok & (idx >= 0)
+    if bad.any():
         ymin = np.nanmin(lo) if np.isfinite(lo).any() else 0.0
-        ax.plot(x[~ok], np.full((~ok).sum(), ymin), "x", color="tab:red", ms=4,
-                alpha=0.5, label=f"failed ({(~ok).sum()})")
+        ax.plot(xpos[bad], np.full(bad.sum(), ymin), "x", color="tab:red", ms=4,
+                alpha=0.5, label=f"failed ({bad.sum()})")
     rate = np.array([ok[idx == b].mean() if (idx == b).any() else np.nan
                      for b in range(len(centers))])
     ax2 = ax.twinx()
     ax2.plot(centers, rate, color="tab:green", lw=1.2, ls="-.", label="success rate")
     ax2.set_ylim(-0.02, 1.02)
     ax2.set_ylabel("success rate", color="tab:green")
+    _ticks(ax.set_xticks, ax.set_xticklabels, centers, labels)
     ax.set_xlabel(param)
     ax.set_ylabel(f"{metric} (successful and failed, finite values)")
     ax.grid(alpha=0.3)
@@ -129,20 +158,24 @@ def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("pn
 
 
 def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",)):
-    """Success rate over two parameters (bins × bins cells)."""
+    """Success rate over two parameters (bins × bins cells, or one cell per
+    level of a parameter with few values)."""
     plt = _plt()
-    x = df[px].to_numpy(float)
-    y = df[py].to_numpy(float)
+    ix, ex, cx, lx = _axis(df[px].to_numpy(float), bins)
+    iy, ey, cy, ly = _axis(df[py].to_numpy(float), bins)
     ok = df["success"].to_numpy(float)
-    ex = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
-    ey = np.linspace(np.nanmin(y), np.nanmax(y), bins + 1)
-    tot, _, _ = np.histogram2d(x, y, bins=[ex, ey])
-    good, _, _ = np.histogram2d(x, y, bins=[ex, ey], weights=ok)
+    use = (ix >= 0) & (iy >= 0)
+    tot = np.zeros((len(cx), len(cy)))
+    good = np.zeros_like(tot)
+    np.add.at(tot, (ix[use], iy[use]), 1.0)
+    np.add.at(good, (ix[use], iy[use]), ok[use])
     with np.errstate(invalid="ignore", divide="ignore"):
         rate = good / tot
     fig, ax = plt.subplots(figsize=(6, 5), constrained_layout=True)
     im = ax.pcolormesh(ex, ey, rate.T, vmin=0, vmax=1, cmap="RdYlGn", shading="flat")
     fig.colorbar(im, ax=ax, label="success rate")
+    _ticks(ax.set_xticks, ax.set_xticklabels, cx, lx)
+    _ticks(ax.set_yticks, ax.set_yticklabels, cy, ly)
     ax.set_xlabel(px)
     ax.set_ylabel(py)
     ax.set_title("success rate")

@@ -143,24 +143,47 @@ def write_parquet(df, path: Path, meta: dict) -> Path:
     return path
 
 
+def _parts_of(path: Path) -> list[Path]:
+    """The Parquet parts of a dataset or parts directory (regular files only)."""
+    parts = sorted(p for p in path.glob("*.parquet") if p.is_file())
+    if not parts:
+        raise UserError(f"{path}: holds no finished chunks (no Parquet parts)")
+    return parts
+
+
+def _read_table(path: Path, columns=None):
+    """One Parquet file, or a one-line UserError saying what is wrong with it."""
+    import pyarrow.parquet as pq
+    try:
+        return pq.read_table(path, columns=columns)
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        what = "a damaged part" if path.parent.name.endswith(".parts") or \
+            (path.parent / "_quadsmc.json").exists() else "damaged or truncated"
+        hint = "; --resume recomputes it" if what == "a damaged part" else ""
+        raise UserError(f"{path}: {what} ({type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:120]}){hint}") from None
+
+
 def read_meta(path: Path) -> dict:
     """The quadsmc metadata of a Parquet file or dataset directory."""
     import pyarrow.parquet as pq
-    path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path}: no such file")
+    from .outputs import check_input
+    path = check_input(Path(path))
     info = path / "_quadsmc.json"
     if path.is_dir() and info.exists():   # a dataset or parts directory of a sweep
         try:
-            return json.loads(info.read_text())["meta"]
-        except (OSError, ValueError, KeyError):
+            meta = json.loads(info.read_text())["meta"]
+            if not isinstance(meta, dict):
+                raise ValueError
+            return meta
+        except (OSError, ValueError, KeyError, TypeError):
             raise UserError(f"{info}: unreadable sweep description") from None
     try:
         if path.is_dir():
             parts = sorted(path.glob("*.parquet"))
             if not parts:
                 raise UserError(f"{path}: a directory with no Parquet parts")
-            schema = pq.read_schema(parts[0])
+            schema = pq.read_schema(check_input(parts[0]))
         else:
             schema = pq.read_schema(path)
     except UserError:
@@ -170,20 +193,24 @@ def read_meta(path: Path) -> dict:
     raw = (schema.metadata or {}).get(META_KEY)
     if raw is None:
         raise UserError(f"{path}: not a quadsmc result (no 'quadsmc' metadata in the file)")
-    return json.loads(raw)
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        meta = None
+    if not isinstance(meta, dict):
+        raise UserError(f"{path}: damaged quadsmc metadata")
+    return meta
 
 
 def read_results(path: Path):
     """(DataFrame, metadata) of a quadsmc result file or dataset directory."""
-    import pyarrow.parquet as pq
     meta = read_meta(path)
     path = Path(path)
     if path.is_dir():
         import pandas as pd
-        parts = sorted(path.glob("*.parquet"))
-        df = pd.concat([pq.read_table(p).to_pandas() for p in parts], ignore_index=True)
+        df = pd.concat([_read_table(p).to_pandas() for p in _parts_of(path)], ignore_index=True)
     else:
-        df = pq.read_table(path).to_pandas()
+        df = _read_table(path).to_pandas()
     if "sample_id" in df.columns:
         df = df.sort_values("sample_id", kind="stable").reset_index(drop=True)
     return df, meta
@@ -193,6 +220,12 @@ def read_results(path: Path):
 # summaries
 # ---------------------------------------------------------------------------
 QUANTILES = (0.05, 0.5, 0.95)
+
+
+def is_numeric(col) -> bool:
+    """A column that reads as numbers (bool included), not labels."""
+    import pandas as pd
+    return pd.api.types.is_numeric_dtype(col) or pd.api.types.is_bool_dtype(col)
 
 
 def metric_columns(df) -> list[str]:
@@ -223,8 +256,15 @@ def bin_labels(df, by: str, bins: int):
         close = difflib.get_close_matches(by, list(df.columns), n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise UserError(f"--by {by}: not a column of this result{hint}")
-    if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
-        raise UserError(f"--bins: must be a positive whole number; got {bins!r}")
+    from .budget import MAX_BINS, whole_number
+    whole_number("--bins", bins, 1, MAX_BINS)
+    if not is_numeric(df[by]):   # a label column such as 'controller': one group per label
+        col = df[by]
+        labels = ([c for c in col.cat.categories if (col == c).any()]
+                  if hasattr(col, "cat") else sorted(col.dropna().astype(str).unique()))
+        pos = {lab: k for k, lab in enumerate(labels)}
+        idx = col.astype(object).map(lambda v: pos.get(v if v in pos else str(v), -1))
+        return pd.Series(idx.to_numpy(int), index=df.index), [(str(v), str(v)) for v in labels]
     x = df[by].to_numpy(float)
     levels, edges = _bins(x, bins)
     if levels is not None:
@@ -267,6 +307,9 @@ def summarize(df, by: str | None = None, bins: int = 10, metrics: list[str] | No
     for m in metrics:
         if m not in df.columns:
             raise UserError(f"--metric {m}: not a column of this result")
+        if not is_numeric(df[m]):
+            raise UserError(f"--metric {m}: holds labels, not numbers; group by it instead "
+                            f"(--by {m}) or filter it (--where {m}=...)")
     if by is None:
         groups = [("all", np.nan, np.nan, df)]
     else:
@@ -284,12 +327,11 @@ def summarize_file(path: Path, metrics: list[str]):
     """:func:`summarize` (overall) of a result file, reading one column at a
     time so that memory stays flat in the number of samples."""
     import pandas as pd
-    import pyarrow.parquet as pq
     path = Path(path)
-    files = sorted(path.glob("*.parquet")) if path.is_dir() else [path]
+    files = _parts_of(path) if path.is_dir() else [path]
 
     def column(name):
-        return np.concatenate([pq.read_table(f, columns=[name]).column(0).to_numpy()
+        return np.concatenate([_read_table(f, columns=[name]).column(0).to_numpy()
                                for f in files])
     rates = pd.DataFrame([_rate_row("all", np.nan, np.nan, column("success").astype(bool),
                                     column("diverged").astype(bool))])

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .budget import check_run
 from .core import layout as L
 from .core.batch import run_batch
 from .core.blocked import run_batch_blocked
@@ -95,6 +96,7 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         step count is a multiple of ``every``, the last point included).
     n_threads : numba threads for this call (default: all).
     """
+    trace_rows = check_run(table, trace_rows, every)   # step and trace budgets first
     table = np.ascontiguousarray(table, dtype=np.float64)
     if table.ndim != 2 or table.shape[1] != N_PARAMS:
         raise ValueError(f"table must have shape (N, {N_PARAMS}); got {table.shape}")

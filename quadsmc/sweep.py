@@ -21,6 +21,7 @@ import os
 import re
 import shutil
 import signal
+import contextlib
 import sys
 import time
 import tomllib
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import results
+from . import budget, outputs, results
 from .core import layout as L
 from .errors import ParameterError, UserError
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
@@ -195,6 +196,9 @@ def parse_distribution(name: str, spec: Mapping) -> object:
                 vals = spec["values"]
                 if not isinstance(vals, list):
                     raise UserError(f"{where}.values: expected a list")
+                if len(vals) > budget.MAX_SAMPLES:
+                    raise UserError(f"{where}.values: {len(vals)} grid points; the budget is "
+                                    f"{budget.MAX_SAMPLES:.0e} samples per sweep")
                 return Grid(tuple(parse_value(first, v) for v in vals))
             missing = {"low", "high", "num"} - set(spec)
             if missing:
@@ -202,6 +206,9 @@ def parse_distribution(name: str, spec: Mapping) -> object:
             num = spec["num"]
             if isinstance(num, bool) or not isinstance(num, int) or num < 1:
                 raise UserError(f"{where}.num: must be a positive whole number; got {num!r}")
+            if num > budget.MAX_SAMPLES:
+                raise UserError(f"{where}.num: {num} grid points; the budget is "
+                                f"{budget.MAX_SAMPLES:.0e} samples per sweep")
             lo, hi = _num(f"{where}.low", spec["low"]), _num(f"{where}.high", spec["high"])
             if lo > hi:
                 raise ParameterError(first, f"grid needs low <= high; got low {lo:g}, high {hi:g}")
@@ -241,8 +248,11 @@ class SweepDef:
     def __post_init__(self):
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n <= 0:
             raise ParameterError("n", f"must be a positive whole number; got {self.n!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ParameterError("seed", f"must be a whole number >= 0; got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
+                or not 0 <= self.seed < 2 ** 63:
+            raise ParameterError("seed", f"must be a whole number in 0..2**63-1; got {self.seed!r}")
+        if not isinstance(self.name, str):
+            raise UserError(f"name: expected a text; got {self.name!r}")
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", self.name):
             raise UserError(f"name: use letters, digits, '_', '-' or '.'; got {self.name!r}")
         base = {}
@@ -255,8 +265,14 @@ class SweepDef:
             for nm in expand_name(pattern):
                 if nm in seen:
                     raise ParameterError(nm, "is varied twice")
+                if nm in base:
+                    raise ParameterError(nm, "is both fixed (--set or [base]) and varied by this "
+                                             "sweep; fix it or vary it, not both")
                 seen.add(nm)
                 dist.check(nm)
+        # sizes first: n x grid points in exact integers, within the budget
+        budget.check_sweep(self.n, [len(d.values) for _, d in self.vary if isinstance(d, Grid)],
+                           len(self.vary))
         Scenario(base)  # the base scenario alone must be valid
 
     # -- sizes and values --------------------------------------------------
@@ -266,7 +282,7 @@ class SweepDef:
 
     @property
     def n_grid(self) -> int:
-        return int(np.prod([len(d.values) for _, d in self.grids])) if self.grids else 1
+        return math.prod(len(d.values) for _, d in self.grids)
 
     @property
     def n_total(self) -> int:
@@ -327,8 +343,11 @@ class SweepDef:
         """Build and check every sample's row (in chunks) before anything runs."""
         values = self.varied_values() if values is None else values
         row = self.base_row() if row is None else row
+        worst = 1.0
         for a in range(0, self.n_total, _VALIDATE_CHUNK):
-            self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row)
+            t = self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row)
+            worst = max(worst, float(budget.steps(t).max()))
+        budget.check_work(self.n_total, worst)
 
     # -- (de)serialisation ------------------------------------------------
     def to_dict(self) -> dict:
@@ -373,11 +392,18 @@ class SweepDef:
     def from_toml(cls, path: Path, n: int | None = None, seed: int | None = None,
                   overrides: Iterable[str] = ()) -> "SweepDef":
         """Read a sweep file; ``n``, ``seed`` and ``--set`` overrides replace its own."""
-        path = Path(path)
+        path = outputs.check_input(Path(path))
+        if path.is_dir():
+            raise UserError(f"{path}: is a directory, not a sweep file")
+        if path.stat().st_size > budget.MAX_SWEEP_FILE_BYTES:
+            raise UserError(f"{path}: {path.stat().st_size} bytes; a sweep file is at most "
+                            f"{budget.MAX_SWEEP_FILE_BYTES} bytes")
         try:
             text = path.read_text()
         except OSError as exc:
             raise UserError(f"{path}: cannot read ({exc.strerror})") from None
+        except UnicodeDecodeError:
+            raise UserError(f"{path}: not a text file (not valid UTF-8)") from None
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
@@ -393,7 +419,10 @@ def _with_cli(data: dict, n, seed, overrides) -> dict:
         data["n"] = n
     if seed is not None:
         data["seed"] = seed
-    base = dict(data.get("base", {})) if isinstance(data.get("base", {}), Mapping) else data.get("base")
+    base = data.get("base", {})
+    if not isinstance(base, Mapping):
+        raise UserError("[base] must be a table of NAME = VALUE")
+    base = dict(base)
     for nm, value in parse_assignments(overrides).items():
         base[nm] = value
     data["base"] = base
@@ -466,23 +495,112 @@ def pending_chunks(n_total: int, done: list[tuple[int, int]], chunk: int) -> lis
 
 
 def _meta(defn: SweepDef, row: np.ndarray, *, complete: bool, n_done: int, chunk: int) -> dict:
+    varied = set(defn.varied_names)
     return results.provenance(
         kind="sweep", sweep=defn.to_dict(), sweep_digest=defn.digest, seed=int(defn.seed),
         n_total=defn.n_total, n_done=int(n_done), complete=complete, chunk_size=int(chunk),
-        dt=float(row[column("sim.dt")]), horizon=float(row[column("sim.horizon")]),
+        dt="varied" if "sim.dt" in varied else float(row[column("sim.dt")]),
+        horizon="varied" if "sim.horizon" in varied else float(row[column("sim.horizon")]),
         varied=defn.varied_names)
 
 
-def merge_parts(parts: Path, out: Path, meta: dict) -> int:
-    """Stream the part files, in sample order, into one Parquet file (atomic)."""
+def _part_problem(path: Path, a: int, b: int, digest: str) -> str | None:
+    """None if ``path`` is a sound part of samples [a, b) of the sweep ``digest``."""
     import pyarrow.parquet as pq
-    files = [parts / _part_name(a, b) for a, b in done_ranges(parts)]
+    try:
+        f = pq.ParquetFile(path)
+        raw = (f.schema_arrow.metadata or {}).get(results.META_KEY)
+        if raw is None or json.loads(raw).get("sweep_digest") != digest:
+            return "belongs to another sweep"
+        if f.metadata.num_rows != b - a:
+            return f"holds {f.metadata.num_rows} rows, not {b - a}"
+        ids = f.read(columns=["sample_id"]).column(0).to_numpy()
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        return f"is damaged ({type(exc).__name__})"
+    if not np.array_equal(ids, np.arange(a, b)):
+        return f"does not hold samples {a}..{b - 1}"
+    return None
+
+
+def sound_parts(parts: Path, defn: SweepDef, repair: bool) -> list[tuple[int, int]]:
+    """The parts of ``parts`` that belong to ``defn``, one per chunk, in order.
+
+    A damaged part, one of another sweep, or one overlapping an earlier one is
+    deleted when ``repair`` (under the output lock, before a resume: its
+    samples are recomputed), otherwise reported as one line."""
+    ranges = []
+    for a, b in done_ranges(parts):
+        f = parts / _part_name(a, b)
+        why = None if a < b <= defn.n_total else "is outside this sweep's samples"
+        why = why or _part_problem(f, a, b, defn.digest)
+        if why is None:
+            ranges.append((a, b))
+        elif repair:
+            f.unlink()
+        else:
+            raise UserError(f"{f}: {why}; run with --resume to recompute it")
+    kept, cur = [], 0
+    for a, b in sorted(ranges, key=lambda r: (r[0], -r[1])):
+        if a >= cur:
+            kept.append((a, b))
+            cur = b
+        elif repair:
+            (parts / _part_name(a, b)).unlink()
+        else:
+            raise UserError(f"{parts / _part_name(a, b)}: overlaps another part; "
+                            "run with --resume to repair")
+    return kept
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT and SIGTERM while a temporary file is cleaned up."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
+    """Stream the part files, in sample order, into one Parquet file (atomic).
+
+    Only parts carrying this sweep's digest (``meta["sweep_digest"]``), one per
+    chunk and holding exactly their chunk's samples, are accepted."""
+    import pyarrow.parquet as pq
+    digest = meta["sweep_digest"]
+    ranges = done_ranges(parts) if ranges is None else ranges
+    cur = 0
+    for a, b in ranges:
+        if a < cur:
+            raise UserError(f"{parts}: parts overlap at sample {a}; run with --resume to repair")
+        cur = b
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     n = 0
     writer = None
     try:
-        for f in files:
-            t = pq.read_table(f)
+        for a, b in ranges:
+            f = parts / _part_name(a, b)
+            try:
+                t = pq.read_table(f)
+                raw = (t.schema.metadata or {}).get(results.META_KEY)
+                ok = raw is not None and json.loads(raw).get("sweep_digest") == digest
+            except Exception as exc:
+                if isinstance(exc, OSError) and exc.errno:
+                    raise        # the disk, not the part
+                raise UserError(f"{f}: damaged part ({type(exc).__name__}); run with --resume "
+                                "to recompute it") from None
+            if not ok:
+                raise UserError(f"{f}: belongs to another sweep; run with --resume to recompute it")
+            if t.num_rows != b - a or not np.array_equal(t.column("sample_id").to_numpy(),
+                                                         np.arange(a, b)):
+                raise UserError(f"{f}: does not hold samples {a}..{b - 1}; run with --resume "
+                                "to recompute it")
             if writer is None:
                 schema = t.schema.with_metadata({results.META_KEY: results.dumps(meta).encode()})
                 writer = pq.ParquetWriter(tmp, schema)
@@ -493,10 +611,12 @@ def merge_parts(parts: Path, out: Path, meta: dict) -> int:
             writer = None
             os.replace(tmp, out)
     finally:
-        if writer is not None:
-            writer.close()
-        if tmp.exists():
-            tmp.unlink()
+        with _signals_deferred():
+            if writer is not None:
+                with contextlib.suppress(Exception):
+                    writer.close()
+            with contextlib.suppress(OSError):
+                tmp.unlink()
     return n
 
 
@@ -510,7 +630,7 @@ def _check_parts(parts: Path, defn: SweepDef) -> None:
         stored = json.loads(info.read_text())
     except (OSError, ValueError):
         raise UserError(f"{parts}: not a quadsmc sweep (no readable {INFO})") from None
-    if stored.get("sweep_digest") != defn.digest:
+    if not isinstance(stored, dict) or stored.get("sweep_digest") != defn.digest:
         raise UserError(f"--resume: {parts} holds a different sweep (definition, n or seed differ); "
                         "run it with the same arguments, or start afresh without --resume")
 
@@ -601,6 +721,7 @@ def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_thr
     table = defn.table(values, a, b, row, validate=False)
     if metrics is None:
         metrics = run_table(table, n_threads=n_threads, validate=False).metrics
+    budget.check_metrics(table, metrics)
     return result_frame(defn, a, table, metrics)
 
 
@@ -611,10 +732,19 @@ def local_executor(todo, compute):
 
 
 def _write_info(target: Path, defn: SweepDef, meta: dict) -> None:
+    """The directory's marker: the sweep, its digest and the metadata."""
     tmp = target / f".{INFO}.tmp"
-    tmp.write_text(results.dumps({"sweep_digest": defn.digest, "sweep": defn.to_dict(),
-                                  "meta": meta}))
-    os.replace(tmp, target / INFO)
+    try:
+        tmp.write_text(results.dumps({"sweep_digest": defn.digest, "sweep": defn.to_dict(),
+                                      "meta": meta, "files": []}))
+        os.replace(tmp, target / INFO)
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+
+
+class _WriteFailed(Exception):
+    """An OSError (full disk, file-size limit, ...) while writing a part."""
 
 
 def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
@@ -626,26 +756,45 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     ``single_file`` (default) writes one Parquet file ``out``, building it from
     part files in ``<out>.parts/``; otherwise ``out`` is a Parquet dataset
     directory of parts. ``resume`` continues from the parts already written;
-    without it an existing target is an error unless ``overwrite``.
+    without it an existing target is an error unless ``overwrite`` — and even
+    then only a target quadsmc wrote is replaced (:mod:`quadsmc.outputs`).
+    Every input and budget is checked before anything is written; the output
+    is locked while it is written (a second writer is refused).
     ``executor(todo, compute)`` yields ``(a, b, metrics)`` per finished chunk in
     any order (default: :func:`local_executor`); parts are written here, one per
     chunk, so no sample appears twice. On Ctrl-C or SIGTERM the finished chunks
     are kept (a single file is merged with metadata ``complete: false``) and
     :class:`SweepInterrupted` / ``KeyboardInterrupt`` propagates with the
-    :class:`SweepResult` as its first argument.
+    :class:`SweepResult` as its first argument. A full disk keeps the finished
+    parts for ``resume`` and raises a one-line :class:`UserError`.
     """
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise UserError(f"--chunk-size: must be a positive whole number; got {chunk_size!r}")
+    chunk_size = budget.whole_number("--chunk-size", chunk_size, 1, budget.MAX_CHUNK)
+    n_threads = budget.check_threads(n_threads)
     t0 = time.perf_counter()
     out = Path(out)
     parts = parts_dir(out) if single_file else out
+    companions = (parts,) if single_file else ()
     values = defn.varied_values()
     row = defn.base_row()
     defn.validate_all(values, row)          # bad input: nothing written
+    outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
+    try:
+        if hasattr(executor, "start"):
+            executor.start()                # e.g. connect to a cluster, before writing
+        with outputs.OutputLock(out):
+            return _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume,
+                               overwrite, progress, executor, single_file, companions, t0)
+    finally:
+        if hasattr(executor, "close"):
+            executor.close()
 
-    if resume and parts.exists():
+
+def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, overwrite,
+                progress, executor, single_file, companions, t0) -> SweepResult:
+    fresh = False
+    if resume and parts.is_dir():
         _check_parts(parts, defn)
-    elif resume and out.exists():
+    elif resume and single_file and os.path.lexists(out):
         meta = results.read_meta(out)
         if meta.get("sweep_digest") != defn.digest:
             raise UserError(f"--resume: {out} holds a different sweep")
@@ -653,23 +802,20 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
             return SweepResult(out, defn.n_total, defn.n_total, True, 0.0)
         raise UserError(f"--resume: {out} is incomplete but its parts directory {parts} is gone")
     else:
-        if out.exists() or parts.exists():
-            if not overwrite:
-                raise UserError(f"--out {out}: exists; pass --overwrite to replace it"
-                                + (" or --resume to continue it" if parts.exists() else ""))
-            for p in (parts, out):
-                if p.is_dir():
-                    shutil.rmtree(p)
+        outputs.check_target(out, overwrite=overwrite, companions=companions)  # under the lock
+        for p in (parts, out):
+            if os.path.lexists(p):
+                outputs.remove(p)
         try:
-            out.parent.mkdir(parents=True, exist_ok=True)
             parts.mkdir()
+            fresh = True
             _write_info(parts, defn, _meta(defn, row, complete=False, n_done=0, chunk=chunk_size))
         except OSError as exc:
-            if parts.exists():
+            if fresh:
                 shutil.rmtree(parts, ignore_errors=True)
-            raise UserError(f"--out {out}: cannot write there ({exc.strerror})") from None
+            raise UserError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
 
-    done = done_ranges(parts)
+    done = sound_parts(parts, defn, repair=True)
     n_done = sum(b - a for a, b in done)
     todo = pending_chunks(defn.n_total, done, chunk_size)
     bar = Progress(defn.n_total, progress, already=n_done)
@@ -679,30 +825,57 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
         return compute_chunk(defn, values, row, a, b, n_threads)
 
     def finish(complete: bool) -> int:
-        k = sum(b - a for a, b in done_ranges(parts))
+        ranges = sound_parts(parts, defn, repair=False)
+        k = sum(b - a for a, b in ranges)
         meta = _meta(defn, row, complete=complete, n_done=k, chunk=chunk_size)
         if single_file:
             if k:
-                merge_parts(parts, out, meta)
+                merge_parts(parts, out, meta, ranges)
             if complete:
                 shutil.rmtree(parts)
         else:
             _write_info(parts, defn, meta)
         return k
 
+    def kept() -> int:
+        return sum(b - a for a, b in done_ranges(parts))
+
+    def disk_error(exc, what) -> UserError:
+        bar.close()
+        k = kept()
+        why = exc.strerror or str(exc).split("\n")[0]
+        return UserError(f"--out {out}: {why} while {what}; the {k} finished samples are kept in "
+                         f"{parts}: free some space and rerun with --resume --out {out}")
+
     try:
         with _Terminate():
             for a, b, metrics in (executor or local_executor)(todo, compute):
                 df = chunk_frame(defn, values, row, a, b, metrics)
-                results.write_parquet(df, parts / _part_name(a, b), part_meta)
+                try:
+                    results.write_parquet(df, parts / _part_name(a, b), part_meta)
+                except OSError as exc:
+                    raise _WriteFailed(exc, f"writing samples {a}..{b - 1}") from None
                 bar.update(b - a)
     except KeyboardInterrupt as exc:
         bar.close()
-        k = finish(complete=False)
+        try:
+            k = finish(complete=False)
+        except OSError as err:
+            raise disk_error(err, "merging the finished chunks") from None
         res = SweepResult(out, k, defn.n_total, False, time.perf_counter() - t0, parts)
         raise type(exc)(res) from None
+    except _WriteFailed as exc:
+        raise disk_error(*exc.args) from None
+    except BaseException:
+        bar.close()
+        if fresh and kept() == 0:   # nothing finished: leave nothing behind
+            shutil.rmtree(parts, ignore_errors=True)
+        raise
     bar.close()
-    finish(complete=True)
+    try:
+        finish(complete=True)
+    except OSError as err:
+        raise disk_error(err, "merging the parts") from None
     return SweepResult(out, defn.n_total, defn.n_total, True, time.perf_counter() - t0)
 
 

@@ -37,7 +37,8 @@ def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
 
 def test_simulate_refuses_existing_out_without_overwrite(tmp_path):
     out = tmp_path / "run"
-    out.mkdir()
+    r = invoke("simulate", "--out", out, "--set", "sim.horizon=0.1", "--no-plots")
+    assert r.exit_code == 0
     r = invoke("simulate", "--out", out, "--set", "sim.horizon=0.1", "--no-plots")
     assert r.exit_code == 2 and "--overwrite" in r.output
     r = invoke("simulate", "--out", out, "--set", "sim.horizon=0.1", "--no-plots", "--overwrite")

@@ -374,10 +374,19 @@ def test_existing_out_is_not_overwritten(tmp_path):
     out = tmp_path / "o.parquet"
     out.write_text("precious")
     r = invoke("amplitude", "--n", 4, "--set", "sim.horizon=0.1", "--out", out)
-    assert r.exit_code == 2 and "--overwrite" in r.output
+    assert r.exit_code == 2 and "not a quadsmc result" in r.output
     assert out.read_text() == "precious"
+    # not ours: --overwrite does not replace it either
     r = invoke("amplitude", "--n", 4, "--set", "sim.horizon=0.1", "--out", out, "--overwrite")
-    assert r.exit_code == 0 and len(pd.read_parquet(out)) == 4
+    assert r.exit_code == 2 and "not a quadsmc result" in r.output
+    assert out.read_text() == "precious"
+    ours = tmp_path / "ours.parquet"
+    r = invoke("amplitude", "--n", 4, "--set", "sim.horizon=0.1", "--out", ours)
+    assert r.exit_code == 0
+    r = invoke("amplitude", "--n", 3, "--set", "sim.horizon=0.1", "--out", ours)
+    assert r.exit_code == 2 and "--overwrite" in r.output
+    r = invoke("amplitude", "--n", 3, "--set", "sim.horizon=0.1", "--out", ours, "--overwrite")
+    assert r.exit_code == 0 and len(pd.read_parquet(ours)) == 3
 
 
 def test_summarize_and_plot_reject_files_that_are_not_ours(tmp_path):
