@@ -7,6 +7,7 @@ any warning are one line too (docs/data-safety.md).
 """
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import math
@@ -63,7 +64,7 @@ class OneLineGroup(TyperGroup):
             except _cx.ClickException as exc:
                 _echo(f"error: {_one_line(exc.format_message())}", err=True)
                 sys.exit(exc.exit_code)
-            except _cx.Abort:
+            except typer.Abort:
                 _echo("aborted", err=True)
                 sys.exit(1)
         sys.exit(rv if isinstance(rv, int) else 0)
@@ -99,6 +100,8 @@ def user_errors(func):
             typer.echo(f"error: {_one_line(exc)}", err=True)
             raise typer.Exit(2) from None
         except OSError as exc:
+            if exc.errno == errno.EPIPE:
+                raise            # a closed pipe (| head): Click exits quietly
             where = f"{exc.filename}: " if exc.filename else ""
             typer.echo(f"error: {where}{_one_line(exc.strerror or exc)}", err=True)
             raise typer.Exit(2) from None

@@ -772,6 +772,8 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     n_threads = budget.check_threads(n_threads)
     t0 = time.perf_counter()
     out = Path(out)
+    if not out.name:        # ".", "" or "/": refused before a parts name is made of it
+        outputs.check_target(out, overwrite=overwrite, resume=resume)
     parts = parts_dir(out) if single_file else out
     companions = (parts,) if single_file else ()
     values = defn.varied_values()

@@ -1,0 +1,473 @@
+"""Data safety (issue 11, docs/data-safety.md): no input, interruption or
+second process destroys a user's files, mixes two studies into one result, or
+passes garbage metrics off as a result.
+
+Real processes for concurrency, overwrite targets and the full disk; Typer's
+CliRunner in-process for everything else (much faster)."""
+import json
+import os
+import resource
+import signal
+import socket
+import stat
+import subprocess
+import sys
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from quadsmc import UserError, budget, results
+from quadsmc.cli import app
+from quadsmc.studies import amplitude
+from quadsmc.sweep import SweepDef, Uniform, merge_parts, run_sweep, sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEPS = ROOT / "sweeps"
+runner = CliRunner()
+TINY = ["--set", "sim.horizon=0.05"]
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+def one_line_refusal(r, fragment=""):
+    """Exit 2, exactly one line on stderr, no traceback, nothing on stdout."""
+    assert r.exit_code == 2, (r.exit_code, r.output)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert "Traceback" not in r.output
+    assert fragment in lines[0], (fragment, lines[0])
+
+
+def snapshot(root: Path) -> dict:
+    """Every path under root (links not followed) with its kind and bytes."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            st = os.lstat(p)
+            if stat.S_ISREG(st.st_mode):
+                out[str(p.relative_to(root))] = p.read_bytes()
+            elif stat.S_ISLNK(st.st_mode):
+                out[str(p.relative_to(root))] = ("link", os.readlink(p))
+            else:
+                out[str(p.relative_to(root))] = stat.S_IFMT(st.st_mode)
+    return out
+
+
+def _env():
+    return dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg")
+
+
+def _spawn(args, cwd, **kw):
+    return subprocess.Popen([sys.executable, "-m", "quadsmc.cli", *map(str, args)], cwd=cwd,
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, **kw)
+
+
+def _wait_for_parts(parts: Path, k: int, proc, timeout=90.0):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if parts.is_dir() and len(list(parts.glob("part-*.parquet"))) >= k:
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"sweep ended early: {proc.communicate()}")
+        time.sleep(0.05)
+    raise AssertionError("no parts appeared")
+
+
+# --------------------------------------------------------------------------
+# 1. two processes on one output
+# --------------------------------------------------------------------------
+def test_second_writer_and_resume_are_refused_while_the_first_runs(tmp_path):
+    out = tmp_path / "c.parquet"
+    n = 1500
+    common = ["amplitude", "--n", n, "--chunk-size", 50, "--threads", 1, "-q", "--out", out]
+    first = _spawn(common, tmp_path)
+    _wait_for_parts(tmp_path / "c.parquet.parts", 1, first)
+    second = _spawn([*common, "--seed", 1, "--overwrite"], tmp_path)
+    third = _spawn([*common, "--resume"], tmp_path)
+    for proc in (second, third):
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 2, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "another quadsmc process is writing it" in lines[0], err
+        assert f"pid {first.pid}" in lines[0]
+    first.send_signal(signal.SIGTERM)            # stop it part-way ...
+    first.communicate(timeout=120)
+    assert first.returncode == 143
+    df, meta = results.read_results(out)
+    assert meta["seed"] == 0 and meta["complete"] is False and 0 < len(df) < n
+    resumed = _spawn([*common, "--resume"], tmp_path)   # ... and let a resume finish it
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    df, meta = results.read_results(out)
+    assert meta["seed"] == 0 and meta["complete"] is True
+    assert len(df) == n and list(df["sample_id"]) == list(range(n))
+    plan = amplitude(n=n, seed=0).varied_values()
+    np.testing.assert_array_equal(df["dist.roll.amplitude"], plan["dist.roll.amplitude"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.parquet"]   # no lock, no temp
+
+
+def test_merge_takes_only_this_studys_parts_one_per_chunk(tmp_path):
+    d = amplitude(n=20, seed=0, base={"sim.horizon": 0.05})
+    other = amplitude(n=20, seed=1, base={"sim.horizon": 0.05})
+    ref = sweep(d, chunk_size=5)
+
+    def stop_after(k):
+        def ex(todo, compute):
+            for i, (a, b) in enumerate(todo):
+                if i == k:
+                    raise KeyboardInterrupt
+                yield a, b, compute(a, b)
+        return ex
+    out, alien = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=5, executor=stop_after(2))
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(other, alien, chunk_size=5, executor=stop_after(3))
+    parts = tmp_path / "a.parquet.parts"
+    foreign = tmp_path / "b.parquet.parts" / "part-000000010-000000015.parquet"
+    (parts / foreign.name).write_bytes(foreign.read_bytes())      # another study's part
+    (parts / "part-000000002-000000004.parquet").write_bytes(
+        (parts / "part-000000000-000000005.parquet").read_bytes())  # an overlapping one
+    meta = {"sweep_digest": d.digest}
+    with pytest.raises(UserError, match="another sweep|overlap|does not hold"):
+        merge_parts(parts, tmp_path / "m.parquet", meta)
+    assert not (tmp_path / "m.parquet").exists()
+    res = run_sweep(d, out, chunk_size=5, resume=True)           # repairs and recomputes
+    assert res.complete
+    pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
+
+
+# --------------------------------------------------------------------------
+# 2. --overwrite replaces only what quadsmc wrote
+# --------------------------------------------------------------------------
+def _targets(base: Path) -> dict:
+    """One directory per kind of target, each run from its own cwd."""
+    cases = {}
+    for name in ("cwd", "empty", "parent", "userdir", "link", "linkfile", "devnull",
+                 "fifo", "userfile", "parquetalien"):
+        work = base / name / "work"
+        work.mkdir(parents=True)
+        cases[name] = work
+    (base / "userdir" / "work" / "d").mkdir()
+    (base / "userdir" / "work" / "d" / "userfile").write_text("keep")
+    outside = base / "link" / "outside"
+    outside.mkdir()
+    (outside / "userfile").write_text("keep")
+    (base / "link" / "work" / "l").symlink_to(outside)
+    (base / "linkfile" / "work" / "f.parquet").symlink_to(base / "linkfile" / "target")
+    (base / "linkfile" / "target").write_text("keep")
+    os.mkfifo(base / "fifo" / "work" / "p")
+    (base / "userfile" / "work" / "u.parquet").write_text("keep")
+    pd.DataFrame({"a": [1.0]}).to_parquet(base / "parquetalien" / "work" / "x.parquet")
+    outs = {"cwd": ".", "empty": "", "parent": "..", "userdir": "d", "link": "l",
+            "linkfile": "f.parquet", "devnull": "/dev/null", "fifo": "p",
+            "userfile": "u.parquet", "parquetalien": "x.parquet"}
+    return {k: (cases[k], outs[k]) for k in cases}
+
+
+def test_overwrite_refuses_every_target_quadsmc_did_not_write(tmp_path):
+    cases = _targets(tmp_path)
+    before = snapshot(tmp_path)
+    null_rdev = os.stat("/dev/null").st_rdev
+    procs = {k: _spawn(["amplitude", "--n", 3, *TINY, "--out", out, "--overwrite", "-q"], cwd)
+             for k, (cwd, out) in cases.items()}
+    for k, proc in procs.items():
+        _, err = proc.communicate(timeout=180)
+        assert proc.returncode == 2, (k, err)
+        assert len(err.strip().splitlines()) == 1 and err.startswith("error: "), (k, err)
+    assert snapshot(tmp_path) == before
+    st = os.stat("/dev/null")
+    assert stat.S_ISCHR(st.st_mode) and st.st_rdev == null_rdev
+
+
+@pytest.mark.parametrize("kind", ["cwd", "empty", "parent", "userdir", "link", "devnull",
+                                  "fifo", "userfile"])
+def test_simulate_overwrite_refusals(tmp_path, monkeypatch, kind):
+    cwd, out = _targets(tmp_path)[kind]
+    before = snapshot(tmp_path)
+    monkeypatch.chdir(cwd)
+    r = invoke("simulate", "--out", out, "--overwrite", "--no-plots", *TINY)
+    one_line_refusal(r)
+    assert snapshot(tmp_path) == before
+
+
+def test_overwrite_replaces_what_quadsmc_wrote(tmp_path):
+    sim = tmp_path / "sim"
+    assert invoke("simulate", "--out", sim, "--no-plots", *TINY).exit_code == 0
+    assert json.loads((sim / "_quadsmc.json").read_text())["kind"] == "trajectory"
+    assert invoke("simulate", "--out", sim, "--no-plots", *TINY, "--overwrite").exit_code == 0
+    (sim / "notes.txt").write_text("mine")        # a user's file inside: no longer ours alone
+    one_line_refusal(invoke("simulate", "--out", sim, "--no-plots", *TINY, "--overwrite"),
+                     "'notes.txt', which quadsmc did not write")
+    assert (sim / "notes.txt").read_text() == "mine"
+    ds = tmp_path / "ds"
+    r = invoke("amplitude", "--n", 3, *TINY, "--out", ds, "--backend", "dask", "--workers", 1,
+               "-q", "--overwrite")
+    assert r.exit_code == 0, r.output
+    f = tmp_path / "one.parquet"
+    assert invoke("amplitude", "--n", 3, *TINY, "--out", f, "-q").exit_code == 0
+    assert invoke("simulate", "--out", f, "--no-plots", *TINY, "--overwrite").exit_code == 0
+    assert (f / "trajectory.parquet").exists()
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())   # no lock, no temp
+
+
+# --------------------------------------------------------------------------
+# 3. a name both fixed and varied
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("args, name", [
+    (["amplitude", "--set", "dist.roll.amplitude=3"], "dist.roll.amplitude"),
+    (["compare", "--set", "control.kind=pid"], "control.kind"),
+    (["gains", "--set", "gain.*.beta=3"], "gain.roll.beta"),
+    (["run", SWEEPS / "frequency_mismatch.toml", "--set", "dist.*.observer_frequency=1"],
+     "dist.roll.observer_frequency"),
+])
+def test_fixed_and_varied_is_an_error_naming_the_parameter(tmp_path, args, name):
+    r = invoke(*args, "--n", 2, "--out", tmp_path / "o.parquet")
+    one_line_refusal(r, f"{name}: is both fixed")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_fixed_and_varied_in_one_sweep_file(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('name = "x"\nn = 2\n[base]\n"gain.roll.L" = 3\n'
+                 '[vary."gain.*.L"]\ndist = "uniform"\nlow = 1\nhigh = 2\n')
+    one_line_refusal(invoke("run", f, "--out", tmp_path / "o.parquet"), "gain.roll.L: is both")
+    assert [p.name for p in tmp_path.iterdir()] == ["s.toml"]
+
+
+# --------------------------------------------------------------------------
+# 4. budgets: derived quantities checked before anything runs
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("args, fragment", [
+    (["simulate", "--set", "sim.horizon=1e308"], "sim.horizon"),
+    (["simulate", "--set", "sim.dt=1e-300"], "step budget"),
+    (["simulate", "--set", "sim.horizon=1e-300"], "step budget"),
+    (["simulate", "--set", "sim.dt=1e-9"], "step budget"),
+    (["simulate", "--set", "sim.horizon=100000"], "the trajectory would need 23.2 GB"),
+    (["amplitude", "--n", 10 ** 10], "budget is 1e+07 samples"),
+    (["amplitude", "--n", 2, "--set", "sim.horizon=1e308"], "step budget"),
+    (["amplitude", "--n", 2, "--set", "sim.dt=5e-324"], "step budget"),
+    (["amplitude", "--n", 200_000, "--set", "sim.horizon=100000"], "sample-steps"),
+    (["amplitude", "--n", 2, "--threads", 0], "--threads"),
+    (["amplitude", "--n", 2, "--chunk-size", -3], "--chunk-size"),
+    (["amplitude", "--n", 2, "--chunk-size", 10 ** 9], "--chunk-size"),
+    (["amplitude", "--n", 2, "--backend", "dask", "--workers", 0], "--workers"),
+    (["amplitude", "--n", 2, "--backend", "dask", "--scheduler", "notaurl"], "not a scheduler"),
+    (["simulate", "--every", 0], "--every"),
+])
+def test_budget_refusals_write_nothing(tmp_path, args, fragment):
+    out = tmp_path / "new" / "deeper" / ("o.parquet" if args[0] != "simulate" else "o")
+    one_line_refusal(invoke(*args, "--out", out), fragment)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("body, fragment", [
+    ('n = 36893488147419103232\n' + '[vary."gain.roll.L"]\ndist = "uniform"\nlow = 1\nhigh = 2\n',
+     "samples"),
+    ('n = 1\n' + "".join(f'[vary."gain.{c}.L"]\ndist = "grid"\nlow = 1\nhigh = 2\nnum = 10000\n'
+                         for c in ("roll", "pitch", "yaw", "alt")), "samples"),
+    ('n = 1\n[vary."gain.roll.L"]\ndist = "grid"\nlow = 1\nhigh = 2\nnum = 100000000000\n',
+     "grid points"),
+    ('n = 2\nseed = 36893488147419103232\n[vary."gain.roll.L"]\ndist = "uniform"\nlow = 1\n'
+     'high = 2\n', "seed"),
+])
+def test_sweep_file_sizes_are_budgeted(tmp_path, body, fragment):
+    f = tmp_path / "s.toml"
+    f.write_text('name = "x"\n' + body)
+    t0 = time.time()
+    one_line_refusal(invoke("run", f, "--out", tmp_path / "o.parquet"), fragment)
+    assert time.time() - t0 < 5
+    assert [p.name for p in tmp_path.iterdir()] == ["s.toml"]
+
+
+def test_plot_and_summarize_bins_are_budgeted(result):
+    for cmd in ("plot", "summarize"):
+        args = [cmd, result, "--bins", 100_000_000] + (["--by", "dist.roll.amplitude"]
+                                                       if cmd == "summarize" else [])
+        one_line_refusal(invoke(*args), "--bins")
+
+
+# --------------------------------------------------------------------------
+# crashes and hangs → one line
+# --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp") / "cmp.parquet"
+    r = invoke("compare", "--n", 3, *TINY, "--out", out, "--no-plots", "-q")
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def test_string_columns_in_summarize_and_plot(result):
+    r = invoke("summarize", result, "--by", "controller", "--json")
+    assert r.exit_code == 0, r.output
+    rates = json.loads(r.output)["rates"]
+    assert [x["lo"] for x in rates] == ["do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid"]
+    assert all(x["n"] == 3 for x in rates)
+    r = invoke("summarize", result, "--by", "controller")
+    assert r.exit_code == 0 and "linear_smc" in r.output
+    one_line_refusal(invoke("summarize", result, "-m", "controller"), "--metric controller")
+    one_line_refusal(invoke("plot", result, "--x", "controller"), "--x/--y controller")
+    one_line_refusal(invoke("plot", result, "--x", "dist.roll.amplitude", "-m", "controller"),
+                     "--metric controller")
+
+
+@pytest.mark.parametrize("sweep_file", sorted(p.name for p in SWEEPS.glob("*.toml")))
+def test_every_shipped_sweep_runs_with_plot(tmp_path, sweep_file):
+    out = tmp_path / "s.parquet"
+    r = invoke("run", SWEEPS / sweep_file, "--n", 1, *TINY, "--out", out, "--plot", "-q")
+    assert r.exit_code == 0, (sweep_file, r.output)
+    assert len(list(tmp_path.glob("s-*.png"))) >= 2
+
+
+def test_click_usage_errors_are_one_line():
+    for args in (["amplitude", "--n", "abc"], ["amplitude", "--bogus"], ["amplitud"],
+                 ["summarize"], ["plot", "x.parquet", "--bins", "0"]):
+        r = runner.invoke(app, args)
+        one_line_refusal(r)
+
+
+def test_damaged_results_are_one_line_and_resume_recomputes(tmp_path):
+    d = amplitude(n=12, seed=4, base={"sim.horizon": 0.05})
+    good = tmp_path / "good.parquet"
+    run_sweep(d, good, chunk_size=4)
+    ref = results.read_results(good)[0]
+    (tmp_path / "empty.parquet.parts").mkdir()
+    trunc = tmp_path / "trunc.parquet"
+    trunc.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    corrupt = tmp_path / "corrupt.parquet"
+    data = bytearray(good.read_bytes())
+    data[200:1200] = b"\xff" * 1000
+    corrupt.write_bytes(bytes(data))
+    (tmp_path / "zero.parquet").write_bytes(b"")
+    os.mkfifo(tmp_path / "fifo.parquet")
+    for f in ("empty.parquet.parts", "trunc.parquet", "corrupt.parquet", "zero.parquet",
+              "fifo.parquet"):
+        for cmd in ("summarize", "plot"):
+            one_line_refusal(invoke(cmd, tmp_path / f))
+    os.mkfifo(tmp_path / "fifo.toml")
+    one_line_refusal(invoke("run", tmp_path / "fifo.toml"), "FIFO")
+    # a zero-byte and a corrupt part in an interrupted sweep: said, then recomputed
+    out = tmp_path / "part.parquet"
+
+    def stop(todo, compute):
+        for i, (a, b) in enumerate(todo):
+            if i == 2:
+                raise KeyboardInterrupt
+            yield a, b, compute(a, b)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=4, executor=stop)
+    parts = tmp_path / "part.parquet.parts"
+    (parts / "part-000000000-000000004.parquet").write_bytes(b"")
+    (parts / "part-000000004-000000008.parquet").write_bytes(b"PAR1 not really")
+    one_line_refusal(invoke("summarize", parts), "damaged part")
+    stale = [tmp_path / ".part.parquet.tmp-999999", parts / ".part-000000000-000000004.parquet.tmp-1"]
+    for s in stale:        # what a second Ctrl-C during a merge could leave behind
+        s.write_bytes(b"half")
+    r = invoke("amplitude", "--n", 12, "--seed", 4, *TINY, "--chunk-size", 4, "--out", out,
+               "--resume", "-q")
+    assert r.exit_code == 0, r.output
+    pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
+    assert not any(s.exists() for s in stale)
+
+
+def _free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_scheduler_errors_fail_fast_and_leave_nothing(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    import quadsmc.dask_backend as db
+    monkeypatch.setattr(db, "SCHEDULER_TIMEOUT", 2.0)
+
+    class Quiet(BaseHTTPRequestHandler):
+        def log_message(self, *a):
+            pass
+    http = ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
+    threading.Thread(target=http.serve_forever, daemon=True).start()
+    try:
+        for addr, frag in ((f"tcp://127.0.0.1:{_free_port()}", "cannot connect"),
+                           (f"tcp://127.0.0.1:{http.server_address[1]}", "within 2 s"),
+                           ("http://127.0.0.1:80", "not a scheduler address"),
+                           ("tcp://127.0.0.1:99999", "not a scheduler address")):
+            out = tmp_path / "ds"
+            t0 = time.time()
+            r = invoke("amplitude", "--n", 2, *TINY, "--backend", "dask", "--scheduler", addr,
+                       "--out", out)
+            assert time.time() - t0 < 2.0 + 5
+            one_line_refusal(r, frag)
+            assert list(tmp_path.iterdir()) == []      # no _quadsmc.json, no lock
+    finally:
+        http.shutdown()
+
+
+# --------------------------------------------------------------------------
+# a full disk (a file-size limit) mid-sweep
+# --------------------------------------------------------------------------
+def test_file_size_limit_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
+    out = tmp_path / "e.parquet"
+    args = ["amplitude", "--n", 80, "--chunk-size", 10, "--threads", 1, *TINY, "--out", out, "-q"]
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
+    proc = _spawn(args, tmp_path, preexec_fn=limit)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "File too large" in lines[0] and "--resume" in lines[0], err
+    parts = tmp_path / "e.parquet.parts"
+    kept = sorted(parts.glob("part-*.parquet"))
+    assert kept and not out.exists()
+    assert not list(tmp_path.glob(".*tmp*")) and not list(parts.glob(".*tmp*"))
+    r = invoke(*args, "--resume")
+    assert r.exit_code == 0, r.output
+    df, meta = results.read_results(out)
+    assert meta["complete"] and list(df["sample_id"]) == list(range(80))
+    pd.testing.assert_frame_equal(df, sweep(amplitude(n=80, base={"sim.horizon": 0.05}),
+                                            chunk_size=40))
+
+
+def test_full_disk_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
+    """A real ENOSPC: a 1 MB tmpfs (we run as root in CI; skipped elsewhere)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)],
+                       capture_output=True)
+    if r.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        out = disk / "e.parquet"
+        args = ["amplitude", "--n", 400, "--chunk-size", 10, "--threads", 1, *TINY, "--out", out,
+                "-q"]
+        proc = _spawn(args, tmp_path)
+        _, err = proc.communicate(timeout=180)
+        assert proc.returncode == 2, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "No space left on device" in lines[0], err
+        assert "--resume" in lines[0]
+        parts = disk / "e.parquet.parts"
+        kept = sorted(parts.glob("part-*.parquet"))
+        assert 0 < len(kept) < 40
+        assert not list(disk.glob(".*")) and not list(parts.glob(".*tmp*"))
+        subprocess.run(["mount", "-o", "remount,size=8m", str(disk)], check=True)
+        r = invoke(*args, "--resume")
+        assert r.exit_code == 0, r.output
+        df, meta = results.read_results(out)
+        assert meta["complete"] and list(df["sample_id"]) == list(range(400))
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
