@@ -1,0 +1,207 @@
+"""Property-based (Hypothesis): whatever --set values and small sweep files a
+user gives, a run either exits 0 with a result whose metrics are finite where
+defined and whose metadata equals what ran, or exits 2 with exactly one line on
+stderr and nothing written (issue 11).
+
+Bounded for CI: few examples, tiny n, a 0.05 s horizon, and the step budget
+lowered for the test so no drawn value can make a run long."""
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from quadsmc import budget, results
+from quadsmc.cli import app
+from quadsmc.core import layout as L
+from quadsmc.params import SPECS, Scenario, expand_name, parse_assignments
+
+runner = CliRunner()
+EXAMPLES = int(os.environ.get("QUADSMC_HYPOTHESIS_EXAMPLES", "60"))
+
+NAMES = ["sim.horizon", "sim.dt", "dist.roll.amplitude", "gain.roll.L", "vehicle.mass",
+         "control.kind", "gain.roll.p", "noise.seed", "rotor.omega_max", "init.phi",
+         "control.every", "gain.*.beta", "dist.alt.frequency", "control.switching",
+         "gain.pitch.k2", "sim.max_angle", "noise.angle_std", "gain.rol.L"]
+FINITE = st.one_of(st.floats(-50, 50, allow_nan=False), st.integers(-3, 40),
+                   st.sampled_from([0.0, 1.0, 0.001, 0.05, 0.5, 2.0, 3.0, 5.0]))
+HUGE = st.sampled_from([1e300, 1e308, -1e308, 1.7976931348623157e308, 10 ** 30, 2 ** 63])
+TINY = st.sampled_from([1e-300, 5e-324, -1e-310, 1e-12, 1e-9])
+NONFINITE = st.sampled_from([math.inf, -math.inf, math.nan])
+WRONG = st.sampled_from(["abc", "", "1,5", "true", "[1]", "0x10", "1e", "pid", "tanh", "--",
+                         "1 2", "None", "½"])
+NUMBER = st.one_of(FINITE, HUGE, TINY, NONFINITE)
+GOOD = st.one_of(st.floats(0.1, 8, allow_nan=False), st.sampled_from([0.5, 1.0, 2.0, 3.0, 5.0]))
+
+
+def mostly(good, bad, tenths=8):
+    """``good`` in about ``tenths``/10 of the draws, ``bad`` otherwise
+    (st.one_of would merge repeated strategies, so weights are drawn)."""
+    return st.integers(0, 9).flatmap(lambda k: good if k < tenths else bad)
+
+
+#: mostly plausible numbers, sometimes anything
+MOSTLY = mostly(GOOD, st.one_of(FINITE, HUGE, TINY, NONFINITE, WRONG), 7)
+
+
+def cli_text(v) -> str:
+    return v if isinstance(v, str) else repr(v)
+
+
+def toml_text(v) -> str:
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else
+                                            "-inf" if v == -math.inf else repr(v))
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_text(x) for x in v) + "]"
+    return str(v)
+
+
+PLAIN = ["dist.roll.amplitude", "gain.roll.L", "gain.*.beta", "dist.alt.frequency",
+         "noise.angle_std", "vehicle.mass"]
+#: names whose plausible values (GOOD) are mostly valid, and the rest
+NAME = mostly(st.sampled_from(PLAIN), st.sampled_from(NAMES), 6)
+sets = st.lists(st.tuples(NAME, MOSTLY), max_size=3)
+toml_value = st.one_of(NUMBER, WRONG, st.booleans(), st.lists(FINITE, max_size=2))
+
+
+@st.composite
+def distribution(draw):
+    kind = draw(mostly(st.sampled_from(["uniform", "loguniform", "lhs", "normal", "grid",
+                                        "grid_num"]),
+                       st.sampled_from(["cauchy", "missing", "extra"]), 9))
+    num = MOSTLY
+    if kind in ("uniform", "loguniform", "lhs"):
+        low = draw(num)
+        high = draw(st.one_of(num, st.just(low + 1.0) if isinstance(low, float) else num))
+        return {"dist": kind, "low": low, "high": high}
+    if kind == "normal":
+        d = {"dist": "normal", "mean": draw(num), "std": draw(num)}
+        if draw(st.integers(0, 3)):
+            d["low"] = draw(num)
+        return d
+    if kind == "grid":
+        return {"dist": "grid", "values": draw(st.lists(num, min_size=1, max_size=3))}
+    if kind == "grid_num":
+        return {"dist": "grid", "low": draw(num), "high": draw(num),
+                "num": draw(mostly(st.integers(1, 3),
+                                   st.one_of(st.integers(-1, 0), st.just(2 ** 40), WRONG)))}
+    if kind == "cauchy":
+        return {"dist": "cauchy", "low": 0, "high": 1}
+    if kind == "missing":
+        return {"dist": "uniform", "low": draw(num)}
+    return {"dist": "uniform", "low": 0, "high": 1, "width": 2}
+
+
+@st.composite
+def sweep_file(draw):
+    name = draw(mostly(st.sampled_from(["prop", "prop-1.x"]), st.sampled_from(["a b", "", "ü"]), 9))
+    n = draw(mostly(st.integers(1, 3), st.sampled_from([0, -1, 2 ** 70, 1.5, "x", True]), 9))
+    lines = [f"name = {json.dumps(name)}", f"n = {toml_text(n)}"]
+    if draw(st.booleans()):
+        lines.append(f"seed = {toml_text(draw(mostly(st.integers(0, 9), st.just(-1), 9)))}")
+    lines.append("[base]")
+    lines.append('"sim.horizon" = 0.05')
+    extra = st.tuples(mostly(st.sampled_from(PLAIN), st.sampled_from(NAMES[1:]), 6),
+                      mostly(GOOD, toml_value, 6))
+    for nm, v in draw(st.lists(extra, max_size=2)):
+        lines.append(f"{json.dumps(nm)} = {toml_text(v)}")
+    for nm in draw(st.lists(NAME, min_size=1, max_size=2, unique=True)):
+        lines.append(f"[vary.{json.dumps(nm)}]")
+        for k, v in draw(distribution()).items():
+            lines.append(f"{k} = {toml_text(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def _files(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def _refusal(r, root: Path, before: list[str]):
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), (r.exit_code, r.output)
+    assert "Traceback" not in r.output
+    assert _files(root) == before, "a refusal wrote something"
+
+
+def _metrics_sound(rows: dict, horizon: float, dt: float):
+    """Finite where defined: t_end always; nothing ever ±inf; a run that did not
+    diverge ends at its horizon."""
+    for m in L.METRIC_NAMES:
+        v = float(rows[m])
+        assert not math.isinf(v), (m, v)
+    t_end = float(rows["t_end"])
+    assert math.isfinite(t_end) and 0 <= t_end <= horizon + dt
+    if not rows["diverged"]:
+        assert math.isclose(t_end, horizon, rel_tol=1e-9, abs_tol=dt), (t_end, horizon)
+        for m in L.METRIC_NAMES:
+            if not m.startswith(("settle_time", "t_diverged")):
+                assert math.isfinite(float(rows[m])), (m, rows[m])
+
+
+def check_simulate(tmp: Path, assignments):
+    args = ["sim.horizon=0.05", *[f"{n}={cli_text(v)}" for n, v in assignments]]
+    out = tmp / "run"
+    before = _files(tmp)
+    r = runner.invoke(app, ["simulate", "--out", str(out), "--no-plots",
+                            *[x for a in args for x in ("--set", a)]])
+    if r.exit_code == 2:
+        return _refusal(r, tmp, before), "refused"
+    assert r.exit_code == 0, (r.exit_code, r.output)
+    meta = results.read_meta(out / "trajectory.parquet")
+    ran = Scenario(parse_assignments(args))
+    assert meta["overrides"] == json.loads(results.dumps(ran.overrides))
+    assert meta["dt"] == ran["sim.dt"] and meta["horizon"] == ran["sim.horizon"]
+    m = {k: (float(v) if not isinstance(v, str) else float(v)) for k, v in meta["metrics"].items()}
+    _metrics_sound(m, ran["sim.horizon"], ran["sim.dt"])
+    return None, "ran"
+
+
+def check_run(tmp: Path, text: str):
+    f = tmp / "s.toml"
+    f.write_text(text)
+    out = tmp / "o.parquet"
+    before = _files(tmp)
+    r = runner.invoke(app, ["run", str(f), "--out", str(out), "-q", "--chunk-size", "2"])
+    if r.exit_code == 2:
+        return _refusal(r, tmp, before), "refused"
+    assert r.exit_code == 0, (r.exit_code, r.output, text)
+    df, meta = results.read_results(out)
+    assert meta["complete"] is True and len(df) == meta["n_total"]
+    assert list(df["sample_id"]) == list(range(len(df)))
+    from quadsmc.sweep import SweepDef
+    defn = SweepDef.from_toml(f)
+    assert meta["sweep_digest"] == defn.digest == SweepDef.from_dict(meta["sweep"]).digest
+    assert meta["varied"] == defn.varied_names
+    for name, value in defn.base.items():      # the metadata's fixed values are what ran
+        np.testing.assert_array_equal(df[name].to_numpy(float), value)
+    vals = defn.varied_values()
+    for name, col in vals.items():             # and so are the varied ones
+        np.testing.assert_array_equal(df[name].to_numpy(float), col)
+    for _, row in df.iterrows():
+        _metrics_sound(row, float(row["sim.horizon"]), float(row["sim.dt"]))
+    return None, "ran"
+
+
+@settings(max_examples=EXAMPLES, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=st.one_of(st.tuples(st.just("simulate"), sets),
+                      st.tuples(st.just("run"), sweep_file())))
+def test_every_run_is_a_sound_result_or_one_line(tmp_path, case):
+    from hypothesis import event
+    kind, data = case
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(budget, "MAX_STEPS", 20_000)     # no drawn value makes a run long
+        tmp = Path(tempfile.mkdtemp(dir=tmp_path))
+        _, outcome = check_simulate(tmp, data) if kind == "simulate" else check_run(tmp, data)
+    event(f"{kind}: {outcome}")
