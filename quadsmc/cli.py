@@ -49,7 +49,10 @@ class OneLineGroup(TyperGroup):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        with warnings.catch_warnings():
+        import numpy as np
+        # floating-point overflow in checks of absurd input is refused by a rule,
+        # not announced by NumPy: it would be a second line
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.showwarning = _warning_line
             try:
                 rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
@@ -179,6 +182,8 @@ def simulate(
     from .params import Scenario
     from .simulate import simulate as run_one
 
+    import numpy as np
+
     from . import budget, outputs
 
     budget.whole_number("--every", every, 1)
@@ -189,6 +194,8 @@ def simulate(
     with outputs.OutputLock(out):
         outputs.check_target(out, overwrite=overwrite)   # again, under the lock
         traj = run_one(scenario, every=every)
+        budget.check_metrics(scenario.row[None, :], np.array([[traj.metrics[m]
+                                                                for m in L.METRIC_NAMES]]))
         tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
         try:
             meta = results.provenance(kind="trajectory", overrides=scenario.overrides,

@@ -335,7 +335,7 @@ def resolve(table: np.ndarray) -> np.ndarray:
         pole = table[:, L.ch_col(ch_i, L.F_POLE)]
         k1 = table[:, L.ch_col(ch_i, L.F_K1)]
         k2 = table[:, L.ch_col(ch_i, L.F_K2)]
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             np.copyto(k1, 2.0 * pole, where=np.isnan(k1))
             np.copyto(k2, (pole * pole - ofreq * ofreq) / ofreq, where=np.isnan(k2))
     return table

@@ -61,6 +61,9 @@ def _check_interval(name: str, kind: str, low: float, high: float, positive: boo
     if not (0 < low if positive else True) or not low <= high:
         need = "0 < low <= high" if positive else "low <= high"
         raise ParameterError(name, f"{kind} needs {need}; got low {low:g}, high {high:g}")
+    if not math.isfinite(high - low):   # also catches inf bounds and an overflowing range
+        raise ParameterError(name, f"{kind} needs finite low and high with a finite range "
+                                   f"high - low; got low {low:g}, high {high:g}")
     _check_bound(name, "low", low)
     _check_bound(name, "high", high)
 
@@ -127,6 +130,8 @@ class Normal:
     def check(self, name):
         if not (math.isfinite(self.std) and self.std >= 0):
             raise ParameterError(name, f"normal needs std >= 0; got {self.std:g}")
+        if not math.isfinite(self.mean):
+            raise ParameterError(name, f"normal needs a finite mean; got {self.mean:g}")
         if not self.low <= self.high:
             raise ParameterError(name, f"normal needs low <= high; got low {self.low:g}, high {self.high:g}")
         _check_bound(name, "mean", self.mean)

@@ -135,14 +135,15 @@ def _refusal(r, root: Path, before: list[str]):
 
 
 def _metrics_sound(rows: dict, horizon: float, dt: float):
-    """Finite where defined: t_end always; nothing ever ±inf; a run that did not
-    diverge ends at its horizon."""
-    for m in L.METRIC_NAMES:
-        v = float(rows[m])
-        assert not math.isinf(v), (m, v)
+    """Finite where defined: t_end always, t_diverged for a diverged sample;
+    every metric of a sample that did not diverge (settle_time NaN = never
+    settled) and it ends at its horizon. A diverged sample's error and effort
+    metrics describe a run that blew up and may be inf (docs/data-safety.md)."""
     t_end = float(rows["t_end"])
     assert math.isfinite(t_end) and 0 <= t_end <= horizon + dt
-    if not rows["diverged"]:
+    if rows["diverged"]:
+        assert math.isfinite(float(rows["t_diverged"]))
+    else:
         assert math.isclose(t_end, horizon, rel_tol=1e-9, abs_tol=dt), (t_end, horizon)
         for m in L.METRIC_NAMES:
             if not m.startswith(("settle_time", "t_diverged")):
