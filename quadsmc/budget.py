@@ -39,6 +39,9 @@ MAX_BINS = 1000
 MAX_WORKERS = 256
 #: size of a sweep file (TOML)
 MAX_SWEEP_FILE_BYTES = 2 ** 20
+#: magnitude of any finite parameter value (SI units): far beyond any
+#: quadrotor, small enough that the kernel's sums of squares cannot overflow
+MAX_MAGNITUDE = 1e30
 #: seconds to connect to a Dask scheduler before giving up
 SCHEDULER_TIMEOUT = 10.0
 
@@ -154,3 +157,10 @@ def check_metrics(table: np.ndarray, metrics: np.ndarray) -> None:
         i = int(np.flatnonzero(bad)[0])
         raise RuntimeError(f"kernel returned t_end = {t_end[i]!r} for a {horizon[i]!r} s horizon "
                            f"(row {i}); refusing to report its metrics")
+    alive = metrics[:, L.M_DIVERGED] == 0
+    inf = np.isinf(metrics) & alive[:, None]
+    if inf.any():
+        i, j = (int(k[0]) for k in np.nonzero(inf))
+        raise UserError(f"{L.METRIC_NAMES[j]} overflowed to inf in a run that did not diverge "
+                        f"(row {i}): its inputs are beyond what float64 can measure; refusing "
+                        "to report it")

@@ -492,7 +492,7 @@ def compare(
         _print_compare(table)
         p = Path(path)
         stem = p.name.removesuffix(".parquet")
-        csv_path = p.parent / f"{stem}-compare.csv"
+        csv_path = _compare_csv(p)
         table.to_csv(csv_path, index=False)
         typer.echo(f"table: {csv_path}")
         if plots:
@@ -501,9 +501,30 @@ def compare(
                                       fmt=("png", "svg") if svg else ("png",))
             typer.echo(f"figures: {', '.join(str(w) for w in written)}")
 
+    if out is not None:
+        _compare_csv(out)                  # before anything runs
     _run_study(study(n=n, seed=seed, amax=max_, controllers=kinds, base=base), out, chunk_size,
                threads, quiet, False, resume, overwrite,
                Backend(backend, scheduler, workers, single_file), report=report)
+
+
+def _compare_csv(result: Path) -> Path:
+    """The comparison table's path beside ``result``; an existing file there is
+    replaced only if it is a comparison table (its header), i.e. ours."""
+    from .results import COMPARE_COLUMNS
+    p = Path(result)
+    csv_path = p.parent / f"{p.name.removesuffix('.parquet')}-compare.csv"
+    if os.path.lexists(csv_path):
+        try:
+            with open(csv_path) as fh:
+                ours = (os.path.isfile(csv_path) and not os.path.islink(csv_path)
+                        and fh.readline().strip() == ",".join(COMPARE_COLUMNS))
+        except (OSError, UnicodeDecodeError):
+            ours = False
+        if not ours:
+            raise UserError(f"{csv_path}: exists and was not written by quadsmc; refusing to "
+                            "replace it (move it away)")
+    return csv_path
 
 
 def _print_compare(table):

@@ -351,6 +351,7 @@ def validate_table(table: np.ndarray) -> None:
     """Check every rule on a resolved table; raise the first break found."""
     if table.ndim != 2 or table.shape[1] != N_PARAMS:
         raise ValueError(f"parameter table must have shape (N, {N_PARAMS}); got {table.shape}")
+    from .budget import MAX_MAGNITUDE
     n = table.shape[0]
     for i, name in enumerate(PARAM_NAMES):
         spec = SPECS[name]
@@ -377,6 +378,9 @@ def validate_table(table: np.ndarray) -> None:
                 bad = ~(finite & (v > 0) & (v <= math.pi / 2))
         if bad.any():
             _fail(n, name, bad, v, spec.rule)
+        big = np.isfinite(v) & (np.abs(v) > MAX_MAGNITUDE)
+        if big.any():
+            _fail(n, name, big, v, f"at most {MAX_MAGNITUDE:g} in magnitude (the value budget)")
     # cross-parameter rules
     from .budget import steps as checked_steps
     horizon = table[:, column("sim.horizon")]

@@ -2,6 +2,7 @@
 robustness figures of a sweep. Uses the non-interactive Agg backend."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -205,14 +206,41 @@ def histograms(df, metrics: list[str], path: Path, fmt=("png",)):
     return _save(fig, path, fmt)
 
 
+#: written into every figure (PNG text chunk, SVG metadata) so that quadsmc
+#: recognises its own figures before replacing one (docs/data-safety.md)
+FIGURE_MARK = "quadsmc figure"
+
+
+def figure_is_ours(p: Path) -> bool:
+    """A PNG or SVG quadsmc wrote (its mark within the first 64 kB)."""
+    try:
+        with open(p, "rb") as fh:
+            return os.path.isfile(p) and not os.path.islink(p) and \
+                FIGURE_MARK.encode() in fh.read(65536)
+    except OSError:
+        return False
+
+
+def check_figure_target(p: Path) -> None:
+    """Refuse to replace a file beside a result that quadsmc did not write."""
+    from .errors import UserError
+    if os.path.lexists(p) and not figure_is_ours(p):
+        raise UserError(f"{p}: exists and was not written by quadsmc; refusing to replace it "
+                        "(move it away)")
+
+
 def _save(fig, path: Path, fmt) -> list[Path]:
     plt = _plt()
     out = []
-    for f in fmt:
-        p = Path(f"{path}.{f}")
-        fig.savefig(p, dpi=110)
-        out.append(p)
-    plt.close(fig)
+    try:
+        for f in fmt:
+            p = Path(f"{path}.{f}")
+            check_figure_target(p)
+            key = "Software" if f == "png" else "Creator"
+            fig.savefig(p, dpi=110, metadata={key: FIGURE_MARK} if f in ("png", "svg") else None)
+            out.append(p)
+    finally:
+        plt.close(fig)
     return out
 
 

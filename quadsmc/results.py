@@ -380,8 +380,13 @@ def compare_table(df):
             "tv_u_torques_p50": q("tv_u_torques", 0.5), "tv_u_alt_p50": q("tv_u_alt", 0.5),
             "rms_u_torques_p50": q("rms_u_torques", 0.5), "rms_u_alt_p50": q("rms_u_alt", 0.5),
         })
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(COMPARE_COLUMNS))
 
+
+#: the columns of :func:`compare_table`, in order (its CSV header)
+COMPARE_COLUMNS = ("controller", "n", "success_rate", "diverged_rate", "rms_e_angles_p50",
+                   "rms_e_angles_p95", "rms_e_alt_p50", "rms_e_alt_p95", "tv_u_torques_p50",
+                   "tv_u_alt_p50", "rms_u_torques_p50", "rms_u_alt_p50")
 
 COMPARE_UNITS = {"rms_e_angles": "rad", "rms_e_alt": "m", "tv_u_torques": "N·m/s",
                  "tv_u_alt": "N/s", "rms_u_torques": "N·m", "rms_u_alt": "N"}

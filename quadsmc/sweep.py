@@ -834,6 +834,9 @@ def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, ov
     def finish(complete: bool) -> int:
         ranges = sound_parts(parts, defn, repair=False)
         k = sum(b - a for a, b in ranges)
+        if complete and k != defn.n_total:   # pragma: no cover - a part vanished mid-run
+            raise UserError(f"{parts}: holds {k} of {defn.n_total} samples at the end; "
+                            "run with --resume to recompute the rest")
         meta = _meta(defn, row, complete=complete, n_done=k, chunk=chunk_size)
         if single_file:
             if k:

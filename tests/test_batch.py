@@ -60,7 +60,7 @@ def test_divergence_is_flagged_and_does_not_stop_the_batch():
 
 def test_non_finite_state_is_divergence():
     """A gain that blows the state up to inf/NaN is caught, not propagated."""
-    table = make_table(1, {"sim.horizon": 2.0, "gain.*.L": 1e300})
+    table = make_table(1, {"sim.horizon": 2.0, "gain.*.L": 1e30})   # the value budget's largest
     m = run_table(table).metrics[0]
     assert m[L.M_DIVERGED] == 1.0 and m[L.M_T_DIV] <= 2.0
 

@@ -256,7 +256,8 @@ def test_fixed_and_varied_in_one_sweep_file(tmp_path):
     (["simulate", "--set", "sim.dt=1e-9"], "step budget"),
     (["simulate", "--set", "sim.horizon=100000"], "the trajectory would need 23.2 GB"),
     (["amplitude", "--n", 10 ** 10], "budget is 1e+07 samples"),
-    (["amplitude", "--n", 2, "--set", "sim.horizon=1e308"], "step budget"),
+    (["amplitude", "--n", 2, "--set", "sim.horizon=1e308"], "sim.horizon"),
+    (["amplitude", "--n", 2, "--set", "sim.horizon=1e29"], "step budget"),
     (["amplitude", "--n", 2, "--set", "sim.dt=5e-324"], "step budget"),
     (["amplitude", "--n", 200_000, "--set", "sim.horizon=100000"], "sample-steps"),
     (["amplitude", "--n", 2, "--threads", 0], "--threads"),
@@ -471,3 +472,24 @@ def test_full_disk_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
         assert meta["complete"] and list(df["sample_id"]) == list(range(400))
     finally:
         subprocess.run(["umount", str(disk)], capture_output=True)
+
+
+def test_figures_and_tables_beside_a_result_replace_only_our_own(tmp_path):
+    out = tmp_path / "amp.parquet"
+    args = ["amplitude", "--n", 3, *TINY, "--out", out, "--plot", "-q"]
+    assert invoke(*args).exit_code == 0
+    r = invoke(*args, "--overwrite")               # our own figures: replaced
+    assert r.exit_code == 0, r.output
+    (tmp_path / "amp-histograms.png").write_bytes(b"the user's picture")
+    one_line_refusal(invoke("plot", out), "amp-histograms.png: exists and was not written")
+    assert (tmp_path / "amp-histograms.png").read_bytes() == b"the user's picture"
+    cmp = tmp_path / "c.parquet"
+    (tmp_path / "c-compare.csv").write_text("my,own,table\n")
+    one_line_refusal(invoke("compare", "--n", 1, *TINY, "--out", cmp, "-q", "--no-plots"),
+                     "c-compare.csv: exists and was not written")
+    assert (tmp_path / "c-compare.csv").read_text() == "my,own,table\n"
+    assert not cmp.exists()                        # refused before anything ran
+    (tmp_path / "c-compare.csv").unlink()
+    for _ in range(2):                             # our own table: replaced
+        r = invoke("compare", "--n", 1, *TINY, "--out", cmp, "-q", "--no-plots", "--overwrite")
+        assert r.exit_code == 0, r.output
