@@ -186,7 +186,7 @@ def simulate(
 
     from . import budget, outputs
 
-    budget.whole_number("--every", every, 1)
+    budget.whole_number("--every", every, 1, budget.MAX_STEPS)
     scenario = Scenario.from_assignments(set_ or [])
     budget.check_run(scenario.row[None, :], [0], every)   # the trace fits its budget
     out = out if out is not None else fresh_path("simulate")

@@ -215,8 +215,12 @@ class OutputLock:
             p = p.parent
         try:
             for d in reversed(todo):
-                d.mkdir()
-                self.created.append(d)
+                try:
+                    d.mkdir()
+                    self.created.append(d)
+                except FileExistsError:   # made by a concurrent run: fine if a directory
+                    if not d.is_dir():
+                        raise
             self.lock = filelock.FileLock(str(self.path), timeout=0, on_acquired=self._stamp)
             self.lock.acquire()
         except filelock.Timeout:

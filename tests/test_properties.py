@@ -23,7 +23,7 @@ from quadsmc.core import layout as L
 from quadsmc.params import SPECS, Scenario, expand_name, parse_assignments
 
 runner = CliRunner()
-EXAMPLES = int(os.environ.get("QUADSMC_HYPOTHESIS_EXAMPLES", "60"))
+EXAMPLES = int(os.environ.get("QUADSMC_HYPOTHESIS_EXAMPLES", "80"))
 
 NAMES = ["sim.horizon", "sim.dt", "dist.roll.amplitude", "gain.roll.L", "vehicle.mass",
          "control.kind", "gain.roll.p", "noise.seed", "rotor.omega_max", "init.phi",
@@ -194,15 +194,52 @@ def check_run(tmp: Path, text: str):
     return None, "ran"
 
 
+@st.composite
+def amplitude_args(draw):
+    """The built-in study with drawn --n, --max, --chunk-size, --threads and --set."""
+    args = ["--n", draw(mostly(st.integers(1, 3), st.sampled_from(["0", "-2", "x", "1e3"]), 9))]
+    if draw(st.booleans()):
+        args += ["--max", cli_text(draw(MOSTLY))]
+    if draw(st.booleans()):
+        args += ["--chunk-size", draw(mostly(st.integers(1, 3), st.sampled_from([0, -3, 10 ** 9])))]
+    if draw(st.booleans()):
+        args += ["--threads", draw(mostly(st.just(1), st.sampled_from([0, 99, -1])))]
+    for name, v in draw(sets):
+        args += ["--set", f"{name}={cli_text(v)}"]
+    return [str(a) for a in args]
+
+
+def check_amplitude(tmp: Path, args):
+    out = tmp / "a.parquet"
+    before = _files(tmp)
+    r = runner.invoke(app, ["amplitude", "--out", str(out), "-q", "--set", "sim.horizon=0.05",
+                            *args])
+    if r.exit_code == 2:
+        return _refusal(r, tmp, before), "refused"
+    assert r.exit_code == 0, (r.exit_code, r.output, args)
+    df, meta = results.read_results(out)
+    assert meta["complete"] is True and len(df) == meta["n_total"]
+    sets_ = parse_assignments(["sim.horizon=0.05"] + [args[i + 1] for i, a in enumerate(args)
+                                                      if a == "--set"])
+    assert meta["sweep"]["base"] == json.loads(results.dumps(sets_))
+    for name, value in sets_.items():
+        np.testing.assert_array_equal(df[name].to_numpy(float), value)
+    for _, row in df.iterrows():
+        _metrics_sound(row, float(row["sim.horizon"]), float(row["sim.dt"]))
+    return None, "ran"
+
+
 @settings(max_examples=EXAMPLES, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(case=st.one_of(st.tuples(st.just("simulate"), sets),
-                      st.tuples(st.just("run"), sweep_file())))
+                      st.tuples(st.just("run"), sweep_file()),
+                      st.tuples(st.just("amplitude"), amplitude_args())))
 def test_every_run_is_a_sound_result_or_one_line(tmp_path, case):
     from hypothesis import event
     kind, data = case
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(budget, "MAX_STEPS", 20_000)     # no drawn value makes a run long
         tmp = Path(tempfile.mkdtemp(dir=tmp_path))
-        _, outcome = check_simulate(tmp, data) if kind == "simulate" else check_run(tmp, data)
+        check = {"simulate": check_simulate, "run": check_run, "amplitude": check_amplitude}
+        _, outcome = check[kind](tmp, data)
     event(f"{kind}: {outcome}")
