@@ -209,9 +209,17 @@ def simulate(
             # the marker: what quadsmc wrote here, so --overwrite may replace it
             (tmp / outputs.MARKER).write_text(results.dumps(
                 {"kind": "trajectory", "files": sorted(os.listdir(tmp)), "meta": meta}))
-            if os.path.lexists(out):
-                outputs.remove(out)
-            tmp.rename(out)
+            old = out.with_name(f".{out.name}.tmp-old-{os.getpid()}")
+            if os.path.lexists(out):          # ours (checked above): set aside, then swap
+                os.rename(out, old)
+            try:
+                tmp.rename(out)
+            except OSError:
+                if os.path.lexists(old):
+                    os.rename(old, out)       # put the previous result back
+                raise
+            if os.path.lexists(old):
+                outputs.remove(old)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
