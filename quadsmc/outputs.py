@@ -157,7 +157,8 @@ def check_target(out: Path, *, overwrite: bool, resume: bool = False,
 
 def _stale_temps(out: Path) -> list[Path]:
     """Temporary files and directories an earlier writer of ``out`` left behind."""
-    found = list(out.parent.glob(f".{glob_escape(out.name)}.tmp-*"))
+    found = [p for p in out.parent.glob(f".{glob_escape(out.name)}.tmp-*")
+             if ".tmp-old-" not in p.name]   # a previous result set aside: kept to recover
     for d in (out, out.with_name(out.name + ".parts")):
         if d.is_dir() and not d.is_symlink() and (d / MARKER).exists():
             found += [p for p in d.glob(".*.tmp*") if _OWN_IN_DIR.fullmatch(p.name)]
