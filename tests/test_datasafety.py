@@ -19,14 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from quadsmc import UserError, budget, results
+from quadsmc import UserError, results
 from quadsmc.cli import app
 from quadsmc.studies import amplitude
-from quadsmc.sweep import SweepDef, Uniform, merge_parts, run_sweep, sweep
+from quadsmc.sweep import merge_parts, run_sweep, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "sweeps"

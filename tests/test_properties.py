@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from quadsmc import budget, results
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.params import SPECS, Scenario, expand_name, parse_assignments
+from quadsmc.params import Scenario, parse_assignments
 
 runner = CliRunner()
 EXAMPLES = int(os.environ.get("QUADSMC_HYPOTHESIS_EXAMPLES", "80"))
@@ -163,7 +163,7 @@ def check_simulate(tmp: Path, assignments):
     ran = Scenario(parse_assignments(args))
     assert meta["overrides"] == json.loads(results.dumps(ran.overrides))
     assert meta["dt"] == ran["sim.dt"] and meta["horizon"] == ran["sim.horizon"]
-    m = {k: (float(v) if not isinstance(v, str) else float(v)) for k, v in meta["metrics"].items()}
+    m = {k: float(v) for k, v in meta["metrics"].items()}   # "inf"/"nan" stored as text
     _metrics_sound(m, ran["sim.horizon"], ran["sim.dt"])
     return None, "ran"
 
