@@ -351,9 +351,6 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     for p in xs + ([y] if y else []):
         if p not in df.columns:
             raise UserError(f"--x/--y {p}: not a column of this result")
-        if not is_numeric(df[p]):
-            raise UserError(f"--x/--y {p}: holds labels, not numbers, so it cannot be an axis; "
-                            f"use --where {p}=... for one of them, or summarize --by {p}")
     if metric and metric not in df.columns:
         raise UserError(f"--metric {metric}: not a column of this result")
     if metric and not is_numeric(df[metric]):

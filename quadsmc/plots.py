@@ -87,14 +87,34 @@ def trajectory_figures(frame, refs: dict[str, float], out_dir: Path) -> list[Pat
 # ---------------------------------------------------------------------------
 # sweep figures
 # ---------------------------------------------------------------------------
-def _axis(x: np.ndarray, bins: int):
+def _column(df, name: str):
+    """``(values as floats, labels or None)``: a label column such as
+    ``controller`` by the position of each label (NaN where missing)."""
+    from .results import is_numeric
+    col = df[name]
+    if is_numeric(col):
+        return col.to_numpy(float), None
+    text = col.astype(object).where(col.notna(), None)
+    labels = ([str(c) for c in col.cat.categories] if hasattr(col, "cat")
+              else sorted({str(v) for v in text if v is not None}))
+    labels = [lab for lab in labels if (text.astype(str) == lab).any()]
+    pos = {lab: float(k) for k, lab in enumerate(labels)}
+    return np.array([pos.get(str(v), np.nan) if v is not None else np.nan for v in text]), labels
+
+
+def _axis(x: np.ndarray, bins: int, labels=None):
     """How a parameter is binned on an axis: ``(index per sample, edges,
     centers, tick labels or None)``; index -1 for NaN.
 
     A parameter with at most ``bins`` distinct values, or one holding ±inf (a
     grid over ``rotor.omega_max`` includes inf = no limit), is put on an axis
     of its levels, one cell each, labelled with the values; otherwise
-    ``bins`` equal-width bins span its finite values."""
+    ``bins`` equal-width bins span its finite values. ``labels`` (a label
+    column's, see :func:`_column`) give one cell per label."""
+    if labels is not None:
+        idx = np.where(np.isnan(x), -1, x).astype(int)
+        k = len(labels)
+        return idx, np.arange(k + 1) - 0.5, np.arange(k, dtype=float), list(labels)
     values = np.unique(x[~np.isnan(x)])
     finite = values[np.isfinite(values)]
     if values.size and (values.size <= bins or (finite.size < values.size and values.size <= 100)):
@@ -121,10 +141,10 @@ def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("pn
     """Binned median and 5–95 % band of ``metric`` against ``param``; failed
     samples marked along the bottom."""
     plt = _plt()
-    x = df[param].to_numpy(float)
+    x, names = _column(df, param)
     y = df[metric].to_numpy(float)
     ok = df["success"].to_numpy(bool)
-    idx, edges, centers, labels = _axis(x, bins)
+    idx, edges, centers, labels = _axis(x, bins, names)
     xpos = centers[np.maximum(idx, 0)] if labels is not None else x
     med, lo, hi = (np.full(len(centers), np.nan) for _ in range(3))
     for b in range(len(centers)):
@@ -162,8 +182,8 @@ def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",)):
     """Success rate over two parameters (bins × bins cells, or one cell per
     level of a parameter with few values)."""
     plt = _plt()
-    ix, ex, cx, lx = _axis(df[px].to_numpy(float), bins)
-    iy, ey, cy, ly = _axis(df[py].to_numpy(float), bins)
+    ix, ex, cx, lx = _axis(*_column(df, px)[:1], bins, _column(df, px)[1])
+    iy, ey, cy, ly = _axis(*_column(df, py)[:1], bins, _column(df, py)[1])
     ok = df["success"].to_numpy(float)
     use = (ix >= 0) & (iy >= 0)
     tot = np.zeros((len(cx), len(cy)))

@@ -318,7 +318,11 @@ def test_string_columns_in_summarize_and_plot(result):
     r = invoke("summarize", result, "--by", "controller")
     assert r.exit_code == 0 and "linear_smc" in r.output
     one_line_refusal(invoke("summarize", result, "-m", "controller"), "--metric controller")
-    one_line_refusal(invoke("plot", result, "--x", "controller"), "--x/--y controller")
+    r = invoke("plot", result, "--x", "controller")              # one cell per label
+    assert r.exit_code == 0, r.output
+    assert any("vs-controller" in line for line in r.output.split())
+    r = invoke("plot", result, "--x", "dist.roll.amplitude", "--y", "controller", "--bins", 3)
+    assert r.exit_code == 0, r.output
     one_line_refusal(invoke("plot", result, "--x", "dist.roll.amplitude", "-m", "controller"),
                      "--metric controller")
 
