@@ -88,7 +88,7 @@ def _wait_for_parts(parts: Path, k: int, proc, timeout=90.0):
 # --------------------------------------------------------------------------
 def test_second_writer_and_resume_are_refused_while_the_first_runs(tmp_path):
     out = tmp_path / "c.parquet"
-    n = 1500
+    n = 4000          # about 6 s of work on one thread: it outlives the two refusals
     common = ["amplitude", "--n", n, "--chunk-size", 50, "--threads", 1, "-q", "--out", out]
     first = _spawn(common, tmp_path)
     _wait_for_parts(tmp_path / "c.parquet.parts", 1, first)
@@ -100,20 +100,18 @@ def test_second_writer_and_resume_are_refused_while_the_first_runs(tmp_path):
         lines = err.strip().splitlines()
         assert len(lines) == 1 and "another quadsmc process is writing it" in lines[0], err
         assert f"pid {first.pid}" in lines[0]
+    assert first.poll() is None, "the first writer ended before the others were refused"
     first.send_signal(signal.SIGTERM)            # stop it part-way ...
     first.communicate(timeout=120)
     assert first.returncode == 143
-    df, meta = results.read_results(out)
+    df, meta = results.read_results(out)     # only the first study's rows, each once
     assert meta["seed"] == 0 and meta["complete"] is False and 0 < len(df) < n
-    resumed = _spawn([*common, "--resume"], tmp_path)   # ... and let a resume finish it
-    _, err = resumed.communicate(timeout=300)
-    assert resumed.returncode == 0, err
-    df, meta = results.read_results(out)
-    assert meta["seed"] == 0 and meta["complete"] is True
-    assert len(df) == n and list(df["sample_id"]) == list(range(n))
+    ids = df["sample_id"].to_numpy()
+    assert len(set(ids)) == len(ids) and meta["n_done"] == len(ids)
     plan = amplitude(n=n, seed=0).varied_values()
-    np.testing.assert_array_equal(df["dist.roll.amplitude"], plan["dist.roll.amplitude"])
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.parquet"]   # no lock, no temp
+    np.testing.assert_array_equal(df["dist.roll.amplitude"], plan["dist.roll.amplitude"][ids])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.parquet", "c.parquet.parts"]
+    # (resuming it to the end is test_sweep.py's signal test)
 
 
 def test_merge_takes_only_this_studys_parts_one_per_chunk(tmp_path):
