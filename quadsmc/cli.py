@@ -2,22 +2,75 @@
 
 Bad input (a parameter that breaks its rule, an unknown name, a path that
 cannot be written, a file that is not ours) prints one line on stderr and
-exits with code 2; nothing is left half-written.
+exits with code 2; nothing is left half-written. Click's own usage errors and
+any warning are one line too (docs/data-safety.md).
 """
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import math
+import os
 import shutil
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from typer.core import TyperGroup
+
+try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones raised
+    from typer._click import exceptions as _cx
+    from typer._click import echo as _echo
+except ImportError:  # pragma: no cover - older Typer on the real Click
+    from click import exceptions as _cx
+    from click import echo as _echo
 
 from .errors import QuadsmcError, UserError
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """Any warning as one line on stderr."""
+    sys.stderr.write(f"warning: {_one_line(message)}\n")
+
+
+class OneLineGroup(TyperGroup):
+    """The command group: Click's usage errors (a bad option value, an unknown
+    option, a missing argument) become one line, ``error: ...``, exit code 2;
+    warnings become one line each."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        import numpy as np
+        # floating-point overflow in checks of absurd input is refused by a rule,
+        # not announced by NumPy: it would be a second line
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.showwarning = _warning_line
+            try:
+                rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+            except _cx.NoArgsIsHelpError as exc:
+                _echo(exc.ctx.get_help())
+                sys.exit(0)
+            except _cx.UsageError as exc:
+                cmd = exc.ctx.command_path if exc.ctx is not None else "quadsweep"
+                _echo(f"error: {_one_line(exc.format_message())} (see '{cmd} --help')",
+                           err=True)
+                sys.exit(2)
+            except _cx.ClickException as exc:
+                _echo(f"error: {_one_line(exc.format_message())}", err=True)
+                sys.exit(exc.exit_code)
+            except typer.Abort:
+                _echo("aborted", err=True)
+                sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
 app = typer.Typer(
     name="quadsweep",
@@ -29,6 +82,7 @@ app = typer.Typer(
     add_completion=False,
     rich_markup_mode=None,
     pretty_exceptions_enable=False,
+    cls=OneLineGroup,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
@@ -51,13 +105,20 @@ def with_params(params_file: Optional[Path], set_: Optional[list[str]]) -> list[
 
 
 def user_errors(func):
-    """Turn a QuadsmcError into one line on stderr and exit code 2."""
+    """Turn a QuadsmcError, or an OSError from the disk (full, a file-size
+    limit, ...), into one line on stderr and exit code 2."""
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
         except QuadsmcError as exc:
-            typer.echo(f"error: {exc}", err=True)
+            typer.echo(f"error: {_one_line(exc)}", err=True)
+            raise typer.Exit(2) from None
+        except OSError as exc:
+            if exc.errno == errno.EPIPE:
+                raise            # a closed pipe (| head): Click exits quietly
+            where = f"{exc.filename}: " if exc.filename else ""
+            typer.echo(f"error: {where}{_one_line(exc.strerror or exc)}", err=True)
             raise typer.Exit(2) from None
     return wrapper
 
@@ -73,22 +134,6 @@ def fresh_path(stem: str, suffix: str = "", root: Path = Path("results")) -> Pat
         path = base.with_name(f"{base.name}-{k}{suffix}")
         k += 1
     return path
-
-
-def check_writable_target(path: Path, overwrite: bool) -> None:
-    """Refuse an existing target without --overwrite and an unwritable parent."""
-    if path.exists() and not overwrite:
-        raise UserError(f"--out {path}: exists; pass --overwrite to replace it")
-    parent = path.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"--out {path}: cannot create {parent} ({exc.strerror})") from None
-    try:
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=".quadsmc-probe-"):
-            pass
-    except OSError as exc:
-        raise UserError(f"--out {path}: cannot write in {parent} ({exc.strerror})") from None
 
 
 def _fmt(x: float, unit: str = "") -> str:
@@ -150,29 +195,47 @@ def simulate(
     from .params import Scenario
     from .simulate import simulate as run_one
 
-    if every < 1:
-        raise UserError(f"--every: must be a positive whole number; got {every}")
-    scenario = Scenario.from_assignments(with_params(params_file, set_))
-    out = out if out is not None else fresh_path("simulate")
-    check_writable_target(out, overwrite)
-    traj = run_one(scenario, every=every)
+    import numpy as np
 
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
-    try:
-        meta = results.provenance(kind="trajectory", overrides=scenario.overrides,
-                                  every=every, dt=scenario["sim.dt"],
-                                  horizon=scenario["sim.horizon"], metrics=traj.metrics)
-        results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
-        if plots:
-            from .plots import trajectory_figures
-            refs = {ch: scenario[f"ref.{ch}"] for ch in L.CHANNELS}
-            trajectory_figures(traj.frame, refs, tmp)
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
+    from . import budget, outputs
+
+    budget.whole_number("--every", every, 1, budget.MAX_STEPS)
+    scenario = Scenario.from_assignments(with_params(params_file, set_))
+    budget.check_run(scenario.row[None, :], [0], every)   # the trace fits its budget
+    out = out if out is not None else fresh_path("simulate")
+    outputs.check_target(out, overwrite=overwrite)
+    with outputs.OutputLock(out):
+        outputs.check_target(out, overwrite=overwrite)   # again, under the lock
+        traj = run_one(scenario, every=every)
+        budget.check_metrics(scenario.row[None, :], np.array([[traj.metrics[m]
+                                                                for m in L.METRIC_NAMES]]))
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+        try:
+            meta = results.provenance(kind="trajectory", overrides=scenario.overrides,
+                                      every=every, dt=scenario["sim.dt"],
+                                      horizon=scenario["sim.horizon"], metrics=traj.metrics)
+            results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
+            if plots:
+                from .plots import trajectory_figures
+                refs = {ch: scenario[f"ref.{ch}"] for ch in L.CHANNELS}
+                trajectory_figures(traj.frame, refs, tmp)
+            # the marker: what quadsmc wrote here, so --overwrite may replace it
+            (tmp / outputs.MARKER).write_text(results.dumps(
+                {"kind": "trajectory", "files": sorted(os.listdir(tmp)), "meta": meta}))
+            old = out.with_name(f".{out.name}.tmp-old-{os.getpid()}")
+            if os.path.lexists(out):          # ours (checked above): set aside, then swap
+                os.rename(out, old)
+            try:
+                tmp.rename(out)
+            except OSError:
+                if os.path.lexists(old):
+                    os.rename(old, out)       # put the previous result back
+                raise
+            if os.path.lexists(old):
+                outputs.remove(old)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
 
     m = traj.metrics
     typer.echo(f"status: {traj.status.message}"
@@ -245,8 +308,6 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
             raise UserError(f"--resume: no interrupted '{defn.name}' sweep with these arguments "
                             "under results/; pass --out FILE")
         out = out or fresh_path(defn.name, ".parquet" if single else "")
-    elif not resume:
-        check_writable_target(out, overwrite)
     progress = sys.stderr.isatty() and not quiet
     try:
         res = run_sweep(defn, out, chunk_size=chunk_size, n_threads=threads, resume=resume,
@@ -297,11 +358,16 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     xs = [x] if x else varied
     if not xs:
         raise UserError("plot: the file names no varied parameter; pass --x PARAM")
+    from .budget import MAX_BINS, whole_number
+    from .results import is_numeric
+    whole_number("--bins", bins, 1, MAX_BINS)
     for p in xs + ([y] if y else []):
         if p not in df.columns:
             raise UserError(f"--x/--y {p}: not a column of this result")
     if metric and metric not in df.columns:
         raise UserError(f"--metric {metric}: not a column of this result")
+    if metric and not is_numeric(df[metric]):
+        raise UserError(f"--metric {metric}: holds labels, not numbers")
     fmt = ("png", "svg") if svg else ("png",)
     path = Path(path)
     stem = path.name.removesuffix(".parquet")
@@ -447,7 +513,7 @@ def compare(
         _print_compare(table)
         p = Path(path)
         stem = p.name.removesuffix(".parquet")
-        csv_path = p.parent / f"{stem}-compare.csv"
+        csv_path = _compare_csv(p)
         table.to_csv(csv_path, index=False)
         typer.echo(f"table: {csv_path}")
         if plots:
@@ -456,9 +522,30 @@ def compare(
                                       fmt=("png", "svg") if svg else ("png",))
             typer.echo(f"figures: {', '.join(str(w) for w in written)}")
 
+    if out is not None:
+        _compare_csv(out)                  # before anything runs
     _run_study(study(n=n, seed=seed, amax=max_, controllers=kinds, base=base), out, chunk_size,
                threads, quiet, False, resume, overwrite,
                Backend(backend, scheduler, workers, single_file), report=report)
+
+
+def _compare_csv(result: Path) -> Path:
+    """The comparison table's path beside ``result``; an existing file there is
+    replaced only if it is a comparison table (its header), i.e. ours."""
+    from .results import COMPARE_COLUMNS
+    p = Path(result)
+    csv_path = p.parent / f"{p.name.removesuffix('.parquet')}-compare.csv"
+    if os.path.lexists(csv_path):
+        try:
+            with open(csv_path) as fh:
+                ours = (os.path.isfile(csv_path) and not os.path.islink(csv_path)
+                        and fh.readline().strip() == ",".join(COMPARE_COLUMNS))
+        except (OSError, UnicodeDecodeError):
+            ours = False
+        if not ours:
+            raise UserError(f"{csv_path}: exists and was not written by quadsmc; refusing to "
+                            "replace it (move it away)")
+    return csv_path
 
 
 def _print_compare(table):
@@ -499,7 +586,11 @@ def summarize(
     not diverged and every channel settled into its band (metric.<ch>.band).
     """
     from . import results
+    from .budget import MAX_BINS, whole_number
     from .core import layout as L
+    whole_number("--bins", bins, 1, MAX_BINS)
+    if csv and as_json:
+        raise UserError("--csv and --json: choose one")
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
@@ -531,7 +622,9 @@ def summarize(
     from .params import MODE, SPECS, format_value
     spec = SPECS.get(by)
     for r in rates.itertuples():
-        if spec is not None and spec.kind == MODE:
+        if isinstance(r.lo, str):
+            span = r.lo
+        elif spec is not None and spec.kind == MODE:
             span = format_value(spec, r.lo)
         else:
             span = f"{r.lo:.4g}" if r.lo == r.hi else f"[{r.lo:.4g}, {r.hi:.4g}]"

@@ -348,7 +348,7 @@ def resolve(table: np.ndarray) -> np.ndarray:
         pole = table[:, L.ch_col(ch_i, L.F_POLE)]
         k1 = table[:, L.ch_col(ch_i, L.F_K1)]
         k2 = table[:, L.ch_col(ch_i, L.F_K2)]
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             np.copyto(k1, 2.0 * pole, where=np.isnan(k1))
             np.copyto(k2, (pole * pole - ofreq * ofreq) / ofreq, where=np.isnan(k2))
     return table
@@ -364,6 +364,7 @@ def validate_table(table: np.ndarray) -> None:
     """Check every rule on a resolved table; raise the first break found."""
     if table.ndim != 2 or table.shape[1] != N_PARAMS:
         raise ValueError(f"parameter table must have shape (N, {N_PARAMS}); got {table.shape}")
+    from .budget import MAX_MAGNITUDE
     n = table.shape[0]
     for i, name in enumerate(PARAM_NAMES):
         spec = SPECS[name]
@@ -390,10 +391,13 @@ def validate_table(table: np.ndarray) -> None:
                 bad = ~(finite & (v > 0) & (v <= math.pi / 2))
         if bad.any():
             _fail(n, name, bad, v, spec.rule)
+        big = np.isfinite(v) & (np.abs(v) > MAX_MAGNITUDE)
+        if big.any():
+            _fail(n, name, big, v, f"at most {MAX_MAGNITUDE:g} in magnitude (the value budget)")
     # cross-parameter rules
-    dt = table[:, column("sim.dt")]
+    from .budget import steps as checked_steps
     horizon = table[:, column("sim.horizon")]
-    steps = horizon / dt
+    steps = checked_steps(table)          # finite, 1 .. budget.MAX_STEPS
     bad = np.abs(steps - np.round(steps)) > 1e-9 * np.maximum(1.0, steps)
     if bad.any():
         _fail(n, "sim.horizon", bad, horizon, "a whole number of sim.dt steps")
