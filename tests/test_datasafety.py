@@ -325,7 +325,8 @@ def test_string_columns_in_summarize_and_plot(result):
                      "--metric controller")
 
 
-@pytest.mark.parametrize("sweep_file", sorted(p.name for p in SWEEPS.glob("*.toml")))
+@pytest.mark.parametrize("sweep_file", sorted(p.name for p in SWEEPS.glob("*.toml")
+                                               if p.name != "tune.toml"))   # a tuning file
 def test_every_shipped_sweep_runs_with_plot(tmp_path, sweep_file):
     out = tmp_path / "s.parquet"
     r = invoke("run", SWEEPS / sweep_file, "--n", 1, *TINY, "--out", out, "--plot", "-q")
