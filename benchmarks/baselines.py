@@ -5,14 +5,16 @@ its memory and the final plant state of the samples it was asked to return.
 Every row runs the same closed loop (SPEC.md §1–6: 28-state augmented system,
 classic RK4, dt = 1 ms, control held over each step):
 
-* ``kernel``  — :func:`quadsmc.core.batch.run_batch`, the numba kernel
-  (one sample per ``prange`` iteration), 1 or 2 threads, metrics on;
 * ``blocked`` — :func:`quadsmc.core.blocked.run_batch_blocked`, the
-  lane-blocked kernel, when it is present (metrics only);
+  lane-blocked sweep driver every sweep runs on, 1 or 2 threads (metrics);
+* ``traced``  — :func:`quadsmc.core.blocked.run_traced`, its one-lane form
+  that records trajectories (one sample per ``prange`` iteration; here it
+  records steps 0 and N only, which gives the final state the checks use);
 * ``numpy``   — :func:`quadsmc.reference.simulate`, a plain NumPy batch RK4
   vectorised over samples (records only the first and last step);
 * ``scipy``   — per sample, the control updated every dt by the reference's
-  own law and rotor map, and each interval integrated by ``solve_ivp`` (RK45)
+  own law, allocation and rotor map (no noise, lag or delay: the benchmark
+  configurations have none), and each interval integrated by ``solve_ivp`` (RK45)
   on the reference's right-hand side;
 * ``jax``     — a ``jit(vmap(lax.scan))`` transcription of the same loop in
   float64, one sample per vmapped lane.
@@ -110,51 +112,27 @@ def _result(name, n_samples, n_steps, seconds, peak_mb, compile_s, final, note="
 
 
 # --------------------------------------------------------------------------
-# quadsmc kernel
+# quadsmc: the sweep driver and the trace driver
 # --------------------------------------------------------------------------
-def kernel_final_states(table: np.ndarray) -> np.ndarray:
-    """Final plant states (N, 12) from the kernel, every row traced at its end."""
-    from quadsmc.core.batch import run_batch
+def _traced(table: np.ndarray):
+    """``run_traced`` on ``table``, recording only steps 0 and N (two records
+    per row, negligible work): (final plant states (N, 12), metrics (N, M))."""
+    from quadsmc.core.blocked import run_traced
     n, n_steps = table.shape[0], n_steps_of(table)
     traces = np.zeros((n, 2, L.N_TRACE))
     n_records = np.zeros(n, dtype=np.int64)
     metrics = np.zeros((n, L.N_METRICS))
-    run_batch(table, metrics, np.arange(n, dtype=np.int64), n_steps, traces, n_records)
+    run_traced(table, n_steps, traces, n_records, metrics)
+    return traces[:, 1, L.T_STATE:L.T_STATE + L.N_PLANT], metrics
+
+
+def kernel_final_states(table: np.ndarray) -> np.ndarray:
+    """Final plant states (N, 12) from the trace driver (the same equations and
+    bits as the sweep driver, which records no state)."""
+    final, metrics = _traced(table)
     if (metrics[:, L.M_DIVERGED] != 0).any():
         raise RuntimeError("a benchmark sample diverged; the check would be meaningless")
-    return traces[:, 1, L.T_STATE:L.T_STATE + L.N_PLANT]
-
-
-def run_kernel(table: np.ndarray, threads: int, repeats: int, n_check: int) -> dict:
-    """Time ``run_batch`` on ``threads`` threads (best of ``repeats``).
-
-    The first ``n_check`` rows are traced at the last step (two records each,
-    negligible work) to return their final state.
-    """
-    import numba
-
-    from quadsmc.core.batch import run_batch
-    numba.set_num_threads(threads)
-    t0 = time.perf_counter()
-    kernel_final_states(table[:1, :].copy())      # compile or load from cache
-    cache_load_s = time.perf_counter() - t0
-
-    n, n_steps = table.shape[0], n_steps_of(table)
-    k = min(n_check, n)
-    slots = np.full(n, -1, dtype=np.int64)
-    slots[:k] = np.arange(k)
-    best, peak, (metrics, traces, n_records) = _best_of(
-        repeats,
-        lambda: (np.zeros((n, L.N_METRICS)), np.zeros((k, 2, L.N_TRACE)),
-                 np.zeros(k, dtype=np.int64)),
-        lambda m, tr, nr: run_batch(table, m, slots, n_steps, tr, nr))
-    out = _result(f"quadsmc kernel, {threads} thread{'s' if threads > 1 else ''}", n, n_steps,
-                  best, peak, None, traces[:, 1, L.T_STATE:L.T_STATE + L.N_PLANT],
-                  note=f"best of {repeats}; metrics on; first call (cache load) {cache_load_s:.2f} s")
-    out["threading_layer"] = numba.threading_layer()
-    out["diverged"] = int(metrics[:, L.M_DIVERGED].sum())
-    out["final_e"] = _final_errors(metrics[:k]).tolist()
-    return out
+    return final
 
 
 def _best_of(repeats: int, make, call):
@@ -173,17 +151,45 @@ def _best_of(repeats: int, make, call):
     return best, peak, outs
 
 
-def _final_errors(metrics: np.ndarray) -> np.ndarray:
-    """|e| of roll, pitch, yaw, alt at the last step, (N, 4), from metric rows."""
-    return metrics[:, [L.M_CH + j * L.M_CH_STRIDE + L.M_FINAL_E for j in range(L.N_CH)]]
+def _threads_name(threads: int) -> str:
+    return f"{threads} thread{'s' if threads > 1 else ''}"
+
+
+def run_traced_row(table: np.ndarray, threads: int, repeats: int, n_check: int) -> dict:
+    """Time ``quadsmc.core.blocked.run_traced`` (one lane per sample, one
+    ``prange`` iteration per sample; records steps 0 and N only): what a
+    traced row of ``run_table`` / ``simulate`` costs per sample-step.
+
+    Returns the first ``n_check`` final states (the baselines' check) and
+    metric rows (compared bit for bit with the sweep driver's)."""
+    import numba
+
+    from quadsmc.core.blocked import run_traced
+    numba.set_num_threads(threads)
+    t0 = time.perf_counter()
+    _traced(table[:1].copy())                     # compile or load from cache
+    cache_load_s = time.perf_counter() - t0
+    n, n_steps = table.shape[0], n_steps_of(table)
+    best, peak, (metrics, traces, n_records) = _best_of(
+        repeats,
+        lambda: (np.zeros((n, L.N_METRICS)), np.zeros((n, 2, L.N_TRACE)),
+                 np.zeros(n, dtype=np.int64)),
+        lambda m, tr, nr: run_traced(table, n_steps, tr, nr, m))
+    k = min(n_check, n)
+    out = _result(f"quadsmc trace driver, {_threads_name(threads)}", n, n_steps, best, peak,
+                  None, traces[:k, 1, L.T_STATE:L.T_STATE + L.N_PLANT],
+                  note=f"best of {repeats}; one lane per sample, records steps 0 and N; "
+                       f"first call (cache load) {cache_load_s:.2f} s")
+    out["threading_layer"] = numba.threading_layer()
+    out["diverged"] = int(metrics[:, L.M_DIVERGED].sum())
+    out["metrics_head"] = metrics[:k].tolist()
+    return out
 
 
 def run_blocked(table: np.ndarray, threads: int, repeats: int, n_check: int) -> dict:
-    """Time ``quadsmc.core.blocked.run_batch_blocked`` (metrics only, no traces).
-
-    Its check compares the final |e| of the four channels (metric
-    ``final_abs_e``) with the scalar kernel's on the same rows.
-    """
+    """Time ``quadsmc.core.blocked.run_batch_blocked``, the sweep driver
+    (metrics only, no traces). Returns the first ``n_check`` metric rows, which
+    must equal the trace driver's bit for bit."""
     import numba
 
     from quadsmc.core.blocked import run_batch_blocked
@@ -194,29 +200,32 @@ def run_blocked(table: np.ndarray, threads: int, repeats: int, n_check: int) -> 
     n, n_steps = table.shape[0], n_steps_of(table)
     best, peak, (metrics,) = _best_of(repeats, lambda: (np.zeros((n, L.N_METRICS)),),
                                       lambda m: run_batch_blocked(table, m))
-    out = _result(f"quadsmc blocked kernel, {threads} thread{'s' if threads > 1 else ''}", n,
-                  n_steps, best, peak, None, [],
-                  note=f"best of {repeats}; metrics only; first call (cache load) {cache_load_s:.2f} s")
+    out = _result(f"quadsmc sweep driver, {_threads_name(threads)}", n, n_steps, best, peak,
+                  None, [], note=f"best of {repeats}; metrics only; first call (cache load) "
+                                 f"{cache_load_s:.2f} s")
     del out["final"]
-    out["final_e"] = _final_errors(metrics[:n_check]).tolist()
+    out["threading_layer"] = numba.threading_layer()
+    out["diverged"] = int(metrics[:, L.M_DIVERGED].sum())
+    out["metrics_head"] = metrics[:n_check].tolist()
     return out
 
 
-def cold_compile_seconds(which: str = "batch") -> float:
-    """First-call time of ``run_batch`` (or ``run_batch_blocked``) with an empty
+def cold_compile_seconds(which: str = "blocked") -> float:
+    """First-call time of ``run_batch_blocked`` (``which="blocked"``) or
+    ``run_traced`` (``"traced"``) on a one-row, one-step table with an empty
     numba cache: this process must have been started with ``NUMBA_CACHE_DIR``
     set to an empty directory. Import time is not counted."""
     import numba  # noqa: F401
 
-    from quadsmc.core.batch import run_batch  # noqa: F401
+    from quadsmc.core.blocked import run_batch_blocked
     table = make_table(1, {"sim.horizon": 1e-3})
-    if which == "blocked":
-        from quadsmc.core.blocked import run_batch_blocked
-        t0 = time.perf_counter()
-        run_batch_blocked(table, np.zeros((1, L.N_METRICS)))
-        return time.perf_counter() - t0
     t0 = time.perf_counter()
-    kernel_final_states(table)
+    if which == "blocked":
+        run_batch_blocked(table, np.zeros((1, L.N_METRICS)))
+    elif which == "traced":
+        _traced(table)
+    else:
+        raise ValueError(f"unknown driver {which!r}")
     return time.perf_counter() - t0
 
 
@@ -257,13 +266,18 @@ def run_scipy(table: np.ndarray, rtol: float = 1e-10, atol: float = 1e-12) -> di
             model = reference.Model.from_table(row)
             y = reference.initial_state(row, model)[:, 0]
             omega_r_prev = np.zeros(1)
+            noise = np.zeros((reference.N_MEAS, 1))       # the configurations have none
+            integral = np.zeros((L.N_CH, 1))              # PID only; not these configurations
             for step in range(n_steps):
                 t = step * dt
-                u_cmd, _, _ = reference.control_law(y[:, None], model, omega_r_prev)
-                u, omega_r = reference.apply_rotors(u_cmd, model)
+                u_cmd, _, _, _ = reference.control_law(y[:, None], reference.measured(
+                    y[:, None], noise), model, omega_r_prev, integral)
+                w_cmd, _ = reference.allocate(u_cmd, model)
+                u, omega_r = reference.apply_rotors(w_cmd, np.sqrt(w_cmd), model)
 
                 def rhs(tt, yy, u=u, omega_r=omega_r):
-                    return reference.augmented_rhs(tt, yy[:, None], model, u, omega_r)[:, 0]
+                    return reference.augmented_rhs(tt, yy[:, None], model, u, omega_r,
+                                                   noise)[:, 0]
 
                 sol = solve_ivp(rhs, (t, (step + 1) * dt), y, method="RK45",
                                 rtol=rtol, atol=atol)

@@ -9,11 +9,16 @@ Cost is compared per *sample-step* (one RK4 step of one sample, control update
 included; SPEC.md §8). Baselines too slow for the full workload run on fewer
 samples or steps; the table says so and compares the per-sample-step cost.
 
-``--gate RATIO`` exits 1 unless the kernel on 2 threads is at least RATIO
-times faster than the NumPy baseline of the same run and every check passed.
-The kernel is the lane-blocked ``quadsmc.core.blocked.run_batch_blocked`` that
-sweeps run on, unless ``--gate-kernel batch`` names the scalar
-``quadsmc.core.batch.run_batch`` (which records trajectories).
+The quadsmc rows are its two drivers: the lane-blocked sweep driver
+``quadsmc.core.blocked.run_batch_blocked`` (what every sweep runs) and its
+one-lane form ``run_traced`` (what a traced row or ``simulate`` costs; it runs
+on fewer samples, ``--trace-samples``). Their metric rows must agree bit for
+bit; the baselines are checked against the trace driver's final states.
+
+``--gate RATIO`` exits 1 unless the sweep driver on 2 threads is at least
+RATIO times faster than the NumPy baseline of the same run and every check
+passed. ``--cold`` adds the cold compile time of each driver (a fresh process
+with an empty numba cache, ~1 min each; off with ``--quick``).
 """
 from __future__ import annotations
 
@@ -52,8 +57,8 @@ def _worker(spec: dict) -> dict:
         return {"finals": [B.kernel_final_states(B.bench_table(n, h, spec["config"])).tolist()
                            for n, h in spec["sets"]]}
     table = B.bench_table(spec["n"], spec["horizon"], spec["config"])
-    if kind == "kernel":
-        return B.run_kernel(table, spec["threads"], spec["repeats"], N_CHECK)
+    if kind == "traced":
+        return B.run_traced_row(table, spec["threads"], spec["repeats"], N_CHECK)
     if kind == "blocked":
         return B.run_blocked(table, spec["threads"], spec["repeats"], N_CHECK)
     if kind == "numpy":
@@ -97,10 +102,10 @@ def _spawn(spec: dict, env_extra: dict | None = None, timeout: float = 7200) -> 
 def _cold(which: str, cache: str) -> dict:
     """Cold compile time in a fresh ``python -c`` process whose numba cache is
     the empty directory ``cache``: the process a user's first ``quadsweep``
-    call is. (The same compile timed inside a ``-m benchmarks.run --worker``
-    process took 53–60 s instead of 35–39 s, on every try with the phased
-    kernel, for a reason not found: not the threading layer, not warnings,
-    not ``-m`` itself; so this row is not measured there.)"""
+    call is. (A compile timed inside a ``-m benchmarks.run --worker`` process
+    took 53–60 s instead of 35–39 s with the old scalar kernel, for a reason
+    not found: not the threading layer, not warnings, not ``-m`` itself; so
+    this row is not measured there.)"""
     code = ("import sys; from benchmarks import baselines as B; "
             "print(B.cold_compile_seconds(sys.argv[1]))")
     proc = _subprocess([sys.executable, "-c", code, which], {"NUMBA_CACHE_DIR": cache}, 3600)
@@ -117,23 +122,23 @@ def _plan(args) -> list[dict]:
     import numba
     threads2 = min(2, numba.config.NUMBA_NUM_THREADS)
     n, horizon, cfg = args.n, args.horizon, args.config
-    repeats = 3 if args.quick else 1
-    # the blocked kernel takes seconds even at full size: best of 3 there too,
-    # since the shared machine's speed wanders by ±20 % from call to call
-    blocked_repeats = 3
+    # best of 3 everywhere: the shared machine's speed wanders by ±20 % from
+    # call to call
+    repeats = 3
+    n_tr = min(n, args.trace_samples)
     b_h = min(horizon, args.baseline_horizon)
     short = b_h < horizon
     note = (f"{b_h:g} s of the {horizon:g} s horizon (per-sample-step cost compared)"
             if short else "")
     rows = [
-        {"kind": "kernel", "threads": 1, "n": n, "horizon": horizon, "config": cfg,
+        {"kind": "traced", "threads": 1, "n": n_tr, "horizon": horizon, "config": cfg,
          "repeats": repeats},
-        {"kind": "kernel", "threads": threads2, "n": n, "horizon": horizon, "config": cfg,
-         "repeats": repeats, "is_gate_kernel": args.gate_kernel == "batch"},
+        {"kind": "traced", "threads": threads2, "n": n_tr, "horizon": horizon, "config": cfg,
+         "repeats": repeats},
         {"kind": "blocked", "threads": 1, "n": n, "horizon": horizon, "config": cfg,
-         "repeats": blocked_repeats},
+         "repeats": repeats},
         {"kind": "blocked", "threads": threads2, "n": n, "horizon": horizon, "config": cfg,
-         "repeats": blocked_repeats, "is_gate_kernel": args.gate_kernel == "blocked"},
+         "repeats": repeats, "is_gate_kernel": True},
         {"kind": "numpy", "n": n, "horizon": b_h, "config": cfg, "note": note},
         {"kind": "scipy", "n": args.scipy_samples, "horizon": min(horizon, args.scipy_horizon),
          "config": cfg, "rtol": 1e-3, "atol": 1e-6},
@@ -142,12 +147,18 @@ def _plan(args) -> list[dict]:
     return rows
 
 
+def _same_bits(a, b) -> bool:
+    """Equal arrays, NaN equal to NaN (metrics of channels without a value)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    return a.shape == b.shape and bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
+
+
 def _check(rows: list[dict], results: list[dict], config: str) -> None:
     """Fill ``check`` (text) and ``ok`` of every result, in place."""
     tol = TOLERANCE[config]
     sets, where = [], []
     for i, (spec, res) in enumerate(zip(rows, results)):
-        if "final" in res and spec["kind"] not in ("kernel", "blocked"):
+        if "final" in res and spec["kind"] not in ("traced", "blocked"):
             sets.append((len(res["final"]), spec["horizon"]))
             where.append(i)
     finals = _spawn({"kind": "check", "config": config, "sets": sets}) if sets else {"finals": []}
@@ -160,26 +171,16 @@ def _check(rows: list[dict], results: list[dict], config: str) -> None:
         ok = bool(diff <= tol)
         results[i].update(max_diff=diff, ok=ok,
                           check=f"{'PASS' if ok else 'FAIL'} max|Δx| {diff:.1e} (tol {tol:g})")
-    # the kernel rows: thread count must not change a bit
-    kern = [r for s, r in zip(rows, results) if s["kind"] == "kernel" and "final" in r]
+    # both drivers, every thread count: the same metric rows, bit for bit
+    heads = [r["metrics_head"] for s, r in zip(rows, results)
+             if s["kind"] in ("traced", "blocked") and "metrics_head" in r]
+    k = min((len(h) for h in heads), default=0)
     for spec, res in zip(rows, results):
-        if spec["kind"] == "kernel" and "final" in res:
-            same = all(np.array_equal(res["final"], k["final"]) for k in kern)
+        if spec["kind"] in ("traced", "blocked") and "metrics_head" in res:
+            same = k > 0 and all(_same_bits(res["metrics_head"][:k], h[:k]) for h in heads)
             res.update(ok=same, max_diff=0.0 if same else None,
-                       check="PASS = every thread count, bit for bit" if same
-                       else "FAIL differs between thread counts")
-    # the blocked kernel: final |e| per channel against the scalar kernel's
-    ref_e = next((r["final_e"] for s, r in zip(rows, results)
-                  if s["kind"] == "kernel" and "final_e" in r), None)
-    for spec, res in zip(rows, results):
-        if spec["kind"] == "blocked" and "final_e" in res:
-            if ref_e is None:
-                res.update(ok=False, check="FAIL (no scalar-kernel row to compare with)")
-                continue
-            diff = float(np.max(np.abs(np.asarray(res["final_e"]) - np.asarray(ref_e))))
-            ok = bool(diff <= tol)
-            res.update(max_diff=diff, ok=ok, check=f"{'PASS' if ok else 'FAIL'} max|Δe_final| "
-                                                   f"{diff:.1e} (tol {tol:g})")
+                       check=f"PASS = both drivers, every thread count, bit for bit ({k} rows)"
+                       if same else "FAIL metric rows differ between drivers or thread counts")
     for res in results:
         if "error" in res:
             res.update(ok=False, check=f"FAIL ({res['error'][:80]})")
@@ -196,7 +197,7 @@ def _fmt(value, spec="{:.2f}", missing="-"):
 
 def _table(rows, results, kernel_ns, cold, ratio_label) -> str:
     head = ["row", "samples x steps", "ns/sample-step", f"x {ratio_label}", "peak MB",
-            "compile s", "check vs kernel"]
+            "compile s", "check"]
     lines = []
     for spec, res in zip(rows, results):
         name = res.get("name") or spec["kind"]
@@ -240,20 +241,21 @@ def parse_args(argv=None):
     p.add_argument("--horizon", type=float, default=None,
                    help="simulated time per sample, s (default 20; 2 with --quick)")
     p.add_argument("--quick", action="store_true",
-                   help="CI mode: n = 2000, horizon 2 s, every kernel best of 3 "
-                        "(the blocked kernel is best of 3 in either mode)")
+                   help="CI mode: n = 2000, horizon 2 s, no cold-compile rows")
     p.add_argument("--config", choices=sorted(TOLERANCE), default="paper",
                    help="paper: sign switching + Levant (default); smooth: tanh + model derivative")
     p.add_argument("--baseline-horizon", type=float, default=2.0,
                    help="longest horizon the NumPy and JAX rows run, s (default 2)")
     p.add_argument("--scipy-samples", type=int, default=None, help="samples of the SciPy row (default 3; 2 quick)")
     p.add_argument("--scipy-horizon", type=float, default=None, help="horizon of the SciPy row, s (default 0.2; 0.1 quick)")
-    p.add_argument("--gate-kernel", choices=("batch", "blocked"), default="blocked",
-                   help="kernel the gate and the ratio column use: core.blocked.run_batch_blocked "
-                        "(default, what sweeps run) or core.batch.run_batch (the scalar kernel)")
+    p.add_argument("--trace-samples", type=int, default=None,
+                   help="samples of the trace-driver rows (default 1000; 500 with --quick)")
+    p.add_argument("--cold", action=argparse.BooleanOptionalAction, default=None,
+                   help="time each driver's cold compile in a fresh process (default: on, "
+                        "off with --quick)")
     p.add_argument("--json", type=Path, default=None, help="also write the results here")
     p.add_argument("--gate", type=float, default=None, metavar="RATIO",
-                   help="exit 1 unless kernel(2 threads) is RATIO times faster than NumPy and all checks pass")
+                   help="exit 1 unless the sweep driver (2 threads) is RATIO times faster than NumPy and all checks pass")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     p.add_argument("--worker-out", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -262,6 +264,8 @@ def parse_args(argv=None):
     args.horizon = args.horizon or (2.0 if quick else 20.0)
     args.scipy_samples = args.scipy_samples or (2 if quick else 3)
     args.scipy_horizon = args.scipy_horizon or (0.1 if quick else 0.2)
+    args.trace_samples = args.trace_samples or (500 if quick else 1000)
+    args.cold = (not quick) if args.cold is None else args.cold
     return args
 
 
@@ -278,14 +282,13 @@ def main(argv=None) -> int:
     print(f"quadsmc benchmark: config {args.config}, {args.n} samples, horizon {args.horizon:g} s, "
           f"dt 1 ms{' (quick)' if args.quick else ''}", flush=True)
     cold = {}
-    for kind, which in (("kernel", "batch"), ("blocked", "blocked")):
-        if not any(s["kind"] == kind for s in rows):
-            continue
+    for kind, fn in (("traced", "run_traced"), ("blocked", "run_batch_blocked")):
+        if not args.cold:
+            break
         with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
-            res = _cold(which, cache)
+            res = _cold(kind, cache)
         cold[kind] = res.get("cold_compile_s")
-        print(f"  cold compile of {'run_batch' if which == 'batch' else 'run_batch_blocked'} "
-              f"(empty NUMBA_CACHE_DIR): {_fmt(cold[kind])} s"
+        print(f"  cold compile of {fn} (empty NUMBA_CACHE_DIR): {_fmt(cold[kind])} s"
               + (f" [{res['error']}]" if "error" in res else ""), flush=True)
     results = []
     for spec in rows:
@@ -309,7 +312,7 @@ def main(argv=None) -> int:
     print(_machine_text(info, kernel.get("threading_layer")))
     print("peak MB: rise of the process's resident-set high-water mark during the timed call")
     print()
-    gate_label = f"{'blocked' if args.gate_kernel == 'blocked' else 'kernel'}({rows[1]['threads']}t)"
+    gate_label = f"sweep({rows[3]['threads']}t)"
     print(_table(rows, results, kernel_ns, cold, gate_label))
     notes = [(r.get("name", s["kind"]), r.get("note") or r.get("skipped"))
              for s, r in zip(rows, results)]
@@ -333,7 +336,8 @@ def main(argv=None) -> int:
               f"{'PASS' if gate_ok else 'FAIL: ' + '; '.join(why)}")
 
     if args.json:
-        slim = [{k: v for k, v in r.items() if k != "final"} for r in results]
+        slim = [{k: v for k, v in r.items() if k not in ("final", "metrics_head")}
+                for r in results]
         args.json.write_text(json.dumps({
             "machine": info, "args": {k: (str(v) if isinstance(v, Path) else v)
                                       for k, v in vars(args).items() if not k.startswith("worker")},
