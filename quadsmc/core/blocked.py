@@ -56,9 +56,9 @@ from .fmath import TRIG_LIMIT, cbrt, sincos, where
 from .jit import ijit, jit, pjit, prange
 from .model import (
     allocate, attitude_rhs, dhat_of, dhat_rate, diverged, finish_channel, finish_global,
-    harmonic_stages, lagged, law_bracket, levant_rhs, levant_v0, metric_step, observer_rhs,
+    baseline_bracket, baseline_surface, harmonic_stages, is_baseline, lagged, levant_rhs, levant_v0, metric_step, observer_rhs,
     omega_r, pid_integral, speed, reported_dhat, roll_pitch_yaw_a, rotor_inputs, sig_powers,
-    sig_powers_53, surface, switch_sign_sat, switch_tanh, translational_rhs, with_step,
+    ntsmc_bracket, ntsmc_surface, sig_powers_53, switch_sign_sat, switch_tanh, translational_rhs, with_step,
     without_observer,
 )
 from .noise import gaussian_pair
@@ -169,19 +169,41 @@ def _dist_ch(w, dd, l, t, dt, j):
     o = _ch(j)
     d0, d1, d2, far = _harmonic(w, l, t, o + L.DC_TAU, o + L.DC_OMEGA, o + L.DC_PHASE,
                                 o + L.DC_ROT)
-    step = w[(o + L.DC_STEP) * L.LANES + l]
-    ts = w[(o + L.DC_STEP_T) * L.LANES + l]
-    d0 = with_step(d0, t, step, ts)
-    _store_stages(dd, l, j, d0, with_step(d1, t + 0.5 * dt, step, ts),
-                  with_step(d2, t + dt, step, ts))
+    _store_stages(dd, l, j, d0, d1, d2)
     w[(L.R_DIST + j) * L.LANES + l] = d0
     return far
 
 
+@ijit
+def _step_ch(w, dd, l, t, dt, j):
+    o = _ch(j)
+    step = w[(o + L.DC_STEP) * L.LANES + l]
+    ts = w[(o + L.DC_STEP_T) * L.LANES + l]
+    d0 = with_step(dd[j * L.LANES + l], t, step, ts)
+    dd[j * L.LANES + l] = d0
+    a = dd[(2 * N_CH + j) * L.LANES + l]
+    dd[(2 * N_CH + j) * L.LANES + l] = with_step(a, t + 0.5 * dt, step, ts)
+    a = dd[(4 * N_CH + j) * L.LANES + l]
+    dd[(4 * N_CH + j) * L.LANES + l] = with_step(a, t + dt, step, ts)
+    w[(L.R_DIST + j) * L.LANES + l] = d0
+
+
+@jit
+def _loop_steps(w, dd, nl, n):
+    """The step disturbances, added to d_j once due (blocks that have one)."""
+    for l in range(nl):
+        dt = w[(L.R_C + L.D_DT) * L.LANES + l]
+        t = n * dt
+        _step_ch(w, dd, l, t, dt, 0)
+        _step_ch(w, dd, l, t, dt, 1)
+        _step_ch(w, dd, l, t, dt, 2)
+        _step_ch(w, dd, l, t, dt, 3)
+
+
 @jit
 def _loop_disturbance(w, dd, nl, n):
-    """d_j = τ sin(ω t + φ), plus the step once it is due, at the stage times of
-    step n, every lane; returns how many arguments left TRIG_LIMIT."""
+    """d_j = τ sin(ω t + φ) at the stage times of step n, every lane; returns
+    how many arguments left TRIG_LIMIT."""
     n_far = 0
     for l in range(nl):
         dt = w[(L.R_C + L.D_DT) * L.LANES + l]
@@ -515,25 +537,24 @@ def _loop_pow(w, nl):
 
 
 @ijit
-def _law2_ch(w, l, j, kind, mode):
+def _law2_ch(w, l, j, mode):
     o = _ch(j)
     e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
-    s = surface(kind, e1, w[(L.R_V + j) * L.LANES + l], w[(o + L.DC_INV_BETA) * L.LANES + l],
-                w[(L.R_SIGPQ + j) * L.LANES + l], w[(o + L.DC_LSMC_C) * L.LANES + l])
+    s = ntsmc_surface(e1, w[(o + L.DC_INV_BETA) * L.LANES + l], w[(L.R_SIGPQ + j) * L.LANES + l])
     w[(L.R_S + j) * L.LANES + l] = s
     w[(L.R_SW + j) * L.LANES + l] = switch_sign_sat(s, mode, w[(o + L.DC_INV_BL) * L.LANES + l])
 
 
 @jit
 def _loop_law2(w, nl):
-    """The sliding variable s of each kind and sw(s) for sign and sat."""
+    """The NTSMC's sliding variable s and sw(s) for sign and sat (the
+    baselines': :func:`_loop_baselines`)."""
     for l in range(nl):
-        kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
         mode = w[(L.R_C + L.D_SWITCHING) * L.LANES + l]
-        _law2_ch(w, l, 0, kind, mode)
-        _law2_ch(w, l, 1, kind, mode)
-        _law2_ch(w, l, 2, kind, mode)
-        _law2_ch(w, l, 3, kind, mode)
+        _law2_ch(w, l, 0, mode)
+        _law2_ch(w, l, 1, mode)
+        _law2_ch(w, l, 2, mode)
+        _law2_ch(w, l, 3, mode)
 
 
 @ijit
@@ -555,28 +576,72 @@ def _loop_tanh(w, nl):
 
 
 @ijit
-def _input(w, l, j, kind, a, a0, rate):
-    """−B of channel j's law (model.law_bracket): u = that over b."""
+def _input(w, l, j, kind, a):
+    """−B of channel j's law, u = that over b: the NTSMC's (model.ntsmc_bracket),
+    or the baselines' that :func:`_loop_baselines` left in rows R_BR."""
     o = _ch(j)
-    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
-    return -law_bracket(kind, a, a0, w[(L.R_V + j) * L.LANES + l], e1, rate,
-                        w[(L.R_SIG2M + j) * L.LANES + l], w[(L.R_DDHAT + j) * L.LANES + l],
-                        w[(L.R_SW + j) * L.LANES + l], w[(o + L.DC_BETA) * L.LANES + l],
-                        w[(o + L.DC_QP) * L.LANES + l], w[(o + L.DC_L) * L.LANES + l],
-                        w[(o + L.DC_LSMC_C) * L.LANES + l], w[(o + L.DC_PID_KP) * L.LANES + l],
-                        w[(o + L.DC_PID_KI) * L.LANES + l], w[(o + L.DC_PID_KD) * L.LANES + l],
-                        w[(L.R_PIDI + j) * L.LANES + l])
+    b_nt = ntsmc_bracket(a, w[(L.R_SIG2M + j) * L.LANES + l], w[(L.R_DDHAT + j) * L.LANES + l],
+                         w[(L.R_SW + j) * L.LANES + l], w[(o + L.DC_BETA) * L.LANES + l],
+                         w[(o + L.DC_QP) * L.LANES + l], w[(o + L.DC_L) * L.LANES + l])
+    return -where(is_baseline(kind), w[(L.R_BR + j) * L.LANES + l], b_nt)
 
 
 @ijit
-def _hold_ch(w, l, j, kind, upd, pid, period, sat_prev):
-    """At an update: channel j's PID integral (after the law), and the d̂ and s
-    that the metrics and the trace report until the next update."""
+def _baseline_ch(w, l, j, kind, mode, a, a0, rate, pid, period, sat_prev):
+    """The baselines' s, sw(s) and B for channel j (model.baseline_surface,
+    baseline_bracket), where the lane runs one."""
     o = _ch(j)
+    on = is_baseline(kind)
     e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
+    v = w[(L.R_V + j) * L.LANES + l]
+    s = baseline_surface(kind, e1, v, w[(o + L.DC_LSMC_C) * L.LANES + l])
+    inv_bl = w[(o + L.DC_INV_BL) * L.LANES + l]
+    sw = where(mode == L.SW_TANH, switch_tanh(s, inv_bl), switch_sign_sat(s, mode, inv_bl))
+    br = baseline_bracket(kind, a, a0, v, e1, rate, w[(L.R_DDHAT + j) * L.LANES + l], sw,
+                          w[(o + L.DC_L) * L.LANES + l], w[(o + L.DC_LSMC_C) * L.LANES + l],
+                          w[(o + L.DC_PID_KP) * L.LANES + l], w[(o + L.DC_PID_KI) * L.LANES + l],
+                          w[(o + L.DC_PID_KD) * L.LANES + l], w[(L.R_PIDI + j) * L.LANES + l])
+    old = w[(L.R_S + j) * L.LANES + l]
+    w[(L.R_S + j) * L.LANES + l] = where(on, s, old)
+    old = w[(L.R_SW + j) * L.LANES + l]
+    w[(L.R_SW + j) * L.LANES + l] = where(on, sw, old)
+    w[(L.R_BR + j) * L.LANES + l] = br
+    # then, at an update, the PID integral (the law above used the old one),
+    # frozen while the previous update's command clipped a rotor
     old = w[(L.R_PIDI + j) * L.LANES + l]
     new = pid_integral(old, e1, period, sat_prev, w[(o + L.DC_PID_IMAX) * L.LANES + l])
     w[(L.R_PIDI + j) * L.LANES + l] = where(pid, new, old)
+
+
+@jit
+def _loop_baselines(w, nl):
+    """s, sw(s) and B of the linear SMC and the PID for the lanes that run one
+    (blocks that have such a lane), after the NTSMC's (law 2, tanh)."""
+    for l in range(nl):
+        kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
+        mode = w[(L.R_C + L.D_SWITCHING) * L.LANES + l]
+        phid = _measured(w, l, L.X_PHID)
+        thetad = _measured(w, l, L.X_THETAD)
+        psid = _measured(w, l, L.X_PSID)
+        a_roll, a_pitch, a_yaw = roll_pitch_yaw_a(
+            phid, thetad, psid, w[L.R_OMR * L.LANES + l], w[(L.R_C + L.D_CA1) * L.LANES + l],
+            w[(L.R_C + L.D_CA2) * L.LANES + l], w[(L.R_C + L.D_CA3) * L.LANES + l],
+            w[(L.R_C + L.D_CA4) * L.LANES + l], w[(L.R_C + L.D_CA5) * L.LANES + l])
+        g = w[(L.R_C + L.D_G) * L.LANES + l]
+        every = w[(L.R_C + L.D_EVERY) * L.LANES + l]
+        pid = (w[L.R_CNT * L.LANES + l] == 0.0) & (kind == L.K_PID)    # at an update
+        period = every * w[(L.R_C + L.D_DT) * L.LANES + l]
+        sat_prev = w[L.R_SATC * L.LANES + l] != 0.0
+        _baseline_ch(w, l, 0, kind, mode, a_roll, 0.0, phid, pid, period, sat_prev)
+        _baseline_ch(w, l, 1, kind, mode, a_pitch, 0.0, thetad, pid, period, sat_prev)
+        _baseline_ch(w, l, 2, kind, mode, a_yaw, 0.0, psid, pid, period, sat_prev)
+        _baseline_ch(w, l, 3, kind, mode, -g, -g, _measured(w, l, L.X_ZD), pid, period, sat_prev)
+
+
+@ijit
+def _hold_ch(w, l, j, kind, upd):
+    """At an update: the d̂ and s of channel j that the metrics and the trace
+    report until the next update."""
     old = w[(L.R_DHATH + j) * L.LANES + l]
     w[(L.R_DHATH + j) * L.LANES + l] = where(upd, reported_dhat(kind, w[(L.R_DHAT + j) * L.LANES + l]), old)
     old = w[(L.R_SH + j) * L.LANES + l]
@@ -584,16 +649,15 @@ def _hold_ch(w, l, j, kind, upd, pid, period, sat_prev):
 
 
 @ijit
-def _rotor(w, l, i, wi, upd, delayed, lag, first):
+def _rotor(w, l, i, wi, upd, delayed):
     """Rotor i: the squared speed commanded (held between updates; the previous
-    update's with control.delay), then the motor lag; returns the applied Ω²."""
+    update's with control.delay), applied unless there is a motor lag
+    (:func:`_loop_lag`)."""
     nxt = w[(L.R_WNEXT + i) * L.LANES + l]
     cmd = where(upd, where(delayed, nxt, wi), w[(L.R_WAPP + i) * L.LANES + l])
     w[(L.R_WAPP + i) * L.LANES + l] = cmd
     w[(L.R_WNEXT + i) * L.LANES + l] = where(upd, wi, nxt)
-    om = lagged(w[(L.R_OM + i) * L.LANES + l], speed(cmd), lag, first)
-    w[(L.R_OM + i) * L.LANES + l] = om
-    return where(lag > 0.0, om * om, cmd)
+    return cmd
 
 
 @ijit
@@ -648,47 +712,78 @@ def _loop_law3(w, nl, n):
             w[(L.R_C + L.D_CA2) * L.LANES + l], w[(L.R_C + L.D_CA3) * L.LANES + l],
             w[(L.R_C + L.D_CA4) * L.LANES + l], w[(L.R_C + L.D_CA5) * L.LANES + l])
         # u = −B / b; for roll, pitch, yaw 1/b is a constant
-        u2 = _input(w, l, 0, kind, a_roll, 0.0, phid) * w[(L.R_C + L.D_INV_CB) * L.LANES + l]
-        u3 = _input(w, l, 1, kind, a_pitch, 0.0, thetad) * w[(L.R_C + L.D_INV_CB + 1) * L.LANES + l]
-        u4 = _input(w, l, 2, kind, a_yaw, 0.0, psid) * w[(L.R_C + L.D_INV_CB + 2) * L.LANES + l]
+        u2 = _input(w, l, 0, kind, a_roll) * w[(L.R_C + L.D_INV_CB) * L.LANES + l]
+        u3 = _input(w, l, 1, kind, a_pitch) * w[(L.R_C + L.D_INV_CB + 1) * L.LANES + l]
+        u4 = _input(w, l, 2, kind, a_yaw) * w[(L.R_C + L.D_INV_CB + 2) * L.LANES + l]
         # altitude: b = cos φ cos θ / m of the measured angles (Assumption 2 keeps it > 0)
         noisy = w[(L.R_C + L.D_NOISE_ON) * L.LANES + l] != 0.0
         cphi = where(noisy, w[L.R_MTRIG * L.LANES + l], w[(L.R_TRIG + 1) * L.LANES + l])
         cth = where(noisy, w[(L.R_MTRIG + 1) * L.LANES + l], w[(L.R_TRIG + 3) * L.LANES + l])
         b_alt = cphi * cth * w[(L.R_C + L.D_INV_CM) * L.LANES + l]
         g = w[(L.R_C + L.D_G) * L.LANES + l]
-        u1 = _input(w, l, 3, kind, -g, -g, _measured(w, l, L.X_ZD)) / b_alt
+        u1 = _input(w, l, 3, kind, -g) / b_alt
         # the command's rotor speeds (nominal allocation, clipped)
         w1, w2, w3, w4, sat = allocate(
             u1, u2, u3, u4, w[(L.R_C + L.D_INV_KT) * L.LANES + l], w[(L.R_C + L.D_INV_KD) * L.LANES + l],
             w[(L.R_C + L.D_WLO2) * L.LANES + l], w[(L.R_C + L.D_WMAX2) * L.LANES + l])
-        pid = upd & (kind == L.K_PID)
-        period = every * w[(L.R_C + L.D_DT) * L.LANES + l]
         sat_prev = w[L.R_SATC * L.LANES + l] != 0.0
-        _hold_ch(w, l, 0, kind, upd, pid, period, sat_prev)
-        _hold_ch(w, l, 1, kind, upd, pid, period, sat_prev)
-        _hold_ch(w, l, 2, kind, upd, pid, period, sat_prev)
-        _hold_ch(w, l, 3, kind, upd, pid, period, sat_prev)
+        _hold_ch(w, l, 0, kind, upd)
+        _hold_ch(w, l, 1, kind, upd)
+        _hold_ch(w, l, 2, kind, upd)
+        _hold_ch(w, l, 3, kind, upd)
         satc = where(upd, sat, sat_prev)
         w[L.R_SATC * L.LANES + l] = where(satc, 1.0, 0.0)
         delayed = upd & (w[(L.R_C + L.D_DELAY) * L.LANES + l] != 0.0) & (not first)
-        lag = w[(L.R_C + L.D_LAG) * L.LANES + l]
-        wa1 = _rotor(w, l, 0, w1, upd, delayed, lag, first)
-        wa2 = _rotor(w, l, 1, w2, upd, delayed, lag, first)
-        wa3 = _rotor(w, l, 2, w3, upd, delayed, lag, first)
-        wa4 = _rotor(w, l, 3, w4, upd, delayed, lag, first)
-        # applied inputs through the plant's coefficients
-        a1, a2, a3, a4 = rotor_inputs(wa1, wa2, wa3, wa4, w[(L.R_C + L.D_KT_PLANT) * L.LANES + l],
-                                      w[(L.R_C + L.D_KD_PLANT) * L.LANES + l])
-        w[L.R_U * L.LANES + l] = a1
-        w[(L.R_U + 1) * L.LANES + l] = a2
-        w[(L.R_U + 2) * L.LANES + l] = a3
-        w[(L.R_U + 3) * L.LANES + l] = a4
-        w[L.R_U1M * L.LANES + l] = a1 * w[(L.R_C + L.D_INV_M) * L.LANES + l]
-        w[L.R_U1MG * L.LANES + l] = a1 * w[(L.R_C + L.D_INV_MG) * L.LANES + l]
-        w[L.R_OMR * L.LANES + l] = omega_r(wa1, wa2, wa3, wa4)
+        wa1 = _rotor(w, l, 0, w1, upd, delayed)
+        wa2 = _rotor(w, l, 1, w2, upd, delayed)
+        wa3 = _rotor(w, l, 2, w3, upd, delayed)
+        wa4 = _rotor(w, l, 3, w4, upd, delayed)
+        _apply(w, l, wa1, wa2, wa3, wa4, True)
         old = w[L.R_NSAT * L.LANES + l]
         w[L.R_NSAT * L.LANES + l] = where(live & satc, old + 1.0, old)
+
+
+@ijit
+def _apply(w, l, wa1, wa2, wa3, wa4, on):
+    """The applied inputs through the plant's coefficients (model.rotor_inputs)
+    and Ωr, from the applied squared speeds, where ``on``."""
+    a1, a2, a3, a4 = rotor_inputs(wa1, wa2, wa3, wa4, w[(L.R_C + L.D_KT_PLANT) * L.LANES + l],
+                                  w[(L.R_C + L.D_KD_PLANT) * L.LANES + l])
+    _put(w, l, L.R_U, a1, on)
+    _put(w, l, L.R_U + 1, a2, on)
+    _put(w, l, L.R_U + 2, a3, on)
+    _put(w, l, L.R_U + 3, a4, on)
+    _put(w, l, L.R_U1M, a1 * w[(L.R_C + L.D_INV_M) * L.LANES + l], on)
+    _put(w, l, L.R_U1MG, a1 * w[(L.R_C + L.D_INV_MG) * L.LANES + l], on)
+    _put(w, l, L.R_OMR, omega_r(wa1, wa2, wa3, wa4), on)
+
+
+@ijit
+def _put(w, l, r, x, on):
+    """Row r of lane l becomes x where ``on``."""
+    w[r * L.LANES + l] = where(on, x, w[r * L.LANES + l])
+
+
+@ijit
+def _lag_one(w, l, i, lag, first):
+    om = lagged(w[(L.R_OM + i) * L.LANES + l], speed(w[(L.R_WAPP + i) * L.LANES + l]), lag, first)
+    w[(L.R_OM + i) * L.LANES + l] = om
+    return om * om
+
+
+@jit
+def _loop_lag(w, nl, n):
+    """The first-order motor lag (blocks that have it): the applied speeds
+    follow the commanded ones, Ω ← Ω_cmd + λ (Ω − Ω_cmd), and the applied U
+    and Ωr are those of the lagged speeds, for the lanes with a lag."""
+    first = n == 0
+    for l in range(nl):
+        lag = w[(L.R_C + L.D_LAG) * L.LANES + l]
+        wa1 = _lag_one(w, l, 0, lag, first)
+        wa2 = _lag_one(w, l, 1, lag, first)
+        wa3 = _lag_one(w, l, 2, lag, first)
+        wa4 = _lag_one(w, l, 3, lag, first)
+        _apply(w, l, wa1, wa2, wa3, wa4, lag > 0.0)
 
 
 @jit
@@ -863,10 +958,15 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
     matched = paths[L.B_MATCHED] != 0
     harm2 = paths[L.B_HARM2] != 0
     dnoise = paths[L.B_DNOISE] != 0
+    steps = paths[L.B_STEP] != 0
+    baseline = paths[L.B_BASELINE] != 0
+    lag_ = paths[L.B_LAG] != 0
     for n in range(n0, n1):
         if n_alive == 0:
             break       # every lane of the block has diverged
         n_far = _loop_disturbance(w, dd, nl, n)
+        if steps:
+            _loop_steps(w, dd, nl, n)
         if harm2:
             n_far += _loop_harmonic2(w, dd, nl, n)
         if matched:
@@ -886,7 +986,11 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
         _loop_law2(w, nl)
         if tanh_:
             _loop_tanh(w, nl)
+        if baseline:
+            _loop_baselines(w, nl)
         _loop_law3(w, nl, n)
+        if lag_:
+            _loop_lag(w, nl, n)
         _loop_metrics(w, nl, n, n >= half)
         if n == n_total:
             break
@@ -928,6 +1032,12 @@ def _block_paths(w, slot, b, paths):
             paths[b, L.B_HARM2] = 1
         if w[(L.R_C + L.D_ANY_DNOISE) * L.LANES + l] != 0.0:
             paths[b, L.B_DNOISE] = 1
+        if w[(L.R_C + L.D_ANY_STEP) * L.LANES + l] != 0.0:
+            paths[b, L.B_STEP] = 1
+        if is_baseline(w[(L.R_C + L.D_KIND) * L.LANES + l]):
+            paths[b, L.B_BASELINE] = 1
+        if w[(L.R_C + L.D_LAG) * L.LANES + l] > 0.0:
+            paths[b, L.B_LAG] = 1
 
 
 @jit

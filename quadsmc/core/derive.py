@@ -112,6 +112,7 @@ def derive(row, c):
     any_matched = 0.0
     any_harm2 = 0.0
     any_dnoise = 0.0
+    any_step = 0.0
     for j in range(L.N_CH):
         r = L.P_CH + j * L.P_CH_STRIDE
         o = L.D_CH + j * L.D_CH_STRIDE
@@ -169,7 +170,10 @@ def derive(row, c):
             any_harm2 = 1.0
         if row[r + L.F_NOISE_STD] != 0.0:
             any_dnoise = 1.0
+        if row[r + L.F_STEP] != 0.0:
+            any_step = 1.0
     c[L.D_ANY_POW] = any_pow
     c[L.D_ANY_MATCHED] = any_matched
     c[L.D_ANY_HARM2] = any_harm2
     c[L.D_ANY_DNOISE] = any_dnoise
+    c[L.D_ANY_STEP] = any_step

@@ -139,7 +139,7 @@ D_CH = declare("D_", (
     "KIND", "EVERY", "DELAY", "LAG", "DRAG", "AX", "AY", "AZ", "KT_PLANT", "KD_PLANT",
     "NOISE_SEED", ("NOISE_STD", 2 * N_CH), "NOISE_ON",
     # flags of the block-level paths a sample needs (0/1)
-    "ANY_POW", "ANY_MATCHED", "ANY_HARM2", "ANY_DNOISE",
+    "ANY_POW", "ANY_MATCHED", "ANY_HARM2", "ANY_DNOISE", "ANY_STEP",
 ))
 #: per channel; each ROT block: cos, sin of ω·dt/2 and of ω·dt (RK4 stage times)
 D_CH_STRIDE = declare("DC_", (
@@ -211,6 +211,7 @@ N_ROWS = declare("R_", (
     ("WNEXT", 4),          # with control.delay: the command waiting for the next update
     ("OM", 4),             # lagged rotor speeds (rotor.time_constant > 0)
     ("PIDI", N_CH),        # PID integrals
+    ("BR", N_CH),          # B of the baseline laws (blocks that have a baseline lane)
     ("TONE", 2 * N_CH * N_NOISE_TONES),   # sin, cos of w_k t_n + p_k of each noise tone
     "SATC",                # 1: the last command clipped a rotor
     "CNT",                 # steps to the next control update
@@ -227,7 +228,7 @@ N_ROWS = declare("R_", (
 DD_AT = 2 * N_CH * LANES
 
 #: the block-level option loops, and the derived constant each is read from
-BLOCK_PATHS = ("POW", "TANH", "NOISE", "MATCHED", "HARM2", "DNOISE")
+BLOCK_PATHS = ("POW", "TANH", "NOISE", "MATCHED", "HARM2", "DNOISE", "STEP", "BASELINE", "LAG")
 N_PATHS = declare("B_", BLOCK_PATHS)
 
 

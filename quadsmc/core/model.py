@@ -150,27 +150,42 @@ def switch_tanh(s, inv_bl):
 
 
 @ijit
-def surface(kind, e1, v, inv_beta, sig_pq, lsmc_c):
-    """The sliding variable of each controller kind: s = e1 + (1/β) sig^(p/q)(v)
-    (§5; also without observer), c·e1 + v (linear SMC), e1 (PID, reported)."""
-    return where(kind == K_LINEAR_SMC, lsmc_c * e1 + v,
-                 where(kind == K_PID, e1, e1 + inv_beta * sig_pq))
+def ntsmc_surface(e1, inv_beta, sig_pq):
+    """The nonsingular terminal sliding variable s = e1 + (1/β) sig^(p/q)(v) (§5)."""
+    return e1 + inv_beta * sig_pq
 
 
 @ijit
-def law_bracket(kind, a, a0, v, e1, x2, sig_2m, ddhat, sw, beta, qp, gain_l, lsmc_c,
-                kp, ki, kd, integral):
-    """B such that the channel's input is u = −B / b:
+def baseline_surface(kind, e1, v, lsmc_c):
+    """The sliding variable of the baselines (§10): c·e1 + v for the linear
+    SMC, e1 (reported) for PID."""
+    return where(kind == K_PID, e1, lsmc_c * e1 + v)
 
-    * do_ntsmc, ntsmc_no_observer (§5): a + β (q/p) sig^(2−p/q)(v) + dd̂/dt + L sw(s);
-    * linear_smc (§10): a + c v + dd̂/dt + L sw(s), which gives
+
+@ijit
+def ntsmc_bracket(a, sig_2m, ddhat, sw, beta, qp, gain_l):
+    """B of the DO-based NTSMC (and of it without observer), u = −B/b (§5):
+    a + β (q/p) sig^(2−p/q)(v) + dd̂/dt + L sw(s)."""
+    return a + beta * qp * sig_2m + ddhat + gain_l * sw
+
+
+@ijit
+def baseline_bracket(kind, a, a0, v, e1, x2, ddhat, sw, gain_l, lsmc_c, kp, ki, kd, integral):
+    """B of the baselines (§10), u = −B/b:
+
+    * linear_smc: a + c v + dd̂/dt + L sw(s), which gives
       ṡ = c (d − d̂) − L sw(s) + (dd̂/dt error);
-    * pid (§10): a0 + kp e1 + ki ∫e1 + kd x2, i.e. u = (ν − a0)/b with
+    * pid: a0 + kp e1 + ki ∫e1 + kd x2, i.e. u = (ν − a0)/b with
       ν = −(kp e1 + ki ∫e1 + kd x2) and a0 = −g for altitude, 0 for the angles.
     """
-    return where(kind == K_LINEAR_SMC, a + lsmc_c * v + ddhat + gain_l * sw,
-                 where(kind == K_PID, a0 + kp * e1 + ki * integral + kd * x2,
-                       a + beta * qp * sig_2m + ddhat + gain_l * sw))
+    return where(kind == K_PID, a0 + kp * e1 + ki * integral + kd * x2,
+                 a + lsmc_c * v + ddhat + gain_l * sw)
+
+
+@ijit
+def is_baseline(kind):
+    """Whether a controller kind is one of the baselines (linear SMC, PID)."""
+    return kind >= K_LINEAR_SMC
 
 
 @ijit
