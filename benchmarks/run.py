@@ -249,7 +249,7 @@ def parse_args(argv=None):
     p.add_argument("--scipy-samples", type=int, default=None, help="samples of the SciPy row (default 3; 2 quick)")
     p.add_argument("--scipy-horizon", type=float, default=None, help="horizon of the SciPy row, s (default 0.2; 0.1 quick)")
     p.add_argument("--trace-samples", type=int, default=None,
-                   help="samples of the trace-driver rows (default 1000; 500 with --quick)")
+                   help="samples of the trace-driver rows (default 200; 500 with --quick)")
     p.add_argument("--cold", action=argparse.BooleanOptionalAction, default=None,
                    help="time each driver's cold compile in a fresh process (default: on, "
                         "off with --quick)")
@@ -264,7 +264,7 @@ def parse_args(argv=None):
     args.horizon = args.horizon or (2.0 if quick else 20.0)
     args.scipy_samples = args.scipy_samples or (2 if quick else 3)
     args.scipy_horizon = args.scipy_horizon or (0.1 if quick else 0.2)
-    args.trace_samples = args.trace_samples or (500 if quick else 1000)
+    args.trace_samples = args.trace_samples or (500 if quick else 200)
     args.cold = (not quick) if args.cold is None else args.cold
     return args
 
