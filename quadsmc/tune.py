@@ -1181,6 +1181,11 @@ def history_figure(tdef: TuneDef, df, defaults: Mapping[str, float], path_stem: 
         ax.legend(fontsize=7, loc="best")
     axes[-1, 0].set_xlabel("trial")
     fig.suptitle(f"tuning '{tdef.name}': optimisation history", fontsize=10)
+    return _save(plt, fig, path_stem, fmt)
+
+
+def _save(plt, fig, path_stem: Path, fmt) -> list[Path]:
+    """Write ``fig`` as PATH_STEM.<ext> for each format in ``fmt`` and close it."""
     fig.tight_layout()
     out = []
     for ext in fmt:
@@ -1222,14 +1227,7 @@ def pareto_figure(tdef: TuneDef, df, front: list[int], defaults: Mapping[str, fl
                 (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
         ax.legend(fontsize=7, loc="best")
     fig.suptitle(f"tuning '{tdef.name}': Pareto front on the tuning scenarios", fontsize=10)
-    fig.tight_layout()
-    out = []
-    for ext in fmt:
-        p = path_stem.with_name(path_stem.name + f".{ext}")
-        fig.savefig(p, dpi=110)
-        out.append(p)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, path_stem, fmt)
 
 
 # ---------------------------------------------------------------------------
