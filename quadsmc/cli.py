@@ -86,6 +86,21 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
+def _version(value: bool):
+    if value:
+        from . import __version__
+        typer.echo(f"quadsweep (quadsmc) {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True,
+        help="Print the version and exit.")] = False):
+    """Monte-Carlo robustness studies of a quadrotor's disturbance-observer-based
+    nonsingular terminal sliding-mode controller (Ahmed & Chen 2018)."""
+
+
 SetOpt = Annotated[Optional[list[str]], typer.Option(
     "--set", "-s", metavar="NAME=VALUE",
     help="Override one parameter of the paper scenario (repeatable); NAME may use * for "

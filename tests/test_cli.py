@@ -94,3 +94,12 @@ def test_help_is_complete():
         for p in cmd.params:
             if p.param_type_name == "option":
                 assert p.help, f"{name} {p.opts}"
+
+
+def test_version_is_the_package_version():
+    import quadsmc
+    r = runner.invoke(app, ["--version"])
+    assert r.exit_code == 0
+    assert r.output.strip() == f"quadsweep (quadsmc) {quadsmc.__version__}"
+    from importlib.metadata import version
+    assert version("quadsmc") == quadsmc.__version__     # one source (pyproject reads it)
