@@ -1,7 +1,7 @@
 """quadsmc: Monte-Carlo robustness studies of a quadrotor's DO-based
 nonsingular terminal sliding-mode controller (Ahmed & Chen 2018).
 
-The public API, re-exported explicitly (STYLE.md habit 6)::
+The public API, re-exported explicitly::
 
     import quadsmc
     traj = quadsmc.simulate({"dist.roll.amplitude": 2.0})

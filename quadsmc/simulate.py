@@ -1,7 +1,7 @@
 """Run parameter tables through the kernel: the Python face of ``quadsmc.core``.
 
 Python validates and allocates; the time loop and the loop over samples live
-in the compiled kernel (STYLE.md habit 5).
+in the compiled kernel.
 """
 from __future__ import annotations
 

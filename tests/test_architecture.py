@@ -1,5 +1,5 @@
-"""Meta-tests: the numerical core imports only numpy, numba and math (STYLE.md
-habit 1), and every public function is documented."""
+"""Meta-tests: the numerical core imports only numpy, numba and math, every
+public function is documented, and the repository cites nothing outside it."""
 import ast
 import inspect
 from pathlib import Path
@@ -33,3 +33,21 @@ def test_public_api_is_documented():
         obj = getattr(quadsmc, name)
         if inspect.isfunction(obj) or inspect.isclass(obj):
             assert inspect.getdoc(obj), name
+
+
+def test_the_repository_cites_no_file_outside_it():
+    """docs/SPEC.md is the in-repo copy of the equations; nothing may send a
+    reader to files that are not in the repository."""
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    files = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True,
+                           check=True).stdout.split()
+    # spelled in pieces, so that this file does not cite them itself
+    outside = ("STYLE" + ".md", "paper" + ".txt", "../" + "shared")
+    hits = []
+    for name in files:
+        if not name.endswith((".py", ".md", ".toml", ".txt")):
+            continue
+        text = (root / name).read_text(errors="ignore")
+        hits += [f"{name}: {o}" for o in outside if o in text]
+    assert not hits, hits

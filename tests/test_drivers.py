@@ -4,7 +4,7 @@ The registry below holds, for every entry of ``quadsmc.params.SPECS``, a valid
 value away from its default (and the context it needs to matter: a PID gain
 needs ``control.kind = pid``). A parameter added to SPECS without an entry here
 fails :func:`test_every_parameter_has_an_entry` (python-control's
-``kwargs_test.py`` idea, STYLE.md habit 8); one that some driver ignores fails
+``kwargs_test.py`` idea); one that some driver ignores fails
 :func:`test_moving_each_parameter_changes_the_run`; one on which the drivers
 disagree fails :func:`test_trace_and_blocked_drivers_agree_bit_for_bit`.
 """

@@ -1,4 +1,4 @@
-"""The one place that spells the numba decorator options (STYLE.md habit 2).
+"""The one place that spells the numba decorator options.
 
 ``QUADSMC_NO_JIT=1`` in the environment runs every kernel as plain Python, which
 is slow but lets a debugger and ``print`` into the equations.

@@ -1,7 +1,7 @@
 """Where everything lives: the augmented state, the parameter row, the derived
 constants, the metric row and the trace signals.
 
-Every index used by a kernel comes from this module (STYLE.md habit 4), and
+Every index used by a kernel comes from this module, and
 every index here comes from a declarative table: a tuple of names, or of
 ``(name, width)`` fields, whose running offsets :func:`declare` turns into the
 module's constants. No count is written by hand; a table and the names unpacked

@@ -1,5 +1,5 @@
 """The closed loop, equation by equation: each written once, as a function of
-plain floats that returns floats or tuples (STYLE.md habit 7).
+plain floats that returns floats or tuples.
 
 No function here indexes a work array, allocates, or calls anything but
 :mod:`math` and :mod:`.fmath`; modes are selects (:func:`fmath.where`), not
