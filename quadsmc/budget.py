@@ -37,7 +37,7 @@ MAX_CHUNK = 100_000
 MAX_BINS = 1000
 #: local Dask worker processes
 MAX_WORKERS = 256
-#: size of a sweep file (TOML)
+#: size of a definition file read: sweep, tuning or --params file (TOML)
 MAX_SWEEP_FILE_BYTES = 2 ** 20
 #: magnitude of any finite parameter value (SI units): far beyond any
 #: quadrotor, small enough that the kernel's sums of squares cannot overflow

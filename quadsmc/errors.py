@@ -16,3 +16,12 @@ class ParameterError(QuadsmcError, ValueError):
 
 class UserError(QuadsmcError):
     """Bad input that is not a single parameter: a file, a path, an option."""
+
+
+def check_keys(where: str, table, allowed, context: str = "") -> None:
+    """Refuse a table with keys outside ``allowed``: one line naming them and
+    the keys that are allowed (``context`` goes after the names)."""
+    extra = set(table) - set(allowed)
+    if extra:
+        raise UserError(f"{where}: unknown key(s) {', '.join(sorted(extra))}{context} "
+                        f"(allowed: {', '.join(sorted(allowed))})")

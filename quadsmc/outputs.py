@@ -66,6 +66,34 @@ def check_input(path, what: str = "") -> Path:
     return path
 
 
+def read_toml(path, what: str = "") -> dict:
+    """The table of a TOML definition file (a sweep file, a tuning file, a
+    ``--params`` file): a regular file of at most budget.MAX_SWEEP_FILE_BYTES of
+    UTF-8 TOML, or one line saying what it is instead (a FIFO or a device is
+    refused before it is opened, so it cannot hang the read)."""
+    import tomllib
+
+    from .budget import MAX_SWEEP_FILE_BYTES
+    path = check_input(path, what)
+    label = f"{what} {path}".strip()
+    if path.is_dir():
+        raise UserError(f"{label}: is a directory, not a file")
+    size = path.stat().st_size
+    if size > MAX_SWEEP_FILE_BYTES:
+        raise UserError(f"{label}: {size} bytes; a definition file is at most "
+                        f"{MAX_SWEEP_FILE_BYTES} bytes")
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise UserError(f"{label}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise UserError(f"{label}: not a text file (not valid UTF-8)") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{label}: not valid TOML ({exc})") from None
+
+
 def _protected(path: Path) -> bool:
     """The current directory, a parent of it (or the root)."""
     try:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -41,15 +40,9 @@ def _flatten(prefix: str, table: Mapping, out: dict, where: str) -> None:
 def read_params_file(path: Path) -> dict[str, float | str]:
     """{name or pattern: value} of a parameter file, names checked (an unknown
     one names the closest valid ones) and values parsed by their rule's type."""
+    from .outputs import read_toml
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise UserError(f"--params {path}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"--params {path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "--params")
     flat: dict[str, float | str] = {}
     _flatten("", data, flat, f"--params {path}")
     from .errors import ParameterError

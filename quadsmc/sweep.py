@@ -24,7 +24,6 @@ import signal
 import contextlib
 import sys
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +32,7 @@ import numpy as np
 
 from . import budget, outputs, results
 from .core import layout as L
-from .errors import ParameterError, UserError
+from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
                      Scenario, column, expand_name, parse_value, resolve, validate_table)
 
@@ -188,10 +187,7 @@ def parse_distribution(name: str, spec: Mapping) -> object:
     kind = spec.get("dist")
     if kind not in DISTRIBUTIONS:
         raise UserError(f"{where}.dist: must be one of {', '.join(DISTRIBUTIONS)}; got {kind!r}")
-    extra = set(spec) - _DIST_KEYS[kind] - {"dist"}
-    if extra:
-        raise UserError(f"{where}: unknown key(s) {', '.join(sorted(extra))} for dist = {kind!r}"
-                        f" (allowed: {', '.join(sorted(_DIST_KEYS[kind]))})")
+    check_keys(where, set(spec) - {"dist"}, _DIST_KEYS[kind], f" for dist = {kind!r}")
     first = expand_name(name)[0]
     try:
         if kind == "grid":
@@ -371,10 +367,7 @@ class SweepDef:
     def from_dict(cls, data: Mapping, source: str = "sweep") -> "SweepDef":
         if not isinstance(data, Mapping):
             raise UserError(f"{source}: expected a table of keys")
-        extra = set(data) - _TOP_KEYS
-        if extra:
-            raise UserError(f"{source}: unknown key(s) {', '.join(sorted(extra))} "
-                            f"(allowed: {', '.join(sorted(_TOP_KEYS))})")
+        check_keys(source, data, _TOP_KEYS)
         for key in ("name", "n"):
             if key not in data:
                 raise UserError(f"{source}: missing key '{key}'")
@@ -397,22 +390,7 @@ class SweepDef:
     def from_toml(cls, path: Path, n: int | None = None, seed: int | None = None,
                   overrides: Iterable[str] = ()) -> "SweepDef":
         """Read a sweep file; ``n``, ``seed`` and ``--set`` overrides replace its own."""
-        path = outputs.check_input(Path(path))
-        if path.is_dir():
-            raise UserError(f"{path}: is a directory, not a sweep file")
-        if path.stat().st_size > budget.MAX_SWEEP_FILE_BYTES:
-            raise UserError(f"{path}: {path.stat().st_size} bytes; a sweep file is at most "
-                            f"{budget.MAX_SWEEP_FILE_BYTES} bytes")
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise UserError(f"{path}: cannot read ({exc.strerror})") from None
-        except UnicodeDecodeError:
-            raise UserError(f"{path}: not a text file (not valid UTF-8)") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise UserError(f"{path}: not valid TOML ({exc})") from None
+        data = outputs.read_toml(path)
         data = _with_cli(data, n, seed, overrides)
         return cls.from_dict(data, source=str(path))
 

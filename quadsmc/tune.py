@@ -34,7 +34,6 @@ import re
 import signal
 import socket
 import time
-import tomllib
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -44,7 +43,7 @@ import numpy as np
 
 from . import results
 from .core import layout as L
-from .errors import ParameterError, UserError
+from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NATURAL, NONNEG, ODD, POS, POS_INF, POSINT, ANGLE, SPECS, column,
                      expand_name, format_value, parse_value, resolve, validate_table)
 from .sweep import SweepDef, _with_cli
@@ -169,6 +168,12 @@ def _parse_metric(where: str, metric) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
+def _aggregate_label(metric: tuple[str, ...], aggregate: str) -> str:
+    """``metric.aggregate`` (a pattern's label for several columns)."""
+    m = metric[0] if len(metric) == 1 else _pattern_label(metric)
+    return f"{m}.{aggregate}"
+
+
 @dataclass(frozen=True)
 class Objective:
     """An aggregate of a metric over the scenario set, to maximise or minimise.
@@ -180,8 +185,7 @@ class Objective:
 
     @property
     def label(self) -> str:
-        m = self.metric[0] if len(self.metric) == 1 else _pattern_label(self.metric)
-        return f"{m}.{self.aggregate}"
+        return _aggregate_label(self.metric, self.aggregate)
 
     @property
     def worst(self) -> float:
@@ -206,8 +210,7 @@ class Constraint:
 
     @property
     def label(self) -> str:
-        m = self.metric[0] if len(self.metric) == 1 else _pattern_label(self.metric)
-        return f"{m}.{self.aggregate}"
+        return _aggregate_label(self.metric, self.aggregate)
 
     def value(self, cols) -> float:
         worst = math.inf if self.sense == "max" else -math.inf
@@ -244,9 +247,7 @@ def _parse_goal(where: str, spec, kind: str):
     if not isinstance(spec, Mapping):
         raise UserError(f"{where}: expected a table with metric and aggregate")
     keys = {"metric", "aggregate", "direction"} if kind == "objective" else {"metric", "aggregate", "max", "min"}
-    extra = set(spec) - keys
-    if extra:
-        raise UserError(f"{where}: unknown key(s) {', '.join(sorted(extra))} (allowed: {', '.join(sorted(keys))})")
+    check_keys(where, spec, keys)
     for k in ("metric", "aggregate"):
         if k not in spec:
             raise UserError(f"{where}: missing key '{k}'")
@@ -374,10 +375,7 @@ def _parse_param(pattern: str, spec) -> TuneParam:
     pspec = SPECS[first]
     if not isinstance(spec, Mapping):
         raise UserError(f"{where}: expected a table such as {{ low = 0.5, high = 8, log = true }}")
-    extra = set(spec) - _PARAM_KEYS
-    if extra:
-        raise UserError(f"{where}: unknown key(s) {', '.join(sorted(extra))} "
-                        f"(allowed: {', '.join(sorted(_PARAM_KEYS))})")
+    check_keys(where, spec, _PARAM_KEYS)
     for flag in ("log", "int", "odd"):
         if flag in spec and not isinstance(spec[flag], bool):
             raise UserError(f"{where}.{flag}: expected true or false")
@@ -561,10 +559,7 @@ class TuneDef:
                   seed: int | None = None, sampler: str | None = None) -> "TuneDef":
         if not isinstance(data, Mapping):
             raise UserError(f"{source}: expected a table of keys")
-        extra = set(data) - _TOP_KEYS
-        if extra:
-            raise UserError(f"{source}: unknown key(s) {', '.join(sorted(extra))} "
-                            f"(allowed: {', '.join(sorted(_TOP_KEYS))})")
+        check_keys(source, data, _TOP_KEYS)
         for key in ("name", "params", "scenarios"):
             if key not in data:
                 raise UserError(f"{source}: missing key '{key}'")
@@ -611,15 +606,8 @@ class TuneDef:
     @classmethod
     def from_toml(cls, path: Path, overrides: Sequence[str] = (), seed: int | None = None,
                   sampler: str | None = None) -> "TuneDef":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise UserError(f"{path}: cannot read ({exc.strerror})") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise UserError(f"{path}: not valid TOML ({exc})") from None
+        from . import outputs
+        data = outputs.read_toml(path)
         return cls.from_dict(data, source=str(path), overrides=overrides, seed=seed, sampler=sampler)
 
 
