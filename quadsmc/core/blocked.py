@@ -794,7 +794,7 @@ def _loop_metrics(w, nl, n, late):
     for l in range(nl):
         live = w[L.R_ALIVE * L.LANES + l] != 0.0
         # channel j is driven by U[i]: roll→U2, pitch→U3, yaw→U4, alt→U1
-        # (layout.INPUT_OF_CHANNEL; spelled out: a tuple lookup is a switch)
+        # (SPEC §5; spelled out: a run-time tuple lookup would be a switch)
         _metrics_ch(w, l, 0, 1, n, live, late, first)
         _metrics_ch(w, l, 1, 2, n, live, late, first)
         _metrics_ch(w, l, 2, 3, n, live, late, first)

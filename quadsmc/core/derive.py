@@ -133,10 +133,12 @@ def derive(row, c):
         # band-limited noise: N tones of random frequency in (0, bandwidth) and
         # phase, each of amplitude std·sqrt(2/N) so that the sum has that std
         c[o + L.DC_NOISE_AMP] = row[r + L.F_NOISE_STD] * math.sqrt(2.0 / L.N_NOISE_TONES)
+        noisy = row[r + L.F_NOISE_STD] != 0.0    # else no tone is ever read: skip the draws
         for k in range(L.N_NOISE_TONES):
-            wk = row[r + L.F_NOISE_BW] * uniform(seed, 1000 + 16 * j + k, 0)
+            wk = row[r + L.F_NOISE_BW] * uniform(seed, 1000 + 16 * j + k, 0) if noisy else 0.0
             c[o + L.DC_TONE_W + k] = wk
-            c[o + L.DC_TONE_P + k] = 2.0 * math.pi * uniform(seed, 1000 + 16 * j + k, 1)
+            c[o + L.DC_TONE_P + k] = (2.0 * math.pi * uniform(seed, 1000 + 16 * j + k, 1)
+                                      if noisy else 0.0)
             rotations(wk, dt, c, o + L.DC_TONE_ROT + 4 * k)
         c[o + L.DC_OOMEGA] = row[r + L.F_OBS_FREQ]
         c[o + L.DC_K1] = row[r + L.F_K1]

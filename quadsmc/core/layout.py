@@ -60,8 +60,6 @@ declare("K_", ("DO_NTSMC", "NTSMC_NO_DO", "LINEAR_SMC", "PID"))
 OFF_ON = ("off", "on")
 #: components of the band-limited disturbance noise (sum of random-phase sines)
 N_NOISE_TONES = 8
-#: the input that drives channel j: roll→U2, pitch→U3, yaw→U4, alt→U1 (SPEC §5)
-INPUT_OF_CHANNEL = (1, 2, 3, 0)
 
 # --------------------------------------------------------------------------
 # Parameter row. Global names first, then one block of CH_FIELDS per channel.
