@@ -151,6 +151,10 @@ _ROBUST_SPECS = {
                        "std of the Gaussian noise on measured angular rates"),
     "noise.alt_std": (0.0, "m", NONNEG, "std of the Gaussian noise on measured z"),
     "noise.vz_std": (0.0, "m/s", NONNEG, "std of the Gaussian noise on measured z_dot"),
+    "metric.thrust_weight_limit": (
+        4.0, "-", POS, "feasible = 1 when the applied thrust U1 never exceeds this many "
+        "times the weight m g (chosen: 4, about twice the thrust-to-weight of 2 that "
+        "multirotor design practice asks for; no metric but `feasible` depends on it)"),
 }
 _MODE_SPECS = {
     "control.kind": (L.CONTROLLERS,

@@ -773,7 +773,8 @@ def apply_rotors(w_cmd: np.ndarray, speed: np.ndarray, model: Model
 # ---------------------------------------------------------------------------
 #: Columns that never change a finite trajectory: divergence bounds, metric
 #: bands, and the observer pole (it acts only through the resolved k1, k2).
-_INERT = ("sim.max_angle", "sim.max_alt_error", "metric.*.band", "gain.*.observer_pole")
+_INERT = ("sim.max_angle", "sim.max_alt_error", "metric.*.band", "metric.thrust_weight_limit",
+          "gain.*.observer_pole")
 
 
 def _inert_columns() -> set[str]:

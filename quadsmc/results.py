@@ -44,6 +44,9 @@ _METRIC_HELP = {
     "diverged": "1 if the sample diverged",
     "t_diverged": "time of divergence (NaN if it did not)",
     "sat_fraction": "fraction of control updates with a rotor clipped",
+    "max_rotor_speed": "largest rotor speed commanded (after the rotor limits, before the motor lag)",
+    "max_thrust_weight": "largest applied thrust over the weight, max U1/(m g)",
+    "feasible": "1 if max_thrust_weight <= metric.thrust_weight_limit (a plausible vehicle)",
     "t_end": "last simulated time",
     "success": "not diverged and every channel settled into its band",
     "controller": "label of control.kind",
@@ -58,6 +61,8 @@ def unit_of(column: str) -> str:
         return STATE_UNIT[column]
     if column in ("t", "t_diverged", "t_end"):
         return "s"
+    if column == "max_rotor_speed":
+        return "rad/s"
     if column in ("U1",):
         return "N"
     if column in ("U2", "U3", "U4"):

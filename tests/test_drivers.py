@@ -66,6 +66,7 @@ GLOBAL = {
     "noise.rate_std": (1e-3, {}),
     "noise.alt_std": (1e-3, {}),
     "noise.vz_std": (1e-3, {}),
+    "metric.thrust_weight_limit": (0.5, {}),
 }
 CHANNEL = {
     "dist.{ch}.amplitude": (0.9, {}),

@@ -55,7 +55,7 @@ from .derive import derive
 from .fmath import TRIG_LIMIT, cbrt, sincos, where
 from .jit import ijit, jit, pjit, prange
 from .model import (
-    allocate, attitude_rhs, dhat_of, dhat_rate, diverged, finish_channel, finish_global,
+    actuator_step, allocate, attitude_rhs, dhat_of, dhat_rate, diverged, finish_channel, finish_global,
     baseline_bracket, baseline_surface, harmonic_stages, is_baseline, lagged, levant_rhs, levant_v0, metric_step, observer_rhs,
     omega_r, pid_integral, speed, reported_dhat, roll_pitch_yaw_a, rotor_inputs, sig_powers,
     ntsmc_bracket, ntsmc_surface, sig_powers_53, switch_sign_sat, switch_tanh, translational_rhs, with_step,
@@ -121,7 +121,9 @@ def _finish_lane(w, l, n_total, m):
     div = w[L.R_NDIV * L.LANES + l] >= 0.0
     n_eval = int(w[L.R_NDIV * L.LANES + l]) if div else n_total + 1
     n_late = n_eval - half if n_eval > half else 0
-    t_last = finish_global(m, div, n_eval, w[L.R_NSAT * L.LANES + l], dt)
+    t_last = finish_global(m, div, n_eval, w[L.R_NSAT * L.LANES + l], dt,
+                           w[L.R_MAXW2 * L.LANES + l], w[L.R_MAXTW * L.LANES + l],
+                           w[(L.R_C + L.D_TW_LIMIT) * L.LANES + l])
     for j in range(N_CH):
         finish_channel(m, j, div, n_eval, n_late, t_last, n_total, dt,
                        w[(L.R_MAXE + j) * L.LANES + l], w[(L.R_SUME2 + j) * L.LANES + l],
@@ -799,6 +801,10 @@ def _loop_metrics(w, nl, n, late):
         _metrics_ch(w, l, 1, 2, n, live, late, first)
         _metrics_ch(w, l, 2, 3, n, live, late, first)
         _metrics_ch(w, l, 3, 0, n, live, late, first)
+        w[L.R_MAXW2 * L.LANES + l], w[L.R_MAXTW * L.LANES + l] = actuator_step(
+            live, w[L.R_WAPP * L.LANES + l], w[(L.R_WAPP + 1) * L.LANES + l],
+            w[(L.R_WAPP + 2) * L.LANES + l], w[(L.R_WAPP + 3) * L.LANES + l],
+            w[L.R_U1MG * L.LANES + l], w[L.R_MAXW2 * L.LANES + l], w[L.R_MAXTW * L.LANES + l])
 
 
 # --------------------------------------------------------------------------

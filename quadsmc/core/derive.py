@@ -179,3 +179,4 @@ def derive(row, c):
     c[L.D_ANY_HARM2] = any_harm2
     c[L.D_ANY_DNOISE] = any_dnoise
     c[L.D_ANY_STEP] = any_step
+    c[L.D_TW_LIMIT] = row[L.P_TW_LIMIT]

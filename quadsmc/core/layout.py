@@ -85,6 +85,7 @@ _GLOBAL_FIELDS = (
     ("noise.seed", "NOISE_SEED"), ("noise.angle_std", "NOISE_ANGLE"),
     ("noise.rate_std", "NOISE_RATE"), ("noise.alt_std", "NOISE_ALT"),
     ("noise.vz_std", "NOISE_VZ"),
+    ("metric.thrust_weight_limit", "TW_LIMIT"),
 )
 GLOBAL_PARAMS = tuple(name for name, _ in _GLOBAL_FIELDS)
 P_CH = declare("P_", tuple(key for _, key in _GLOBAL_FIELDS))   # first per-channel column
@@ -138,6 +139,7 @@ D_CH = declare("D_", (
     "NOISE_SEED", ("NOISE_STD", 2 * N_CH), "NOISE_ON",
     # flags of the block-level paths a sample needs (0/1)
     "ANY_POW", "ANY_MATCHED", "ANY_HARM2", "ANY_DNOISE", "ANY_STEP",
+    "TW_LIMIT",            # metric.thrust_weight_limit (the `feasible` metric)
 ))
 #: per channel; each ROT block: cos, sin of ω·dt/2 and of ω·dt (RK4 stage times)
 D_CH_STRIDE = declare("DC_", (
@@ -162,8 +164,9 @@ CH_METRICS = (
 )
 M_CH_STRIDE = declare("M_", ("MAX_E", "RMS_E", "RMS_E_LATE", "FINAL_E", "SETTLE",
                               "MAX_U", "TV_U", "RMS_DT_LATE", "RMS_U"))
-GLOBAL_METRICS = ("diverged", "t_diverged", "sat_fraction", "t_end")
-M_CH = declare("M_", ("DIVERGED", "T_DIV", "SAT", "T_END"))
+GLOBAL_METRICS = ("diverged", "t_diverged", "sat_fraction", "t_end",
+                  "max_rotor_speed", "max_thrust_weight", "feasible")
+M_CH = declare("M_", ("DIVERGED", "T_DIV", "SAT", "T_END", "MAX_OMEGA", "MAX_TW", "FEASIBLE"))
 METRIC_NAMES = GLOBAL_METRICS + tuple(
     f"{m}_{ch}" for ch in CHANNELS for m in CH_METRICS
 )
@@ -218,6 +221,7 @@ N_ROWS = declare("R_", (
     ("MAXU", N_CH), ("SUMU2", N_CH), ("TVU", N_CH), ("UPREV", N_CH),       # in model.metric_step's
     ("LATEE2", N_CH), ("LATEDT2", N_CH),                                   # order
     "NSAT",                # steps with a rotor clipped
+    "MAXW2", "MAXTW",      # largest squared rotor speed commanded, applied U1/(m g)
     "ALIVE",               # 1 until the lane diverges
     "NDIV",                # step count at divergence, -1 if none
     "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)

@@ -21,7 +21,7 @@ from .jit import ijit, jit
 from .layout import (
     DER_LEVANT, DER_MODEL, K_LINEAR_SMC, K_NTSMC_NO_DO, K_PID, M_CH, M_CH_STRIDE,
     M_DIVERGED, M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_E, M_RMS_E_LATE,
-    M_RMS_U, M_SAT, M_SETTLE, M_T_DIV, M_T_END, M_TV_U, SW_SAT, SW_SIGN,
+    M_MAX_OMEGA, M_MAX_TW, M_FEASIBLE, M_RMS_U, M_SAT, M_SETTLE, M_T_DIV, M_T_END, M_TV_U, SW_SAT, SW_SIGN,
 )
 
 _NAN = math.nan
@@ -299,15 +299,31 @@ def diverged(acc, phi, theta, z, z_ref, max_angle, max_alt_err):
             | (abs(z - z_ref) > max_alt_err))
 
 
+@ijit
+def actuator_step(live, w1, w2, w3, w4, tw, max_w2, max_tw):
+    """The running maxima of the actuator demand after a step (SPEC §7):
+    the largest squared rotor speed of the command in force (after the rotor
+    limits, before the motor lag) and the largest applied U1/(m g). A NaN
+    (a diverging sample) never raises a maximum."""
+    a = where(w1 > w2, w1, w2)
+    b = where(w3 > w4, w3, w4)
+    wm = where(a > b, a, b)
+    return (where(live & (wm > max_w2), wm, max_w2),
+            where(live & (tw > max_tw), tw, max_tw))
+
+
 @jit
-def finish_global(m, diverged_, n_eval, n_sat, dt):
-    """Divergence flag and time, rotor-saturation fraction and the last
-    evaluated time into the metric row ``m``, from the ``n_eval`` steps
-    evaluated (t_0 .. t_{n_eval−1}; a sample that diverged at step n was
-    evaluated n times). Returns that last time."""
+def finish_global(m, diverged_, n_eval, n_sat, dt, max_w2, max_tw, tw_limit):
+    """Divergence flag and time, rotor-saturation fraction, the actuator
+    demand and the last evaluated time into the metric row ``m``, from the
+    ``n_eval`` steps evaluated (t_0 .. t_{n_eval−1}; a sample that diverged at
+    step n was evaluated n times). Returns that last time."""
     m[M_DIVERGED] = 1.0 if diverged_ else 0.0
     m[M_T_DIV] = n_eval * dt if diverged_ else _NAN
     m[M_SAT] = n_sat / n_eval
+    m[M_MAX_OMEGA] = math.sqrt(max_w2)
+    m[M_MAX_TW] = max_tw
+    m[M_FEASIBLE] = 1.0 if max_tw <= tw_limit else 0.0
     t_last = (n_eval - 1) * dt
     m[M_T_END] = t_last
     return t_last
