@@ -52,6 +52,9 @@ OPTIONS = (
                                      "plant.iyy_scale": 0.9, "plant.izz_scale": 1.2,
                                      "plant.thrust_scale": 0.95, "plant.torque_scale": 1.05}),
     ("rotor.omega_max=700", {"rotor.omega_max": 700.0}),
+    ("ref.*.kind=sine (tracking)", {"ref.*.kind": "sine", "ref.*.amplitude": 0.05,
+                                    "ref.alt.amplitude": 1.0, "ref.*.frequency": 0.5}),
+    ("ref.path=helix (position loop)", {"control.position": "on", "ref.path": "helix"}),
 )
 
 

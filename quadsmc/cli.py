@@ -234,6 +234,8 @@ def simulate(
                 from .plots import trajectory_figures
                 refs = {ch: scenario[f"ref.{ch}"] for ch in L.CHANNELS}
                 trajectory_figures(traj.frame, refs, tmp)
+                from .path_plots import tracking_figures
+                tracking_figures(traj.frame, tmp)
             # the marker: what quadsmc wrote here, so --overwrite may replace it
             (tmp / outputs.MARKER).write_text(results.dumps(
                 {"kind": "trajectory", "files": sorted(os.listdir(tmp)), "meta": meta}))

@@ -155,6 +155,22 @@ _ROBUST_SPECS = {
         4.0, "-", POS, "feasible = 1 when the applied thrust U1 never exceeds this many "
         "times the weight m g (chosen: 4, about twice the thrust-to-weight of 2 that "
         "multirotor design practice asks for; no metric but `feasible` depends on it)"),
+    # the outer position loop (SPEC §12)
+    "control.position_kp": (1.0, "1/s^2", NONNEG,
+                            "position loop's proportional gain (chosen: a critically damped "
+                            "1 rad/s outer loop, well below the attitude loop)"),
+    "control.position_kd": (2.0, "1/s", NONNEG, "position loop's derivative gain (chosen: as position_kp)"),
+    "control.max_tilt": (0.35, "rad", POS,
+                         "largest roll or pitch the position loop commands (chosen: 20 degrees)"),
+    "control.filter_bandwidth": (8.0, "rad/s", POS,
+                                 "natural frequency w_f of the critically damped command filter "
+                                 "that gives the roll and pitch references their rates (chosen)"),
+    "ref.x": (0.0, "m", REAL, "x target of the position loop (the path's origin)"),
+    "ref.y": (0.0, "m", REAL, "y target of the position loop (the path's origin)"),
+    "ref.path.radius": (1.0, "m", NONNEG, "radius of the circle and helix; size of the figure-eight "
+                                          "and of the waypoint square"),
+    "ref.path.period": (20.0, "s", POS, "time of one lap of the path"),
+    "ref.path.climb_rate": (0.1, "m/s", REAL, "climb rate of the helix (added to the altitude reference)"),
 }
 _MODE_SPECS = {
     "control.kind": (L.CONTROLLERS,
@@ -163,6 +179,11 @@ _MODE_SPECS = {
     "control.delay": (L.OFF_ON, "apply each control one update late (one-sample delay)"),
     "plant.drag": (L.OFF_ON, "translational drag -A·v/m with vehicle.drag_x/y/z"),
     "control.switching": (L.SWITCHING, "switching function sw(s): sign (paper), sat(s/Phi) or tanh(s/Phi)"),
+    "control.position": (L.OFF_ON, "outer x-y position loop: a PD with feed-forward turns the "
+                                   "path's error into roll and pitch references (SPEC §12)"),
+    "ref.path": (L.PATHS, "the x-y path the position loop flies from (ref.x, ref.y): hover there, a "
+                          "circle, a helix (circle plus climb), a figure-eight, or a square of "
+                          "waypoints with quintic legs"),
     "control.derivative": (L.DERIVATIVE,
                            "source of the d-hat derivative: Levant differentiator (paper), "
                            "the exogenous model C A xi-hat, or zero"),
@@ -210,7 +231,8 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
         ("gain.{ch}.lambda0", 6.0, "-", POS, "Levant differentiator gain lambda0", "", ""),
         ("gain.{ch}.lambda1", 8.0, "-", POS, "Levant differentiator gain lambda1", "", ""),
         ("gain.{ch}.boundary_layer", 0.05, a, POS, "boundary layer Phi of sat/tanh switching", "", ""),
-        ("ref.{ch}", _REF_DEFAULT[ch], a, REAL, f"set-point of the {ch} channel", "", ""),
+        ("ref.{ch}", _REF_DEFAULT[ch], a, REAL, f"set-point of the {ch} channel (the base of r(t))", "",
+         "roll, pitch: |r(t)| < sim.max_angle over the run" if ch in ("roll", "pitch") else ""),
         ("metric.{ch}.band", _BAND_DEFAULT[ch], a, POS,
          "settling band: settled once |e| stays below it", "", ""),
         ("dist.{ch}.amplitude2", 0.0, r, NONNEG, "amplitude of a second harmonic added to d (0 = off)", "", ""),
@@ -230,11 +252,27 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
         ("gain.{ch}.pid_imax", _PID_DEFAULT[ch][3], a + "·s", POS,
          "anti-windup clamp on the integral of e", "", ""),
     ]
+    rows += [
+        ("ref.{ch}.amplitude", 0.0, a, REAL,
+         "size A of the step, sine or quintic reference r(t) = ref.{ch} + ... (SPEC §11)", "", ""),
+        ("ref.{ch}.rate", 0.0, r, REAL, "slope of the ramp reference r = ref.{ch} + rate·(t - start)", "", ""),
+        ("ref.{ch}.frequency", 1.0, "rad/s", NONNEG,
+         "angular frequency w of the sine reference r = ref.{ch} + A sin(w (t - start))", "",
+         "w·dt < pi (below Nyquist); |w·(t - start)| <= 1e6 rad over the run"),
+        ("ref.{ch}.start", 0.0, "s", NONNEG, "time the step, ramp or quintic begins (sine: its time origin)", "", ""),
+        ("ref.{ch}.duration", 5.0, "s", POS, "time the quintic point-to-point move takes", "", ""),
+    ]
     out = {}
     for tmpl, default, unit, kind, text, derived, extra in rows:
         name = tmpl.format(ch=ch)
         out[name] = ParamSpec(name, default, unit, kind, text,
                               derived=derived.format(ch=ch), extra_rule=extra, drivers=DRIVERS)
+    name = f"ref.{ch}.kind"
+    out[name] = ParamSpec(name, 0.0, "-", MODE,
+                          f"shape of the {ch} reference r(t): constant (ref.{ch}, the paper's), a step "
+                          "of amplitude at start, a ramp of rate from start, a sine, or a quintic "
+                          "point-to-point move of amplitude over duration; r, r-dot and r-ddot feed "
+                          "the law (SPEC §11)", choices=L.REF_KINDS, drivers=DRIVERS)
     return out
 
 
@@ -415,6 +453,8 @@ def validate_table(table: np.ndarray) -> None:
         bad = np.abs(v) >= max_angle
         if bad.any():
             _fail(n, "init." + s, bad, v, "inside (-sim.max_angle, sim.max_angle)")
+    _check_references(table, n, max_angle)
+    _check_position(table, n, max_angle)
     for ch_i, ch in enumerate(L.CHANNELS):
         p = table[:, L.ch_col(ch_i, L.F_P)]
         q = table[:, L.ch_col(ch_i, L.F_Q)]
@@ -433,6 +473,73 @@ def validate_table(table: np.ndarray) -> None:
         if bad.any():
             _fail(n, f"gain.{ch}.k2", bad, k2,
                   "such that w_obs² + w_obs·k2 > 0 (A - K C Hurwitz)")
+
+
+def reference_bound(table: np.ndarray, ch_i: int) -> np.ndarray:
+    """The largest |r(t)| of channel ``ch_i``'s reference over [0, horizon],
+    per row (SPEC §11; the sine's bound |r0| + |A| is reached or approached)."""
+    col = lambda f: table[:, L.ch_col(ch_i, f)]   # noqa: E731
+    kind, r0, amp = col(L.F_RKIND), col(L.F_REF), col(L.F_RAMP)
+    horizon = table[:, column("sim.horizon")]
+    moved = np.maximum(np.abs(r0), np.abs(r0 + amp))
+    ramp_end = r0 + col(L.F_RRATE) * np.maximum(horizon - col(L.F_RT0), 0.0)
+    return np.select(
+        [kind == L.RK_STEP, kind == L.RK_RAMP, kind == L.RK_SINE, kind == L.RK_QUINTIC],
+        [moved, np.maximum(np.abs(r0), np.abs(ramp_end)), np.abs(r0) + np.abs(amp), moved],
+        np.abs(r0))
+
+
+def _check_references(table: np.ndarray, n: int, max_angle: np.ndarray) -> None:
+    """References the vehicle cannot follow by construction (SPEC §11)."""
+    dt = table[:, column("sim.dt")]
+    horizon = table[:, column("sim.horizon")]
+    for ch_i, ch in enumerate(L.CHANNELS):
+        kind = table[:, L.ch_col(ch_i, L.F_RKIND)]
+        if ch in ("roll", "pitch"):
+            bound = reference_bound(table, ch_i)
+            bad = ~(bound < max_angle)
+            if bad.any():
+                _fail(n, f"ref.{ch}", bad, table[:, L.ch_col(ch_i, L.F_REF)],
+                      f"such that |r(t)| stays below sim.max_angle over the run (the {ch} "
+                      f"reference reaches {np.nanmax(bound[bad]):.6g} rad)")
+        sine = kind == L.RK_SINE
+        w = table[:, L.ch_col(ch_i, L.F_RFREQ)]
+        bad = sine & ~(w * dt < math.pi)
+        if bad.any():
+            _fail(n, f"ref.{ch}.frequency", bad, w, "below the Nyquist rate pi/sim.dt")
+        t0 = table[:, L.ch_col(ch_i, L.F_RT0)]
+        bad = sine & ~(w * np.maximum(horizon - t0, t0) <= 1e6)
+        if bad.any():
+            _fail(n, f"ref.{ch}.frequency", bad, w, "such that |w·(t - start)| <= 1e6 rad over the run")
+
+
+def _check_position(table: np.ndarray, n: int, max_angle: np.ndarray) -> None:
+    """The position loop's rules (SPEC §12)."""
+    on = table[:, column("control.position")] == 1.0
+    path = table[:, column("ref.path")]
+    bad = (path != L.PATH_HOVER) & ~on
+    if bad.any():
+        _fail(n, "ref.path", bad, path, "hover unless control.position = on (the position loop flies it)")
+    tilt = table[:, column("control.max_tilt")]
+    bad = on & ~(tilt < max_angle)
+    if bad.any():
+        _fail(n, "control.max_tilt", bad, tilt, "below sim.max_angle")
+    wf = table[:, column("control.filter_bandwidth")]
+    bad = on & ~(wf * table[:, column("sim.dt")] < math.pi)
+    if bad.any():
+        _fail(n, "control.filter_bandwidth", bad, wf, "below the Nyquist rate pi/sim.dt")
+    period = table[:, column("ref.path.period")]
+    horizon = table[:, column("sim.horizon")]
+    bad = on & ~(2.0 * math.pi * horizon / period <= 1e6)
+    if bad.any():
+        _fail(n, "ref.path.period", bad, period, "such that 2 pi sim.horizon / period <= 1e6 rad")
+    for ch in ("roll", "pitch"):   # their references are the loop's
+        for name, default in ((f"ref.{ch}", 0.0), (f"ref.{ch}.kind", 0.0)):
+            v = table[:, column(name)]
+            bad = on & (v != default)
+            if bad.any():
+                _fail(n, name, bad, v, f"{format_value(SPECS[name], default)} when control.position = on "
+                                       f"(the position loop sets the {ch} reference)")
 
 
 def check_driver(table: np.ndarray, driver: str) -> None:

@@ -216,7 +216,11 @@ class Channel:
         Standard deviation of the measurement noise on the output (rad or m)
         and on the rate (rad/s or m/s).
     ref : ndarray
-        Set-point of the channel's output (rad, or m for altitude).
+        Set-point of the channel's output (rad, or m for altitude): the base
+        r0 of the reference r(t) (SPEC §11).
+    ref_kind, ref_amp, ref_rate, ref_omega, ref_start, ref_duration : ndarray
+        Shape of r(t) (index into ``layout.REF_KINDS``), its amplitude A, ramp
+        rate, sine frequency ω (rad/s), start time and quintic duration T (s).
     """
 
     tau: np.ndarray
@@ -251,11 +255,40 @@ class Channel:
     sigma_pos: np.ndarray
     sigma_vel: np.ndarray
     ref: np.ndarray
+    ref_kind: np.ndarray
+    ref_amp: np.ndarray
+    ref_rate: np.ndarray
+    ref_omega: np.ndarray
+    ref_start: np.ndarray
+    ref_duration: np.ndarray
 
 
 def _tone_stream(j: int, k: int) -> int:
     """Generator stream of tone k of channel j's disturbance noise (SPEC §10)."""
     return 1000 + 16 * j + k
+
+
+@dataclass(frozen=True)
+class Position:
+    """The outer x–y loop of SPEC §12, arrays of shape ``(N,)``.
+
+    on : bool (``control.position``); kp, kd : PD gains (1/s², 1/s);
+    max_tilt : rad; wf : command-filter natural frequency, rad/s; path : index
+    into ``layout.PATHS``; x0, y0 : origin (m); radius (m), period (s),
+    climb (m/s).
+    """
+
+    on: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+    max_tilt: np.ndarray
+    wf: np.ndarray
+    path: np.ndarray
+    x0: np.ndarray
+    y0: np.ndarray
+    radius: np.ndarray
+    period: np.ndarray
+    climb: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -287,6 +320,8 @@ class Model:
         ``noise.seed``.
     channels : tuple of Channel
         roll, pitch, yaw, alt.
+    position : Position
+        The outer x–y loop (SPEC §12).
     """
 
     plant: Vehicle
@@ -305,6 +340,7 @@ class Model:
     delay: np.ndarray
     seed: np.ndarray
     channels: tuple[Channel, ...]
+    position: Position
 
     @classmethod
     def from_table(cls, table: np.ndarray, read: set[str] | None = None) -> "Model":
@@ -363,7 +399,10 @@ class Model:
                 kd=col(f"gain.{ch}.pid_kd"), imax=col(f"gain.{ch}.pid_imax"),
                 sigma_pos=sig["alt"] if ch == "alt" else sig["angle"],
                 sigma_vel=sig["vz"] if ch == "alt" else sig["rate"],
-                ref=col(f"ref.{ch}"),
+                ref=col(f"ref.{ch}"), ref_kind=col(f"ref.{ch}.kind").astype(np.int64),
+                ref_amp=col(f"ref.{ch}.amplitude"), ref_rate=col(f"ref.{ch}.rate"),
+                ref_omega=col(f"ref.{ch}.frequency"), ref_start=col(f"ref.{ch}.start"),
+                ref_duration=col(f"ref.{ch}.duration"),
             ))
         return cls(
             plant=plant, nominal=nominal,
@@ -376,6 +415,12 @@ class Model:
             every=col("control.every").astype(np.int64),
             delay=col("control.delay") == 1.0,
             seed=seed, channels=tuple(channels),
+            position=Position(
+                on=col("control.position") == 1.0, kp=col("control.position_kp"),
+                kd=col("control.position_kd"), max_tilt=col("control.max_tilt"),
+                wf=col("control.filter_bandwidth"), path=col("ref.path").astype(np.int64),
+                x0=col("ref.x"), y0=col("ref.y"), radius=col("ref.path.radius"),
+                period=col("ref.path.period"), climb=col("ref.path.climb_rate")),
         )
 
 
@@ -609,22 +654,124 @@ def _dhat_rate(y: np.ndarray, x1: np.ndarray, ch: Channel, j: int,
                      [levant, model_rate], default=0.0)
 
 
+#: σ(x) = 10x³ − 15x⁴ + 6x⁵ of the quintic reference, highest power first
+_QUINTIC = np.array([6.0, -15.0, 10.0, 0.0, 0.0, 0.0])
+
+
+def reference_signal(ch: Channel, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(r, ṙ, r̈) of a channel's reference at time ``t`` (SPEC §11), per sample.
+
+    With τ = t − start: constant r0; step r0 + A·[τ ≥ 0] (no feed-forward);
+    ramp r0 + rate·max(τ, 0); sine r0 + A sin(ωτ); quintic r0 + A σ(τ/T) with
+    σ the rest-to-rest quintic, held at σ(0) = 0 before and σ(1) = 1 after.
+    """
+    tau = t - ch.ref_start
+    on = tau >= 0.0
+    x = np.clip(tau / ch.ref_duration, 0.0, 1.0)
+    d1, d2 = np.polyder(_QUINTIC, 1), np.polyder(_QUINTIC, 2)
+    moving = (tau > 0.0) & (tau < ch.ref_duration)
+    quintic = (np.polyval(_QUINTIC, x),
+               np.where(moving, np.polyval(d1, x) / ch.ref_duration, 0.0),
+               np.where(moving, np.polyval(d2, x) / ch.ref_duration ** 2, 0.0))
+    w = ch.ref_omega
+    zero = np.zeros_like(tau)
+    shapes = {   # kind: (r − r0, ṙ, r̈)
+        L.RK_CONSTANT: (zero, zero, zero),
+        L.RK_STEP: (np.where(on, ch.ref_amp, 0.0), zero, zero),
+        L.RK_RAMP: (ch.ref_rate * np.maximum(tau, 0.0), np.where(on, ch.ref_rate, 0.0), zero),
+        L.RK_SINE: (ch.ref_amp * np.sin(w * tau), ch.ref_amp * w * np.cos(w * tau),
+                    -ch.ref_amp * w * w * np.sin(w * tau)),
+        L.RK_QUINTIC: tuple(ch.ref_amp * q for q in quintic),
+    }
+    out = [np.zeros_like(tau) for _ in range(3)]
+    for kind, parts in shapes.items():
+        for o, part in zip(out, parts):
+            np.copyto(o, part, where=ch.ref_kind == kind)
+    return ch.ref + out[0], out[1], out[2]
+
+
+def path_signal(pos: Position, t: float) -> tuple[np.ndarray, ...]:
+    """(x_r, ẋ_r, ẍ_r, y_r, ẏ_r, ÿ_r) of the x–y path at t (SPEC §12)."""
+    R = pos.radius
+    w = 2.0 * np.pi / pos.period
+    c, s = np.cos(w * t), np.sin(w * t)
+    c2, s2 = np.cos(2.0 * w * t), np.sin(2.0 * w * t)
+    zero = np.zeros_like(R)
+    # waypoints: corners of the square, one rest-to-rest quintic per leg
+    leg = pos.period / 4.0
+    k = np.floor(t / leg)
+    frac = t / leg - k
+    side = np.mod(k, 4.0)
+    d1, d2 = np.polyder(_QUINTIC, 1), np.polyder(_QUINTIC, 2)
+    q = (np.polyval(_QUINTIC, frac), np.polyval(d1, frac) / leg, np.polyval(d2, frac) / leg ** 2)
+    corners = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
+    side_i = side.astype(np.int64)
+    a, b = corners[side_i], corners[side_i + 1]     # leg from corner a to corner b
+    wp = [R * (a[:, i] + (b[:, i] - a[:, i]) * q[0]) for i in (0, 1)]
+    wpd = [R * (b[:, i] - a[:, i]) * q[1] for i in (0, 1)]
+    wpdd = [R * (b[:, i] - a[:, i]) * q[2] for i in (0, 1)]
+    shapes = {   # path: (x − x0, ẋ, ẍ, y − y0, ẏ, ÿ)
+        L.PATH_HOVER: (zero,) * 6,
+        L.PATH_CIRCLE: (R * (c - 1.0), -R * w * s, -R * w * w * c, R * s, R * w * c, -R * w * w * s),
+        L.PATH_FIGURE8: (R * s, R * w * c, -R * w * w * s,
+                         0.5 * R * s2, R * w * c2, -2.0 * R * w * w * s2),
+        L.PATH_WAYPOINTS: (wp[0], wpd[0], wpdd[0], wp[1], wpd[1], wpdd[1]),
+    }
+    shapes[L.PATH_HELIX] = shapes[L.PATH_CIRCLE]
+    out = [np.zeros_like(R) for _ in range(6)]
+    for path, parts in shapes.items():
+        for o, part in zip(out, parts):
+            np.copyto(o, part, where=pos.path == path)
+    out[0] += pos.x0
+    out[3] += pos.y0
+    return tuple(out)
+
+
+def tilt_commands(pos: Position, y: np.ndarray, psi: np.ndarray, g: np.ndarray,
+                  path: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The position loop's roll and pitch commands (SPEC §12): the PD with
+    acceleration feed-forward on the true x, y, and the thrust direction that
+    gives that horizontal acceleration at the measured yaw ψ."""
+    xr, xrd, xrdd, yr, yrd, yrdd = path
+    ax = xrdd + pos.kp * (xr - y[L.X_X]) + pos.kd * (xrd - y[L.X_XD])
+    ay = yrdd + pos.kp * (yr - y[L.X_Y]) + pos.kd * (yrd - y[L.X_YD])
+    theta = np.arctan((ax * np.cos(psi) + ay * np.sin(psi)) / g)
+    phi = np.arctan(np.cos(theta) * (ax * np.sin(psi) - ay * np.cos(psi)) / g)
+    return np.clip(phi, -pos.max_tilt, pos.max_tilt), np.clip(theta, -pos.max_tilt, pos.max_tilt)
+
+
+def filter_step(state: np.ndarray, u: np.ndarray, wf: np.ndarray, h: float) -> np.ndarray:
+    """One step of the critically damped command filters (SPEC §12), exact for
+    a held input: (ε, v), ε = x − u, times e^{Ah} of A = [[0, 1], [−ω², −2ω]],
+    which is e^{−ωh} (I + (A + ωI) h) since (A + ωI)² = 0."""
+    out = state.copy()
+    decay = np.exp(-wf * h)
+    for i in range(2):
+        eps, v = state[2 * i] - u[i], state[2 * i + 1]
+        out[2 * i] = u[i] + decay * ((1.0 + wf * h) * eps + h * v)
+        out[2 * i + 1] = decay * (-wf * wf * h * eps + (1.0 - wf * h) * v)
+    return out
+
+
 def control_law(y: np.ndarray, xm: np.ndarray, model: Model,
-                omega_r_prev: np.ndarray, integral: np.ndarray
+                omega_r_prev: np.ndarray, integral: np.ndarray, t: float = 0.0,
+                refs: list | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The controller of each sample's ``control.kind`` at one update.
+    """The controller of each sample's ``control.kind`` at one update, time t
+    (``refs``: the channels' (r, ṙ, r̈) when the position loop sets them).
 
     Every kind sees the measured outputs and rates ``xm`` and the nominal
-    vehicle; per channel ``e1 = x1 − ref`` and (§5) ``a``, ``b``:
+    vehicle; per channel the reference (r, ṙ, r̈) at t (SPEC §11),
+    ``e1 = x1 − r``, ``e2 = x2 − ṙ`` and (§5) ``a``, ``b``:
 
-    * ``do_ntsmc`` (SPEC §5), with ``v = x2 + d̂``::
+    * ``do_ntsmc`` (SPEC §5, §11), with ``v = e2 + d̂``::
 
           s = e1 + (1/β) sig^(p/q)(v)
-          u = −(1/b) [ a + β (q/p) sig^(2 − p/q)(v) + ḋ̂ + L sw(s) ]
+          u = −(1/b) [ a + β (q/p) sig^(2 − p/q)(v) + ḋ̂ − r̈ + L sw(s) ]
 
     * ``ntsmc_no_observer``: the same with d̂ = 0 and ḋ̂ = 0;
-    * ``linear_smc``: ``s = c e1 + v``, ``u = −(1/b) [a + c v + ḋ̂ + L sw(s)]``;
-    * ``pid``: ``ν = −(kp e1 + ki I + kd x2)``, ``u = (ν − a0)/b`` with
+    * ``linear_smc``: ``s = c e1 + v``, ``u = −(1/b) [a + c v + ḋ̂ − r̈ + L sw(s)]``;
+    * ``pid``: ``ν = r̈ − (kp e1 + ki I + kd e2)``, ``u = (ν − a0)/b`` with
       a0 = −g for altitude and 0 for the angles; s is reported as e1, d̂ as 0.
 
     Parameters
@@ -668,23 +815,25 @@ def control_law(y: np.ndarray, xm: np.ndarray, model: Model,
     e1_all = np.empty((L.N_CH, n))
     for j, ch in enumerate(model.channels):
         x1, x2 = xm[2 * j], xm[2 * j + 1]
-        e1 = x1 - ch.ref
+        r, rd, rdd = reference_signal(ch, t) if refs is None else refs[j]
+        e1 = x1 - r
+        e2 = x2 - rd
         no_do = kind == L.K_NTSMC_NO_DO
         dhat = np.where(no_do, 0.0, _dhat(y, x1, ch, j))
         dhat_rate = np.where(no_do, 0.0,
                              _dhat_rate(y, x1, ch, j, dhat, model.derivative))
-        vel = x2 + dhat
+        vel = e2 + dhat
         # nonsingular terminal sliding mode (do_ntsmc, ntsmc_no_observer)
         pq = ch.p / ch.q
         s_nt = e1 + _sig(vel, pq) / ch.beta
-        u_nt = -(a[j] + ch.beta * (ch.q / ch.p) * _sig(vel, 2.0 - pq) + dhat_rate
+        u_nt = -(a[j] + ch.beta * (ch.q / ch.p) * _sig(vel, 2.0 - pq) + dhat_rate - rdd
                  + ch.L * _switch(s_nt, ch, model.switching)) / b[j]
         # linear sliding mode
         s_lin = ch.lsmc_c * e1 + vel
-        u_lin = -(a[j] + ch.lsmc_c * vel + dhat_rate
+        u_lin = -(a[j] + ch.lsmc_c * vel + dhat_rate - rdd
                   + ch.L * _switch(s_lin, ch, model.switching)) / b[j]
         # PID
-        nu = -(ch.kp * e1 + ch.ki * integral[j] + ch.kd * x2)
+        nu = rdd - (ch.kp * e1 + ch.ki * integral[j] + ch.kd * e2)
         u_pid = (nu - a0[j]) / b[j]
         is_lin, is_pid = kind == L.K_LINEAR_SMC, kind == L.K_PID
         U[INPUT_OF_CHANNEL[j]] = np.select([is_lin, is_pid], [u_lin, u_pid], default=u_nt)
@@ -840,7 +989,8 @@ def simulate(table: np.ndarray, record_every: int = 1,
         state at the record times; ``U`` (N, R, 4) applied U1..U4 of the step
         starting there; ``d`` (N, R, 4) true mismatched disturbance; ``dhat``,
         ``s`` (N, R, 4) the law's estimate and sliding variable of the latest
-        update (channels roll, pitch, yaw, alt); ``final_state`` (N, 28) the
+        update (channels roll, pitch, yaw, alt); ``r`` (N, R, 4) the
+        reference r(t) (SPEC §11); ``final_state`` (N, 28) the
         state after the last step.
 
     Raises
@@ -880,6 +1030,8 @@ def simulate(table: np.ndarray, record_every: int = 1,
         "d": np.empty((n, n_rec, L.N_CH)),
         "dhat": np.empty((n, n_rec, L.N_CH)),
         "s": np.empty((n, n_rec, L.N_CH)),
+        "r": np.empty((n, n_rec, L.N_CH)),
+        "pref": np.empty((n, n_rec, 2)),
     }
     K = model.every
     with np.errstate(all="ignore"):
@@ -893,14 +1045,31 @@ def simulate(table: np.ndarray, record_every: int = 1,
         s_held = np.zeros((L.N_CH, n))
         dhat_held = np.zeros((L.N_CH, n))
         speed = np.zeros((4, n))            # applied rotor speeds, rad/s
+        pos = model.position
+        filters = np.zeros((4, n))          # φ_f, φ̇_f, θ_f, θ̇_f: level, at rest
+        tilt = np.zeros((2, n))             # the filters' inputs, held from the latest update
         for step in range(n_steps + 1):
             t = step * dt
             upd = step % K == 0
+            refs = [list(reference_signal(ch, t)) for ch in model.channels]
+            path = path_signal(pos, t)
+            if step > 0:
+                filters = filter_step(filters, tilt, pos.wf, dt)
             if upd.any():
                 k = step // K
                 noise = np.where(upd, measurement_noise(model, k), noise)
                 xm = measured(y, noise)
-                U_cmd, s, dhat, e1 = control_law(y, xm, model, omega_r_prev, integral)
+                cmd = tilt_commands(pos, y, xm[L.X_PSI], model.plant.g, path)
+                tilt = np.where(upd & pos.on, np.stack(cmd), tilt)
+            for i in range(2):   # roll, pitch follow the filters
+                x, v = filters[2 * i], filters[2 * i + 1]
+                acc = pos.wf ** 2 * (tilt[i] - x) - 2.0 * pos.wf * v
+                refs[i] = [np.where(pos.on, a, b) for a, b in zip((x, v, acc), refs[i])]
+            helix = pos.on & (pos.path == L.PATH_HELIX)
+            refs[3][0] = np.where(helix, refs[3][0] + pos.climb * t, refs[3][0])
+            refs[3][1] = np.where(helix, refs[3][1] + pos.climb, refs[3][1])
+            if upd.any():
+                U_cmd, s, dhat, e1 = control_law(y, xm, model, omega_r_prev, integral, t, refs)
                 w_new, clipped = allocate(U_cmd, model)
                 # PID integral with anti-windup: after the law, unless the
                 # previous update's command was clipped (SPEC §10)
@@ -924,6 +1093,8 @@ def simulate(table: np.ndarray, record_every: int = 1,
                 out["d"][:, r] = np.stack(disturbances(t, model)[0], axis=1)
                 out["dhat"][:, r] = dhat_held.T
                 out["s"][:, r] = s_held.T
+                out["r"][:, r] = np.stack([ref[0] for ref in refs], axis=1)
+                out["pref"][:, r] = np.stack([path[0], path[3]], axis=1)
             if step == n_steps:
                 break
             y = rk4_step(t, y, model, U, omega_r, noise, dt)

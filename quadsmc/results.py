@@ -27,12 +27,13 @@ META_KEY = b"quadsmc"
 # ---------------------------------------------------------------------------
 _U_UNIT = {"roll": "N·m", "pitch": "N·m", "yaw": "N·m", "alt": "N"}
 _METRIC_UNIT = {
-    "max_abs_e": OUTPUT_UNIT, "rms_e": OUTPUT_UNIT, "rms_e_late": OUTPUT_UNIT, "final_abs_e": OUTPUT_UNIT,
+    "max_abs_e": OUTPUT_UNIT, "max_abs_e_late": OUTPUT_UNIT, "rms_e": OUTPUT_UNIT, "rms_e_late": OUTPUT_UNIT, "final_abs_e": OUTPUT_UNIT,
     "settle_time": dict.fromkeys(L.CHANNELS, "s"), "max_abs_u": _U_UNIT, "rms_u": _U_UNIT,
     "tv_u": {ch: u + "/s" for ch, u in _U_UNIT.items()}, "rms_dtilde_late": RATE_UNIT,
 }
 _METRIC_HELP = {
     "max_abs_e": "largest |x - ref| over the run",
+    "max_abs_e_late": "largest |x - ref| over the second half",
     "rms_e": "RMS of x - ref over the run",
     "rms_e_late": "RMS of x - ref over the second half (steady state)",
     "final_abs_e": "|x - ref| at the horizon (NaN if diverged)",
@@ -47,6 +48,10 @@ _METRIC_HELP = {
     "max_rotor_speed": "largest rotor speed commanded (after the rotor limits, before the motor lag)",
     "max_thrust_weight": "largest applied thrust over the weight, max U1/(m g)",
     "feasible": "1 if max_thrust_weight <= metric.thrust_weight_limit (a plausible vehicle)",
+    "max_pos_e": "largest 3-D position error |p - p_ref| over the run",
+    "rms_pos_e": "RMS 3-D position error over the run",
+    "max_pos_e_late": "largest 3-D position error over the second half",
+    "rms_pos_e_late": "RMS 3-D position error over the second half",
     "t_end": "last simulated time",
     "success": "not diverged and every channel settled into its band",
     "controller": "label of control.kind",
@@ -63,11 +68,14 @@ def unit_of(column: str) -> str:
         return "s"
     if column == "max_rotor_speed":
         return "rad/s"
+    if column in ("max_pos_e", "rms_pos_e", "max_pos_e_late", "rms_pos_e_late", "r_x", "r_y"):
+        return "m"
     if column in ("U1",):
         return "N"
     if column in ("U2", "U3", "U4"):
         return "N·m"
-    for prefix, units in (("dhat_", RATE_UNIT), ("d_", RATE_UNIT), ("s_", OUTPUT_UNIT)):
+    for prefix, units in (("dhat_", RATE_UNIT), ("d_", RATE_UNIT), ("s_", OUTPUT_UNIT),
+                          ("r_", OUTPUT_UNIT)):
         if column.startswith(prefix) and column[len(prefix):] in units:
             return units[column[len(prefix):]]
     for m, units in _METRIC_UNIT.items():

@@ -21,7 +21,7 @@ def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
     assert r.exit_code == 0, r.output
     t = pq.read_table(out / "trajectory.parquet")
     expected = ["t", *L.STATE_NAMES, "U1", "U2", "U3", "U4",
-                *[f"{k}_{ch}" for k in ("d", "dhat", "s") for ch in L.CHANNELS]]
+                *[f"{k}_{ch}" for k in ("d", "dhat", "s", "r") for ch in L.CHANNELS], "r_x", "r_y"]
     assert sorted(t.column_names) == sorted(expected)
     assert t.num_rows == 2000 // 5 + 1
     assert t.schema.field("phi").metadata[b"unit"] == b"rad"
@@ -29,7 +29,8 @@ def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
     meta = json.loads(t.schema.metadata[b"quadsmc"])
     assert meta["overrides"] == {"sim.horizon": 2.0} and meta["every"] == 5
     pngs = sorted(p.name for p in out.glob("*.png"))
-    assert len(pngs) == 13 and "overview.png" in pngs and "fig04_roll_output.png" in pngs
+    assert len(pngs) == 15 and "overview.png" in pngs and "fig04_roll_output.png" in pngs
+    assert "path3d.png" in pngs and "tracking_error.png" in pngs
     for ch in L.CHANNELS:
         assert ch in r.output
     assert "settling" in r.output

@@ -67,6 +67,17 @@ GLOBAL = {
     "noise.alt_std": (1e-3, {}),
     "noise.vz_std": (1e-3, {}),
     "metric.thrust_weight_limit": (0.5, {}),
+    "control.position": ("on", {"ref.x": 0.5}),
+    "control.position_kp": (2.0, {"control.position": "on", "ref.x": 0.5}),
+    "control.position_kd": (3.0, {"control.position": "on", "ref.x": 0.5}),
+    "control.max_tilt": (0.01, {"control.position": "on", "ref.x": 0.5}),
+    "control.filter_bandwidth": (12.0, {"control.position": "on", "ref.x": 0.5}),
+    "ref.x": (0.5, {"control.position": "on"}),
+    "ref.y": (0.5, {"control.position": "on"}),
+    "ref.path": ("figure8", {"control.position": "on", "ref.path.period": 1.0}),
+    "ref.path.radius": (2.0, {"control.position": "on", "ref.path": "circle", "ref.path.period": 1.0}),
+    "ref.path.period": (1.5, {"control.position": "on", "ref.path": "waypoints"}),
+    "ref.path.climb_rate": (0.5, {"control.position": "on", "ref.path": "helix"}),
 }
 CHANNEL = {
     "dist.{ch}.amplitude": (0.9, {}),
@@ -100,6 +111,12 @@ CHANNEL = {
     "gain.{ch}.pid_ki": (20.0, {"control.kind": "pid"}),
     "gain.{ch}.pid_kd": (8.0, {"control.kind": "pid"}),
     "gain.{ch}.pid_imax": (1e-4, {"control.kind": "pid"}),
+    "ref.{ch}.kind": ("sine", {"ref.{ch}.amplitude": 0.02}),
+    "ref.{ch}.amplitude": (0.02, {"ref.{ch}.kind": "quintic", "ref.{ch}.duration": 0.2}),
+    "ref.{ch}.rate": (0.1, {"ref.{ch}.kind": "ramp"}),
+    "ref.{ch}.frequency": (3.0, {"ref.{ch}.kind": "sine", "ref.{ch}.amplitude": 0.02}),
+    "ref.{ch}.start": (0.1, {"ref.{ch}.kind": "step", "ref.{ch}.amplitude": 0.02}),
+    "ref.{ch}.duration": (0.2, {"ref.{ch}.kind": "quintic", "ref.{ch}.amplitude": 0.02}),
 }
 
 

@@ -84,6 +84,8 @@ def reference_traces(out):
     tr[:, :, L.T_D:L.T_D + L.N_CH] = out["d"]
     tr[:, :, L.T_DHAT:L.T_DHAT + L.N_CH] = out["dhat"]
     tr[:, :, L.T_S:L.T_S + L.N_CH] = out["s"]
+    tr[:, :, L.T_REF:L.T_REF + L.N_CH] = out["r"]
+    tr[:, :, L.T_PREF:L.T_PREF + 2] = out["pref"]
     return tr
 
 

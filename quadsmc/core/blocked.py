@@ -57,7 +57,8 @@ from .jit import ijit, jit, pjit, prange
 from .model import (
     actuator_step, allocate, attitude_rhs, dhat_of, dhat_rate, diverged, finish_channel, finish_global,
     baseline_bracket, baseline_surface, harmonic_stages, is_baseline, lagged, levant_rhs, levant_v0, metric_step, observer_rhs,
-    omega_r, pid_integral, speed, reported_dhat, roll_pitch_yaw_a, rotor_inputs, sig_powers,
+    omega_r, pid_integral, reference, speed, command_filter, filter_acceleration, finish_position,
+    path_reference, position_metric_step, tilt_command, reported_dhat, roll_pitch_yaw_a, rotor_inputs, sig_powers,
     ntsmc_bracket, ntsmc_surface, sig_powers_53, switch_sign_sat, switch_tanh, translational_rhs, with_step,
     without_observer,
 )
@@ -101,11 +102,18 @@ def _init_lane(w, l, row, c):
         w[(L.R_Y + L.DIF + 2 * j) * L.LANES + l] = dhat_of(z0, x1, c[o + L.DC_K1])
         w[(L.R_Y + L.DIF + 2 * j + 1) * L.LANES + l] = 0.0
         w[(L.R_LASTOUT + j) * L.LANES + l] = -1.0
+        w[(L.R_REF + j) * L.LANES + l] = c[o + L.DC_REF]     # r(t) of a constant
+        w[(L.R_REFD + j) * L.LANES + l] = 0.0                # reference; _loop_ref
+        w[(L.R_REFDD + j) * L.LANES + l] = 0.0               # moves the others
         for k in range(L.N_NOISE_TONES):
             r = L.R_TONE + 2 * (j * L.N_NOISE_TONES + k)
             p = c[o + L.DC_TONE_P + k]
             w[r * L.LANES + l] = math.sin(p)
             w[(r + 1) * L.LANES + l] = math.cos(p)
+    w[L.R_PREF * L.LANES + l] = c[L.D_PX0]         # the x–y target (hover; _loop_position
+    w[(L.R_PREF + 1) * L.LANES + l] = c[L.D_PY0]   # moves it along a path)
+    for k in range(4):
+        w[(L.R_PF + k) * L.LANES + l] = 0.0        # the command filter starts level, at rest
     for k in range(N_STATE):
         w[(L.R_T + k) * L.LANES + l] = w[(L.R_Y + k) * L.LANES + l]
     w[L.R_OMR * L.LANES + l] = 0.0       # rotors equal at the start: Ωr = 0
@@ -130,7 +138,9 @@ def _finish_lane(w, l, n_total, m):
                        w[(L.R_LATEE2 + j) * L.LANES + l], w[(L.R_LATEDT2 + j) * L.LANES + l],
                        w[(L.R_MAXU + j) * L.LANES + l], w[(L.R_SUMU2 + j) * L.LANES + l],
                        w[(L.R_TVU + j) * L.LANES + l], w[(L.R_ELAST + j) * L.LANES + l],
-                       int(w[(L.R_LASTOUT + j) * L.LANES + l]))
+                       int(w[(L.R_LASTOUT + j) * L.LANES + l]), w[(L.R_MAXEL + j) * L.LANES + l])
+    finish_position(m, n_eval, n_late, w[L.R_PSUM * L.LANES + l], w[L.R_PSUML * L.LANES + l],
+                    w[L.R_PMAX * L.LANES + l], w[L.R_PMAXL * L.LANES + l])
 
 
 @jit
@@ -487,7 +497,7 @@ def _law1_ch(w, l, j, kind, mode):
                     w[(L.R_Y + L.OBS + 2 * j + 1) * L.LANES + l], x1,
                     w[(o + L.DC_OOMEGA) * L.LANES + l], w[(o + L.DC_K2) * L.LANES + l])
     dh, ddh = without_observer(kind, dh, ddh)
-    v = _measured(w, l, 2 * j + 1) + dh
+    v = _measured(w, l, 2 * j + 1) + dh - w[(L.R_REFD + j) * L.LANES + l]
     w[(L.R_DHAT + j) * L.LANES + l] = dh
     w[(L.R_DDHAT + j) * L.LANES + l] = ddh
     w[(L.R_V + j) * L.LANES + l] = v
@@ -528,6 +538,89 @@ def _pow_ch(w, l, j):
     w[(L.R_SIG2M + j) * L.LANES + l] = where(general, sig_2m, old)
 
 
+@ijit
+def _ref_ch(w, l, j, t):
+    o = _ch(j)
+    r, rd, rdd = reference(w[(o + L.DC_RKIND) * L.LANES + l], t, w[(o + L.DC_REF) * L.LANES + l],
+                           w[(o + L.DC_RAMP) * L.LANES + l], w[(o + L.DC_RRATE) * L.LANES + l],
+                           w[(o + L.DC_ROMEGA) * L.LANES + l], w[(o + L.DC_RT0) * L.LANES + l],
+                           w[(o + L.DC_RINV_DUR) * L.LANES + l])
+    w[(L.R_REF + j) * L.LANES + l] = r
+    w[(L.R_REFD + j) * L.LANES + l] = rd
+    w[(L.R_REFDD + j) * L.LANES + l] = rdd
+
+
+@jit
+def _loop_ref(w, nl, t):
+    """r, ṙ, r̈ of every channel's reference at t = t_n (model.reference), for
+    the blocks with a lane whose reference varies (a constant one gives r0, 0, 0)."""
+    for l in range(nl):
+        _ref_ch(w, l, 0, t)
+        _ref_ch(w, l, 1, t)
+        _ref_ch(w, l, 2, t)
+        _ref_ch(w, l, 3, t)
+
+
+@ijit
+def _advance_filter(w, l, i, first):
+    """Command filter i (0: roll, 1: pitch) of the position loop one step on,
+    with the command held since the last update (not at the first step)."""
+    x = w[(L.R_PF + 2 * i) * L.LANES + l]
+    v = w[(L.R_PF + 2 * i + 1) * L.LANES + l]
+    xn, vn = command_filter(x, v, w[(L.R_PCMD + i) * L.LANES + l], w[(L.R_C + L.D_FW) * L.LANES + l],
+                            w[(L.R_C + L.D_FE) * L.LANES + l], w[(L.R_C + L.D_DT) * L.LANES + l])
+    w[(L.R_PF + 2 * i) * L.LANES + l] = where(first, x, xn)
+    w[(L.R_PF + 2 * i + 1) * L.LANES + l] = where(first, v, vn)
+
+
+@ijit
+def _filter_refs(w, l, i, on):
+    """Channel i's (roll, pitch) r, ṙ, r̈ from command filter i, where ``on``."""
+    x = w[(L.R_PF + 2 * i) * L.LANES + l]
+    v = w[(L.R_PF + 2 * i + 1) * L.LANES + l]
+    a = filter_acceleration(x, v, w[(L.R_PCMD + i) * L.LANES + l], w[(L.R_C + L.D_FW) * L.LANES + l])
+    _put(w, l, L.R_REF + i, x, on)
+    _put(w, l, L.R_REFD + i, v, on)
+    _put(w, l, L.R_REFDD + i, a, on)
+
+
+@jit
+def _loop_position(w, nl, n, t):
+    """The outer x–y loop at t_n (SPEC §12), for blocks with a lane that flies
+    one: the path's reference; the command filters advanced to t_n; at an
+    update the PD with feed-forward and the tilt commands; then the roll and
+    pitch references from the filters, and the helix's climb."""
+    first = n == 0
+    c = L.R_C
+    for l in range(nl):
+        on = w[(c + L.D_POS_ON) * L.LANES + l] != 0.0
+        upd = w[L.R_CNT * L.LANES + l] == 0.0
+        path = w[(c + L.D_PATH) * L.LANES + l]
+        xr, xrd, xrdd, yr, yrd, yrdd = path_reference(
+            path, t, w[(c + L.D_PX0) * L.LANES + l], w[(c + L.D_PY0) * L.LANES + l],
+            w[(c + L.D_PR) * L.LANES + l], w[(c + L.D_POMEGA) * L.LANES + l],
+            w[(c + L.D_PLEG) * L.LANES + l])
+        w[L.R_PREF * L.LANES + l] = xr
+        w[(L.R_PREF + 1) * L.LANES + l] = yr
+        _advance_filter(w, l, 0, first)
+        _advance_filter(w, l, 1, first)
+        kp = w[(c + L.D_POS_KP) * L.LANES + l]
+        kd = w[(c + L.D_POS_KD) * L.LANES + l]
+        ax = xrdd + kp * (xr - w[(L.R_Y + L.X_X) * L.LANES + l]) + kd * (xrd - w[(L.R_Y + L.X_XD) * L.LANES + l])
+        ay = yrdd + kp * (yr - w[(L.R_Y + L.X_Y) * L.LANES + l]) + kd * (yrd - w[(L.R_Y + L.X_YD) * L.LANES + l])
+        spsi, cpsi = sincos(_measured(w, l, L.X_PSI))
+        phid, thetad = tilt_command(ax, ay, spsi, cpsi, w[(c + L.D_G) * L.LANES + l],
+                                    w[(c + L.D_MAX_TILT) * L.LANES + l])
+        _put(w, l, L.R_PCMD, phid, upd & on)
+        _put(w, l, L.R_PCMD + 1, thetad, upd & on)
+        _filter_refs(w, l, 0, on)
+        _filter_refs(w, l, 1, on)
+        helix = on & (path == L.PATH_HELIX)
+        climb = w[(c + L.D_PCLIMB) * L.LANES + l]
+        _put(w, l, L.R_REF + 3, w[(L.R_REF + 3) * L.LANES + l] + climb * t, helix)
+        _put(w, l, L.R_REFD + 3, w[(L.R_REFD + 3) * L.LANES + l] + climb, helix)
+
+
 @jit
 def _loop_pow(w, nl):
     """sig^(p/q), sig^(2−p/q) of v for the lanes whose p/q is not 5/3."""
@@ -541,7 +634,7 @@ def _loop_pow(w, nl):
 @ijit
 def _law2_ch(w, l, j, mode):
     o = _ch(j)
-    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
+    e1 = _measured(w, l, 2 * j) - w[(L.R_REF + j) * L.LANES + l]
     s = ntsmc_surface(e1, w[(o + L.DC_INV_BETA) * L.LANES + l], w[(L.R_SIGPQ + j) * L.LANES + l])
     w[(L.R_S + j) * L.LANES + l] = s
     w[(L.R_SW + j) * L.LANES + l] = switch_sign_sat(s, mode, w[(o + L.DC_INV_BL) * L.LANES + l])
@@ -583,7 +676,7 @@ def _input(w, l, j, kind, a):
     or the baselines' that :func:`_loop_baselines` left in rows R_BR."""
     o = _ch(j)
     b_nt = ntsmc_bracket(a, w[(L.R_SIG2M + j) * L.LANES + l], w[(L.R_DDHAT + j) * L.LANES + l],
-                         w[(L.R_SW + j) * L.LANES + l], w[(o + L.DC_BETA) * L.LANES + l],
+                         w[(L.R_REFDD + j) * L.LANES + l], w[(L.R_SW + j) * L.LANES + l], w[(o + L.DC_BETA) * L.LANES + l],
                          w[(o + L.DC_QP) * L.LANES + l], w[(o + L.DC_L) * L.LANES + l])
     return -where(is_baseline(kind), w[(L.R_BR + j) * L.LANES + l], b_nt)
 
@@ -594,12 +687,14 @@ def _baseline_ch(w, l, j, kind, mode, a, a0, rate, pid, period, sat_prev):
     baseline_bracket), where the lane runs one."""
     o = _ch(j)
     on = is_baseline(kind)
-    e1 = _measured(w, l, 2 * j) - w[(o + L.DC_REF) * L.LANES + l]
+    e1 = _measured(w, l, 2 * j) - w[(L.R_REF + j) * L.LANES + l]
+    e2 = rate - w[(L.R_REFD + j) * L.LANES + l]
     v = w[(L.R_V + j) * L.LANES + l]
     s = baseline_surface(kind, e1, v, w[(o + L.DC_LSMC_C) * L.LANES + l])
     inv_bl = w[(o + L.DC_INV_BL) * L.LANES + l]
     sw = where(mode == L.SW_TANH, switch_tanh(s, inv_bl), switch_sign_sat(s, mode, inv_bl))
-    br = baseline_bracket(kind, a, a0, v, e1, rate, w[(L.R_DDHAT + j) * L.LANES + l], sw,
+    br = baseline_bracket(kind, a, a0, v, e1, e2, w[(L.R_DDHAT + j) * L.LANES + l],
+                          w[(L.R_REFDD + j) * L.LANES + l], sw,
                           w[(o + L.DC_L) * L.LANES + l], w[(o + L.DC_LSMC_C) * L.LANES + l],
                           w[(o + L.DC_PID_KP) * L.LANES + l], w[(o + L.DC_PID_KI) * L.LANES + l],
                           w[(o + L.DC_PID_KD) * L.LANES + l], w[(L.R_PIDI + j) * L.LANES + l])
@@ -668,7 +763,7 @@ def _metrics_ch(w, l, j, i, n, live, late, first):
     U[i], the d̂ of the last update."""
     o = _ch(j)
     sums = metric_step(
-        w[(L.R_Y + 2 * j) * L.LANES + l] - w[(o + L.DC_REF) * L.LANES + l],
+        w[(L.R_Y + 2 * j) * L.LANES + l] - w[(L.R_REF + j) * L.LANES + l],
         w[(L.R_U + i) * L.LANES + l],
         w[(L.R_DIST + j) * L.LANES + l] - w[(L.R_DHATH + j) * L.LANES + l], n, live, late, first,
         w[(o + L.DC_BAND) * L.LANES + l],
@@ -676,7 +771,8 @@ def _metrics_ch(w, l, j, i, n, live, late, first):
         w[(L.R_SUME2 + j) * L.LANES + l], w[(L.R_LASTOUT + j) * L.LANES + l],
         w[(L.R_MAXU + j) * L.LANES + l], w[(L.R_SUMU2 + j) * L.LANES + l],
         w[(L.R_TVU + j) * L.LANES + l], w[(L.R_UPREV + j) * L.LANES + l],
-        w[(L.R_LATEE2 + j) * L.LANES + l], w[(L.R_LATEDT2 + j) * L.LANES + l])
+        w[(L.R_LATEE2 + j) * L.LANES + l], w[(L.R_LATEDT2 + j) * L.LANES + l],
+        w[(L.R_MAXEL + j) * L.LANES + l])
     w[(L.R_MAXE + j) * L.LANES + l] = sums[0]
     w[(L.R_ELAST + j) * L.LANES + l] = sums[1]
     w[(L.R_SUME2 + j) * L.LANES + l] = sums[2]
@@ -687,6 +783,7 @@ def _metrics_ch(w, l, j, i, n, live, late, first):
     w[(L.R_UPREV + j) * L.LANES + l] = sums[7]
     w[(L.R_LATEE2 + j) * L.LANES + l] = sums[8]
     w[(L.R_LATEDT2 + j) * L.LANES + l] = sums[9]
+    w[(L.R_MAXEL + j) * L.LANES + l] = sums[10]
 
 
 @jit
@@ -805,6 +902,13 @@ def _loop_metrics(w, nl, n, late):
             live, w[L.R_WAPP * L.LANES + l], w[(L.R_WAPP + 1) * L.LANES + l],
             w[(L.R_WAPP + 2) * L.LANES + l], w[(L.R_WAPP + 3) * L.LANES + l],
             w[L.R_U1MG * L.LANES + l], w[L.R_MAXW2 * L.LANES + l], w[L.R_MAXTW * L.LANES + l])
+        (w[L.R_PSUM * L.LANES + l], w[L.R_PSUML * L.LANES + l], w[L.R_PMAX * L.LANES + l],
+         w[L.R_PMAXL * L.LANES + l]) = position_metric_step(
+            live, late, w[(L.R_Y + L.X_X) * L.LANES + l] - w[L.R_PREF * L.LANES + l],
+            w[(L.R_Y + L.X_Y) * L.LANES + l] - w[(L.R_PREF + 1) * L.LANES + l],
+            w[(L.R_Y + L.X_Z) * L.LANES + l] - w[(L.R_REF + 3) * L.LANES + l],
+            w[L.R_PSUM * L.LANES + l], w[L.R_PSUML * L.LANES + l], w[L.R_PMAX * L.LANES + l],
+            w[L.R_PMAXL * L.LANES + l])
 
 
 # --------------------------------------------------------------------------
@@ -924,7 +1028,7 @@ def _loop_last(w, nl, n, h6):
         acc = where(small != 0, 0.0, w[L.R_ACC * L.LANES + l])
         div = live & diverged(acc, w[(L.R_Y + L.X_PHI) * L.LANES + l],
                               w[(L.R_Y + L.X_THETA) * L.LANES + l], w[(L.R_Y + L.X_Z) * L.LANES + l],
-                              w[(_ch(3) + L.DC_REF) * L.LANES + l],
+                              w[(L.R_REF + 3) * L.LANES + l],
                               w[(L.R_C + L.D_MAX_ANGLE) * L.LANES + l],
                               w[(L.R_C + L.D_MAX_ALT_ERR) * L.LANES + l])
         old = w[L.R_NDIV * L.LANES + l]
@@ -967,9 +1071,13 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
     steps = paths[L.B_STEP] != 0
     baseline = paths[L.B_BASELINE] != 0
     lag_ = paths[L.B_LAG] != 0
+    ref_ = paths[L.B_REF] != 0
+    pos_ = paths[L.B_POS] != 0
     for n in range(n0, n1):
         if n_alive == 0:
             break       # every lane of the block has diverged
+        if ref_:
+            _loop_ref(w, nl, n * dt)
         n_far = _loop_disturbance(w, dd, nl, n)
         if steps:
             _loop_steps(w, dd, nl, n)
@@ -984,6 +1092,8 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
         if noise:
             _loop_noise(w, nl)
             _loop_measured_trig(w, nl)
+        if pos_:    # after the noise: it reads the measured ψ of this update
+            _loop_position(w, nl, n, n * dt)
         if _loop_trig(w, nl) > 0:      # of y_n: for the law and the first stage
             _fix_trig(w)
         _loop_law1(w, nl)
@@ -1044,6 +1154,10 @@ def _block_paths(w, slot, b, paths):
             paths[b, L.B_BASELINE] = 1
         if w[(L.R_C + L.D_LAG) * L.LANES + l] > 0.0:
             paths[b, L.B_LAG] = 1
+        if w[(L.R_C + L.D_ANY_REF) * L.LANES + l] != 0.0:
+            paths[b, L.B_REF] = 1
+        if w[(L.R_C + L.D_POS_ON) * L.LANES + l] != 0.0:
+            paths[b, L.B_POS] = 1
 
 
 @jit
@@ -1224,6 +1338,9 @@ def _run_traced(table, rows, every, traces, n_records, metrics):
                     tr[k, L.T_D + j] = w[(L.R_DIST + j) * L.LANES]
                     tr[k, L.T_DHAT + j] = w[(L.R_DHATH + j) * L.LANES]
                     tr[k, L.T_S + j] = w[(L.R_SH + j) * L.LANES]
+                    tr[k, L.T_REF + j] = w[(L.R_REF + j) * L.LANES]
+                tr[k, L.T_PREF] = w[L.R_PREF * L.LANES]
+                tr[k, L.T_PREF + 1] = w[(L.R_PREF + 1) * L.LANES]
                 k += 1
             if a == 0:
                 break

@@ -113,6 +113,7 @@ def derive(row, c):
     any_harm2 = 0.0
     any_dnoise = 0.0
     any_step = 0.0
+    any_ref = 0.0
     for j in range(L.N_CH):
         r = L.P_CH + j * L.P_CH_STRIDE
         o = L.D_CH + j * L.D_CH_STRIDE
@@ -164,6 +165,14 @@ def derive(row, c):
         c[o + L.DC_PID_KI] = row[r + L.F_PID_KI]
         c[o + L.DC_PID_KD] = row[r + L.F_PID_KD]
         c[o + L.DC_PID_IMAX] = row[r + L.F_PID_IMAX]
+        c[o + L.DC_RKIND] = row[r + L.F_RKIND]
+        c[o + L.DC_RAMP] = row[r + L.F_RAMP]
+        c[o + L.DC_RRATE] = row[r + L.F_RRATE]
+        c[o + L.DC_ROMEGA] = row[r + L.F_RFREQ]
+        c[o + L.DC_RT0] = row[r + L.F_RT0]
+        c[o + L.DC_RINV_DUR] = 1.0 / row[r + L.F_RDUR]
+        if row[r + L.F_RKIND] != L.RK_CONSTANT:
+            any_ref = 1.0
         if not is53:
             any_pow = 1.0
         if row[r + L.F_MAMP] != 0.0:
@@ -180,3 +189,19 @@ def derive(row, c):
     c[L.D_ANY_DNOISE] = any_dnoise
     c[L.D_ANY_STEP] = any_step
     c[L.D_TW_LIMIT] = row[L.P_TW_LIMIT]
+    pos_on = row[L.P_POSITION] == 1.0
+    c[L.D_POS_ON] = 1.0 if pos_on else 0.0
+    c[L.D_ANY_REF] = 1.0 if pos_on else any_ref   # the helix climbs through the alt reference
+    c[L.D_POS_KP] = row[L.P_POS_KP]
+    c[L.D_POS_KD] = row[L.P_POS_KD]
+    c[L.D_MAX_TILT] = row[L.P_MAX_TILT]
+    wf = row[L.P_FILTER_BW]
+    c[L.D_FW] = wf
+    c[L.D_FE] = math.exp(-wf * row[L.P_DT])
+    c[L.D_PATH] = row[L.P_PATH]
+    c[L.D_PX0] = row[L.P_REF_X]
+    c[L.D_PY0] = row[L.P_REF_Y]
+    c[L.D_PR] = row[L.P_PATH_R]
+    c[L.D_POMEGA] = 2.0 * math.pi / row[L.P_PATH_T]
+    c[L.D_PLEG] = 0.25 * row[L.P_PATH_T]
+    c[L.D_PCLIMB] = row[L.P_PATH_CLIMB]

@@ -14,7 +14,9 @@ it scalar. Here are the functions the closed loop needs, written with selects
   branches, within 1 ulp of libm;
 * :func:`powr` — ``|v|**a`` as ``exp(a·log|v|)`` (relative error about
   ``|a·log|v||`` ulp: 20 ulp for |v| ~ 1e-6 and a = 7/5);
-* :func:`tanh` — from ``expm1`` by Kahan's ``(u − 1)·y/log u`` (a few ulp).
+* :func:`tanh` — from ``expm1`` by Kahan's ``(u − 1)·y/log u`` (a few ulp);
+* :func:`atan` — Cephes ``atan.c`` with its branches as selects (about 1 ulp;
+  the tilt commands of the position loop, SPEC §12).
 
 Every function gives the same bits in the vector loop and in scalar code
 (fastmath stays off and fused multiply-adds are explicit, :func:`fma`), so a
@@ -276,3 +278,32 @@ def tanh(x):
     em1 = where(u == 1.0, y, where(um1 == -1.0, -1.0, (um1 * y) / where(lu == 0.0, 1.0, lu)))
     th = -em1 / (2.0 + em1)
     return where(x != x, x, math.copysign(th, x))
+
+
+# Cephes atan.c (S. L. Moshier): reduction by tan(3π/8) and 0.66, then a
+# rational approximation P(z)/Q(z) of degree 4/5 in z = x².
+_T3P8 = 2.41421356237309504880
+_MOREBITS = 6.123233995736765886130e-17
+_AP0, _AP1, _AP2, _AP3, _AP4 = (-8.750608600031904122785e-01, -1.615753718733365076637e+01,
+                                -7.500855792314704667340e+01, -1.228866684490136173410e+02,
+                                -6.485021904942025371773e+01)
+_AQ0, _AQ1, _AQ2, _AQ3, _AQ4 = (2.485846490142306297962e+01, 1.650270098316988542046e+02,
+                                4.328810604912902668951e+02, 4.853903996359136964868e+02,
+                                1.945506571482613964425e+02)
+
+
+@ijit
+def atan(x):
+    """arctan x, within about 1 ulp of libm; NaN for NaN, ±π/2 for ±inf."""
+    a = abs(x)
+    big = a > _T3P8
+    mid = (a > 0.66) & (not big)
+    safe = where(big, a, 1.0)
+    r = where(big, -1.0 / safe, where(mid, (a - 1.0) / (a + 1.0), a))
+    y0 = where(big, 0.5 * math.pi, where(mid, 0.25 * math.pi, 0.0))
+    extra = where(big, _MOREBITS, where(mid, 0.5 * _MOREBITS, 0.0))
+    z = r * r
+    p = (((_AP0 * z + _AP1) * z + _AP2) * z + _AP3) * z + _AP4
+    q = ((((z + _AQ0) * z + _AQ1) * z + _AQ2) * z + _AQ3) * z + _AQ4
+    t = y0 + ((r * (z * p / q) + r) + extra)
+    return where(x < 0.0, -t, t)

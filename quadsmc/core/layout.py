@@ -56,6 +56,12 @@ declare("DER_", tuple(s.upper() for s in DERIVATIVE))   # DER_LEVANT, DER_MODEL,
 #: (d̂ = 0, dd̂/dt = 0); a linear sliding surface s = c e1 + (x2 + d̂) with the
 #: same observer; a PID per channel with anti-windup.
 CONTROLLERS = ("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")
+#: ref.<ch>.kind: the shape of a channel's reference r(t) (SPEC §11)
+REF_KINDS = ("constant", "step", "ramp", "sine", "quintic")
+declare("RK_", tuple(s.upper() for s in REF_KINDS))   # RK_CONSTANT, ..., RK_QUINTIC
+#: ref.path: the x–y path the position loop flies (SPEC §12)
+PATHS = ("hover", "circle", "helix", "figure8", "waypoints")
+declare("PATH_", tuple(s.upper() for s in PATHS))     # PATH_HOVER, ..., PATH_WAYPOINTS
 declare("K_", ("DO_NTSMC", "NTSMC_NO_DO", "LINEAR_SMC", "PID"))
 OFF_ON = ("off", "on")
 #: components of the band-limited disturbance noise (sum of random-phase sines)
@@ -86,6 +92,13 @@ _GLOBAL_FIELDS = (
     ("noise.rate_std", "NOISE_RATE"), ("noise.alt_std", "NOISE_ALT"),
     ("noise.vz_std", "NOISE_VZ"),
     ("metric.thrust_weight_limit", "TW_LIMIT"),
+    # the outer position loop and its paths (SPEC §12)
+    ("control.position", "POSITION"), ("control.position_kp", "POS_KP"),
+    ("control.position_kd", "POS_KD"), ("control.max_tilt", "MAX_TILT"),
+    ("control.filter_bandwidth", "FILTER_BW"),
+    ("ref.x", "REF_X"), ("ref.y", "REF_Y"), ("ref.path", "PATH"),
+    ("ref.path.radius", "PATH_R"), ("ref.path.period", "PATH_T"),
+    ("ref.path.climb_rate", "PATH_CLIMB"),
 )
 GLOBAL_PARAMS = tuple(name for name, _ in _GLOBAL_FIELDS)
 P_CH = declare("P_", tuple(key for _, key in _GLOBAL_FIELDS))   # first per-channel column
@@ -108,6 +121,8 @@ _CH_FIELDS = (
     ("gain.{ch}.lsmc_c", "LSMC_C"), ("gain.{ch}.pid_kp", "PID_KP"),
     ("gain.{ch}.pid_ki", "PID_KI"), ("gain.{ch}.pid_kd", "PID_KD"),
     ("gain.{ch}.pid_imax", "PID_IMAX"),
+    ("ref.{ch}.kind", "RKIND"), ("ref.{ch}.amplitude", "RAMP"), ("ref.{ch}.rate", "RRATE"),
+    ("ref.{ch}.frequency", "RFREQ"), ("ref.{ch}.start", "RT0"), ("ref.{ch}.duration", "RDUR"),
 )
 CH_FIELDS = tuple(name for name, _ in _CH_FIELDS)
 P_CH_STRIDE = declare("F_", tuple(key for _, key in _CH_FIELDS))  # columns per channel
@@ -140,6 +155,11 @@ D_CH = declare("D_", (
     # flags of the block-level paths a sample needs (0/1)
     "ANY_POW", "ANY_MATCHED", "ANY_HARM2", "ANY_DNOISE", "ANY_STEP",
     "TW_LIMIT",            # metric.thrust_weight_limit (the `feasible` metric)
+    "ANY_REF",             # some channel's reference varies in time
+    # position loop (SPEC §12): on, gains, tilt limit, filter ω_f and exp(−ω_f dt),
+    # path kind, origin, radius, 2π/period, period/4, climb rate
+    "POS_ON", "POS_KP", "POS_KD", "MAX_TILT", "FW", "FE",
+    "PATH", "PX0", "PY0", "PR", "POMEGA", "PLEG", "PCLIMB",
 ))
 #: per channel; each ROT block: cos, sin of ω·dt/2 and of ω·dt (RK4 stage times)
 D_CH_STRIDE = declare("DC_", (
@@ -152,6 +172,8 @@ D_CH_STRIDE = declare("DC_", (
     "OOMEGA", "K1", "K2", "BETA", "INV_BETA", "PQ", "QP", "2MPQ", "IS53",
     "L", "LAM0", "LAM1", "INV_BL", "REF", "BAND",
     "LSMC_C", "PID_KP", "PID_KI", "PID_KD", "PID_IMAX",
+    # the reference r(t) (SPEC §11): kind, amplitude, rate, ω, start, 1/duration
+    "RKIND", "RAMP", "RRATE", "ROMEGA", "RT0", "RINV_DUR",
 ))
 N_DERIVED = D_CH + N_CH * D_CH_STRIDE
 
@@ -160,13 +182,15 @@ N_DERIVED = D_CH + N_CH * D_CH_STRIDE
 # --------------------------------------------------------------------------
 CH_METRICS = (
     "max_abs_e", "rms_e", "rms_e_late", "final_abs_e", "settle_time",
-    "max_abs_u", "tv_u", "rms_dtilde_late", "rms_u",
+    "max_abs_u", "tv_u", "rms_dtilde_late", "rms_u", "max_abs_e_late",
 )
 M_CH_STRIDE = declare("M_", ("MAX_E", "RMS_E", "RMS_E_LATE", "FINAL_E", "SETTLE",
-                              "MAX_U", "TV_U", "RMS_DT_LATE", "RMS_U"))
+                              "MAX_U", "TV_U", "RMS_DT_LATE", "RMS_U", "MAX_E_LATE"))
 GLOBAL_METRICS = ("diverged", "t_diverged", "sat_fraction", "t_end",
-                  "max_rotor_speed", "max_thrust_weight", "feasible")
-M_CH = declare("M_", ("DIVERGED", "T_DIV", "SAT", "T_END", "MAX_OMEGA", "MAX_TW", "FEASIBLE"))
+                  "max_rotor_speed", "max_thrust_weight", "feasible",
+                  "max_pos_e", "rms_pos_e", "max_pos_e_late", "rms_pos_e_late")
+M_CH = declare("M_", ("DIVERGED", "T_DIV", "SAT", "T_END", "MAX_OMEGA", "MAX_TW", "FEASIBLE",
+                      "MAX_POS", "RMS_POS", "MAX_POS_LATE", "RMS_POS_LATE"))
 METRIC_NAMES = GLOBAL_METRICS + tuple(
     f"{m}_{ch}" for ch in CHANNELS for m in CH_METRICS
 )
@@ -180,9 +204,11 @@ TRACE_NAMES = (
     + tuple(f"d_{ch}" for ch in CHANNELS)
     + tuple(f"dhat_{ch}" for ch in CHANNELS)
     + tuple(f"s_{ch}" for ch in CHANNELS)
+    + tuple(f"r_{ch}" for ch in CHANNELS)
+    + ("r_x", "r_y")
 )
 N_TRACE = declare("T_", ("T", ("STATE", N_PLANT), ("U", 4), ("D", N_CH),
-                          ("DHAT", N_CH), ("S", N_CH)))
+                          ("DHAT", N_CH), ("S", N_CH), ("REF", N_CH), ("PREF", 2)))
 
 
 # --------------------------------------------------------------------------
@@ -207,6 +233,10 @@ N_ROWS = declare("R_", (
     ("DHAT", N_CH), ("DDHAT", N_CH), ("V", N_CH),     # control-law intermediates
     ("SIGPQ", N_CH), ("SIG2M", N_CH), ("S", N_CH), ("SW", N_CH),
     ("DHATH", N_CH), ("SH", N_CH),    # d̂ and s of the last control update (held)
+    ("REF", N_CH), ("REFD", N_CH), ("REFDD", N_CH),   # r, ṙ, r̈ at t_n (SPEC §11)
+    ("PREF", 2),           # x_r, y_r at t_n (the position loop's path, SPEC §12)
+    ("PCMD", 2),           # φ, θ commands of the last update (the filter's inputs)
+    ("PF", 4),             # command filter: φ_f, φ̇_f, θ_f, θ̇_f
     ("MEAS", 2 * N_CH),    # measurement noise of the last update: channel j at 2j, 2j + 1
     ("WAPP", 4),           # squared speeds commanded and applied since the last update
     ("WNEXT", 4),          # with control.delay: the command waiting for the next update
@@ -220,6 +250,8 @@ N_ROWS = declare("R_", (
     ("MAXE", N_CH), ("ELAST", N_CH), ("SUME2", N_CH), ("LASTOUT", N_CH),   # online metrics,
     ("MAXU", N_CH), ("SUMU2", N_CH), ("TVU", N_CH), ("UPREV", N_CH),       # in model.metric_step's
     ("LATEE2", N_CH), ("LATEDT2", N_CH),                                   # order
+    ("MAXEL", N_CH),       # largest |e| over the second half
+    "PSUM", "PSUML", "PMAX", "PMAXL",   # 3-D position error: Σ|p − p_r|², late Σ, max, late max
     "NSAT",                # steps with a rotor clipped
     "MAXW2", "MAXTW",      # largest squared rotor speed commanded, applied U1/(m g)
     "ALIVE",               # 1 until the lane diverges
@@ -230,7 +262,8 @@ N_ROWS = declare("R_", (
 DD_AT = 2 * N_CH * LANES
 
 #: the block-level option loops, and the derived constant each is read from
-BLOCK_PATHS = ("POW", "TANH", "NOISE", "MATCHED", "HARM2", "DNOISE", "STEP", "BASELINE", "LAG")
+BLOCK_PATHS = ("POW", "TANH", "NOISE", "MATCHED", "HARM2", "DNOISE", "STEP", "BASELINE", "LAG",
+               "REF", "POS")
 N_PATHS = declare("B_", BLOCK_PATHS)
 
 

@@ -16,12 +16,12 @@ Section numbers refer to docs/SPEC.md.
 """
 import math
 
-from .fmath import clamp, powr, sign, tanh, where
+from .fmath import atan, clamp, powr, sign, sincos, tanh, where
 from .jit import ijit, jit
 from .layout import (
-    DER_LEVANT, DER_MODEL, K_LINEAR_SMC, K_NTSMC_NO_DO, K_PID, M_CH, M_CH_STRIDE,
+    DER_LEVANT, DER_MODEL, K_LINEAR_SMC, PATH_CIRCLE, PATH_FIGURE8, PATH_HELIX, PATH_WAYPOINTS, RK_CONSTANT, RK_QUINTIC, RK_RAMP, RK_SINE, RK_STEP, K_NTSMC_NO_DO, K_PID, M_CH, M_CH_STRIDE,
     M_DIVERGED, M_FINAL_E, M_MAX_E, M_MAX_U, M_RMS_DT_LATE, M_RMS_E, M_RMS_E_LATE,
-    M_MAX_OMEGA, M_MAX_TW, M_FEASIBLE, M_RMS_U, M_SAT, M_SETTLE, M_T_DIV, M_T_END, M_TV_U, SW_SAT, SW_SIGN,
+    M_MAX_OMEGA, M_MAX_TW, M_FEASIBLE, M_MAX_POS, M_RMS_POS, M_MAX_POS_LATE, M_RMS_POS_LATE, M_MAX_E_LATE, M_RMS_U, M_SAT, M_SETTLE, M_T_DIV, M_T_END, M_TV_U, SW_SAT, SW_SIGN,
 )
 
 _NAN = math.nan
@@ -163,23 +163,27 @@ def baseline_surface(kind, e1, v, lsmc_c):
 
 
 @ijit
-def ntsmc_bracket(a, sig_2m, ddhat, sw, beta, qp, gain_l):
-    """B of the DO-based NTSMC (and of it without observer), u = −B/b (§5):
-    a + β (q/p) sig^(2−p/q)(v) + dd̂/dt + L sw(s)."""
-    return a + beta * qp * sig_2m + ddhat + gain_l * sw
+def ntsmc_bracket(a, sig_2m, ddhat, rdd, sw, beta, qp, gain_l):
+    """B of the DO-based NTSMC (and of it without observer), u = −B/b (§5, §11):
+    a + β (q/p) sig^(2−p/q)(v) + (dd̂/dt − r̈) + L sw(s). With a constant
+    reference r̈ = 0 and dd̂/dt − 0 is dd̂/dt exactly: §5's law, bit for bit."""
+    return a + beta * qp * sig_2m + (ddhat - rdd) + gain_l * sw
 
 
 @ijit
-def baseline_bracket(kind, a, a0, v, e1, x2, ddhat, sw, gain_l, lsmc_c, kp, ki, kd, integral):
-    """B of the baselines (§10), u = −B/b:
+def baseline_bracket(kind, a, a0, v, e1, e2, ddhat, rdd, sw, gain_l, lsmc_c, kp, ki, kd, integral):
+    """B of the baselines (§10, §11), u = −B/b, with e1 = x1 − r, e2 = x2 − ṙ
+    and v = x2 + d̂ − ṙ:
 
-    * linear_smc: a + c v + dd̂/dt + L sw(s), which gives
+    * linear_smc: a + c v + (dd̂/dt − r̈) + L sw(s), which gives
       ṡ = c (d − d̂) − L sw(s) + (dd̂/dt error);
-    * pid: a0 + kp e1 + ki ∫e1 + kd x2, i.e. u = (ν − a0)/b with
-      ν = −(kp e1 + ki ∫e1 + kd x2) and a0 = −g for altitude, 0 for the angles.
+    * pid: a0 + kp e1 + ki ∫e1 + kd e2 − r̈, i.e. u = (ν − a0)/b with
+      ν = r̈ − (kp e1 + ki ∫e1 + kd e2) and a0 = −g for altitude, 0 for the angles.
+
+    With a constant reference (ṙ = r̈ = 0) both are §10's laws bit for bit.
     """
-    return where(kind == K_PID, a0 + kp * e1 + ki * integral + kd * x2,
-                 a + lsmc_c * v + ddhat + gain_l * sw)
+    return where(kind == K_PID, a0 + kp * e1 + ki * integral + kd * e2 - rdd,
+                 a + lsmc_c * v + (ddhat - rdd) + gain_l * sw)
 
 
 @ijit
@@ -214,6 +218,113 @@ def roll_pitch_yaw_a(phid, thetad, psid, omr, a1, a2, a3, a4, a5):
     return (a1 * thetad * psid - a2 * thetad * omr,
             a3 * phid * psid + a4 * phid * omr,
             a5 * phid * thetad)
+
+
+# --------------------------------------------------------------------------
+# §11: references
+# --------------------------------------------------------------------------
+@ijit
+def quintic(x, inv_dur):
+    """σ(x) = 10x³ − 15x⁴ + 6x⁵ of the rest-to-rest move at x = τ/T clamped to
+    [0, 1], and its time derivatives σ′/T, σ″/T² (zero at and past both ends)."""
+    x = clamp(x, 0.0, 1.0)
+    x2 = x * x
+    om = 1.0 - x
+    return (x2 * x * (10.0 + x * (-15.0 + 6.0 * x)), 30.0 * x2 * om * om * inv_dur,
+            60.0 * x * om * (1.0 - 2.0 * x) * inv_dur * inv_dur)
+
+
+@ijit
+def reference(kind, t, r0, amp, rate, omega, t0, inv_dur):
+    """(r, ṙ, r̈) of one channel's reference at time t (§11), τ = t − start:
+
+    * constant: r0;
+    * step: r0 + A·[τ >= 0] (ṙ = r̈ = 0: the step has no feed-forward);
+    * ramp: r0 + rate·max(τ, 0);
+    * sine: r0 + A sin(ω τ);
+    * quintic: r0 + A σ(x), x = clamp(τ/T, 0, 1), σ = 10x³ − 15x⁴ + 6x⁵,
+      whose first and second derivatives vanish at both ends.
+    """
+    tau = t - t0
+    on = tau >= 0.0
+    sn, cs = sincos(omega * tau)
+    sig, dsig, ddsig = quintic(tau * inv_dur, inv_dur)
+    r = where(kind == RK_STEP, r0 + where(on, amp, 0.0),
+              where(kind == RK_RAMP, r0 + rate * where(on, tau, 0.0),
+                    where(kind == RK_SINE, r0 + amp * sn,
+                          where(kind == RK_QUINTIC, r0 + amp * sig, r0))))
+    rd = where(kind == RK_RAMP, where(on, rate, 0.0),
+               where(kind == RK_SINE, amp * omega * cs,
+                     where(kind == RK_QUINTIC, amp * dsig, 0.0)))
+    rdd = where(kind == RK_SINE, -amp * omega * omega * sn,
+                where(kind == RK_QUINTIC, amp * ddsig, 0.0))
+    return where(kind == RK_CONSTANT, r0, r), rd, rdd
+
+
+# --------------------------------------------------------------------------
+# §12: the outer position loop
+# --------------------------------------------------------------------------
+@ijit
+def path_reference(path, t, x0, y0, radius, omega, leg):
+    """(x_r, ẋ_r, ẍ_r, y_r, ẏ_r, ÿ_r) of the x–y path at time t (§12), from the
+    origin (x0, y0): hover; circle and helix x0 + R(cos ωt − 1), y0 + R sin ωt;
+    figure-eight x0 + R sin ωt, y0 + (R/2) sin 2ωt; waypoints: the square
+    (0,0) → (R,0) → (R,R) → (0,R) → (0,0), one quintic leg per quarter period."""
+    sn, cs = sincos(omega * t)
+    s2 = 2.0 * sn * cs                  # sin 2ωt, cos 2ωt
+    c2 = cs * cs - sn * sn
+    rw = radius * omega
+    rw2 = rw * omega
+    u = t / leg
+    k = float(int(u))                   # legs completed (t >= 0)
+    side = k - 4.0 * float(int(0.25 * k))
+    q0, q1, q2 = quintic(u - k, 1.0 / leg)
+    l0, l1, l2, l3 = side == 0.0, side == 1.0, side == 2.0, side == 3.0
+    circ = (path == PATH_CIRCLE) | (path == PATH_HELIX)
+    fig = path == PATH_FIGURE8
+    wp = path == PATH_WAYPOINTS
+    wx = where(l0, q0, where(l1, 1.0, where(l2, 1.0 - q0, 0.0)))
+    wy = where(l0, 0.0, where(l1, q0, where(l2, 1.0, 1.0 - q0)))
+    wxd = where(l0, q1, where(l2, -q1, 0.0))
+    wyd = where(l1, q1, where(l3, -q1, 0.0))
+    wxdd = where(l0, q2, where(l2, -q2, 0.0))
+    wydd = where(l1, q2, where(l3, -q2, 0.0))
+    xr = where(circ, radius * (cs - 1.0), where(fig, radius * sn, where(wp, radius * wx, 0.0)))
+    xd = where(circ, -rw * sn, where(fig, rw * cs, where(wp, radius * wxd, 0.0)))
+    xdd = where(circ, -rw2 * cs, where(fig, -rw2 * sn, where(wp, radius * wxdd, 0.0)))
+    yr = where(circ, radius * sn, where(fig, 0.5 * radius * s2, where(wp, radius * wy, 0.0)))
+    yd = where(circ, rw * cs, where(fig, rw * c2, where(wp, radius * wyd, 0.0)))
+    ydd = where(circ, -rw2 * sn, where(fig, -2.0 * rw2 * s2, where(wp, radius * wydd, 0.0)))
+    return x0 + xr, xd, xdd, y0 + yr, yd, ydd
+
+
+@ijit
+def tilt_command(ax, ay, spsi, cpsi, g, max_tilt):
+    """Roll and pitch that point the thrust at the desired horizontal
+    acceleration (ax, ay) at yaw ψ (§12; from ẍ, ÿ of §1 with the altitude law
+    holding U1 cos φ cos θ = m g): θ_d = atan((ax cψ + ay sψ)/g),
+    φ_d = atan(cos θ_d (ax sψ − ay cψ)/g), each clamped to ±max_tilt."""
+    tt = (ax * cpsi + ay * spsi) / g
+    theta = atan(tt)
+    cth = 1.0 / math.sqrt(abs(1.0 + tt * tt))   # abs: LLVM then uses the vector sqrt
+    phi = atan(cth * (ax * spsi - ay * cpsi) / g)
+    return clamp(phi, -max_tilt, max_tilt), clamp(theta, -max_tilt, max_tilt)
+
+
+@ijit
+def command_filter(x, v, u, wf, e, h):
+    """One step h of the critically damped filter ẍ = ω_f² (u − x) − 2 ω_f ẋ
+    with u held (§12), exactly: with ε = x − u and E = exp(−ω_f h),
+    ε ← (ε + (v + ω_f ε) h) E, v ← (v − ω_f (v + ω_f ε) h) E."""
+    eps = x - u
+    k = v + wf * eps
+    return u + (eps + k * h) * e, (v - wf * k * h) * e
+
+
+@ijit
+def filter_acceleration(x, v, u, wf):
+    """ẍ of the command filter: ω_f² (u − x) − 2 ω_f ẋ."""
+    return wf * wf * (u - x) - 2.0 * wf * v
 
 
 # --------------------------------------------------------------------------
@@ -273,10 +384,11 @@ def lagged(omega, target, lag, first):
 # --------------------------------------------------------------------------
 @ijit
 def metric_step(e, u, dtl, n, live, late, first, band,
-                max_e, e_last, sum_e2, last_out, max_u, sum_u2, tv_u, u_prev, late_e2, late_dt2):
+                max_e, e_last, sum_e2, last_out, max_u, sum_u2, tv_u, u_prev, late_e2, late_dt2,
+                max_e_late):
     """One channel's running sums after step n (error e on the true state, the
     applied input u, dtl = d − d̂); nothing changes for a sample no longer live.
-    Returns the ten sums in the order they are passed."""
+    Returns the eleven sums in the order they are passed."""
     ae = abs(e)
     au = abs(u)
     return (where(live & (ae > max_e), ae, max_e),
@@ -288,7 +400,18 @@ def metric_step(e, u, dtl, n, live, late, first, band,
             where(live & (not first), tv_u + abs(u - u_prev), tv_u),
             where(live, u, u_prev),
             where(live & late, late_e2 + e * e, late_e2),
-            where(live & late, late_dt2 + dtl * dtl, late_dt2))
+            where(live & late, late_dt2 + dtl * dtl, late_dt2),
+            where(live & late & (ae > max_e_late), ae, max_e_late))
+
+
+@ijit
+def position_metric_step(live, late, ex, ey, ez, psum, psum_late, pmax, pmax_late):
+    """The 3-D position error |p − p_r| after a step (§12): its running sum of
+    squares, over the second half too, and its maxima."""
+    e2 = ex * ex + ey * ey + ez * ez
+    e = math.sqrt(abs(e2))
+    return (where(live, psum + e2, psum), where(live & late, psum_late + e2, psum_late),
+            where(live & (e > pmax), e, pmax), where(live & late & (e > pmax_late), e, pmax_late))
 
 
 @ijit
@@ -313,6 +436,15 @@ def actuator_step(live, w1, w2, w3, w4, tw, max_w2, max_tw):
 
 
 @jit
+def finish_position(m, n_eval, n_late, psum, psum_late, pmax, pmax_late):
+    """The 3-D position error metrics (§12) into the metric row ``m``."""
+    m[M_MAX_POS] = pmax
+    m[M_RMS_POS] = math.sqrt(psum / n_eval)
+    m[M_MAX_POS_LATE] = pmax_late if n_late > 0 else _NAN
+    m[M_RMS_POS_LATE] = math.sqrt(psum_late / n_late) if n_late > 0 else _NAN
+
+
+@jit
 def finish_global(m, diverged_, n_eval, n_sat, dt, max_w2, max_tw, tw_limit):
     """Divergence flag and time, rotor-saturation fraction, the actuator
     demand and the last evaluated time into the metric row ``m``, from the
@@ -331,7 +463,7 @@ def finish_global(m, diverged_, n_eval, n_sat, dt, max_w2, max_tw, tw_limit):
 
 @jit
 def finish_channel(m, j, diverged_, n_eval, n_late, t_last, n_total, dt, max_e, sum_e2,
-                   late_e2, late_dt2, max_u, sum_u2, tv_u, e_last, last_out):
+                   late_e2, late_dt2, max_u, sum_u2, tv_u, e_last, last_out, max_e_late):
     """Channel j's metrics from its sums over the evaluated steps (``n_late``
     of them in the second half); ``last_out`` is the last step outside the
     settling band (−1: never), so the channel settled unless that is the last
@@ -340,6 +472,7 @@ def finish_channel(m, j, diverged_, n_eval, n_late, t_last, n_total, dt, max_e, 
     m[b + M_MAX_E] = max_e
     m[b + M_RMS_E] = math.sqrt(sum_e2 / n_eval)
     m[b + M_RMS_E_LATE] = math.sqrt(late_e2 / n_late) if n_late > 0 else _NAN
+    m[b + M_MAX_E_LATE] = max_e_late if n_late > 0 else _NAN
     m[b + M_RMS_DT_LATE] = math.sqrt(late_dt2 / n_late) if n_late > 0 else _NAN
     m[b + M_MAX_U] = max_u
     m[b + M_RMS_U] = math.sqrt(sum_u2 / n_eval)
