@@ -24,8 +24,10 @@ if _os.environ.get("QUADSMC_NO_JIT", "") in ("", "0"):
 from .errors import ParameterError, QuadsmcError, UserError
 from .params import PARAM_NAMES, SPECS, Scenario, make_table
 from .simulate import RunResult, Status, Trajectory, run_table, simulate
+from .sweep import sweep  # the function; the module stays importable as quadsmc.sweep
 
 __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",
     "Scenario", "make_table", "RunResult", "Status", "Trajectory", "run_table", "simulate",
+    "sweep",
 ]

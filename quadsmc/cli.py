@@ -459,7 +459,9 @@ def gains(
 @app.command()
 @user_errors
 def run(
-    file: Annotated[Path, typer.Argument(help="A sweep file (TOML); see sweeps/*.toml.")],
+    file: Annotated[str, typer.Argument(
+        metavar="NAME|PATH", help="A shipped sweep ('quadsweep sweeps' lists them) or a sweep "
+                                  "file (TOML; a path holds a / or ends in .toml).")],
     n: Annotated[Optional[int], typer.Option("--n", "-n", help="Replace the file's n.", min=1)] = None,
     seed: Annotated[Optional[int], typer.Option(help="Replace the file's seed.")] = None,
     set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
@@ -475,7 +477,7 @@ def run(
     normal, loguniform or lhs (Latin hypercube).
     """
     from .sweep import SweepDef
-    defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=with_params(params_file, set_))
+    defn = SweepDef.load(file, n=n, seed=seed, overrides=with_params(params_file, set_))
     _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                Backend(backend, scheduler, workers, single_file))
 
@@ -764,6 +766,40 @@ def tune(
         typer.echo("interrupted: the finished trials are kept in the study; run the same "
                    "command again to continue", err=True)
         raise typer.Exit(143 if isinstance(exc, TuneInterrupted) else 130) from None
+
+
+# ---------------------------------------------------------------------------
+# shipped sweep files (quadsmc/catalog.py)
+# ---------------------------------------------------------------------------
+@app.command("sweeps")
+@user_errors
+def sweeps_():
+    """List the sweep files shipped with quadsmc, one line each.
+
+    Run one with 'quadsweep run NAME'; copy one to edit with 'quadsweep init NAME'.
+    """
+    from .catalog import describe
+    rows = describe()
+    w = max(len(n) for n, _, _ in rows)
+    for name, kind, text in rows:
+        tag = "" if kind == "sweep" else " [tuning: quadsweep tune]"
+        typer.echo(f"{name:{w}}  {text}{tag}")
+
+
+@app.command("init")
+@user_errors
+def init(
+    name: Annotated[str, typer.Argument(metavar="NAME", help="A shipped sweep ('quadsweep sweeps').")],
+    path: Annotated[Optional[Path], typer.Argument(
+        metavar="[PATH]", help="File or folder to write (default: ./NAME.toml); never replaced.")] = None,
+):
+    """Copy a shipped sweep file, comments and all, to edit and run.
+
+    Example: quadsweep init amplitude my.toml && quadsweep run my.toml
+    """
+    from .catalog import copy_template
+    written = copy_template(name, path)
+    typer.echo(f"wrote {written}; edit it, then: quadsweep run {written}")
 
 
 def main():  # console-script entry point

@@ -394,6 +394,19 @@ class SweepDef:
         data = _with_cli(data, n, seed, overrides)
         return cls.from_dict(data, source=str(path))
 
+    @classmethod
+    def load(cls, source: str | Path, n: int | None = None, seed: int | None = None,
+             overrides: Iterable[str] = ()) -> "SweepDef":
+        """A shipped sweep by name (``"amplitude"``; ``quadsweep sweeps`` lists
+        them) or a sweep file: a ``Path``, or text that holds a ``/`` or ends in
+        ``.toml`` (:func:`quadsmc.catalog.resolve`)."""
+        from . import catalog
+        where = source if isinstance(source, Path) else catalog.resolve(source)
+        if isinstance(where, Path):
+            return cls.from_toml(where, n=n, seed=seed, overrides=overrides)
+        data = _with_cli(catalog.read(where), n, seed, overrides)
+        return cls.from_dict(data, source=f"{where} (shipped)")
+
 
 def _with_cli(data: dict, n, seed, overrides) -> dict:
     from .params import parse_assignments
@@ -869,12 +882,15 @@ def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, ov
 
 def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = None,
           n: int | None = None, seed: int | None = None, chunk_size: int = DEFAULT_CHUNK,
-          n_threads: int | None = None, overwrite: bool = False):
+          n_threads: int | None = None, overwrite: bool = False, progress: bool = False):
     """Run a sweep and return its result as a pandas DataFrame.
 
-    ``definition`` is a :class:`SweepDef`, a dict in the sweep-file form, or
-    the path of a TOML sweep file. With ``out`` the result is also written
-    there as Parquet; without, it is kept in memory only.
+    ``definition`` is a :class:`SweepDef`, a dict in the sweep-file form, a
+    shipped sweep's name (``"amplitude"``) or the path of a TOML sweep file.
+    With ``out`` the result is also written there as Parquet; without, it is
+    kept in memory only. ``progress`` shows a progress bar on stderr. Mode
+    parameters (``control.kind``, ``control.switching``, ...) are categorical
+    columns of their labels.
 
     >>> df = sweep({"name": "demo", "n": 4, "base": {"sim.horizon": 0.5},
     ...             "vary": {"dist.roll.amplitude": {"dist": "uniform", "low": 0, "high": 2}}})
@@ -884,22 +900,28 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
     import pandas as pd
 
     if isinstance(definition, (str, Path)):
-        defn = SweepDef.from_toml(Path(definition), n=n, seed=seed)
+        defn = SweepDef.load(definition, n=n, seed=seed)
     elif isinstance(definition, SweepDef):
         defn = definition
     else:
         defn = SweepDef.from_dict(_with_cli(dict(definition), n, seed, ()))
     if out is not None:
         res = run_sweep(defn, Path(out), chunk_size=chunk_size, n_threads=n_threads,
-                        overwrite=overwrite)
+                        overwrite=overwrite, progress=progress)
         df, meta = results.read_results(res.path)
         df.attrs["quadsmc"] = meta
         return df
     values = defn.varied_values()
     row = defn.base_row()
     defn.validate_all(values, row)
-    frames = [chunk_frame(defn, values, row, a, b, n_threads=n_threads)
-              for a, b in pending_chunks(defn.n_total, [], chunk_size)]
+    bar = Progress(defn.n_total, progress)
+    frames = []
+    try:
+        for a, b in pending_chunks(defn.n_total, [], chunk_size):
+            frames.append(chunk_frame(defn, values, row, a, b, n_threads=n_threads))
+            bar.update(b - a)
+    finally:
+        bar.close()
     df = pd.concat(frames, ignore_index=True)
     df.attrs["quadsmc"] = _meta(defn, row, complete=True, n_done=defn.n_total, chunk=chunk_size)
     return df
