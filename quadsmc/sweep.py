@@ -3,8 +3,10 @@
 A :class:`SweepDef` names a base scenario (``--set``-style overrides), the
 parameters it varies with a distribution each, the sample count and the seed.
 Its samples are fixed by the definition alone — every varied value is drawn up
-front from ``numpy.random.default_rng(seed)`` (a few floats per sample) — so the
-result does not depend on the chunk size, the thread count or on being resumed.
+front from ``numpy.random.default_rng(seed)`` (a few floats per sample), or, for
+the sampling plans ``lhs``, ``sobol`` and ``halton``, from one
+``scipy.stats.qmc`` design per plan seeded from the same seed — so the result
+does not depend on the chunk size, the thread count or on being resumed.
 
 Running streams chunks of samples through the kernel. Each finished chunk is
 written atomically as one Parquet *part* in ``<out>.parts/``; at the end (or on
@@ -36,7 +38,8 @@ from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
                      Scenario, column, expand_name, parse_value, resolve, validate_table)
 
-__all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "SweepDef",
+__all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "Sobol", "Halton",
+           "SweepDef", "plan_points",
            "run_sweep", "sweep", "SweepInterrupted", "DISTRIBUTIONS"]
 
 DEFAULT_CHUNK = 1000
@@ -155,21 +158,79 @@ class Normal:
 
 
 @dataclass(frozen=True)
-class LatinHypercube(Uniform):
-    """Latin hypercube on [low, high]: one draw in each of n equal strata,
-    strata shuffled independently per parameter."""
+class _Plan(Uniform):
+    """A design of ``scipy.stats.qmc`` on [low, high]. The parameters of one
+    sweep that use the same plan are the dimensions of ONE design (in the
+    order of [vary]), drawn from its own seed stream (:func:`plan_points`), so
+    adding or removing a random-draw parameter does not move its points."""
 
-    kind = "lhs"
+    plan = ""
 
     def draw(self, rng, n):
-        u = (rng.permutation(n) + rng.uniform(0.0, 1.0, n)) / n
+        """This parameter alone as a one-dimensional design seeded by ``rng``."""
+        u = plan_points(self.plan, 1, n, rng)[:, 0]
         return self.low + (self.high - self.low) * u
 
 
+@dataclass(frozen=True)
+class LatinHypercube(_Plan):
+    """Latin hypercube on [low, high] (``scipy.stats.qmc.LatinHypercube``):
+    in every dimension exactly one point in each of the n equal strata, each
+    point placed at random within its stratum."""
+
+    kind = plan = "lhs"
+
+
+@dataclass(frozen=True)
+class Sobol(_Plan):
+    """Scrambled Sobol' sequence on [low, high] (``scipy.stats.qmc.Sobol``);
+    its balance properties hold when n is a power of 2."""
+
+    kind = plan = "sobol"
+
+
+@dataclass(frozen=True)
+class Halton(_Plan):
+    """Scrambled Halton sequence on [low, high] (``scipy.stats.qmc.Halton``)."""
+
+    kind = plan = "halton"
+
+
+#: the plans' engines and the number that keys each one's seed stream
+_PLANS = {"lhs": ("LatinHypercube", 1), "sobol": ("Sobol", 2), "halton": ("Halton", 3)}
+
+
+def _plan_rng(seed: int, plan: str) -> np.random.Generator:
+    """The seed stream of ``plan`` in a sweep of ``seed``: independent of the
+    random draws (``default_rng(seed)``), which therefore do not change when a
+    sweep gains or loses a plan parameter."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), _PLANS[plan][1]]))
+
+
+def plan_points(plan: str, d: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, d) points in [0, 1)^d of the scipy.stats.qmc engine ``plan`` seeded by
+    ``rng``: the same generator state gives the same points."""
+    import inspect
+    import warnings
+
+    from scipy.stats import qmc
+    cls = getattr(qmc, _PLANS[plan][0])
+    key = "rng" if "rng" in inspect.signature(cls).parameters else "seed"   # scipy >= 1.15: rng
+    engine = cls(d, scramble=True, **{key: rng})
+    if plan == "sobol" and n & (n - 1):
+        warnings.warn(f"dist = 'sobol': n = {n} is not a power of 2, so the points lose "
+                      "the Sobol' balance properties", stacklevel=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)   # scipy's own power-of-2 note, said above
+        return engine.random(n)
+
+
 DISTRIBUTIONS = {"grid": Grid, "uniform": Uniform, "normal": Normal,
-                 "loguniform": LogUniform, "lhs": LatinHypercube}
+                 "loguniform": LogUniform, "lhs": LatinHypercube, "sobol": Sobol,
+                 "halton": Halton}
 _DIST_KEYS = {"grid": {"values", "low", "high", "num"}, "uniform": {"low", "high"},
               "loguniform": {"low", "high"}, "lhs": {"low", "high"},
+              "sobol": {"low", "high"}, "halton": {"low", "high"},
               "normal": {"mean", "std", "low", "high"}}
 
 
@@ -298,8 +359,14 @@ class SweepDef:
         rng = np.random.default_rng(self.seed)
         draws = {}
         for pattern, dist in self.vary:
-            if not isinstance(dist, Grid):
+            if not isinstance(dist, (Grid, _Plan)):
                 draws[pattern] = dist.draw(rng, self.n)
+        for plan in _PLANS:     # each plan: one design over the parameters that use it
+            group = [(p, d) for p, d in self.vary if isinstance(d, _Plan) and d.plan == plan]
+            if group:
+                u = plan_points(plan, len(group), self.n, _plan_rng(self.seed, plan))
+                for k, (p, d) in enumerate(group):
+                    draws[p] = d.low + (d.high - d.low) * u[:, k]
         grids = self.grids
         levels = np.array(np.meshgrid(*[np.asarray(d.values) for _, d in grids],
                                       indexing="ij")).reshape(len(grids), -1) if grids else None
@@ -361,6 +428,9 @@ class SweepDef:
     def digest(self) -> str:
         d = self.to_dict()
         d.pop("description")
+        if any(isinstance(dist, _Plan) for _, dist in self.vary):
+            # the LHS points changed with the move to scipy.stats.qmc: never resume older parts
+            d["plans"] = "scipy.stats.qmc"
         return hashlib.sha256(results.dumps(d).encode()).hexdigest()[:16]
 
     @classmethod

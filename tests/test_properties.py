@@ -77,11 +77,11 @@ toml_value = st.one_of(NUMBER, WRONG, st.booleans(), st.lists(FINITE, max_size=2
 
 @st.composite
 def distribution(draw):
-    kind = draw(mostly(st.sampled_from(["uniform", "loguniform", "lhs", "normal", "grid",
-                                        "grid_num"]),
+    kind = draw(mostly(st.sampled_from(["uniform", "loguniform", "lhs", "sobol", "halton",
+                                        "normal", "grid", "grid_num"]),
                        st.sampled_from(["cauchy", "missing", "extra"]), 9))
     num = MOSTLY
-    if kind in ("uniform", "loguniform", "lhs"):
+    if kind in ("uniform", "loguniform", "lhs", "sobol", "halton"):
         low = draw(num)
         high = draw(st.one_of(num, st.just(low + 1.0) if isinstance(low, float) else num))
         return {"dist": kind, "low": low, "high": high}
