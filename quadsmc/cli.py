@@ -470,11 +470,13 @@ def run(
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
     params_file: ParamsOpt = None,
 ):
-    """Run any sweep defined in a TOML file (see sweeps/*.toml).
+    """Run a shipped sweep by name, or any sweep defined in a TOML file.
 
     The file has name, n and seed, a [base] table of NAME = VALUE overrides and a
     [vary] table giving each varied parameter a distribution: grid, uniform,
-    normal, loguniform or lhs (Latin hypercube).
+    normal, loguniform, or a sampling plan lhs, sobol or halton (scipy.stats.qmc).
+    'quadsweep init NAME' copies a shipped file; 'quadsweep schema' prints the
+    files' JSON Schema. Example: quadsweep run amplitude --n 100
     """
     from .sweep import SweepDef
     defn = SweepDef.load(file, n=n, seed=seed, overrides=with_params(params_file, set_))
@@ -769,7 +771,7 @@ def tune(
 
 
 # ---------------------------------------------------------------------------
-# shipped sweep files (quadsmc/catalog.py)
+# shipped sweep files (quadsmc/catalog.py) and their schema
 # ---------------------------------------------------------------------------
 @app.command("sweeps")
 @user_errors
@@ -800,6 +802,15 @@ def init(
     from .catalog import copy_template
     written = copy_template(name, path)
     typer.echo(f"wrote {written}; edit it, then: quadsweep run {written}")
+
+
+@app.command("schema")
+@user_errors
+def schema():
+    """Print the JSON Schema of sweep files (for editors: save it, point your TOML
+    editor at it, e.g. a '#:schema sweep.schema.json' first line for Taplo)."""
+    from .schema import sweep_schema
+    typer.echo(json.dumps(sweep_schema(), indent=1))
 
 
 def main():  # console-script entry point
