@@ -7,6 +7,7 @@ The public API, re-exported explicitly::
     traj = quadsmc.simulate({"dist.roll.amplitude": 2.0})
     table = quadsmc.make_table(100, {"gain.roll.L": np.linspace(0.5, 5, 100)})
     res = quadsmc.run_table(table)
+    df = quadsmc.run(pd.DataFrame({"gain.*.L": [1.0, 2.0, 4.0]}))   # parameters in, results out
 """
 __version__ = "0.1.0"
 
@@ -25,9 +26,10 @@ from .errors import ParameterError, QuadsmcError, UserError
 from .params import PARAM_NAMES, SPECS, Scenario, make_table
 from .simulate import RunResult, Status, Trajectory, run_table, simulate
 from .sweep import sweep  # the function; the module stays importable as quadsmc.sweep
+from .frames import run
 
 __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",
     "Scenario", "make_table", "RunResult", "Status", "Trajectory", "run_table", "simulate",
-    "sweep",
+    "sweep", "run",
 ]

@@ -672,8 +672,10 @@ def _filter(df, where):
         if name not in df.columns:
             raise UserError(f"--where {name}: not a column of this result")
         if name in SPECS:
+            from .frames import codes_of     # a mode column holds labels (or old codes)
             v = parse_value(name, value.strip())
-            df = df[df[name].to_numpy(float) == v]
+            df = df[(codes_of(df[name], name) if SPECS[name].kind == "mode"
+                     else df[name].to_numpy(float)) == v]
         else:
             df = df[df[name].astype(str) == value.strip()]
         if df.empty:

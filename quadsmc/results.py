@@ -203,14 +203,18 @@ def read_meta(path: Path) -> dict:
 
 
 def read_results(path: Path):
-    """(DataFrame, metadata) of a quadsmc result file or dataset directory."""
+    """(DataFrame, metadata) of a quadsmc result file or dataset directory.
+    Mode parameters come back as categoricals of their labels, also from
+    files written when they were stored as float codes."""
+    from .frames import label_modes_arrow
     meta = read_meta(path)
     path = Path(path)
     if path.is_dir():
         import pandas as pd
-        df = pd.concat([_read_table(p).to_pandas() for p in _parts_of(path)], ignore_index=True)
+        df = pd.concat([label_modes_arrow(_read_table(p)).to_pandas() for p in _parts_of(path)],
+                       ignore_index=True)
     else:
-        df = _read_table(path).to_pandas()
+        df = label_modes_arrow(_read_table(path)).to_pandas()
     if "sample_id" in df.columns:
         df = df.sort_values("sample_id", kind="stable").reset_index(drop=True)
     return df, meta

@@ -512,10 +512,12 @@ class SweepResult:
     parts: Path | None = None
 
 
-def result_frame(defn: SweepDef, start: int, table: np.ndarray, metrics: np.ndarray):
-    """One row per sample: sample_id, every parameter, every metric, success,
-    and the controller's label."""
+def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: np.ndarray):
+    """One row per sample: sample_id, every parameter (modes as categoricals
+    of their labels), every metric, success, and the controller's label."""
     import pandas as pd
+
+    from .frames import label_modes
     cols = {"sample_id": np.arange(start, start + len(table), dtype=np.int64)}
     for i, nm in enumerate(PARAM_NAMES):
         cols[nm] = table[:, i]
@@ -529,7 +531,7 @@ def result_frame(defn: SweepDef, start: int, table: np.ndarray, metrics: np.ndar
     kinds = np.asarray(L.CONTROLLERS)
     df["controller"] = pd.Categorical(kinds[table[:, column("control.kind")].astype(int)],
                                       categories=list(L.CONTROLLERS))
-    return df
+    return label_modes(df)
 
 
 _PART = re.compile(r"part-(\d{9})-(\d{9})\.parquet$")
@@ -639,6 +641,8 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
     Only parts carrying this sweep's digest (``meta["sweep_digest"]``), one per
     chunk and holding exactly their chunk's samples, are accepted."""
     import pyarrow.parquet as pq
+
+    from .frames import label_modes_arrow
     digest = meta["sweep_digest"]
     ranges = done_ranges(parts) if ranges is None else ranges
     cur = 0
@@ -667,6 +671,7 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
                                                          np.arange(a, b)):
                 raise UserError(f"{f}: does not hold samples {a}..{b - 1}; run with --resume "
                                 "to recompute it")
+            t = label_modes_arrow(t)   # a part written before mode labels reads as a new one
             if writer is None:
                 schema = t.schema.with_metadata({results.META_KEY: results.dumps(meta).encode()})
                 writer = pq.ParquetWriter(tmp, schema)

@@ -168,6 +168,15 @@ def check_simulate(tmp: Path, assignments):
     return None, "ran"
 
 
+def numbers(df, name):
+    """A result column as the kernel's numbers (a mode's labels by their position)."""
+    from quadsmc.params import SPECS
+    if SPECS[name].kind == "mode":
+        pos = {c: float(k) for k, c in enumerate(SPECS[name].choices)}
+        return np.array([pos[v] for v in df[name].astype(str)])
+    return df[name].to_numpy(float)
+
+
 def check_run(tmp: Path, text: str):
     f = tmp / "s.toml"
     f.write_text(text)
@@ -185,10 +194,10 @@ def check_run(tmp: Path, text: str):
     assert meta["sweep_digest"] == defn.digest == SweepDef.from_dict(meta["sweep"]).digest
     assert meta["varied"] == defn.varied_names
     for name, value in defn.base.items():      # the metadata's fixed values are what ran
-        np.testing.assert_array_equal(df[name].to_numpy(float), value)
+        np.testing.assert_array_equal(numbers(df, name), value)
     vals = defn.varied_values()
     for name, col in vals.items():             # and so are the varied ones
-        np.testing.assert_array_equal(df[name].to_numpy(float), col)
+        np.testing.assert_array_equal(numbers(df, name), col)
     for _, row in df.iterrows():
         _metrics_sound(row, float(row["sim.horizon"]), float(row["sim.dt"]))
     return None, "ran"
@@ -223,7 +232,7 @@ def check_amplitude(tmp: Path, args):
                                                       if a == "--set"])
     assert meta["sweep"]["base"] == json.loads(results.dumps(sets_))
     for name, value in sets_.items():
-        np.testing.assert_array_equal(df[name].to_numpy(float), value)
+        np.testing.assert_array_equal(numbers(df, name), value)
     for _, row in df.iterrows():
         _metrics_sound(row, float(row["sim.horizon"]), float(row["sim.dt"]))
     return None, "ran"

@@ -440,7 +440,7 @@ def test_where_filters_summaries_and_figures(tmp_path):
     df = pd.read_parquet(out)
     r = invoke("summarize", out, "--where", "control.switching=sat", "--json")
     data = json.loads(r.output)
-    sel = df[df["control.switching"] == 1.0]
+    sel = df[df["control.switching"] == "sat"]      # modes are stored as labels
     assert data["rates"][0]["n"] == len(sel) == 3
     r = invoke("summarize", out, "--by", "control.switching")
     assert all(lab in r.output for lab in ("sign", "sat", "tanh"))
