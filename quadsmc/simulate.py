@@ -135,27 +135,92 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
 
 @dataclass(frozen=True)
 class Trajectory:
-    """One simulated run: the long-format table and the metric row."""
+    """One simulated run: the long-format table and the metric row.
+
+    ``frame`` is a pandas DataFrame with the columns ``layout.TRACE_NAMES``
+    (``t``, the twelve states, U1..U4, d_<ch>, dhat_<ch>, s_<ch>), one row per
+    recorded point; ``frame.attrs["units"]`` maps each column to its unit.
+
+    >>> traj = simulate({"sim.horizon": 1.0}, every=100)
+    >>> traj
+    Trajectory(ran to the horizon; 11 points, t in [0, 1] s; overrides: sim.horizon=1)
+    >>> traj.frame.attrs["units"]["phi_dot"], traj.frame.attrs["units"]["U1"]
+    ('rad/s', 'N')
+    """
 
     scenario: Scenario
     frame: "object"          # pandas.DataFrame, columns layout.TRACE_NAMES
     metrics: Mapping[str, float]
     status: Status
 
+    def __repr__(self) -> str:
+        from .params import SPECS, format_value
+        t = self.frame["t"]
+        over = ", ".join(f"{k}={format_value(SPECS[k], v)}" for k, v in self.scenario.overrides.items())
+        span = f"t in [{t.iloc[0]:g}, {t.iloc[-1]:g}] s" if len(t) else "no points"
+        return (f"Trajectory({self.status.message}; {len(self.frame)} points, {span}; "
+                f"overrides: {over or 'none (the paper scenario)'})")
+
+    def plot(self, out_dir, *, overwrite: bool = False) -> list:
+        """Write the standard figures (the paper's figures 4-15, one PNG each,
+        and ``overview.png``) into ``out_dir`` (made if missing) and return
+        their paths. Existing figures there are replaced only with
+        ``overwrite``; otherwise nothing is written and a UserError names one."""
+        from pathlib import Path
+
+        from .core import layout as L
+        from .errors import UserError
+        from .plots import PAPER_FIGURES, trajectory_figures
+        out_dir = Path(out_dir)
+        if not overwrite and out_dir.is_dir():
+            names = {"overview.png"} | {f"fig{k:02d}_" for v in PAPER_FIGURES.values() for k in v}
+            taken = sorted(p.name for p in out_dir.iterdir()
+                           if p.name == "overview.png" or p.name[:6] in names)
+            if taken:
+                raise UserError(f"{out_dir / taken[0]}: exists; pass overwrite=True to replace "
+                                "the figures")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
+        return trajectory_figures(self.frame, refs, out_dir)
+
+    def to_xarray(self):
+        """The trajectory as an ``xarray.Dataset`` over the dimension ``t``: one
+        variable per signal with its ``units`` attribute; the status, the
+        overrides and the metrics in the dataset's attributes. Needs xarray
+        (``pip install xarray``)."""
+        try:
+            import xarray as xr
+        except ImportError:
+            raise ImportError("Trajectory.to_xarray needs xarray, which is not installed: "
+                              "pip install xarray") from None
+        import json
+        units = self.frame.attrs.get("units", {})
+        t = self.frame["t"].to_numpy()
+        data = {c: ("t", self.frame[c].to_numpy(), {"units": units.get(c, "-")})
+                for c in self.frame.columns if c != "t"}
+        attrs = {"status": self.status.name, "overrides": json.dumps(dict(self.scenario.overrides))}
+        attrs.update({f"metric_{k}": float(v) for k, v in self.metrics.items()})
+        return xr.Dataset(data, coords={"t": ("t", t, {"units": "s"})}, attrs=attrs)
+
 
 def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
              every: int = 1) -> Trajectory:
-    """Run one scenario (default: the paper's) and return its trajectory.
+    """Run one scenario (default: the paper's) and return its :class:`Trajectory`.
 
     >>> traj = simulate({"sim.horizon": 1.0}, every=100)
     >>> list(traj.frame.columns[:3])
     ['t', 'phi', 'phi_dot']
+    >>> traj.status
+    <Status.FINISHED: 0>
     """
     import pandas as pd
+
+    from .results import unit_of
 
     if not isinstance(scenario, Scenario):
         scenario = Scenario(dict(scenario or {}))
     res = run_table(scenario.row[None, :], trace_rows=[0], every=every)
     frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES))
+    frame.attrs["units"] = {c: unit_of(c) for c in frame.columns}
     metrics = dict(zip(L.METRIC_NAMES, res.metrics[0].tolist()))
     return Trajectory(scenario, frame, metrics, res.status(0))

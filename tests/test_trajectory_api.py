@@ -1,0 +1,65 @@
+"""Trajectory as a notebook user meets it: a short repr, units in
+frame.attrs, .plot() for the standard figures, .to_xarray() (xarray is in the
+test extra, so this runs) and a clear ImportError without xarray."""
+import sys
+
+import numpy as np
+import pytest
+
+from quadsmc import UserError, simulate
+from quadsmc.core import layout as L
+from quadsmc.params import STATE_UNIT
+
+
+@pytest.fixture(scope="module")
+def traj():
+    return simulate({"sim.horizon": 2.0, "dist.roll.amplitude": 1.0}, every=50)
+
+
+def test_repr_is_short_and_says_what_ran(traj):
+    text = repr(traj)
+    assert len(text) < 200 and "\n" not in text
+    assert f"{len(traj.frame)} points" in text and "dist.roll.amplitude=1" in text
+    assert len(traj.frame) == 2000 // 50 + 1
+
+
+def test_units_in_frame_attrs(traj):
+    units = traj.frame.attrs["units"]
+    assert set(units) == set(L.TRACE_NAMES)
+    for s, u in STATE_UNIT.items():
+        assert units[s] == u
+    assert units["t"] == "s" and units["U1"] == "N" and units["U2"] == "N·m"
+    assert units["d_roll"] == "rad/s" and units["d_alt"] == "m/s"
+
+
+def test_plot_writes_the_standard_figures_and_never_replaces_them(traj, tmp_path):
+    out = tmp_path / "figs"
+    written = traj.plot(out)
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(p.name for p in written)
+    assert len(written) == 4 * 3 + 1 and "overview.png" in names     # figures 4-15 and the overview
+    assert all(p.stat().st_size > 1000 and p.read_bytes()[:4] == b"\x89PNG" for p in written)
+    before = {p: p.stat().st_mtime_ns for p in written}
+    with pytest.raises(UserError, match="exists; pass overwrite=True"):
+        traj.plot(out)
+    assert {p: p.stat().st_mtime_ns for p in written} == before
+    assert len(traj.plot(out, overwrite=True)) == len(written)
+
+
+def test_to_xarray_carries_signals_units_and_metrics(traj):
+    import xarray as xr                  # in the test extra: a missing one fails here
+    ds = traj.to_xarray()
+    assert isinstance(ds, xr.Dataset)
+    np.testing.assert_array_equal(ds["t"].to_numpy(), traj.frame["t"].to_numpy())
+    for c in L.TRACE_NAMES[1:]:
+        np.testing.assert_array_equal(ds[c].to_numpy(), traj.frame[c].to_numpy())
+        assert ds[c].attrs["units"] == traj.frame.attrs["units"][c]
+    assert ds["t"].attrs["units"] == "s"
+    assert ds.attrs["status"] == "FINISHED"
+    assert ds.attrs["metric_rms_e_late_roll"] == traj.metrics["rms_e_late_roll"]
+
+
+def test_to_xarray_without_xarray_is_a_clear_import_error(traj, monkeypatch):
+    monkeypatch.setitem(sys.modules, "xarray", None)   # import xarray now fails
+    with pytest.raises(ImportError, match="needs xarray.*pip install xarray"):
+        traj.to_xarray()
