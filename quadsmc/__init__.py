@@ -27,9 +27,10 @@ from .params import PARAM_NAMES, SPECS, Scenario, make_table
 from .simulate import RunResult, Status, Trajectory, run_table, simulate
 from .sweep import sweep  # the function; the module stays importable as quadsmc.sweep
 from .frames import run
+from .results import units
 
 __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",
     "Scenario", "make_table", "RunResult", "Status", "Trajectory", "run_table", "simulate",
-    "sweep", "run",
+    "sweep", "run", "units",
 ]

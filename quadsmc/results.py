@@ -202,6 +202,25 @@ def read_meta(path: Path) -> dict:
     return meta
 
 
+def units(path: Path) -> dict[str, str]:
+    """{column: unit} of a quadsmc Parquet file or dataset directory, from the
+    Arrow field metadata every column carries (``"-"``: dimensionless or a label).
+
+    The same numbers any Arrow reader sees, e.g.
+    ``pyarrow.parquet.read_schema(path).field("dist.roll.amplitude").metadata[b"unit"]``.
+    """
+    import pyarrow.parquet as pq
+    from .outputs import check_input
+    path = check_input(Path(path))
+    read_meta(path)            # one line if it is not a quadsmc result
+    first = _parts_of(path)[0] if path.is_dir() else path
+    try:
+        schema = pq.read_schema(first)
+    except Exception as exc:  # pyarrow raises several types for a bad file
+        raise UserError(f"{first}: not a readable Parquet file ({type(exc).__name__})") from None
+    return {f.name: (f.metadata or {}).get(b"unit", b"-").decode() for f in schema}
+
+
 def read_results(path: Path):
     """(DataFrame, metadata) of a quadsmc result file or dataset directory.
     Mode parameters come back as categoricals of their labels, also from
