@@ -491,8 +491,14 @@ def make_table(n: int, overrides: Mapping[str, float | Iterable[float]] | None =
 class Scenario:
     """One scenario: the paper's defaults plus named overrides.
 
-    >>> Scenario({"dist.roll.amplitude": 2.0, "control.switching": "tanh"}).row.shape
-    (115,)
+    Its row holds one float per named parameter (``N_PARAMS`` of them; the
+    number is computed, never written down, so it cannot go stale):
+
+    >>> s = Scenario({"dist.roll.amplitude": 2.0, "control.switching": "tanh"})
+    >>> s.row.shape == (N_PARAMS,) == (len(SPECS),)
+    True
+    >>> s["control.switching"], s.overrides["dist.roll.amplitude"]
+    (2.0, 2.0)
     """
 
     overrides: Mapping[str, float | str] = field(default_factory=dict)

@@ -967,10 +967,15 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
     parameters (``control.kind``, ``control.switching``, ...) are categorical
     columns of their labels.
 
-    >>> df = sweep({"name": "demo", "n": 4, "base": {"sim.horizon": 0.5},
+    >>> df = sweep({"name": "demo", "n": 4,
     ...             "vary": {"dist.roll.amplitude": {"dist": "uniform", "low": 0, "high": 2}}})
-    >>> len(df), bool(df["success"].all())
+    >>> len(df), bool(df["success"].all())     # small amplitudes: every sample settles
     (4, True)
+    >>> df["control.kind"].iloc[0]
+    'do_ntsmc'
+    >>> short = sweep("paper", n=2, seed=1)     # a shipped sweep by name
+    >>> short.attrs["quadsmc"]["sweep"]["name"], len(short)
+    ('paper', 2)
     """
     import pandas as pd
 
