@@ -133,3 +133,14 @@ def test_every_shipped_sweep_runs_by_name(name, tmp_path):
     assert r.exit_code == 0, r.output
     n_grid = SweepDef.load(name, n=1).n_grid
     assert len(pd.read_parquet(out)) == n_grid
+
+
+def test_pyproject_lists_every_package_and_maps_sweeps():
+    """The packages are listed, not found (quadsmc.sweeps lives in sweeps/):
+    a new subpackage must be added there, or the wheel would lack it."""
+    conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = {".".join(p.parent.relative_to(ROOT).parts)
+             for p in (ROOT / "quadsmc").rglob("__init__.py")}
+    assert set(conf["packages"]) == found | {"quadsmc.sweeps"}
+    assert conf["package-dir"] == {"quadsmc.sweeps": "sweeps"}
+    assert conf["package-data"]["quadsmc.sweeps"] == ["*.toml"]
