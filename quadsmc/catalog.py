@@ -106,8 +106,8 @@ def resolve(arg: str | os.PathLike, kind: str = "sweep") -> Path | str:
     if s in names():   # a shipped file of the other kind
         other = "quadsweep tune" if kind == "sweep" else "quadsweep run"
         raise UserError(f"{s}: a shipped {'tuning' if kind == 'sweep' else 'sweep'} "
-                        f"definition, not a {kind}; 'quadsweep init {s}' copies it for "
-                        f"'{other} {s}.toml' (shipped {kind}s: {_listing(choices)})")
+                        f"definition, not a {kind}; run it with '{other} {s}' "
+                        f"(shipped {kind}s: {_listing(choices)})")
     _check_name(s, choices, kind)
     raise AssertionError("unreachable")  # pragma: no cover
 

@@ -728,7 +728,9 @@ def plot(
 @app.command()
 @user_errors
 def tune(
-    file: Annotated[Path, typer.Argument(help="A tuning definition (TOML); see sweeps/tune.toml.")],
+    file: Annotated[str, typer.Argument(
+        metavar="NAME|PATH", help="A shipped tuning definition (tune) or a file (TOML; a path "
+                                  "holds a / or ends in .toml); 'quadsweep init tune' copies it.")],
     trials: Annotated[Optional[int], typer.Option(
         help="Complete trials the study should hold (default: the file's 'trials'); "
              "a rerun continues up to this number.", min=0)] = None,
@@ -759,8 +761,8 @@ def tune(
     """
     from .tune import TuneDef, TuneInterrupted, import_optuna, run_tune
     import_optuna()
-    defn = TuneDef.from_toml(file, overrides=with_params(params_file, set_), seed=seed,
-                             sampler=sampler)
+    defn = TuneDef.load(file, overrides=with_params(params_file, set_), seed=seed,
+                        sampler=sampler)
     out = out if out is not None else Path("results") / defn.name
     progress = None if quiet else (lambda line: typer.echo(line, err=True))
     try:

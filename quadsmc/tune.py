@@ -610,6 +610,18 @@ class TuneDef:
         data = outputs.read_toml(path)
         return cls.from_dict(data, source=str(path), overrides=overrides, seed=seed, sampler=sampler)
 
+    @classmethod
+    def load(cls, source: str | Path, overrides: Sequence[str] = (), seed: int | None = None,
+             sampler: str | None = None) -> "TuneDef":
+        """A shipped tuning definition by name (``"tune"``) or a file: a ``Path``,
+        or text holding a ``/`` or ending in ``.toml`` (:func:`quadsmc.catalog.resolve`)."""
+        from . import catalog
+        where = source if isinstance(source, Path) else catalog.resolve(source, kind="tune")
+        if isinstance(where, Path):
+            return cls.from_toml(where, overrides=overrides, seed=seed, sampler=sampler)
+        return cls.from_dict(catalog.read(where), source=f"{where} (shipped)", overrides=overrides,
+                             seed=seed, sampler=sampler)
+
 
 # ---------------------------------------------------------------------------
 # scoring a candidate

@@ -120,7 +120,8 @@ def test_run_refuses_unknown_ambiguous_and_wrong_kind_names(tmp_path, monkeypatc
     line = one_line_refusal(invoke("run", "nosuchsweep"), "nosuchsweep", "shipped")
     for name in catalog.sweep_names():
         assert name in line
-    one_line_refusal(invoke("run", "tune"), "tuning", "quadsweep init tune")
+    one_line_refusal(invoke("run", "tune"), "tuning", "quadsweep tune tune")
+    one_line_refusal(invoke("tune", "amplitude"), "a shipped sweep", "quadsweep run amplitude")
     Path("paper").write_text("name = 'x'\n")
     one_line_refusal(invoke("run", "paper"), "ambiguous", "./paper")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["paper"]   # nothing written
@@ -144,3 +145,12 @@ def test_pyproject_lists_every_package_and_maps_sweeps():
     assert set(conf["packages"]) == found | {"quadsmc.sweeps"}
     assert conf["package-dir"] == {"quadsmc.sweeps": "sweeps"}
     assert conf["package-data"]["quadsmc.sweeps"] == ["*.toml"]
+
+
+def test_tune_takes_the_shipped_definition_by_name():
+    from quadsmc.tune import TuneDef
+    by_name = TuneDef.load("tune")
+    by_file = TuneDef.from_toml(SWEEPS / "tune.toml")
+    assert by_name.name == by_file.name == "tune"
+    assert by_name.scenarios.digest == by_file.scenarios.digest
+    assert [p.name for p in by_name.params] == [p.name for p in by_file.params]
