@@ -461,7 +461,9 @@ def gains(
 @app.command()
 @user_errors
 def run(
-    file: Annotated[Path, typer.Argument(help="A sweep file (TOML); see sweeps/*.toml.")],
+    file: Annotated[str, typer.Argument(
+        metavar="NAME|PATH", help="A shipped sweep ('quadsweep sweeps' lists them) or a sweep "
+                                  "file (TOML; a path holds a / or ends in .toml).")],
     n: Annotated[Optional[int], typer.Option("--n", "-n", help="Replace the file's n.", min=1)] = None,
     seed: Annotated[Optional[int], typer.Option(help="Replace the file's seed.")] = None,
     set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
@@ -470,14 +472,16 @@ def run(
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
     params_file: ParamsOpt = None,
 ):
-    """Run any sweep defined in a TOML file (see sweeps/*.toml).
+    """Run a shipped sweep by name, or any sweep defined in a TOML file.
 
     The file has name, n and seed, a [base] table of NAME = VALUE overrides and a
     [vary] table giving each varied parameter a distribution: grid, uniform,
-    normal, loguniform or lhs (Latin hypercube).
+    normal, loguniform, or a sampling plan lhs, sobol or halton (scipy.stats.qmc).
+    'quadsweep init NAME' copies a shipped file; 'quadsweep schema' prints the
+    files' JSON Schema. Example: quadsweep run amplitude --n 100
     """
     from .sweep import SweepDef
-    defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=with_params(params_file, set_))
+    defn = SweepDef.load(file, n=n, seed=seed, overrides=with_params(params_file, set_))
     _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                Backend(backend, scheduler, workers, single_file))
 
@@ -670,8 +674,10 @@ def _filter(df, where):
         if name not in df.columns:
             raise UserError(f"--where {name}: not a column of this result")
         if name in SPECS:
+            from .frames import codes_of     # a mode column holds labels (or old codes)
             v = parse_value(name, value.strip())
-            df = df[df[name].to_numpy(float) == v]
+            df = df[(codes_of(df[name], name) if SPECS[name].kind == "mode"
+                     else df[name].to_numpy(float)) == v]
         else:
             df = df[df[name].astype(str) == value.strip()]
         if df.empty:
@@ -724,7 +730,9 @@ def plot(
 @app.command()
 @user_errors
 def tune(
-    file: Annotated[Path, typer.Argument(help="A tuning definition (TOML); see sweeps/tune.toml.")],
+    file: Annotated[str, typer.Argument(
+        metavar="NAME|PATH", help="A shipped tuning definition (tune) or a file (TOML; a path "
+                                  "holds a / or ends in .toml); 'quadsweep init tune' copies it.")],
     trials: Annotated[Optional[int], typer.Option(
         help="Complete trials the study should hold (default: the file's 'trials'); "
              "a rerun continues up to this number.", min=0)] = None,
@@ -755,8 +763,8 @@ def tune(
     """
     from .tune import TuneDef, TuneInterrupted, import_optuna, run_tune
     import_optuna()
-    defn = TuneDef.from_toml(file, overrides=with_params(params_file, set_), seed=seed,
-                             sampler=sampler)
+    defn = TuneDef.load(file, overrides=with_params(params_file, set_), seed=seed,
+                        sampler=sampler)
     out = out if out is not None else Path("results") / defn.name
     progress = None if quiet else (lambda line: typer.echo(line, err=True))
     try:
@@ -766,6 +774,49 @@ def tune(
         typer.echo("interrupted: the finished trials are kept in the study; run the same "
                    "command again to continue", err=True)
         raise typer.Exit(143 if isinstance(exc, TuneInterrupted) else 130) from None
+
+
+# ---------------------------------------------------------------------------
+# shipped sweep files (quadsmc/catalog.py) and their schema
+# ---------------------------------------------------------------------------
+@app.command("sweeps")
+@user_errors
+def sweeps_():
+    """List the sweep files shipped with quadsmc, one line each.
+
+    Run one with 'quadsweep run NAME'; copy one to edit with 'quadsweep init NAME'.
+    """
+    from .catalog import describe
+    rows = describe()
+    w = max(len(n) for n, _, _ in rows)
+    for name, kind, text in rows:
+        tag = "" if kind == "sweep" else " [tuning: quadsweep tune]"
+        typer.echo(f"{name:{w}}  {text}{tag}")
+
+
+@app.command("init")
+@user_errors
+def init(
+    name: Annotated[str, typer.Argument(metavar="NAME", help="A shipped sweep ('quadsweep sweeps').")],
+    path: Annotated[Optional[Path], typer.Argument(
+        metavar="[PATH]", help="File or folder to write (default: ./NAME.toml); never replaced.")] = None,
+):
+    """Copy a shipped sweep file, comments and all, to edit and run.
+
+    Example: quadsweep init amplitude my.toml && quadsweep run my.toml
+    """
+    from .catalog import copy_template
+    written = copy_template(name, path)
+    typer.echo(f"wrote {written}; edit it, then: quadsweep run {written}")
+
+
+@app.command("schema")
+@user_errors
+def schema():
+    """Print the JSON Schema of sweep files (for editors: save it, point your TOML
+    editor at it, e.g. a '#:schema sweep.schema.json' first line for Taplo)."""
+    from .schema import sweep_schema
+    typer.echo(json.dumps(sweep_schema(), indent=1))
 
 
 def main():  # console-script entry point

@@ -3,8 +3,10 @@
 A :class:`SweepDef` names a base scenario (``--set``-style overrides), the
 parameters it varies with a distribution each, the sample count and the seed.
 Its samples are fixed by the definition alone — every varied value is drawn up
-front from ``numpy.random.default_rng(seed)`` (a few floats per sample) — so the
-result does not depend on the chunk size, the thread count or on being resumed.
+front from ``numpy.random.default_rng(seed)`` (a few floats per sample), or, for
+the sampling plans ``lhs``, ``sobol`` and ``halton``, from one
+``scipy.stats.qmc`` design per plan seeded from the same seed — so the result
+does not depend on the chunk size, the thread count or on being resumed.
 
 Running streams chunks of samples through the kernel. Each finished chunk is
 written atomically as one Parquet *part* in ``<out>.parts/``; at the end (or on
@@ -36,7 +38,8 @@ from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
                      Scenario, column, expand_name, parse_value, resolve, validate_table)
 
-__all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "SweepDef",
+__all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "Sobol", "Halton",
+           "SweepDef", "plan_points",
            "run_sweep", "sweep", "SweepInterrupted", "DISTRIBUTIONS"]
 
 DEFAULT_CHUNK = 1000
@@ -155,21 +158,79 @@ class Normal:
 
 
 @dataclass(frozen=True)
-class LatinHypercube(Uniform):
-    """Latin hypercube on [low, high]: one draw in each of n equal strata,
-    strata shuffled independently per parameter."""
+class _Plan(Uniform):
+    """A design of ``scipy.stats.qmc`` on [low, high]. The parameters of one
+    sweep that use the same plan are the dimensions of ONE design (in the
+    order of [vary]), drawn from its own seed stream (:func:`plan_points`), so
+    adding or removing a random-draw parameter does not move its points."""
 
-    kind = "lhs"
+    plan = ""
 
     def draw(self, rng, n):
-        u = (rng.permutation(n) + rng.uniform(0.0, 1.0, n)) / n
+        """This parameter alone as a one-dimensional design seeded by ``rng``."""
+        u = plan_points(self.plan, 1, n, rng)[:, 0]
         return self.low + (self.high - self.low) * u
 
 
+@dataclass(frozen=True)
+class LatinHypercube(_Plan):
+    """Latin hypercube on [low, high] (``scipy.stats.qmc.LatinHypercube``):
+    in every dimension exactly one point in each of the n equal strata, each
+    point placed at random within its stratum."""
+
+    kind = plan = "lhs"
+
+
+@dataclass(frozen=True)
+class Sobol(_Plan):
+    """Scrambled Sobol' sequence on [low, high] (``scipy.stats.qmc.Sobol``);
+    its balance properties hold when n is a power of 2."""
+
+    kind = plan = "sobol"
+
+
+@dataclass(frozen=True)
+class Halton(_Plan):
+    """Scrambled Halton sequence on [low, high] (``scipy.stats.qmc.Halton``)."""
+
+    kind = plan = "halton"
+
+
+#: the plans' engines and the number that keys each one's seed stream
+_PLANS = {"lhs": ("LatinHypercube", 1), "sobol": ("Sobol", 2), "halton": ("Halton", 3)}
+
+
+def _plan_rng(seed: int, plan: str) -> np.random.Generator:
+    """The seed stream of ``plan`` in a sweep of ``seed``: independent of the
+    random draws (``default_rng(seed)``), which therefore do not change when a
+    sweep gains or loses a plan parameter."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), _PLANS[plan][1]]))
+
+
+def plan_points(plan: str, d: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, d) points in [0, 1)^d of the scipy.stats.qmc engine ``plan`` seeded by
+    ``rng``: the same generator state gives the same points."""
+    import inspect
+    import warnings
+
+    from scipy.stats import qmc
+    cls = getattr(qmc, _PLANS[plan][0])
+    key = "rng" if "rng" in inspect.signature(cls).parameters else "seed"   # scipy >= 1.15: rng
+    engine = cls(d, scramble=True, **{key: rng})
+    if plan == "sobol" and n & (n - 1):
+        warnings.warn(f"dist = 'sobol': n = {n} is not a power of 2, so the points lose "
+                      "the Sobol' balance properties", stacklevel=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)   # scipy's own power-of-2 note, said above
+        return engine.random(n)
+
+
 DISTRIBUTIONS = {"grid": Grid, "uniform": Uniform, "normal": Normal,
-                 "loguniform": LogUniform, "lhs": LatinHypercube}
+                 "loguniform": LogUniform, "lhs": LatinHypercube, "sobol": Sobol,
+                 "halton": Halton}
 _DIST_KEYS = {"grid": {"values", "low", "high", "num"}, "uniform": {"low", "high"},
               "loguniform": {"low", "high"}, "lhs": {"low", "high"},
+              "sobol": {"low", "high"}, "halton": {"low", "high"},
               "normal": {"mean", "std", "low", "high"}}
 
 
@@ -298,8 +359,14 @@ class SweepDef:
         rng = np.random.default_rng(self.seed)
         draws = {}
         for pattern, dist in self.vary:
-            if not isinstance(dist, Grid):
+            if not isinstance(dist, (Grid, _Plan)):
                 draws[pattern] = dist.draw(rng, self.n)
+        for plan in _PLANS:     # each plan: one design over the parameters that use it
+            group = [(p, d) for p, d in self.vary if isinstance(d, _Plan) and d.plan == plan]
+            if group:
+                u = plan_points(plan, len(group), self.n, _plan_rng(self.seed, plan))
+                for k, (p, d) in enumerate(group):
+                    draws[p] = d.low + (d.high - d.low) * u[:, k]
         grids = self.grids
         levels = np.array(np.meshgrid(*[np.asarray(d.values) for _, d in grids],
                                       indexing="ij")).reshape(len(grids), -1) if grids else None
@@ -361,6 +428,9 @@ class SweepDef:
     def digest(self) -> str:
         d = self.to_dict()
         d.pop("description")
+        if any(isinstance(dist, _Plan) for _, dist in self.vary):
+            # the LHS points changed with the move to scipy.stats.qmc: never resume older parts
+            d["plans"] = "scipy.stats.qmc"
         return hashlib.sha256(results.dumps(d).encode()).hexdigest()[:16]
 
     @classmethod
@@ -393,6 +463,19 @@ class SweepDef:
         data = outputs.read_toml(path)
         data = _with_cli(data, n, seed, overrides)
         return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def load(cls, source: str | Path, n: int | None = None, seed: int | None = None,
+             overrides: Iterable[str] = ()) -> "SweepDef":
+        """A shipped sweep by name (``"amplitude"``; ``quadsweep sweeps`` lists
+        them) or a sweep file: a ``Path``, or text that holds a ``/`` or ends in
+        ``.toml`` (:func:`quadsmc.catalog.resolve`)."""
+        from . import catalog
+        where = source if isinstance(source, Path) else catalog.resolve(source)
+        if isinstance(where, Path):
+            return cls.from_toml(where, n=n, seed=seed, overrides=overrides)
+        data = _with_cli(catalog.read(where), n, seed, overrides)
+        return cls.from_dict(data, source=f"{where} (shipped)")
 
 
 def _with_cli(data: dict, n, seed, overrides) -> dict:
@@ -429,10 +512,12 @@ class SweepResult:
     parts: Path | None = None
 
 
-def result_frame(defn: SweepDef, start: int, table: np.ndarray, metrics: np.ndarray):
-    """One row per sample: sample_id, every parameter, every metric, success,
-    and the controller's label."""
+def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: np.ndarray):
+    """One row per sample: sample_id, every parameter (modes as categoricals
+    of their labels), every metric, success, and the controller's label."""
     import pandas as pd
+
+    from .frames import label_modes
     cols = {"sample_id": np.arange(start, start + len(table), dtype=np.int64)}
     for i, nm in enumerate(PARAM_NAMES):
         cols[nm] = table[:, i]
@@ -446,7 +531,7 @@ def result_frame(defn: SweepDef, start: int, table: np.ndarray, metrics: np.ndar
     kinds = np.asarray(L.CONTROLLERS)
     df["controller"] = pd.Categorical(kinds[table[:, column("control.kind")].astype(int)],
                                       categories=list(L.CONTROLLERS))
-    return df
+    return label_modes(df)
 
 
 _PART = re.compile(r"part-(\d{9})-(\d{9})\.parquet$")
@@ -556,6 +641,8 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
     Only parts carrying this sweep's digest (``meta["sweep_digest"]``), one per
     chunk and holding exactly their chunk's samples, are accepted."""
     import pyarrow.parquet as pq
+
+    from .frames import label_modes_arrow
     digest = meta["sweep_digest"]
     ranges = done_ranges(parts) if ranges is None else ranges
     cur = 0
@@ -584,6 +671,7 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
                                                          np.arange(a, b)):
                 raise UserError(f"{f}: does not hold samples {a}..{b - 1}; run with --resume "
                                 "to recompute it")
+            t = label_modes_arrow(t)   # a part written before mode labels reads as a new one
             if writer is None:
                 schema = t.schema.with_metadata({results.META_KEY: results.dumps(meta).encode()})
                 writer = pq.ParquetWriter(tmp, schema)
@@ -869,37 +957,51 @@ def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, ov
 
 def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = None,
           n: int | None = None, seed: int | None = None, chunk_size: int = DEFAULT_CHUNK,
-          n_threads: int | None = None, overwrite: bool = False):
+          n_threads: int | None = None, overwrite: bool = False, progress: bool = False):
     """Run a sweep and return its result as a pandas DataFrame.
 
-    ``definition`` is a :class:`SweepDef`, a dict in the sweep-file form, or
-    the path of a TOML sweep file. With ``out`` the result is also written
-    there as Parquet; without, it is kept in memory only.
+    ``definition`` is a :class:`SweepDef`, a dict in the sweep-file form, a
+    shipped sweep's name (``"amplitude"``) or the path of a TOML sweep file.
+    With ``out`` the result is also written there as Parquet; without, it is
+    kept in memory only. ``progress`` shows a progress bar on stderr. Mode
+    parameters (``control.kind``, ``control.switching``, ...) are categorical
+    columns of their labels.
 
-    >>> df = sweep({"name": "demo", "n": 4, "base": {"sim.horizon": 0.5},
+    >>> df = sweep({"name": "demo", "n": 4,
     ...             "vary": {"dist.roll.amplitude": {"dist": "uniform", "low": 0, "high": 2}}})
-    >>> len(df), bool(df["success"].all())
+    >>> len(df), bool(df["success"].all())     # small amplitudes: every sample settles
     (4, True)
+    >>> df["control.kind"].iloc[0]
+    'do_ntsmc'
+    >>> short = sweep("paper", n=2, seed=1)     # a shipped sweep by name
+    >>> short.attrs["quadsmc"]["sweep"]["name"], len(short)
+    ('paper', 2)
     """
     import pandas as pd
 
     if isinstance(definition, (str, Path)):
-        defn = SweepDef.from_toml(Path(definition), n=n, seed=seed)
+        defn = SweepDef.load(definition, n=n, seed=seed)
     elif isinstance(definition, SweepDef):
         defn = definition
     else:
         defn = SweepDef.from_dict(_with_cli(dict(definition), n, seed, ()))
     if out is not None:
         res = run_sweep(defn, Path(out), chunk_size=chunk_size, n_threads=n_threads,
-                        overwrite=overwrite)
+                        overwrite=overwrite, progress=progress)
         df, meta = results.read_results(res.path)
         df.attrs["quadsmc"] = meta
         return df
     values = defn.varied_values()
     row = defn.base_row()
     defn.validate_all(values, row)
-    frames = [chunk_frame(defn, values, row, a, b, n_threads=n_threads)
-              for a, b in pending_chunks(defn.n_total, [], chunk_size)]
+    bar = Progress(defn.n_total, progress)
+    frames = []
+    try:
+        for a, b in pending_chunks(defn.n_total, [], chunk_size):
+            frames.append(chunk_frame(defn, values, row, a, b, n_threads=n_threads))
+            bar.update(b - a)
+    finally:
+        bar.close()
     df = pd.concat(frames, ignore_index=True)
     df.attrs["quadsmc"] = _meta(defn, row, complete=True, n_done=defn.n_total, chunk=chunk_size)
     return df
