@@ -219,6 +219,7 @@ def simulate(
     budget.check_run(scenario.row[None, :], [0], every)   # the trace fits its budget
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
+    _warm(False)                                      # input checked: compile (once) now
     with outputs.OutputLock(out):
         outputs.check_target(out, overwrite=overwrite)   # again, under the lock
         traj = run_one(scenario, every=every)
@@ -312,6 +313,14 @@ class Backend:
                             n_threads=threads or 1)
 
 
+def _warm(quiet: bool):
+    """Compile or load the kernels now, with the notice on stderr if a compile
+    is coming (quadsmc/warm.py), so that what follows is timed without it."""
+    from .console import notice
+    from .warm import warm
+    return warm(notice(quiet))
+
+
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                backend: Backend, report=None):
     from .sweep import SweepInterrupted, find_resumable, run_sweep
@@ -324,10 +333,14 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                             "under results/; pass --out FILE")
         out = out or fresh_path(defn.name, ".parquet" if single else "")
     progress = sys.stderr.isatty() and not quiet
+    # compile here, not in the timed run; a remote cluster's workers compile (or
+    # load) on their own, a LocalCluster's load what this process compiled
+    local_kernels = backend.backend == "local" or backend.scheduler is None
     try:
         res = run_sweep(defn, out, chunk_size=chunk_size, n_threads=threads, resume=resume,
                         overwrite=overwrite, progress=progress, executor=executor,
-                        single_file=single)
+                        single_file=single,
+                        on_start=(lambda: _warm(quiet)) if local_kernels else None)
     except KeyboardInterrupt as exc:
         r = exc.args[0] if exc.args else None
         if r is not None:
@@ -336,7 +349,10 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                        err=True)
         raise typer.Exit(143 if isinstance(exc, SweepInterrupted) else 130) from None
     from . import results
-    typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s -> {res.path}")
+    rate = res.n_total / res.seconds if res.seconds > 0 and not resume else None
+    typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s"
+               + (f" ({rate:,.0f} samples/s)" if rate is not None else "")
+               + f" -> {res.path}")
     if report is not None:
         report(res.path)
         return
@@ -757,6 +773,7 @@ def tune(
                              sampler=sampler)
     out = out if out is not None else Path("results") / defn.name
     progress = None if quiet else (lambda line: typer.echo(line, err=True))
+    _warm(quiet)
     try:
         run_tune(defn, out, storage=storage, trials=trials, n_threads=threads,
                  validate=validate, svg=svg, echo=typer.echo, progress=progress)
@@ -764,6 +781,34 @@ def tune(
         typer.echo("interrupted: the finished trials are kept in the study; run the same "
                    "command again to continue", err=True)
         raise typer.Exit(143 if isinstance(exc, TuneInterrupted) else 130) from None
+
+
+# ---------------------------------------------------------------------------
+# the kernels' one-time compile (quadsmc/warm.py)
+# ---------------------------------------------------------------------------
+@app.command()
+@user_errors
+def warmup(
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print errors only.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for machines.")] = False,
+):
+    """Compile the simulation kernels, or load them from numba's cache, and say which.
+
+    Every kernel a sweep and a simulation need. The first run after an install
+    (or a change of quadsmc/core) compiles, about a minute; later runs load the
+    cache in about a second. Run it in a Docker image, a CI job or a Dask
+    worker's start-up, with NUMBA_CACHE_DIR pointing at the cache to fill
+    (docs/cluster.md).
+    """
+    from .console import notice
+    from .warm import warm
+    w = warm(notice(quiet))
+    if as_json:
+        typer.echo(json.dumps(w.as_dict(), indent=1))
+    elif not quiet:
+        how = "compiled" if w.compiled else "loaded from the cache"
+        typer.echo(f"kernels {how} in {w.seconds:.1f} s ({len(w.kernels)} entry points; "
+                   f"cache: {w.cache_dir})")
 
 
 def main():  # console-script entry point

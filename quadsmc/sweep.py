@@ -733,7 +733,8 @@ class _WriteFailed(Exception):
 def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
               n_threads: int | None = None, resume: bool = False, overwrite: bool = False,
               progress: bool = False, executor: Callable | None = None,
-              single_file: bool = True) -> SweepResult:
+              single_file: bool = True, on_start: Callable[[], object] | None = None
+              ) -> SweepResult:
     """Run ``defn`` into ``out``, chunk by chunk.
 
     ``single_file`` (default) writes one Parquet file ``out``, building it from
@@ -750,6 +751,10 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     :class:`SweepInterrupted` / ``KeyboardInterrupt`` propagates with the
     :class:`SweepResult` as its first argument. A full disk keeps the finished
     parts for ``resume`` and raises a one-line :class:`UserError`.
+    ``on_start()`` runs once every input is checked and before the clock of
+    :attr:`SweepResult.seconds` starts: the CLI compiles the kernels there
+    (:func:`quadsmc.warm.warm`), so bad input is refused without a compile and
+    the compile is not counted as sweep time.
     """
     chunk_size = budget.whole_number("--chunk-size", chunk_size, 1, budget.MAX_CHUNK)
     n_threads = budget.check_threads(n_threads)
@@ -763,6 +768,9 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     row = defn.base_row()
     defn.validate_all(values, row)          # bad input: nothing written
     outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
+    if on_start is not None:
+        on_start()
+        t0 = time.perf_counter()
     try:
         if hasattr(executor, "start"):
             executor.start()                # e.g. connect to a cluster, before writing

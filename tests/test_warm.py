@@ -1,0 +1,105 @@
+"""The kernels' one-time compile: the stale-cache guard under NUMBA_CACHE_DIR,
+``quadsweep warmup`` and the compile notice, and a sweep's clock that starts
+after the compile (quadsmc/_cache.py, quadsmc/warm.py)."""
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numba
+import pytest
+
+from quadsmc import _cache
+from quadsmc.studies import amplitude
+from quadsmc.sweep import run_sweep
+from quadsmc.warm import entry_kernels, needs_compile, warm
+
+TINY = {"sim.horizon": 0.05}
+
+
+def test_stale_guard_finds_numbas_directory_under_NUMBA_CACHE_DIR(tmp_path, monkeypatch):
+    """With NUMBA_CACHE_DIR set the stamp goes where numba will cache the core
+    (even before that directory exists), so the first compile's files are
+    kept by the next start and a changed core's files are dropped."""
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    root = _cache.kernel_cache_dir()
+    assert root.parent == tmp_path and root.name.startswith("core_")
+    # numba's own locator for a core kernel names the same directory
+    from numba.core.caching import UserProvidedCacheLocator
+    from quadsmc.core import blocked
+    loc = UserProvidedCacheLocator.from_function(blocked._phase.py_func, blocked.__file__)
+    assert loc.get_cache_path() == str(root)
+
+    _cache.drop_stale_kernel_cache()                       # empty cache: stamp written ahead
+    stamp = root / "quadsmc-core-sources.sha256"
+    assert stamp.is_file()
+    kernel = root / "blocked._phase-1064.py311.nbi"
+    kernel.write_bytes(b"compiled")
+    _cache.drop_stale_kernel_cache()                       # same sources: kept
+    assert kernel.exists()
+    stamp.write_text("another core")
+    _cache.drop_stale_kernel_cache()                       # changed sources: dropped
+    assert not kernel.exists() and stamp.read_text() != "another core"
+
+
+def test_entry_kernels_are_what_the_drivers_call():
+    ks = entry_kernels()
+    assert {"_phase", "_init_blocks", "_compact", "_run_traced"} <= set(ks)
+
+
+def test_warm_in_a_warm_process_loads_and_says_nothing():
+    warm()                                          # this session's first compile or load
+    assert not needs_compile()
+    said = []
+    w = warm(said.append)
+    assert not w.compiled and said == []
+    assert set(w.kernels) == set(entry_kernels())
+
+
+def test_sweep_clock_starts_after_on_start(tmp_path):
+    """What the CLI compiles in on_start is not counted in the sweep's seconds;
+    bad input is refused before on_start (no compile for a refusal)."""
+    calls = []
+
+    def slow_start():
+        calls.append(1)
+        time.sleep(1.5)
+    res = run_sweep(amplitude(n=4, base=TINY), tmp_path / "a.parquet", on_start=slow_start)
+    assert calls == [1] and res.complete and res.seconds < 1.5
+    from quadsmc import UserError
+    with pytest.raises(UserError):
+        run_sweep(amplitude(n=4, base=TINY), tmp_path / "a.parquet", on_start=slow_start)
+    assert calls == [1]
+
+
+def _warmup(env):
+    return subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup", "--json"], env=env,
+                          capture_output=True, text=True, timeout=900)
+
+
+def test_warmup_compiles_into_an_empty_cache_then_loads_it(tmp_path):
+    """The one cold compile of the suite (about a minute): an empty
+    NUMBA_CACHE_DIR, as on a fresh worker image."""
+    cache = tmp_path / "numba-cache"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+    env.pop("QUADSMC_NO_JIT", None)
+    first = _warmup(env)
+    assert first.returncode == 0, first.stderr
+    w1 = json.loads(first.stdout)
+    assert w1["compiled"] is True and w1["cache_dir"].startswith(str(cache))
+    assert "compiling the simulation kernels, first run only, about" in first.stderr
+    assert "\x1b" not in first.stderr                        # a log line, not a spinner
+    assert list(cache.rglob("*.nbi")) and list(cache.rglob("quadsmc-compile-seconds"))
+
+    second = _warmup(env)
+    assert second.returncode == 0, second.stderr
+    w2 = json.loads(second.stdout)
+    assert w2["compiled"] is False, second.stderr            # loaded from the cache
+    assert w2["cache_dir"] == w1["cache_dir"]
+    assert "compiling" not in second.stderr
+    assert w2["seconds"] < w1["seconds"]
+
+    plain = subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup"], env=env,
+                           capture_output=True, text=True, timeout=300)
+    assert plain.returncode == 0 and "loaded from the cache" in plain.stdout
