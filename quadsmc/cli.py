@@ -3,16 +3,19 @@
 Bad input (a parameter that breaks its rule, an unknown name, a path that
 cannot be written, a file that is not ours) prints one line on stderr and
 exits with code 2; nothing is left half-written. Click's own usage errors and
-any warning are one line too (docs/data-safety.md).
+any warning are one line too (docs/data-safety.md). The conventions every
+command keeps (exit codes, -q, --json, --plot, metavars) are in docs/cli.md.
 """
 from __future__ import annotations
 
+import enum
 import errno
 import functools
 import json
 import math
 import os
 import shutil
+import signal
 import sys
 import tempfile
 import warnings
@@ -20,7 +23,7 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperArgument, TyperGroup
 
 try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones raised
     from typer._click import exceptions as _cx
@@ -30,6 +33,9 @@ except ImportError:  # pragma: no cover - older Typer on the real Click
     from click import echo as _echo
 
 from .errors import QuadsmcError, UserError
+
+#: Exit codes, the same for every command (docs/cli.md).
+EXIT_OK, EXIT_BUG, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
 
 
 def _one_line(text) -> str:
@@ -41,15 +47,80 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
     sys.stderr.write(f"warning: {_one_line(message)}\n")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt, so
+    that the same clean-up runs; exit code 143."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def interrupt_code(exc: BaseException) -> int:
+    """143 for SIGTERM (ours, a sweep's or a tuning's), 130 for Ctrl-C."""
+    from .sweep import SweepInterrupted
+    names = {"TuneInterrupted"}
+    if isinstance(exc, (Terminated, SweepInterrupted)) or type(exc).__name__ in names:
+        return EXIT_SIGTERM
+    return EXIT_SIGINT
+
+
+class WordArgument(TyperArgument):
+    """A positional argument shown by a word, as Click shows them: ``FILE``
+    (``[FILE]`` when optional) in the usage line and the argument list, not
+    Typer's ``{file}`` and ``<path>``."""
+
+    def _word(self) -> str:
+        return self.metavar or self.name.upper()
+
+    def display_type_rich(self, ctx):
+        return None
+
+    def _rich_display_name(self) -> str:
+        return self._word() + ("..." if self.nargs != 1 else "")
+
+    def _usage_display_name(self) -> str:
+        w = self._word() if self.required else f"[{self._word()}]"
+        return w + ("..." if self.nargs != 1 else "")
+
+
 class OneLineGroup(TyperGroup):
     """The command group: Click's usage errors (a bad option value, an unknown
     option, a missing argument) become one line, ``error: ...``, exit code 2;
-    warnings become one line each."""
+    warnings become one line each; Ctrl-C exits 130 and SIGTERM 143.
+    Positional arguments are shown as words (:class:`WordArgument`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        for cmd in self.commands.values():
+            for p in cmd.params:
+                if type(p) is TyperArgument:
+                    p.__class__ = WordArgument
+
+    def invoke(self, ctx):
+        # Ctrl-C or SIGTERM that a command did not handle itself: the exit code
+        # says which (Typer would call both 130, silently)
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt as exc:
+            _echo("interrupted", err=True)
+            raise typer.Exit(interrupt_code(exc)) from None
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         import numpy as np
+        try:
+            old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        except ValueError:  # pragma: no cover - not the main thread
+            old_term = None
+        try:
+            self._main(args, prog_name, complete_var, np, **extra)
+        finally:      # in-process callers (tests, notebooks) get their handler back
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+
+    def _main(self, args, prog_name, complete_var, np, **extra):
         # floating-point overflow in checks of absurd input is refused by a rule,
         # not announced by NumPy: it would be a second line
         with warnings.catch_warnings(), np.errstate(all="ignore"):
@@ -58,19 +129,30 @@ class OneLineGroup(TyperGroup):
                 rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
             except _cx.NoArgsIsHelpError as exc:
                 _echo(exc.ctx.get_help())
-                sys.exit(0)
+                sys.exit(EXIT_OK)
             except _cx.UsageError as exc:
                 cmd = exc.ctx.command_path if exc.ctx is not None else "quadsweep"
                 _echo(f"error: {_one_line(exc.format_message())} (see '{cmd} --help')",
                            err=True)
-                sys.exit(2)
+                sys.exit(EXIT_USAGE)
             except _cx.ClickException as exc:
                 _echo(f"error: {_one_line(exc.format_message())}", err=True)
                 sys.exit(exc.exit_code)
-            except typer.Abort:
+            except typer.Abort as exc:
+                # Click turns Ctrl-C (and our SIGTERM) into Abort; the cause says which
+                cause = exc.__cause__ or exc.__context__
+                if isinstance(cause, KeyboardInterrupt):
+                    _echo("interrupted", err=True)
+                    sys.exit(interrupt_code(cause))
                 _echo("aborted", err=True)
-                sys.exit(1)
-        sys.exit(rv if isinstance(rv, int) else 0)
+                sys.exit(EXIT_BUG)
+        sys.exit(rv if isinstance(rv, int) else EXIT_OK)
+
+
+EXIT_CODES_HELP = ("Exit codes: 0 done; 1 internal error (a bug: the traceback is printed); "
+                   "2 usage or input error (one line on stderr, nothing written); "
+                   "130 interrupted by Ctrl-C (SIGINT), 143 by SIGTERM (finished sweep "
+                   "chunks are kept for --resume).")
 
 app = typer.Typer(
     name="quadsweep",
@@ -78,13 +160,17 @@ app = typer.Typer(
           "nonsingular terminal sliding-mode controller (Ahmed & Chen 2018). "
           "Every scenario value is a named parameter: 'quadsweep params' lists them, "
           "'--set NAME=VALUE' changes one. Units are SI (rad, m, s, N)."),
+    epilog=(EXIT_CODES_HELP + "\n\n\b\nExample:\n  quadsweep warmup\n"
+            "  quadsweep amplitude --n 1000 --plot\n\n"
+            "Shell completion: quadsweep --install-completion (or --show-completion)."),
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     rich_markup_mode=None,
     pretty_exceptions_enable=False,
     cls=OneLineGroup,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
+
 
 def _version(value: bool):
     if value:
@@ -101,16 +187,66 @@ def _root(version: Annotated[bool, typer.Option(
     nonsingular terminal sliding-mode controller (Ahmed & Chen 2018)."""
 
 
+# ---------------------------------------------------------------------------
+# examples shown at the end of each command's --help (docs/cli.md has them too)
+# ---------------------------------------------------------------------------
+EXAMPLES = {
+    "params": "quadsweep params gain.roll",
+    "simulate": "quadsweep simulate --set dist.roll.amplitude=2 --plot --out paper-run",
+    "amplitude": "quadsweep amplitude --n 1000 --max 8 --plot",
+    "gains": "quadsweep gains --n 500 --set control.switching=tanh --json",
+    "run": "quadsweep run sweeps/frequency_mismatch.toml --n 100 --set sim.horizon=10",
+    "compare": "quadsweep compare --n 100 --controllers do_ntsmc,pid --plot",
+    "summarize": "quadsweep summarize results/amplitude.parquet --by dist.yaw.amplitude --bins 5",
+    "plot": "quadsweep plot results/amplitude.parquet --x dist.roll.amplitude --svg",
+    "tune": "quadsweep tune sweeps/tune.toml --trials 50",
+    "warmup": "NUMBA_CACHE_DIR=/shared/numba quadsweep warmup",
+}
+
+
+def command(name: str, **kw):
+    """``app.command`` with the command's example as its help epilog."""
+    return app.command(name, epilog=f"\b\nExample:\n  {EXAMPLES[name]}", **kw)
+
+
+# ---------------------------------------------------------------------------
+# options shared by several commands: one definition, one spelling, one metavar
+# ---------------------------------------------------------------------------
 SetOpt = Annotated[Optional[list[str]], typer.Option(
     "--set", "-s", metavar="NAME=VALUE",
     help="Override one parameter of the paper scenario (repeatable); NAME may use * for "
          "the channel, e.g. gain.*.L=3. Modes take labels: control.switching=tanh.")]
-
+RunSetOpt = Annotated[Optional[list[str]], typer.Option(
+    "--set", "-s", metavar="NAME=VALUE",
+    help="Override one parameter of the file's [base] (repeatable; the base is the paper "
+         "scenario plus the file's [base] entries, --params, then --set). A varied "
+         "parameter cannot be set. NAME may use * for the channel, e.g. gain.*.L=3.")]
 
 ParamsOpt = Annotated[Optional[Path], typer.Option(
     "--params", metavar="FILE",
     help="A parameter file of NAME = VALUE lines (e.g. the best.toml of 'quadsweep tune'), "
          "applied before --set, which still overrides it.")]
+
+QuietOpt = Annotated[bool, typer.Option(
+    "--quiet", "-q", help="Print errors only: no notice, progress, table or file list "
+                          "(what --json asks for is still printed).")]
+JsonOpt = Annotated[bool, typer.Option(
+    "--json", help="Print the summary as JSON on stdout (the table's fields, full "
+                   "precision) instead of the table.")]
+
+#: One spelling and one default for every command that draws: off. Drawing reads
+#: the whole result into memory (every row of a sweep), imports matplotlib and
+#: writes files nobody asked for in a script or on a cluster; 'quadsweep plot
+#: FILE' draws any result later. The old spelling --plots/--no-plots is a hidden alias.
+PlotOpt = Annotated[bool, typer.Option(
+    "--plot/--no-plot", help="Also write the figures beside the result (off by default, "
+                             "on every command that draws).")]
+PlotsAliasOpt = Annotated[Optional[bool], typer.Option(
+    "--plots/--no-plots", hidden=True, help="Old spelling of --plot/--no-plot.")]
+
+
+def _plot_wanted(plot: bool, alias: Optional[bool]) -> bool:
+    return plot if alias is None else alias
 
 
 def with_params(params_file: Optional[Path], set_: Optional[list[str]]) -> list[str]:
@@ -158,7 +294,7 @@ def _fmt(x: float, unit: str = "") -> str:
 
 
 # ---------------------------------------------------------------------------
-@app.command()
+@command("params")
 @user_errors
 def params(
     pattern: Annotated[Optional[str], typer.Argument(
@@ -178,32 +314,30 @@ def params(
             {"name": s.name, "default": s.default_text, "unit": s.unit, "rule": s.rule,
              "choices": list(s.choices), "help": s.help} for s in rows], indent=1))
         return
-    w = max(len(s.name) for s in rows)
-    wd = max(len(s.default_text) for s in rows)
-    wu = max(len(s.unit) for s in rows)
-    typer.echo(f"{'name':{w}}  {'default':{wd}}  {'unit':{wu}}  rule — meaning")
-    for s in rows:
-        typer.echo(f"{s.name:{w}}  {s.default_text:{wd}}  {s.unit:{wu}}  {s.rule} — {s.help}")
+    from .console import table
+    table(["name", "default", "unit", "rule — meaning"],
+          [[s.name, s.default_text, s.unit, f"{s.rule} — {s.help}"] for s in rows], left=4)
 
 
 # ---------------------------------------------------------------------------
-@app.command()
+@command("simulate")
 @user_errors
 def simulate(
     set_: SetOpt = None,
     out: Annotated[Optional[Path], typer.Option(
-        "--out", "-o", help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
+        "--out", "-o", metavar="PATH",
+        help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
     every: Annotated[int, typer.Option(
         help="Keep one trajectory point every K steps (K >= 1).", metavar="K")] = 1,
-    plots: Annotated[bool, typer.Option(
-        "--plots/--no-plots", help="Write the paper's figures 4–15 and overview.png.")] = True,
+    plot: PlotOpt = False, plots: PlotsAliasOpt = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
-    params_file: ParamsOpt = None,
+    params_file: ParamsOpt = None, quiet: QuietOpt = False, as_json: JsonOpt = False,
 ):
     """Run one scenario (the paper's unless --set changes it) and write its trajectory.
 
     Writes OUT/trajectory.parquet (long format: t, the twelve states, U1..U4,
-    d_<ch>, dhat_<ch>, s_<ch>), the figures, and prints a per-channel summary.
+    d_<ch>, dhat_<ch>, s_<ch>), with --plot the paper's figures 4-15 and
+    overview.png, and prints a per-channel summary.
     """
     from . import results
     from .core import layout as L
@@ -217,9 +351,10 @@ def simulate(
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
     scenario = Scenario.from_assignments(with_params(params_file, set_))
     budget.check_run(scenario.row[None, :], [0], every)   # the trace fits its budget
+    plot = _plot_wanted(plot, plots)
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
-    _warm(False)                                      # input checked: compile (once) now
+    _warm(quiet)                                      # input checked: compile (once) now
     with outputs.OutputLock(out):
         outputs.check_target(out, overwrite=overwrite)   # again, under the lock
         traj = run_one(scenario, every=every)
@@ -231,7 +366,7 @@ def simulate(
                                       every=every, dt=scenario["sim.dt"],
                                       horizon=scenario["sim.horizon"], metrics=traj.metrics)
             results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
-            if plots:
+            if plot:
                 from .plots import trajectory_figures
                 refs = {ch: scenario[f"ref.{ch}"] for ch in L.CHANNELS}
                 trajectory_figures(traj.frame, refs, tmp)
@@ -253,42 +388,74 @@ def simulate(
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
 
+    _print_trajectory(traj, out, quiet, as_json)
+
+
+#: The per-channel columns of simulate's summary: (metric stem, header); the
+#: unit of each comes from the metric's own (results.unit_of).
+SIMULATE_COLUMNS = (("final_abs_e", "final |e|"), ("settle_time", "settling"),
+                    ("max_abs_u", "max |u|"), ("rms_dtilde_late", "RMS d-dhat (2nd half)"))
+
+
+def _print_trajectory(traj, out, quiet, as_json):
+    from . import results
+    from .console import table
+    from .core import layout as L
     m = traj.metrics
+    diverged = bool(traj.status.value)
+    if as_json:
+        chans = [{"channel": ch, **{k: _clean(m[f"{k}_{ch}"]) for k, _ in SIMULATE_COLUMNS},
+                  "units": {k: results.unit_of(f"{k}_{ch}") for k, _ in SIMULATE_COLUMNS}}
+                 for ch in L.CHANNELS]
+        typer.echo(json.dumps({"status": traj.status.name.lower(), "message": traj.status.message,
+                               "t_diverged": _clean(m["t_diverged"]) if diverged else None,
+                               "out": str(out), "channels": chans}, indent=1))
+        return
+    if quiet:
+        return
     typer.echo(f"status: {traj.status.message}"
-               + (f" at t = {m['t_diverged']:.3f} s" if traj.status.value else ""))
-    head = f"{'channel':8} {'final |e|':>12} {'settling':>10} {'max |u|':>14} {'RMS d-dhat (2nd half)':>22}"
-    typer.echo(head)
-    for ch in L.CHANNELS:
-        xu = results.unit_of(f"max_abs_e_{ch}")
-        typer.echo(f"{ch:8} {_fmt(m[f'final_abs_e_{ch}'], xu):>12} "
-                   f"{_fmt(m[f'settle_time_{ch}'], 's'):>10} "
-                   f"{_fmt(m[f'max_abs_u_{ch}'], results.unit_of(f'max_abs_u_{ch}')):>14} "
-                   f"{_fmt(m[f'rms_dtilde_late_{ch}'], results.unit_of(f'rms_dtilde_late_{ch}')):>22}")
+               + (f" at t = {m['t_diverged']:.3f} s" if diverged else ""))
+    table(["channel", *(h for _, h in SIMULATE_COLUMNS)],
+          [[ch, *(_fmt(m[f"{k}_{ch}"], results.unit_of(f"{k}_{ch}")) for k, _ in SIMULATE_COLUMNS)]
+           for ch in L.CHANNELS])
     typer.echo(f"settling = time after which |e| stays below metric.<ch>.band; wrote {out}/")
 
 
 # ---------------------------------------------------------------------------
 # sweeps
 # ---------------------------------------------------------------------------
-NOpt = Annotated[int, typer.Option("--n", "-n", help="Number of samples (random draws).", min=1)]
-SeedOpt = Annotated[int, typer.Option(help="Seed of the sampling plan (same seed, same samples).")]
+NOpt = Annotated[int, typer.Option("--n", "-n", metavar="N",
+                                   help="Number of samples (random draws), at least 1.", min=1)]
+SeedOpt = Annotated[int, typer.Option(metavar="SEED",
+                                      help="Seed of the sampling plan (same seed, same samples).")]
 OutOpt = Annotated[Optional[Path], typer.Option(
-    "--out", "-o", help="Parquet file to write (default: a fresh results/<study>-<time>.parquet).")]
+    "--out", "-o", metavar="PATH",
+    help="Parquet file to write (default: a fresh results/<study>-<time>.parquet).")]
 ChunkOpt = Annotated[int, typer.Option(
-    help="Samples per chunk: the unit of streaming, of resuming and of a Dask task.")]
-ThreadsOpt = Annotated[Optional[int], typer.Option(help="Numba threads (default: every core).")]
-QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
-PlotOpt = Annotated[bool, typer.Option("--plot", help="Also write the robustness figures beside the file.")]
+    metavar="N", help="Samples per chunk: the unit of streaming, of resuming and of a Dask task.")]
+ThreadsOpt = Annotated[Optional[int], typer.Option(
+    metavar="N", help="Numba threads (default: every core).")]
 ResumeOpt = Annotated[bool, typer.Option(
     help="Continue an interrupted sweep (same arguments) from its finished chunks.")]
 OverwriteOpt = Annotated[bool, typer.Option(help="Replace an existing --out.")]
-BackendOpt = Annotated[str, typer.Option(
+
+
+class BackendName(str, enum.Enum):
+    """Where a sweep's chunks run."""
+
+    local = "local"
+    dask = "dask"
+
+
+BackendOpt = Annotated[BackendName, typer.Option(
+    metavar="{" + "|".join(b.value for b in BackendName) + "}", case_sensitive=False,
     help="local (this process) or dask (chunks as Dask tasks; needs pip install 'quadsmc[dask]').")]
 SchedulerOpt = Annotated[Optional[str], typer.Option(
+    metavar="ADDRESS",
     help="With --backend dask: address of a running scheduler, e.g. tcp://10.0.0.5:8786.")]
 WorkersOpt = Annotated[Optional[int], typer.Option(
-    help="With --backend dask and no --scheduler: worker processes of a LocalCluster "
-         "(default: one per core).")]
+    metavar="N", help="With --backend dask and no --scheduler: worker processes of a LocalCluster "
+                      "(default: one per core).")]
 SingleFileOpt = Annotated[bool, typer.Option(
     "--single-file", help="With --backend dask: merge the parts into one Parquet file "
                           "instead of a dataset directory.")]
@@ -298,6 +465,7 @@ class Backend:
     """The --backend options of a sweep command, bundled."""
 
     def __init__(self, backend, scheduler, workers, single_file):
+        backend = getattr(backend, "value", backend)
         if backend not in ("local", "dask"):
             raise UserError(f"--backend: must be local or dask; got {backend!r}")
         if backend == "local" and (scheduler or workers or single_file):
@@ -322,8 +490,11 @@ def _warm(quiet: bool):
 
 
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
-               backend: Backend, report=None):
-    from .sweep import SweepInterrupted, find_resumable, run_sweep
+               backend: Backend, report=None, as_json=False):
+    """Run a sweep and print its summary: a table (or ``--json``), or what
+    ``report(path, head)`` prints. ``head`` holds the run's fields."""
+    from .console import is_tty
+    from .sweep import find_resumable, run_sweep
     single = backend.single_file
     executor = backend.executor(defn, threads)   # checks that Dask is installed
     if out is None:
@@ -332,7 +503,7 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
             raise UserError(f"--resume: no interrupted '{defn.name}' sweep with these arguments "
                             "under results/; pass --out FILE")
         out = out or fresh_path(defn.name, ".parquet" if single else "")
-    progress = sys.stderr.isatty() and not quiet
+    progress = is_tty(err=True) and not quiet
     # compile here, not in the timed run; a remote cluster's workers compile (or
     # load) on their own, a LocalCluster's load what this process compiled
     local_kernels = backend.backend == "local" or backend.scheduler is None
@@ -347,21 +518,31 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
             typer.echo(f"interrupted: {r.n_done} of {r.n_total} samples kept in {r.path} "
                        f"(finished chunks in {r.parts}); rerun with --resume --out {r.path}",
                        err=True)
-        raise typer.Exit(143 if isinstance(exc, SweepInterrupted) else 130) from None
+        raise typer.Exit(interrupt_code(exc)) from None
     from . import results
     rate = res.n_total / res.seconds if res.seconds > 0 and not resume else None
-    typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s"
-               + (f" ({rate:,.0f} samples/s)" if rate is not None else "")
-               + f" -> {res.path}")
+    head = {"study": defn.name, "file": str(res.path), "n_samples": res.n_total,
+            "seconds": round(res.seconds, 3),
+            "samples_per_s": None if rate is None else round(rate, 1)}
+    if not (quiet or as_json):
+        typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s"
+                   + (f" ({rate:,.0f} samples/s)" if rate is not None else "")
+                   + f" -> {res.path}")
     if report is not None:
-        report(res.path)
+        report(res.path, head)
         return
     rates, quants = results.summarize_file(res.path, _key_metrics())
-    _print_summary(rates, quants)
+    written = []
     if plot:
         df, meta = results.read_results(res.path)
         written = _plots(df, meta, res.path, bins=10, svg=False, x=None, y=None, metric=None)
-        typer.echo(f"figures: {', '.join(str(p) for p in written)}")
+    if as_json:
+        typer.echo(json.dumps({**head, "rates": _records(rates), "quantiles": _records(quants),
+                               "figures": [str(p) for p in written]}, indent=1))
+    elif not quiet:
+        _print_summary(rates, quants)
+        if written:
+            typer.echo(f"figures: {', '.join(str(p) for p in written)}")
 
 
 def _key_metrics():
@@ -372,14 +553,13 @@ def _key_metrics():
 
 
 def _print_summary(rates, quants):
+    from .console import table
     r = rates.iloc[0]
     typer.echo(f"success {r.success_rate:.1%} ({r.success} of {r.n}: not diverged and every "
                f"channel settled into its band)   diverged {r.diverged_rate:.1%}")
-    w = max(len(m) for m in quants["metric"])
-    typer.echo(f"{'metric':{w}}  {'unit':7} {'finite':>6} {'p5':>10} {'p50':>10} {'p95':>10} {'max':>10}")
-    for q in quants.itertuples():
-        typer.echo(f"{q.metric:{w}}  {q.unit:7} {q.count:6d} " + " ".join(
-            f"{_fmt(v):>10}" for v in (q.p5, q.p50, q.p95, q.max)))
+    table(["metric", "unit", "finite", "p5", "p50", "p95", "max"],
+          [[q.metric, q.unit, f"{q.count:d}", *(_fmt(v) for v in (q.p5, q.p50, q.p95, q.max))]
+           for q in quants.itertuples()], left=2)
 
 
 def _plots(df, meta, path, bins, svg, x, y, metric):
@@ -419,18 +599,20 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     return written
 
 
-@app.command()
+@command("amplitude")
 @user_errors
 def amplitude(
     n: NOpt = 5000,
     max_: Annotated[float, typer.Option(
-        "--max", help="Upper bound of every amplitude (rad/s for roll/pitch/yaw, m/s for alt). "
+        "--max", metavar="X", help="Upper bound of every amplitude (rad/s for roll/pitch/yaw, m/s for alt). "
                       "Default 10: one channel alone holds up to about 13 (angles) or 9.5 (altitude), "
                       "but drawn together the axes couple and the rotors clip from about 6 on, "
                       "and at 10 about half of the samples hold.")] = 10.0,
     seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
-    resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
+    plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+    backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
     params_file: ParamsOpt = None,
 ):
@@ -446,17 +628,19 @@ def amplitude(
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
     base = parse_assignments(with_params(params_file, set_))
     _run_study(study(n=n, seed=seed, amax=max_, base=base), out, chunk_size, threads, quiet,
-               plot, resume, overwrite, Backend(backend, scheduler, workers, single_file))
+               _plot_wanted(plot, plots), resume, overwrite,
+               Backend(backend, scheduler, workers, single_file), as_json=as_json)
 
 
-@app.command()
+@command("gains")
 @user_errors
 def gains(
     n: NOpt = 2000, seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None,
     chunk_size: ChunkOpt = 1000, threads: ThreadsOpt = None, quiet: QuietOpt = False,
-    plot: PlotOpt = False, resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
-    backend: BackendOpt = "local", scheduler: SchedulerOpt = None, workers: WorkersOpt = None,
-    single_file: SingleFileOpt = False,
+    plot: PlotOpt = False, plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+    backend: BackendOpt = BackendName.local, scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None, single_file: SingleFileOpt = False,
 ):
     """A tuning study: the controller gains, sampled in documented ranges.
 
@@ -468,19 +652,25 @@ def gains(
     from .params import parse_assignments
     from .studies import gains as study
     base = parse_assignments(set_ or [])
-    _run_study(study(n=n, seed=seed, base=base), out, chunk_size, threads, quiet, plot,
-               resume, overwrite, Backend(backend, scheduler, workers, single_file))
+    _run_study(study(n=n, seed=seed, base=base), out, chunk_size, threads, quiet,
+               _plot_wanted(plot, plots), resume, overwrite,
+               Backend(backend, scheduler, workers, single_file), as_json=as_json)
 
 
-@app.command()
+@command("run")
 @user_errors
 def run(
-    file: Annotated[Path, typer.Argument(help="A sweep file (TOML); see sweeps/*.toml.")],
-    n: Annotated[Optional[int], typer.Option("--n", "-n", help="Replace the file's n.", min=1)] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Replace the file's seed.")] = None,
-    set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
+    file: Annotated[Path, typer.Argument(metavar="FILE",
+                                         help="A sweep file (TOML); see sweeps/*.toml.")],
+    n: Annotated[Optional[int], typer.Option("--n", "-n", metavar="N",
+                                             help="Replace the file's n.", min=1)] = None,
+    seed: Annotated[Optional[int], typer.Option(metavar="SEED",
+                                                help="Replace the file's seed.")] = None,
+    set_: RunSetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
-    resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
+    plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+    backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
     params_file: ParamsOpt = None,
 ):
@@ -492,25 +682,27 @@ def run(
     """
     from .sweep import SweepDef
     defn = SweepDef.from_toml(file, n=n, seed=seed, overrides=with_params(params_file, set_))
-    _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
-               Backend(backend, scheduler, workers, single_file))
+    _run_study(defn, out, chunk_size, threads, quiet, _plot_wanted(plot, plots), resume,
+               overwrite, Backend(backend, scheduler, workers, single_file), as_json=as_json)
 
 
-@app.command()
+@command("compare")
 @user_errors
 def compare(
-    n: Annotated[int, typer.Option("--n", "-n", help="Scenarios per controller.", min=1)] = 500,
+    n: Annotated[int, typer.Option("--n", "-n", metavar="N", help="Scenarios per controller.",
+                                   min=1)] = 500,
     max_: Annotated[float, typer.Option(
-        "--max", help="Upper bound of the disturbance amplitude, the same on all four channels "
+        "--max", metavar="X", help="Upper bound of the disturbance amplitude, the same on all four channels "
                       "(rad/s, m/s). Default 6: the DO-based law holds over most of it.")] = 6.0,
     controllers: Annotated[str, typer.Option(
-        help="Comma-separated controller kinds to compare (see 'quadsweep params control.kind').")]
+        metavar="KIND,KIND", help="Comma-separated controller kinds to compare (see 'quadsweep params control.kind').")]
         = ",".join(("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")),
     seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False,
-    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the comparison figures.")] = True,
+    plot: PlotOpt = False, plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
     svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
-    resume: ResumeOpt = False, overwrite: OverwriteOpt = False, backend: BackendOpt = "local",
+    resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
+    backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
     params_file: ParamsOpt = None,
 ):
@@ -521,7 +713,8 @@ def compare(
     seed. Writes one Parquet (with a 'controller' column) and, beside it, the
     comparison table as CSV (success rate, median and 95th-percentile late RMS
     errors, chattering index and control effort per controller, also printed)
-    and the figures: success rate against amplitude, error distributions.
+    and, with --plot, the figures: success rate against amplitude, error
+    distributions.
     """
     from . import results
     from .core import layout as L
@@ -537,27 +730,36 @@ def compare(
     if not kinds or len(set(kinds)) != len(kinds):
         raise UserError("--controllers: name each controller once")
     base = parse_assignments(with_params(params_file, set_))
+    plot = _plot_wanted(plot, plots)
 
-    def report(path):
+    def report(path, head):
         df, _ = results.read_results(path)
         table = results.compare_table(df)
-        _print_compare(table)
         p = Path(path)
         stem = p.name.removesuffix(".parquet")
         csv_path = _compare_csv(p)
         table.to_csv(csv_path, index=False)
-        typer.echo(f"table: {csv_path}")
-        if plots:
+        written = []
+        if plot:
             from .plots import compare_figures
             written = compare_figures(df, "dist.roll.amplitude", p.parent / stem,
                                       fmt=("png", "svg") if svg else ("png",))
+        if as_json:
+            typer.echo(json.dumps({**head, "controllers": _records(table), "table": str(csv_path),
+                                   "figures": [str(w) for w in written]}, indent=1))
+            return
+        if quiet:
+            return
+        _print_compare(table)
+        typer.echo(f"table: {csv_path}")
+        if written:
             typer.echo(f"figures: {', '.join(str(w) for w in written)}")
 
     if out is not None:
         _compare_csv(out)                  # before anything runs
     _run_study(study(n=n, seed=seed, amax=max_, controllers=kinds, base=base), out, chunk_size,
                threads, quiet, False, resume, overwrite,
-               Backend(backend, scheduler, workers, single_file), report=report)
+               Backend(backend, scheduler, workers, single_file), report=report, as_json=as_json)
 
 
 def _compare_csv(result: Path) -> Path:
@@ -579,31 +781,39 @@ def _compare_csv(result: Path) -> Path:
     return csv_path
 
 
+#: The columns of compare's printed table: (column of results.compare_table,
+#: header, unit); the JSON (--json) and the CSV carry every column at full precision.
+COMPARE_PRINTED = (("n", "n", ""), ("success_rate", "success", ""),
+                   ("diverged_rate", "diverged", ""),
+                   ("rms_e_angles_p50", "RMS e angles p50", "[rad]"), ("rms_e_angles_p95", "p95", "[rad]"),
+                   ("rms_e_alt_p50", "RMS e alt p50", "[m]"), ("rms_e_alt_p95", "p95", "[m]"),
+                   ("tv_u_torques_p50", "chatter U2-4 p50", "[N·m/s]"),
+                   ("rms_u_torques_p50", "effort U2-4 p50", "[N·m]"),
+                   ("rms_u_alt_p50", "effort U1 p50", "[N]"))
+
+
 def _print_compare(table):
+    from .console import table as print_table
     typer.echo("per controller (quantiles over the samples that did not diverge):")
-    head = (f"{'controller':18} {'n':>5} {'success':>8} {'diverged':>8} "
-            f"{'RMS e angles p50':>16} {'p95':>9} {'RMS e alt p50':>14} {'p95':>9} "
-            f"{'chatter U2-4 p50':>16} {'effort U2-4 p50':>15} {'effort U1 p50':>13}")
-    typer.echo(head)
-    typer.echo(f"{'':18} {'':>5} {'':>8} {'':>8} {'[rad]':>16} {'[rad]':>9} {'[m]':>14} {'[m]':>9} "
-               f"{'[N·m/s]':>16} {'[N·m]':>15} {'[N]':>13}")
-    for r in table.itertuples():
-        typer.echo(f"{r.controller:18} {r.n:5d} {_fmt_pct(r.success_rate):>8} "
-                   f"{_fmt_pct(r.diverged_rate):>8} {_fmt(r.rms_e_angles_p50):>16} "
-                   f"{_fmt(r.rms_e_angles_p95):>9} {_fmt(r.rms_e_alt_p50):>14} "
-                   f"{_fmt(r.rms_e_alt_p95):>9} {_fmt(r.tv_u_torques_p50):>16} "
-                   f"{_fmt(r.rms_u_torques_p50):>15} {_fmt(r.rms_u_alt_p50):>13}")
+
+    def cell(col, v):
+        return f"{v:d}" if col == "n" else _fmt_pct(v) if col.endswith("_rate") else _fmt(v)
+    print_table(["controller", *(h for _, h, _ in COMPARE_PRINTED)],
+                [[r["controller"], *(cell(c, r[c]) for c, _, _ in COMPARE_PRINTED)]
+                 for r in table.to_dict(orient="records")],
+                units=["", *(u for _, _, u in COMPARE_PRINTED)])
 
 
-@app.command()
+@command("summarize")
 @user_errors
 def summarize(
-    file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
-    by: Annotated[Optional[str], typer.Option(help="Group by bins of this parameter (or metric).")] = None,
-    bins: Annotated[int, typer.Option(help="Number of equal-width bins for --by "
+    file: Annotated[Path, typer.Argument(metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
+    by: Annotated[Optional[str], typer.Option(metavar="NAME", help="Group by bins of this parameter (or metric).")] = None,
+    bins: Annotated[int, typer.Option(metavar="N", help="Number of equal-width bins for --by "
                                            "(a gridded parameter, with few repeated values, is grouped by value).")] = 10,
     metric: Annotated[Optional[list[str]], typer.Option(
-        "--metric", "-m", help="Only these metrics (repeatable; default all, or rms_e_late_* with --by).")] = None,
+        "--metric", "-m", metavar="NAME",
+        help="Only these metrics (repeatable; default all, or rms_e_late_* with --by).")] = None,
     where: Annotated[Optional[list[str]], typer.Option(
         "--where", "-w", metavar="NAME=VALUE",
         help="Only the samples whose column NAME equals VALUE (repeatable; modes by label, "
@@ -664,13 +874,15 @@ def summarize(
                    + " ".join(f"{_fmt(float(med[m])):>22}" for m in ms))
 
 
+def _clean(v):
+    """A value for JSON: NumPy scalars as Python ones, NaN as null."""
+    v = v.item() if hasattr(v, "item") else v
+    return None if isinstance(v, float) and math.isnan(v) else v
+
+
 def _records(df):
     """Rows as dicts with full float precision and NaN as null."""
-    def clean(v):
-        if isinstance(v, float) and math.isnan(v):
-            return None
-        return v.item() if hasattr(v, "item") else v
-    return [{k: clean(v) for k, v in row.items()} for row in df.to_dict(orient="records")]
+    return [{k: _clean(v) for k, v in row.items()} for row in df.to_dict(orient="records")]
 
 
 def _filter(df, where):
@@ -697,20 +909,25 @@ def _fmt_pct(x):
     return "—" if isinstance(x, float) and math.isnan(x) else f"{x:.1%}"
 
 
-@app.command()
+@command("plot")
 @user_errors
 def plot(
-    file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
-    x: Annotated[Optional[str], typer.Option(help="Parameter on the x axis (default: each varied one).")] = None,
-    y: Annotated[Optional[str], typer.Option(help="Second parameter, for a success map over (x, y).")] = None,
+    file: Annotated[Path, typer.Argument(
+        metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
+    x: Annotated[Optional[str], typer.Option(
+        metavar="NAME", help="Parameter on the x axis (default: each varied one).")] = None,
+    y: Annotated[Optional[str], typer.Option(
+        metavar="NAME", help="Second parameter, for a success map over (x, y).")] = None,
     metric: Annotated[Optional[str], typer.Option(
-        "--metric", "-m", help="Metric against x (default: rms_e_late of x's channel).")] = None,
-    bins: Annotated[int, typer.Option(help="Bins per axis.", min=1)] = 10,
+        "--metric", "-m", metavar="NAME",
+        help="Metric against x (default: rms_e_late of x's channel).")] = None,
+    bins: Annotated[int, typer.Option(metavar="N", help="Bins per axis.", min=1)] = 10,
     svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
     where: Annotated[Optional[list[str]], typer.Option(
         "--where", "-w", metavar="NAME=VALUE",
         help="Only the samples whose column NAME equals VALUE (repeatable); the figure "
              "names get a suffix.")] = None,
+    quiet: QuietOpt = False,
 ):
     """Figures of a sweep, written beside the file.
 
@@ -728,31 +945,37 @@ def plot(
         stem = target.name.removesuffix(".parquet")
         target = target.parent / f"{stem}-where-{tag}.parquet"
     written = _plots(df, meta, target, bins, svg, x, y, metric)
-    for p in written:
+    for p in written if not quiet else ():
         typer.echo(str(p))
 
 
 # ---------------------------------------------------------------------------
 # tuning (quadsmc/tune.py)
 # ---------------------------------------------------------------------------
-@app.command()
+@command("tune")
 @user_errors
 def tune(
-    file: Annotated[Path, typer.Argument(help="A tuning definition (TOML); see sweeps/tune.toml.")],
+    file: Annotated[Path, typer.Argument(
+        metavar="FILE", help="A tuning definition (TOML); see sweeps/tune.toml.")],
     trials: Annotated[Optional[int], typer.Option(
-        help="Complete trials the study should hold (default: the file's 'trials'); "
+        metavar="N", help="Complete trials the study should hold (default: the file's 'trials'); "
              "a rerun continues up to this number.", min=0)] = None,
     out: Annotated[Optional[Path], typer.Option(
-        "--out", "-o", help="Directory of the outputs and of the default SQLite study "
+        "--out", "-o", metavar="PATH", help="Directory of the outputs and of the default SQLite study "
                             "(default: results/<name>; the same command continues it).")] = None,
     storage: Annotated[Optional[str], typer.Option(
-        help="Optuna storage URL (default: sqlite:///OUT/study.db), e.g. "
+        metavar="URL", help="Optuna storage URL (default: sqlite:///OUT/study.db), e.g. "
              "postgresql://user:pw@host/db to share one study between hosts.")] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Replace the file's sampler seed.")] = None,
+    seed: Annotated[Optional[int], typer.Option(metavar="SEED",
+                                                help="Replace the file's sampler seed.")] = None,
     sampler: Annotated[Optional[str], typer.Option(
-        help="Replace the file's sampler: auto (TPE for one objective, NSGA-II for several), "
+        metavar="NAME", help="Replace the file's sampler: auto (TPE for one objective, NSGA-II for several), "
              "tpe, nsga2, cmaes or random.")] = None,
-    set_: SetOpt = None, params_file: ParamsOpt = None, threads: ThreadsOpt = None,
+    set_: Annotated[Optional[list[str]], typer.Option(
+        "--set", "-s", metavar="NAME=VALUE",
+        help="Override one parameter of the file's [scenarios.base] (repeatable); NAME may "
+             "use * for the channel, e.g. gain.*.L=3.")] = None,
+    params_file: ParamsOpt = None, threads: ThreadsOpt = None,
     quiet: QuietOpt = False,
     validate: Annotated[bool, typer.Option(
         "--validate/--no-validate", help="Score the best gains and the defaults on held-out "
@@ -776,22 +999,21 @@ def tune(
     _warm(quiet)
     try:
         run_tune(defn, out, storage=storage, trials=trials, n_threads=threads,
-                 validate=validate, svg=svg, echo=typer.echo, progress=progress)
+                 validate=validate, svg=svg, progress=progress,
+                 echo=(lambda line: None) if quiet else typer.echo)
     except KeyboardInterrupt as exc:
         typer.echo("interrupted: the finished trials are kept in the study; run the same "
                    "command again to continue", err=True)
-        raise typer.Exit(143 if isinstance(exc, TuneInterrupted) else 130) from None
+        raise typer.Exit(EXIT_SIGTERM if isinstance(exc, TuneInterrupted)
+                         else interrupt_code(exc)) from None
 
 
 # ---------------------------------------------------------------------------
 # the kernels' one-time compile (quadsmc/warm.py)
 # ---------------------------------------------------------------------------
-@app.command()
+@command("warmup")
 @user_errors
-def warmup(
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print errors only.")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for machines.")] = False,
-):
+def warmup(quiet: QuietOpt = False, as_json: JsonOpt = False):
     """Compile the simulation kernels, or load them from numba's cache, and say which.
 
     Every kernel a sweep and a simulation need. The first run after an install
@@ -814,9 +1036,9 @@ def warmup(
 def main():  # console-script entry point
     try:
         app()
-    except KeyboardInterrupt:  # pragma: no cover - interactive
+    except KeyboardInterrupt as exc:  # pragma: no cover - outside Click's own handling
         typer.echo("interrupted", err=True)
-        sys.exit(130)
+        sys.exit(interrupt_code(exc))
 
 
 if __name__ == "__main__":  # python -m quadsmc.cli

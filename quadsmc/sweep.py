@@ -22,7 +22,6 @@ import re
 import shutil
 import signal
 import contextlib
-import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from . import budget, outputs, results
+from .console import SweepProgress as Progress  # Rich on a terminal, nothing otherwise
 from .core import layout as L
 from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
@@ -658,32 +658,6 @@ class _Terminate:
         if self.old is not None:
             signal.signal(signal.SIGTERM, self.old)
         return False
-
-
-class Progress:
-    """A one-line progress bar on stderr: samples done, samples/s, ETA."""
-
-    def __init__(self, total: int, enabled: bool, already: int = 0):
-        self.total, self.enabled, self.done = total, enabled, already
-        self.start, self.first = time.perf_counter(), already
-
-    def update(self, k: int):
-        self.done += k
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.start
-        rate = (self.done - self.first) / el if el > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        frac = self.done / self.total
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} samples  {rate:,.0f} samples/s  "
-                         f"ETA {eta:5.1f} s ")
-        sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 INFO = "_quadsmc.json"   # in a parts or dataset directory: the sweep, its digest, completeness

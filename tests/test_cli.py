@@ -17,7 +17,7 @@ def invoke(*args):
 
 def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
     out = tmp_path / "run"
-    r = invoke("simulate", "--out", out, "--set", "sim.horizon=2", "--every", "5")
+    r = invoke("simulate", "--out", out, "--set", "sim.horizon=2", "--every", "5", "--plot")
     assert r.exit_code == 0, r.output
     t = pq.read_table(out / "trajectory.parquet")
     expected = ["t", *L.STATE_NAMES, "U1", "U2", "U3", "U4",
@@ -33,6 +33,14 @@ def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
     for ch in L.CHANNELS:
         assert ch in r.output
     assert "settling" in r.output
+
+
+def test_simulate_draws_nothing_by_default(tmp_path):
+    """--plot is off by default on every command that draws (docs/cli.md)."""
+    out = tmp_path / "run"
+    r = invoke("simulate", "--out", out, "--set", "sim.horizon=0.1")
+    assert r.exit_code == 0, r.output
+    assert (out / "trajectory.parquet").exists() and not list(out.glob("*.png"))
 
 
 def test_simulate_refuses_existing_out_without_overwrite(tmp_path):
