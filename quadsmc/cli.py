@@ -59,8 +59,8 @@ def _on_sigterm(signum, frame):
 def interrupt_code(exc: BaseException) -> int:
     """143 for SIGTERM (ours, a sweep's or a tuning's), 130 for Ctrl-C."""
     from .sweep import SweepInterrupted
-    names = {"TuneInterrupted"}
-    if isinstance(exc, (Terminated, SweepInterrupted)) or type(exc).__name__ in names:
+    from .tune import TuneInterrupted     # no Optuna import: that happens on use
+    if isinstance(exc, (Terminated, SweepInterrupted, TuneInterrupted)):
         return EXIT_SIGTERM
     return EXIT_SIGINT
 

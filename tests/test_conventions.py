@@ -348,3 +348,11 @@ def test_docs_cli_md_documents_every_command_and_option():
             assert p.opts[-1] in sec or p.opts[0] in sec, (name, p.opts)
     for code in ("130", "143", "| 2 |", "| 1 |"):
         assert code in text
+
+
+def test_interrupt_codes():
+    from quadsmc.cli import Terminated, interrupt_code
+    from quadsmc.sweep import SweepInterrupted
+    from quadsmc.tune import TuneInterrupted
+    assert interrupt_code(KeyboardInterrupt()) == 130
+    assert [interrupt_code(e()) for e in (Terminated, SweepInterrupted, TuneInterrupted)] == [143] * 3
