@@ -103,7 +103,7 @@ def test_without_dask_the_message_says_how_to_install(monkeypatch):
 
 
 def test_backend_option_errors():
-    for args, frag in [(["--backend", "spark"], "--backend: must be local or dask"),
+    for args, frag in [(["--backend", "spark"], "'spark' is not one of 'local', 'dask'"),
                        (["--workers", "2"], "go with --backend dask"),
                        (["--backend", "dask", "--workers", "2", "--scheduler", "tcp://x:1"],
                         "give one")]:

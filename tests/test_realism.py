@@ -255,7 +255,7 @@ def test_compare_end_to_end(tmp_path):
     import pandas as pd
     out = tmp_path / "cmp.parquet"
     r = runner.invoke(app, ["compare", "--n", "6", "--max", "2", "--set", "sim.horizon=1",
-                            "--out", str(out), "--quiet"], catch_exceptions=False)
+                            "--out", str(out), "--plot"], catch_exceptions=False)
     assert r.exit_code == 0, r.output
     df = pd.read_parquet(out)
     assert len(df) == 24 and sorted(df["controller"].astype(str).unique()) == sorted(L.CONTROLLERS)
