@@ -132,8 +132,9 @@ class OneLineGroup(TyperGroup):
                 sys.exit(EXIT_OK)
             except _cx.UsageError as exc:
                 cmd = exc.ctx.command_path if exc.ctx is not None else "quadsweep"
-                _echo(f"error: {_one_line(exc.format_message())} (see '{cmd} --help')",
-                           err=True)
+                # Typer converts values with pydantic, whose messages start "Value error, "
+                msg = _one_line(exc.format_message()).replace("Value error, ", "")
+                _echo(f"error: {msg} (see '{cmd} --help')", err=True)
                 sys.exit(EXIT_USAGE)
             except _cx.ClickException as exc:
                 _echo(f"error: {_one_line(exc.format_message())}", err=True)

@@ -114,7 +114,7 @@ def test_backend_is_a_fixed_choice():
     assert r.exit_code == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "--backend" in lines[0] and "local" in lines[0]
-    assert "dask" in lines[0] and "Traceback" not in r.output
+    assert "dask" in lines[0] and "Traceback" not in r.output and "Value error" not in lines[0]
     assert "--backend {local|dask}" in invoke("gains", "--help").output
 
 
