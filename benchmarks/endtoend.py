@@ -2,8 +2,8 @@
 
     python -m benchmarks.endtoend [--python PATH] [--repo DIR] [--repeats 2] [--json PATH]
 
-* ``quadsweep compare`` (its shipped defaults: 4 controllers x 500 scenarios,
-  T = 20 s, table and figures) and ``quadsweep run sweeps/frequency_mismatch.toml``
+* ``quadsweep compare --plot`` (its shipped defaults: 4 controllers x 500 scenarios,
+  T = 20 s; table and figures) and ``quadsweep run sweeps/frequency_mismatch.toml``
   (3 x 13 x 100 samples, T = 20 s), each in a fresh process with numba's cache
   warm, best of ``--repeats``; output goes to a temporary directory.
 * cold compile: a fresh process whose ``NUMBA_CACHE_DIR`` is an empty
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
                    "quadsmc.run_table(quadsmc.make_table(1, {'sim.horizon': 1e-3}))"], repo, env)
         print(f"  warm-up of the default cache: {t:.1f} s", flush=True)
         commands = {
-            "compare": cli + ["compare"],
+            "compare": cli + ["compare", "--plot"],   # table and figures, as before --plot was opt-in
             "frequency_mismatch": cli + ["run", str(repo / "sweeps" / "frequency_mismatch.toml")],
         }
         for name, cmd in commands.items():
