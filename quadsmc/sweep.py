@@ -24,7 +24,6 @@ import re
 import shutil
 import signal
 import contextlib
-import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from . import budget, outputs, results
+from .console import SweepProgress as Progress  # Rich on a terminal, nothing otherwise
 from .core import layout as L
 from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
@@ -748,32 +748,6 @@ class _Terminate:
         return False
 
 
-class Progress:
-    """A one-line progress bar on stderr: samples done, samples/s, ETA."""
-
-    def __init__(self, total: int, enabled: bool, already: int = 0):
-        self.total, self.enabled, self.done = total, enabled, already
-        self.start, self.first = time.perf_counter(), already
-
-    def update(self, k: int):
-        self.done += k
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.start
-        rate = (self.done - self.first) / el if el > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        frac = self.done / self.total
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        sys.stderr.write(f"\r[{bar}] {self.done}/{self.total} samples  {rate:,.0f} samples/s  "
-                         f"ETA {eta:5.1f} s ")
-        sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
 INFO = "_quadsmc.json"   # in a parts or dataset directory: the sweep, its digest, completeness
 
 
@@ -821,7 +795,8 @@ class _WriteFailed(Exception):
 def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
               n_threads: int | None = None, resume: bool = False, overwrite: bool = False,
               progress: bool = False, executor: Callable | None = None,
-              single_file: bool = True) -> SweepResult:
+              single_file: bool = True, on_start: Callable[[], object] | None = None
+              ) -> SweepResult:
     """Run ``defn`` into ``out``, chunk by chunk.
 
     ``single_file`` (default) writes one Parquet file ``out``, building it from
@@ -838,6 +813,10 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     :class:`SweepInterrupted` / ``KeyboardInterrupt`` propagates with the
     :class:`SweepResult` as its first argument. A full disk keeps the finished
     parts for ``resume`` and raises a one-line :class:`UserError`.
+    ``on_start()`` runs once every input is checked and before the clock of
+    :attr:`SweepResult.seconds` starts: the CLI compiles the kernels there
+    (:func:`quadsmc.warm.warm`), so bad input is refused without a compile and
+    the compile is not counted as sweep time.
     """
     chunk_size = budget.whole_number("--chunk-size", chunk_size, 1, budget.MAX_CHUNK)
     n_threads = budget.check_threads(n_threads)
@@ -851,6 +830,9 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     row = defn.base_row()
     defn.validate_all(values, row)          # bad input: nothing written
     outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
+    if on_start is not None:
+        on_start()
+        t0 = time.perf_counter()
     try:
         if hasattr(executor, "start"):
             executor.start()                # e.g. connect to a cluster, before writing
