@@ -196,12 +196,15 @@ EXAMPLES = {
     "simulate": "quadsweep simulate --set dist.roll.amplitude=2 --plot --out paper-run",
     "amplitude": "quadsweep amplitude --n 1000 --max 8 --plot",
     "gains": "quadsweep gains --n 500 --set control.switching=tanh --json",
-    "run": "quadsweep run sweeps/frequency_mismatch.toml --n 100 --set sim.horizon=10",
+    "run": "quadsweep run frequency_mismatch --n 100 --set sim.horizon=10",
     "compare": "quadsweep compare --n 100 --controllers do_ntsmc,pid --plot",
     "summarize": "quadsweep summarize results/amplitude.parquet --by dist.yaw.amplitude --bins 5",
     "plot": "quadsweep plot results/amplitude.parquet --x dist.roll.amplitude --svg",
     "tune": "quadsweep tune sweeps/tune.toml --trials 50",
     "warmup": "NUMBA_CACHE_DIR=/shared/numba quadsweep warmup",
+    "sweeps": "quadsweep sweeps",
+    "init": "quadsweep init amplitude my.toml",
+    "schema": "quadsweep schema > sweep.schema.json",
 }
 
 
@@ -1045,7 +1048,7 @@ def warmup(quiet: QuietOpt = False, as_json: JsonOpt = False):
 # ---------------------------------------------------------------------------
 # shipped sweep files (quadsmc/catalog.py) and their schema
 # ---------------------------------------------------------------------------
-@app.command("sweeps")
+@command("sweeps")
 @user_errors
 def sweeps_():
     """List the sweep files shipped with quadsmc, one line each.
@@ -1060,23 +1063,21 @@ def sweeps_():
         typer.echo(f"{name:{w}}  {text}{tag}")
 
 
-@app.command("init")
+@command("init")
 @user_errors
 def init(
     name: Annotated[str, typer.Argument(metavar="NAME", help="A shipped sweep ('quadsweep sweeps').")],
     path: Annotated[Optional[Path], typer.Argument(
-        metavar="[PATH]", help="File or folder to write (default: ./NAME.toml); never replaced.")] = None,
+        metavar="PATH", help="File or folder to write (default: ./NAME.toml); never replaced.")] = None,
 ):
-    """Copy a shipped sweep file, comments and all, to edit and run.
-
-    Example: quadsweep init amplitude my.toml && quadsweep run my.toml
-    """
+    """Copy a shipped sweep file, comments and all, to edit and run
+    ('quadsweep run my.toml' then runs the copy)."""
     from .catalog import copy_template
     written = copy_template(name, path)
     typer.echo(f"wrote {written}; edit it, then: quadsweep run {written}")
 
 
-@app.command("schema")
+@command("schema")
 @user_errors
 def schema():
     """Print the JSON Schema of sweep files (for editors: save it, point your TOML
