@@ -1,0 +1,101 @@
+"""The README stays true: its length, its two quick-start commands, the
+parameter count it states, the output it shows (every ``$ quadsweep ...``
+block is run, in order, in one empty directory, and each line it shows must
+appear in the command's output, in order, with times and file stamps masked),
+and the speed table, against the benchmark result file it names."""
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from quadsmc import params
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def _blocks(lang):
+    return re.findall(rf"```{lang}\n(.*?)```", README, re.S)
+
+
+def test_readme_is_a_front_door_not_a_notebook():
+    assert len(README.splitlines()) <= 160
+
+
+def test_quick_start_commands_are_the_ones_ci_runs():
+    install, tests = _blocks("sh")[:2]
+    assert install.strip() == ("python3 -m venv .venv && .venv/bin/pip install -e . && "
+                               ".venv/bin/quadsweep amplitude --n 5000")
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert tests.strip() in ci.splitlines()
+
+
+def test_parameter_count_is_the_real_one():
+    counts = {int(n) for n in re.findall(r"lists all (\d+)", README)}
+    assert counts == {len(params.SPECS)}
+
+
+#: volatile parts of an output line: run times, rates, time-stamped names
+_MASKS = [(re.compile(r"\bin \d+(\.\d+)? s\b"), "in T s"),
+          (re.compile(r"\(\d[\d,.]* samples/s\)"), "(R samples/s)"),
+          (re.compile(r"-\d{8}-\d{6}"), "-STAMP")]
+
+
+def _norm(line):
+    for rx, sub in _MASKS:
+        line = rx.sub(sub, line)
+    return " ".join(line.split())
+
+
+def _shown_commands():
+    out = []
+    for block in _blocks("text"):
+        lines = block.rstrip("\n").splitlines()
+        if lines and lines[0].startswith("$ quadsweep "):
+            out.append((lines[0][2:], lines[1:]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    return tmp_path_factory.mktemp("readme")
+
+
+@pytest.mark.parametrize("cmd, shown", _shown_commands(), ids=[c for c, _ in _shown_commands()])
+def test_shown_output_is_what_the_command_prints(cmd, shown, workdir):
+    argv = shlex.split(cmd)
+    env = {**os.environ, "MPLBACKEND": "Agg", "NO_COLOR": "1", "COLUMNS": "200"}
+    proc = subprocess.run([sys.executable, "-m", "quadsmc.cli", *argv[1:]], cwd=workdir,
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    got = [_norm(x) for x in proc.stdout.splitlines()]
+    i = 0
+    for line in shown:
+        if line.strip() in ("...", "…"):
+            continue
+        want = _norm(line)
+        while i < len(got) and got[i] != want:
+            i += 1
+        assert i < len(got), f"{cmd}: README shows\n  {line}\nwhich is not in its output:\n" + \
+            proc.stdout
+        i += 1
+
+
+def test_speed_table_is_the_benchmark_file_it_names():
+    m = re.search(r"\((benchmarks/results/[\w.-]+\.json)\)", README)
+    assert m, "the speed section names its result file"
+    rows = {r["name"]: r for r in json.loads((ROOT / m.group(1)).read_text())["rows"]}
+    table = re.findall(r"^\| ([^|]+?) \| ([\d,]+(?:\.\d+)?) \|", README, re.M)
+    checked = 0
+    for name, ns in table:
+        if name in rows:
+            value = rows[name]["ns_per_sample_step"]
+            digits = len(ns.split(".")[1]) if "." in ns else 0
+            assert float(ns.replace(",", "")) == pytest.approx(round(value, digits)), name
+            checked += 1
+    assert checked >= 3
