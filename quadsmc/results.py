@@ -17,7 +17,7 @@ import numpy as np
 
 from .core import layout as L
 from .errors import UserError
-from .params import OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT
+from .params import MODE, OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT, format_value
 
 META_KEY = b"quadsmc"
 
@@ -47,7 +47,13 @@ _METRIC_HELP = {
     "t_end": "last simulated time",
     "success": "not diverged and every channel settled into its band",
     "controller": "label of control.kind",
+    "max_rotor_speed": "largest rotor speed the controller demanded (unclipped rotor map)",
+    "max_thrust_weight": "largest total thrust over weight, U1 / (m g)",
+    "feasible": "1 if max_thrust_weight <= metric.thrust_weight_limit, else 0",
 }
+#: units of the metrics that have no channel
+_GLOBAL_METRIC_UNIT = {"max_rotor_speed": "rad/s", "max_thrust_weight": "-", "feasible": "-",
+                       "sat_fraction": "-"}
 
 
 def unit_of(column: str) -> str:
@@ -56,6 +62,8 @@ def unit_of(column: str) -> str:
         return SPECS[column].unit
     if column in STATE_UNIT:
         return STATE_UNIT[column]
+    if column in _GLOBAL_METRIC_UNIT:
+        return _GLOBAL_METRIC_UNIT[column]
     if column in ("t", "t_diverged", "t_end"):
         return "s"
     if column in ("U1",):
@@ -213,6 +221,7 @@ def read_results(path: Path):
         df = _read_table(path).to_pandas()
     if "sample_id" in df.columns:
         df = df.sort_values("sample_id", kind="stable").reset_index(drop=True)
+    df.attrs["units"] = units_of_file(path)
     return df, meta
 
 
@@ -220,6 +229,15 @@ def read_results(path: Path):
 # summaries
 # ---------------------------------------------------------------------------
 QUANTILES = (0.05, 0.5, 0.95)
+#: confidence level of every success-rate interval (Wilson score, scipy.stats)
+CI_LEVEL = 0.95
+#: a numeric column with at most this many distinct values, each used twice or
+#: more on average (or holding ±inf), is a grid: grouped by value, never binned
+MAX_GRID_VALUES = 100
+#: most groups one summary may have (the product over the split and --by)
+MAX_GROUPS = 10_000
+#: ``controller`` is the label twin of ``control.kind`` (sweep files carry both)
+_TWIN = {"controller": "control.kind", "control.kind": "controller"}
 
 
 def is_numeric(col) -> bool:
@@ -230,113 +248,463 @@ def is_numeric(col) -> bool:
 
 def metric_columns(df) -> list[str]:
     """The metric columns present in a result frame, in the kernel's order."""
-    return [m for m in L.METRIC_NAMES if m in df.columns and m != "diverged"]
+    names = list(L.METRIC_NAMES) + [m for m in FEASIBILITY_METRICS if m not in L.METRIC_NAMES]
+    return [m for m in names if m in df.columns and m not in ("diverged", "feasible")]
 
 
-def _bins(x: np.ndarray, bins: int):
-    """Edges of ``bins`` equal-width bins over x, or the distinct values when
-    there are no more of them than bins, or when they repeat as a grid's do
-    (at most 100 values, each used twice or more on average)."""
-    values = np.unique(x[~np.isnan(x)])          # a grid may hold inf (no limit)
-    finite = values[np.isfinite(values)]
-    if values.size == 0:
-        raise UserError("--by: the parameter has no values")
-    if values.size <= bins or (values.size <= 100 and 2 * values.size <= x.size):
-        return values, None
-    if finite.size == 0:
-        raise UserError("--by: the parameter has no finite values")
-    return None, np.linspace(finite[0], finite[-1], bins + 1)
+#: the actuator-demand metrics (the flag ``feasible`` is counted, not summarised)
+FEASIBILITY_METRICS = ("max_rotor_speed", "max_thrust_weight", "feasible")
 
 
-def bin_labels(df, by: str, bins: int):
-    """(label per row, ordered list of (label, lo, hi)) for ``--by``/``--bins``."""
+def binomial_interval(k, n, level: float = CI_LEVEL):
+    """Wilson score interval of a success rate: ``k`` successes in ``n`` trials.
+
+    From ``scipy.stats.binomtest(k, n).proportion_ci(level, method="wilson")``;
+    NaN where ``n == 0``. Scalars give a ``(lo, hi)`` pair of floats, arrays a
+    pair of arrays of their shape.
+    """
+    from scipy.stats import binomtest
+    ka, na = np.asarray(k), np.asarray(n)
+    lo = np.full(np.broadcast(ka, na).shape, np.nan)
+    hi = lo.copy()
+    kb, nb = np.broadcast_to(ka, lo.shape), np.broadcast_to(na, lo.shape)
+    for i in np.ndindex(lo.shape):
+        if nb[i] > 0:
+            ci = binomtest(int(kb[i]), int(nb[i])).proportion_ci(level, method="wilson")
+            lo[i], hi[i] = ci.low, ci.high
+    if lo.ndim == 0:
+        return float(lo), float(hi)
+    return lo, hi
+
+
+# categories, grids and bins ------------------------------------------------
+def mode_spec(name: str):
+    """The ParamSpec of a mode parameter (control.kind, ...), else None."""
+    spec = SPECS.get(name)
+    return spec if spec is not None and spec.kind == MODE else None
+
+
+def is_categorical(df, name: str) -> bool:
+    """A mode parameter (stored as code or label) or a label column."""
+    return mode_spec(name) is not None or not is_numeric(df[name])
+
+
+def category_labels(df, name: str):
+    """Column ``name`` as an ordered pandas Categorical of labels.
+
+    A mode may be stored as its float code (0.0, 1.0, ...: turned into labels
+    with the parameter's choice table in params.py) or as labels (strings or a
+    Categorical). Categories follow the choice table's order (other labels
+    after, sorted) and only those present are kept; missing values stay missing.
+    """
     import pandas as pd
-    if by not in df.columns:
-        import difflib
-        close = difflib.get_close_matches(by, list(df.columns), n=3)
-        hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise UserError(f"--by {by}: not a column of this result{hint}")
-    from .budget import MAX_BINS, whole_number
-    whole_number("--bins", bins, 1, MAX_BINS)
-    if not is_numeric(df[by]):   # a label column such as 'controller': one group per label
-        col = df[by]
-        labels = ([c for c in col.cat.categories if (col == c).any()]
-                  if hasattr(col, "cat") else sorted(col.dropna().astype(str).unique()))
-        pos = {lab: k for k, lab in enumerate(labels)}
-        idx = col.astype(object).map(lambda v: pos.get(v if v in pos else str(v), -1))
-        return pd.Series(idx.to_numpy(int), index=df.index), [(str(v), str(v)) for v in labels]
-    x = df[by].to_numpy(float)
-    levels, edges = _bins(x, bins)
-    if levels is not None:
-        idx = np.where(np.isnan(x), -1, np.searchsorted(levels, x))
-        spans = [(float(v), float(v)) for v in levels]
+    col = df[name]
+    spec = mode_spec(name)
+    if is_numeric(col):
+        v = col.to_numpy(float)
+        text = [None if np.isnan(x) else (format_value(spec, x) if spec else f"{x:.4g}")
+                for x in v]
     else:
-        idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
-        spans = [(float(edges[k]), float(edges[k + 1])) for k in range(bins)]
-    return pd.Series(idx, index=df.index), spans
+        text = [None if pd.isna(x) else str(x) for x in col.astype(object)]
+    if spec is not None:
+        order = list(spec.choices)
+    elif isinstance(col.dtype, pd.CategoricalDtype):
+        order = [str(c) for c in col.cat.categories]
+    else:
+        order = []
+    present = {t for t in text if t is not None}
+    cats = [c for c in order if c in present] + sorted(present - set(order))
+    return pd.Categorical(text, categories=cats, ordered=True)
 
 
-def _rate_row(key, lo, hi, success: np.ndarray, diverged: np.ndarray) -> dict:
-    """One row of the rates table from a group's success/diverged flags."""
+def split_columns(df, exclude=()) -> list[str]:
+    """The categorical columns that vary in ``df`` (two labels or more): every
+    summary and figure is split by them, never pooled. ``controller`` is
+    dropped when ``control.kind`` is there (the same thing); a column in
+    ``exclude`` (or its twin) is left out."""
+    skip = set(exclude) | {_TWIN[e] for e in exclude if e in _TWIN}
+    out = []
+    for name in df.columns:
+        if name in skip or (name == "controller" and "control.kind" in df.columns):
+            continue
+        if is_categorical(df, name) and df[name].nunique(dropna=True) > 1:
+            out.append(name)
+    return out
+
+
+def is_grid(x: np.ndarray, bins: int) -> bool:
+    """Whether numbers ``x`` are grouped by value: no more distinct values
+    than ``bins``, or at most MAX_GRID_VALUES of them that repeat (each used
+    twice or more on average, as a grid's do) or include ±inf (no limit)."""
+    values = np.unique(x[~np.isnan(x)])
+    return bool(values.size <= bins or (values.size <= MAX_GRID_VALUES and (
+        2 * values.size <= x.size or not np.isfinite(values).all())))
+
+
+def levels_of(df, name: str, bins: int, option: str = "--by"):
+    """How column ``name`` groups rows: ``(codes, kind, labels, lo, hi)``.
+
+    ``codes`` (one int per row, -1 where missing) index ``labels``. ``kind`` is
+    ``category`` (a mode or label column, one group per label), ``grid`` (one
+    group per exact value, see :func:`is_grid`) or ``bins`` (``bins``
+    equal-width bins over the finite values, ``pandas.cut``, left-closed, the
+    last one closed). ``lo``/``hi`` are each group's bounds (the value of a grid
+    level, NaN for a category).
+    """
+    import pandas as pd
+    if is_categorical(df, name):
+        cat = category_labels(df, name)
+        labels = list(cat.categories)
+        nan = [np.nan] * len(labels)
+        return np.asarray(cat.codes, int), "category", labels, nan, list(nan)
+    x = df[name].to_numpy(float)
+    values = np.unique(x[~np.isnan(x)])
+    if values.size == 0:
+        raise UserError(f"{option} {name}: the column has no values")
+    if is_grid(x, bins):
+        codes = np.where(np.isnan(x), -1, np.searchsorted(values, x))
+        vs = [float(v) for v in values]
+        return codes, "grid", [f"{v:.4g}" for v in vs], vs, list(vs)
+    finite = values[np.isfinite(values)]
+    edges = np.linspace(finite[0], finite[-1], bins + 1)
+    cut_edges = edges.copy()
+    cut_edges[-1] = np.nextafter(edges[-1], np.inf)      # the last bin closed
+    codes = pd.cut(x, cut_edges, right=False, labels=False)
+    codes = np.where(np.isfinite(x), np.nan_to_num(codes, nan=-1), -1).astype(int)
+    labels = [f"[{a:.4g}, {b:.4g}" + ("]" if k == bins - 1 else ")")
+              for k, (a, b) in enumerate(zip(edges[:-1], edges[1:]))]
+    return codes, "bins", labels, [float(e) for e in edges[:-1]], [float(e) for e in edges[1:]]
+
+
+def _check_column(df, name: str, option: str) -> None:
+    if name not in df.columns:
+        import difflib
+        close = difflib.get_close_matches(name, [str(c) for c in df.columns], n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UserError(f"{option} {name}: not a column of this result{hint}")
+
+
+def grouping(df, keys: list[str], bins: int):
+    """Rows grouped by every column of ``keys`` at once (the cartesian
+    product of their levels, see :func:`levels_of`): ``(group index per row,
+    -1 where a key is missing; one dict per group naming its level of each
+    key as ``key`` (label), ``key.lo``, ``key.hi``)``."""
+    import itertools
+    per = [levels_of(df, k, bins) for k in keys]
+    total = math.prod(len(p[2]) for p in per)
+    if total > MAX_GROUPS:
+        raise UserError(f"--by: {' x '.join(keys)} make {total} groups; at most {MAX_GROUPS} "
+                        "(fewer --by or --bins)")
+    flat = np.zeros(len(df), int)
+    valid = np.ones(len(df), bool)
+    for codes, _, labels, _, _ in per:
+        flat = flat * len(labels) + np.maximum(codes, 0)
+        valid &= codes >= 0
+    flat = np.where(valid, flat, -1)
+    combos = []
+    for combo in itertools.product(*[range(len(p[2])) for p in per]):
+        row = {}
+        for k, (_, _, labels, lo, hi), j in zip(keys, per, combo):
+            row[k], row[f"{k}.lo"], row[f"{k}.hi"] = labels[j], lo[j], hi[j]
+        combos.append(row)
+    return flat, combos
+
+
+def _rate_row(key, success: np.ndarray, diverged: np.ndarray, feasible) -> dict:
+    """One row of the rates table from a group's flags; ``feasible`` is None
+    when the file records no feasibility (then its columns are NaN)."""
     n = success.size
     succ = int(success.sum())
-    return {"group": key, "lo": lo, "hi": hi, "n": n, "success": succ,
-            "success_rate": succ / n if n else np.nan,
-            "diverged_rate": float(diverged.mean()) if n else np.nan}
+    lo, hi = binomial_interval(succ, n)
+    row = {"group": key, "n": n, "success": succ, "success_rate": succ / n if n else np.nan,
+           "success_ci_lo": lo, "success_ci_hi": hi,
+           "diverged_rate": float(diverged.mean()) if n else np.nan}
+    if feasible is None:
+        row.update(success_infeasible=np.nan, success_infeasible_rate=np.nan,
+                   feasible_success_rate=np.nan, feasible_success_ci_lo=np.nan,
+                   feasible_success_ci_hi=np.nan)
+        return row
+    bad = int((success & (feasible == 0.0)).sum())        # NaN feasibility: neither
+    good = int((success & (feasible == 1.0)).sum())
+    flo, fhi = binomial_interval(good, n)
+    row.update(success_infeasible=bad, success_infeasible_rate=bad / n if n else np.nan,
+               feasible_success_rate=good / n if n else np.nan,
+               feasible_success_ci_lo=flo, feasible_success_ci_hi=fhi)
+    return row
 
 
-def _quantile_row(key, lo, hi, metric: str, values: np.ndarray) -> dict:
+def _quantile_row(key, metric: str, values: np.ndarray) -> dict:
     """One row of the quantiles table: a group's finite values of ``metric``."""
     v = values[np.isfinite(values)]
     q = np.quantile(v, QUANTILES) if v.size else [np.nan] * len(QUANTILES)
-    return {"group": key, "lo": lo, "hi": hi, "metric": metric, "unit": unit_of(metric),
+    return {"group": key, "metric": metric, "unit": unit_of(metric),
             "count": int(v.size), "p5": q[0], "p50": q[1], "p95": q[2],
             "max": float(v.max()) if v.size else np.nan}
 
 
-def summarize(df, by: str | None = None, bins: int = 10, metrics: list[str] | None = None):
-    """Success rates and metric quantiles, overall or per bin of ``by``.
-
-    Returns ``(rates, quantiles)``: ``rates`` has one row per group with
-    ``n, success, success_rate, diverged_rate``; ``quantiles`` one row per
-    group and metric with ``count`` (finite values), ``p5, p50, p95, max``.
-    Quantiles are over finite values (a diverged sample's late metrics are NaN).
-    """
+def _tables(flags, keys, bins, metrics, values_of):
+    """Rates and quantiles of ``flags`` (a frame with success, diverged,
+    feasible if recorded, and the key columns) grouped by ``keys``."""
     import pandas as pd
+    success = flags["success"].to_numpy(bool)
+    diverged = flags["diverged"].to_numpy(bool)
+    feasible = flags["feasible"].to_numpy(float) if "feasible" in flags.columns else None
+    if keys:
+        flat, combos = grouping(flags, keys, bins)
+        groups = [(g, flat == g, combo) for g, combo in enumerate(combos)]
+    else:
+        groups = [("all", np.ones(len(flags), bool), {})]
+    rates = []
+    for g, sel, combo in groups:
+        row = _rate_row(g, success[sel], diverged[sel],
+                        None if feasible is None else feasible[sel])
+        rates.append({"group": g, **combo, **row})
+    quants = []
+    for m in metrics:
+        v = values_of(m)
+        quants += [{**combo, **_quantile_row(g, m, v[sel])} for g, sel, combo in groups]
+    cols = ["group"] + [c for k in keys for c in (k, f"{k}.lo", f"{k}.hi")]
+    quants = pd.DataFrame(quants)
+    if len(quants):
+        quants = quants[cols + [c for c in quants.columns if c not in cols]]
+    return pd.DataFrame(rates), quants
+
+
+def _by_list(by) -> list[str]:
+    by = [] if by is None else ([by] if isinstance(by, str) else list(by))
+    for k in by:
+        if by.count(k) > 1:
+            raise UserError(f"--by {k}: given twice")
+    return by
+
+
+def rate_columns() -> tuple[str, ...]:
+    """The columns of a rates table that are not group keys."""
+    return ("group", "n", "success", "success_rate", "success_ci_lo", "success_ci_hi",
+            "diverged_rate", "success_infeasible", "success_infeasible_rate",
+            "feasible_success_rate", "feasible_success_ci_lo", "feasible_success_ci_hi")
+
+
+def summarize(df, by=None, bins: int = 10, metrics: list[str] | None = None, split: bool = True):
+    """Success rates and metric quantiles, overall or per group.
+
+    ``by`` is a column name or a list of them: the rows are grouped by all of
+    them at once (one group per combination of their levels: labels of a
+    categorical column, values of a grid, equal-width bins otherwise; see
+    :func:`levels_of`). With ``split`` (the default) the groups are also split
+    by every categorical column that varies in ``df`` (:func:`split_columns`),
+    so that controllers or switching laws are never pooled.
+
+    Returns ``(rates, quantiles)``: ``rates`` has one row per group with its
+    key columns (``K``: label, ``K.lo``/``K.hi``: bounds), ``n, success,
+    success_rate``, the 95 % Wilson interval ``success_ci_lo/hi``,
+    ``diverged_rate``, and the feasibility columns (``success_infeasible``:
+    successes whose ``feasible`` is 0, its rate among all ``n``, and
+    ``feasible_success_rate`` with its interval; NaN when the file records no
+    feasibility). ``quantiles`` has one row per group and metric with
+    ``count`` (finite values), ``p5, p50, p95, max``: quantiles over finite
+    values (a diverged sample's late metrics are NaN).
+    """
+    from .budget import MAX_BINS, whole_number
+    by = _by_list(by)
+    for k in by:
+        _check_column(df, k, "--by")
+    whole_number("--bins", bins, 1, MAX_BINS)
     metrics = metric_columns(df) if metrics is None else metrics
     for m in metrics:
-        if m not in df.columns:
-            raise UserError(f"--metric {m}: not a column of this result")
+        _check_column(df, m, "--metric")
         if not is_numeric(df[m]):
             raise UserError(f"--metric {m}: holds labels, not numbers; group by it instead "
                             f"(--by {m}) or filter it (--where {m}=...)")
-    if by is None:
-        groups = [("all", np.nan, np.nan, df)]
-    else:
-        idx, spans = bin_labels(df, by, bins)
-        groups = [(k, lo, hi, df[idx == k]) for k, (lo, hi) in enumerate(spans)]
-    rates, quants = [], []
-    for key, lo, hi, g in groups:
-        rates.append(_rate_row(key, lo, hi, g["success"].to_numpy(bool),
-                               g["diverged"].to_numpy(bool)))
-        quants += [_quantile_row(key, lo, hi, m, g[m].to_numpy(float)) for m in metrics]
-    return pd.DataFrame(rates), pd.DataFrame(quants)
+    keys = (split_columns(df, exclude=by) if split else []) + by
+    return _tables(df, keys, bins, metrics, lambda m: df[m].to_numpy(float))
 
 
 def summarize_file(path: Path, metrics: list[str]):
-    """:func:`summarize` (overall) of a result file, reading one column at a
-    time so that memory stays flat in the number of samples."""
+    """:func:`summarize` (no ``by``, split by the varied categorical columns)
+    of a result file, reading one metric column at a time so that memory stays
+    flat in the number of metrics. Metrics the file lacks are skipped."""
     import pandas as pd
+    import pyarrow.parquet as pq
     path = Path(path)
     files = _parts_of(path) if path.is_dir() else [path]
+    names = set(pq.read_schema(files[0]).names)
 
     def column(name):
-        return np.concatenate([_read_table(f, columns=[name]).column(0).to_numpy()
-                               for f in files])
-    rates = pd.DataFrame([_rate_row("all", np.nan, np.nan, column("success").astype(bool),
-                                    column("diverged").astype(bool))])
-    quants = [_quantile_row("all", np.nan, np.nan, m, column(m).astype(float)) for m in metrics]
-    return rates, pd.DataFrame(quants)
+        return np.concatenate([_read_table(f, columns=[name]).column(0).to_numpy(
+            zero_copy_only=False) for f in files])
+    cats = [n for n in list(SPECS) + ["controller"] if n in names and
+            (mode_spec(n) is not None or n == "controller")]
+    flags = pd.DataFrame({n: column(n) for n in ["success", "diverged"] + cats
+                          + (["feasible"] if "feasible" in names else [])})
+    keys = split_columns(flags)
+    return _tables(flags, keys, 10, [m for m in metrics if m in names],
+                   lambda m: column(m).astype(float))
+
+
+# ---------------------------------------------------------------------------
+# the drivers of failure
+# ---------------------------------------------------------------------------
+def _same_column(a, b) -> bool:
+    if is_numeric(a) and is_numeric(b):
+        x, y = a.to_numpy(float), b.to_numpy(float)
+        return bool(np.array_equal(x, y, equal_nan=True))
+    return bool((a.astype(str) == b.astype(str)).all())
+
+
+def _mutual_information(x: np.ndarray, s: np.ndarray) -> float:
+    """Plug-in mutual information in bits between group codes ``x`` and
+    flags ``s``, less its bias under independence, (kx−1)(ks−1)/(2 n ln 2)
+    (Miller–Madow), floored at 0."""
+    n = x.size
+    if n == 0:
+        return 0.0
+    _, xi = np.unique(x, return_inverse=True)
+    _, si = np.unique(s, return_inverse=True)
+    table = np.zeros((xi.max() + 1, si.max() + 1))
+    np.add.at(table, (xi, si), 1.0)
+    p = table / n
+    px, ps = p.sum(1, keepdims=True), p.sum(0, keepdims=True)
+    nz = p > 0
+    mi = float((p[nz] * np.log2(p[nz] / (px @ ps)[nz])).sum())
+    bias = (table.shape[0] - 1) * (table.shape[1] - 1) / (2 * n * math.log(2))
+    return max(mi - bias, 0.0)
+
+
+def driver_codes(df, name: str, bins: int):
+    """Groups of ``name`` for ranking: labels of a categorical column,
+    values of a grid, else ``bins`` equal-count bins (``pandas.qcut``);
+    ``(codes, kind)``, code -1 where missing."""
+    import pandas as pd
+    if is_categorical(df, name):
+        return np.asarray(category_labels(df, name).codes, int), "category"
+    x = df[name].to_numpy(float)
+    if is_grid(x, bins):
+        values = np.unique(x[~np.isnan(x)])
+        return np.where(np.isnan(x), -1, np.searchsorted(values, x)), "grid"
+    codes = pd.qcut(pd.Series(x).where(np.isfinite(x)), bins, labels=False, duplicates="drop")
+    return codes.fillna(-1).to_numpy(int), "equal-count bins"
+
+
+#: one line saying how :func:`rank_drivers` ranks (printed with the ranking)
+RANK_METHOD = ("mutual information in bits between success and the parameter's groups - labels, "
+               "grid values or equal-count bins - bias-corrected, within each combination of the "
+               "other categorical parameters; spread = highest minus lowest group success rate")
+
+
+def rank_drivers(df, params: list[str], bins: int = 10):
+    """Rank parameters by how much they explain success.
+
+    Method: each parameter is cut into groups (labels of a categorical one,
+    values of a grid, else ``bins`` equal-count bins); its score is the mutual
+    information in bits between that group and the success flag, bias-corrected
+    (Miller–Madow) and averaged over the strata of the *other* varied
+    categorical columns weighted by their sizes (a conditional mutual
+    information: controllers are not pooled). ``spread`` is the largest minus
+    the smallest group success rate, averaged over the strata the same way.
+    Identical columns (``dist.*.x`` varied together) count once, the others
+    named in ``same_as``.
+
+    Returns a DataFrame sorted by ``mutual_information`` (then ``spread``),
+    one row per parameter: ``parameter, same_as, kind, groups,
+    mutual_information, spread, categorical``.
+    """
+    import pandas as pd
+    from .budget import MAX_BINS, whole_number
+    whole_number("--bins", bins, 2, MAX_BINS)
+    classes: list[list[str]] = []
+    for p in dict.fromkeys(params):
+        _check_column(df, p, "rank")
+        for c in classes:
+            if _same_column(df[c[0]], df[p]):
+                c.append(p)
+                break
+        else:
+            classes.append([p])
+    s = df["success"].to_numpy(bool)
+    cats = split_columns(df)
+    rows = []
+    for names in classes:
+        p = names[0]
+        codes, kind = driver_codes(df, p, bins)
+        others = [c for c in cats if c not in names and _TWIN.get(c) not in names]
+        strata = grouping(df, others, bins)[0] if others else np.zeros(len(df), int)
+        mi = spread = 0.0
+        used = 0
+        for st in np.unique(strata[strata >= 0]):
+            sel = (strata == st) & (codes >= 0)
+            k = int(sel.sum())
+            if k == 0:
+                continue
+            mi += k * _mutual_information(codes[sel], s[sel])
+            rates = [s[sel & (codes == c)].mean() for c in np.unique(codes[sel])]
+            spread += k * (max(rates) - min(rates))
+            used += k
+        rows.append({"parameter": p, "same_as": ", ".join(names[1:]), "kind": kind,
+                     "groups": int(np.unique(codes[codes >= 0]).size),
+                     "mutual_information": mi / used if used else 0.0,
+                     "spread": spread / used if used else 0.0,
+                     "categorical": kind == "category"})
+    out = pd.DataFrame(rows, columns=["parameter", "same_as", "kind", "groups",
+                                      "mutual_information", "spread", "categorical"])
+    return out.sort_values(["mutual_information", "spread"], ascending=False,
+                           kind="stable").reset_index(drop=True)
+
+
+def boundary_pair(ranking) -> tuple[str, str] | None:
+    """The two numeric parameters that explain success best (the axes of the
+    success map), or None when fewer than two numeric parameters vary."""
+    top = [r.parameter for r in ranking.itertuples() if not r.categorical]
+    return (top[0], top[1]) if len(top) >= 2 else None
+
+
+def varied_columns(df, meta: dict) -> list[str]:
+    """The varied parameters a file names that it holds, in its order."""
+    return [v for v in meta.get("varied", []) if v in df.columns]
+
+
+def units_of_file(path: Path) -> dict[str, str]:
+    """The unit stored in the field metadata of each column of a result file."""
+    import pyarrow.parquet as pq
+    path = Path(path)
+    f = _parts_of(path)[0] if path.is_dir() else path
+    try:
+        schema = pq.read_schema(f)
+    except Exception:  # pyarrow raises several types for a bad file
+        return {}
+    return {fl.name: (fl.metadata or {}).get(b"unit", b"").decode() or unit_of(fl.name)
+            for fl in schema}
+
+
+def label_of(df, column: str) -> str:
+    """An axis label: the column and its unit (from the file when it was read
+    with :func:`read_results`, else :func:`unit_of`)."""
+    unit = (df.attrs.get("units") or {}).get(column) or unit_of(column)
+    return f"{column} [{unit}]"
+
+
+def where(df, assignments: list[str]):
+    """Rows whose column equals the value of each ``NAME=VALUE``; a mode may
+    be given by label or code and stored as either."""
+    from .params import parse_value
+    for text in assignments:
+        name, sep, value = text.partition("=")
+        name = name.strip()
+        if not sep:
+            raise UserError(f"--where {text}: expected NAME=VALUE")
+        if name not in df.columns:
+            raise UserError(f"--where {name}: not a column of this result")
+        if mode_spec(name) is not None:
+            code = parse_value(name, value.strip())
+            label = format_value(SPECS[name], code)
+            df = df[np.asarray(category_labels(df, name).astype(object)) == label]
+        elif name in SPECS and is_numeric(df[name]):
+            df = df[df[name].to_numpy(float) == parse_value(name, value.strip())]
+        else:
+            df = df[df[name].astype(str) == value.strip()]
+        if df.empty:
+            raise UserError(f"--where {text}: no sample matches")
+    return df
 
 
 # ---------------------------------------------------------------------------
@@ -358,23 +726,33 @@ def comparison_columns(df):
 
 
 def compare_table(df):
-    """One row per controller: success and divergence rates; median and 95th
-    percentile of the late RMS errors; median chattering and effort. The
-    quantiles are over the samples that did not diverge."""
+    """One row per controller: success rate with its 95 % Wilson interval,
+    divergence rate, the share of samples that succeeded on infeasible thrust
+    (NaN when the file records no feasibility); median and 95th percentile of
+    the late RMS errors; median chattering and effort. The quantiles are over
+    the samples that did not diverge."""
     import pandas as pd
     d = comparison_columns(df)
+    labels = np.asarray(category_labels(d, "controller").astype(object))
+    feasible = d["feasible"].to_numpy(float) if "feasible" in d.columns else None
     rows = []
-    for name in [c for c in L.CONTROLLERS if (d["controller"] == c).any()]:
-        g = d[d["controller"] == name]
-        ok = g[~g["diverged"]]
+    for name in [c for c in L.CONTROLLERS if (labels == c).any()]:
+        sel = labels == name
+        g = d[sel]
+        ok = g[~g["diverged"].to_numpy(bool)]
+        succ = g["success"].to_numpy(bool)
 
         def q(col, p):
             v = ok[col].to_numpy(float)
             v = v[np.isfinite(v)]
             return float(np.quantile(v, p)) if v.size else np.nan
+        lo, hi = binomial_interval(int(succ.sum()), len(g))
+        bad = (float((succ & (feasible[sel] == 0.0)).mean()) if feasible is not None
+               else np.nan)
         rows.append({
-            "controller": name, "n": len(g), "success_rate": float(g["success"].mean()),
-            "diverged_rate": float(g["diverged"].mean()),
+            "controller": name, "n": len(g), "success_rate": float(succ.mean()),
+            "success_ci_lo": lo, "success_ci_hi": hi,
+            "diverged_rate": float(g["diverged"].mean()), "success_infeasible_rate": bad,
             "rms_e_angles_p50": q("rms_e_angles", 0.5), "rms_e_angles_p95": q("rms_e_angles", 0.95),
             "rms_e_alt_p50": q("rms_e_late_alt", 0.5), "rms_e_alt_p95": q("rms_e_late_alt", 0.95),
             "tv_u_torques_p50": q("tv_u_torques", 0.5), "tv_u_alt_p50": q("tv_u_alt", 0.5),
@@ -384,7 +762,8 @@ def compare_table(df):
 
 
 #: the columns of :func:`compare_table`, in order (its CSV header)
-COMPARE_COLUMNS = ("controller", "n", "success_rate", "diverged_rate", "rms_e_angles_p50",
+COMPARE_COLUMNS = ("controller", "n", "success_rate", "success_ci_lo", "success_ci_hi",
+                   "diverged_rate", "success_infeasible_rate", "rms_e_angles_p50",
                    "rms_e_angles_p95", "rms_e_alt_p50", "rms_e_alt_p95", "tv_u_torques_p50",
                    "tv_u_alt_p50", "rms_u_torques_p50", "rms_u_alt_p50")
 
