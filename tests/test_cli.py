@@ -29,7 +29,8 @@ def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
     meta = json.loads(t.schema.metadata[b"quadsmc"])
     assert meta["overrides"] == {"sim.horizon": 2.0} and meta["every"] == 5
     pngs = sorted(p.name for p in out.glob("*.png"))
-    assert len(pngs) == 13 and "overview.png" in pngs and "fig04_roll_output.png" in pngs
+    assert len(pngs) == 14 and "overview.png" in pngs and "sliding.png" in pngs
+    assert "fig04_roll_output.png" in pngs
     for ch in L.CHANNELS:
         assert ch in r.output
     assert "settling" in r.output
