@@ -349,36 +349,122 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
 
 
 def _key_metrics():
-    """The metrics a sweep command prints: error, settling, effort, chattering."""
+    """The metrics a sweep command prints: error, settling, effort, chattering,
+    and the actuator demand (where the file records it)."""
     from .core import layout as L
     keys = ("rms_e_late", "max_abs_e", "settle_time", "max_abs_u", "tv_u")
-    return [f"{k}_{ch}" for k in keys for ch in L.CHANNELS] + ["sat_fraction"]
+    return [f"{k}_{ch}" for k in keys for ch in L.CHANNELS] + [
+        "sat_fraction", "max_rotor_speed", "max_thrust_weight"]
+
+
+def _fmt_rate(rate, lo, hi) -> str:
+    """A success rate and its 95 % interval: ``54.3% [51.2, 57.4]``."""
+    if isinstance(rate, float) and math.isnan(rate):
+        return "—"
+    return f"{rate:.1%} [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def _key_columns(rates) -> list[str]:
+    from .results import rate_columns
+    return [c for c in rates.columns if c not in rate_columns()
+            and not c.endswith((".lo", ".hi"))]
 
 
 def _print_summary(rates, quants):
+    """Overall (no groups) or per group of the categorical split."""
+    keys = _key_columns(rates)
+    if keys:
+        typer.echo(f"split by {', '.join(keys)} (never pooled); success = not diverged and every "
+                   "channel settled into its band; [95 % Wilson interval]")
+        _print_groups(rates, quants, keys, p50=False)
+        _print_quantiles(quants, keys)
+        return
     r = rates.iloc[0]
-    typer.echo(f"success {r.success_rate:.1%} ({r.success} of {r.n}: not diverged and every "
-               f"channel settled into its band)   diverged {r.diverged_rate:.1%}")
+    typer.echo(f"success {_fmt_rate(r.success_rate, r.success_ci_lo, r.success_ci_hi)} "
+               f"({r.success} of {r.n}: not diverged and every channel settled into its band; "
+               f"[95 % Wilson interval])   diverged {_fmt_pct(r.diverged_rate)}")
+    typer.echo(_feasibility_line(r))
+    _print_quantiles(quants, [])
+
+
+def _feasibility_line(r) -> str:
+    if isinstance(r.success_infeasible, float) and math.isnan(r.success_infeasible):
+        return "feasibility: not recorded in this file (no 'feasible' column)"
+    return (f"success & infeasible: {int(r.success_infeasible)} ({_fmt_pct(r.success_infeasible_rate)}"
+            f" of all) succeeded only with more thrust than metric.thrust_weight_limit × m g; "
+            f"feasible success {_fmt_rate(r.feasible_success_rate, r.feasible_success_ci_lo, r.feasible_success_ci_hi)}")
+
+
+def _print_quantiles(quants, keys):
+    if quants.empty:
+        return
     w = max(len(m) for m in quants["metric"])
-    typer.echo(f"{'metric':{w}}  {'unit':7} {'finite':>6} {'p5':>10} {'p50':>10} {'p95':>10} {'max':>10}")
-    for q in quants.itertuples():
-        typer.echo(f"{q.metric:{w}}  {q.unit:7} {q.count:6d} " + " ".join(
-            f"{_fmt(v):>10}" for v in (q.p5, q.p50, q.p95, q.max)))
+    wk = [max(len(k), *(len(str(v)) for v in quants[k])) for k in keys]
+    typer.echo(f"{'metric':{w}}  {'unit':7} " + "".join(f"{k:{n}} " for k, n in zip(keys, wk))
+               + f"{'finite':>6} {'p5':>10} {'p50':>10} {'p95':>10} {'max':>10}")
+    for r in quants.to_dict(orient="records"):
+        typer.echo(f"{r['metric']:{w}}  {r['unit']:7} "
+                   + "".join(f"{str(r[k]):{n}} " for k, n in zip(keys, wk))
+                   + f"{r['count']:6d} "
+                   + " ".join(f"{_fmt(float(r[c])):>10}" for c in ("p5", "p50", "p95", "max")))
+
+
+def _print_groups(rates, quants, keys, p50=True):
+    """One line per group: its level of each key, n, success with interval,
+    divergence, infeasible successes (and the p50 of each metric)."""
+    wk = [max(len(k), *(len(str(v)) for v in rates[k])) for k in keys]
+    ms = list(dict.fromkeys(quants["metric"])) if p50 and not quants.empty else []
+    feas = not rates["success_infeasible"].isna().all()
+    typer.echo("".join(f"{k:>{n}} " for k, n in zip(keys, wk)) + f"{'n':>6} "
+               + f"{'success [95 % CI]':>22} {'diverged':>8}"
+               + (f" {'succ&infeas':>11}" if feas else "")
+               + "".join(f" {'p50 ' + m:>22}" for m in ms))
+    for r in rates.to_dict(orient="records"):
+        line = "".join(f"{str(r[k]):>{n}} " for k, n in zip(keys, wk)) + f"{r['n']:6d} "
+        line += (f"{_fmt_rate(r['success_rate'], r['success_ci_lo'], r['success_ci_hi']):>22} "
+                 f"{_fmt_pct(r['diverged_rate']):>8}")
+        if feas:
+            line += f" {int(r['success_infeasible']):>11}"
+        if ms:
+            med = quants[quants["group"] == r["group"]].set_index("metric")["p50"]
+            line += "".join(f" {_fmt(float(med[m])):>22}" for m in ms)
+        typer.echo(line)
+    if not feas:
+        typer.echo("feasibility: not recorded in this file (no 'feasible' column)")
+
+
+def _print_ranking(ranking):
+    from .results import RANK_METHOD
+    import textwrap
+    typer.echo("what explains success: " + "\n  ".join(textwrap.wrap(f"({RANK_METHOD})", 96)))
+    if ranking["spread"].max() == 0.0:
+        typer.echo("  nothing to rank: every group has the same success rate")
+    w = max(len(p) for p in ranking["parameter"])
+    for i, r in enumerate(ranking.itertuples(), 1):
+        same = f"  (= {r.same_as})" if r.same_as else ""
+        typer.echo(f"{i:3d}. {r.parameter:{w}}  {r.mutual_information:7.4f} bit  "
+                   f"spread {r.spread:5.2f}  {r.groups} {r.kind}{same}")
 
 
 def _plots(df, meta, path, bins, svg, x, y, metric):
+    """The robustness figures of a sweep (logic in plots.py and results.py):
+    the ranking of the drivers of failure, each varied parameter against its
+    metric, the success map over --x/--y or the two top-ranked parameters,
+    histograms; all split by the categorical parameters that vary."""
     from .core import layout as L
-    from .plots import histograms, metric_vs_param, success_map
-    varied = [v for v in meta.get("varied", []) if v in df.columns]
+    from .plots import histograms, metric_vs_param, ranking_figure, success_map
+    from .budget import MAX_BINS, whole_number
+    from .results import boundary_pair, is_numeric, rank_drivers, varied_columns
+    varied = varied_columns(df, meta)
     xs = [x] if x else varied
     if not xs:
         raise UserError("plot: the file names no varied parameter; pass --x PARAM")
-    from .budget import MAX_BINS, whole_number
-    from .results import is_numeric
     whole_number("--bins", bins, 1, MAX_BINS)
     for p in xs + ([y] if y else []):
         if p not in df.columns:
             raise UserError(f"--x/--y {p}: not a column of this result")
+    if y and not x:
+        raise UserError("--y: goes with --x (the map's other axis)")
     if metric and metric not in df.columns:
         raise UserError(f"--metric {metric}: not a column of this result")
     if metric and not is_numeric(df[metric]):
@@ -388,17 +474,27 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     stem = path.name.removesuffix(".parquet")
     base = path.parent / stem
     written = []
+    ranking = rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
+    if ranking is not None and len(ranking):
+        written += ranking_figure(ranking, Path(f"{base}-drivers"), fmt)
     for p in xs:
         ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
         ms = [metric] if metric else ([f"rms_e_late_{ch}"] if ch else
                                       [f"rms_e_late_{c}" for c in L.CHANNELS])
         for m in ms:
             written += metric_vs_param(df, p, m, bins, Path(f"{base}-{m}-vs-{p}"), fmt)
-    pair = (x, y) if (x and y) else (tuple(varied[:2]) if len(varied) >= 2 and not x else None)
+    if x and y:
+        pair, note = (x, y), "chosen by hand (--x/--y)"
+    elif not x and ranking is not None:
+        pair, note = boundary_pair(ranking), "the two parameters that explain success best"
+    else:
+        pair = None
     if pair:
-        written += success_map(df, pair[0], pair[1], bins, Path(f"{base}-success-{pair[0]}-{pair[1]}"), fmt)
+        written += success_map(df, pair[0], pair[1], bins,
+                               Path(f"{base}-success-{pair[0]}-{pair[1]}"), fmt, note=note)
     hist = [m for k in ("rms_e_late", "max_abs_e", "settle_time", "tv_u")
             for m in (f"{k}_{c}" for c in L.CHANNELS) if m in df.columns]
+    hist += [m for m in ("max_thrust_weight",) if m in df.columns]
     written += histograms(df, hist, Path(f"{base}-histograms"), fmt)
     return written
 
@@ -554,7 +650,7 @@ def _compare_csv(result: Path) -> Path:
         try:
             with open(csv_path) as fh:
                 ours = (os.path.isfile(csv_path) and not os.path.islink(csv_path)
-                        and fh.readline().strip() == ",".join(COMPARE_COLUMNS))
+                        and fh.readline().strip().startswith(",".join(COMPARE_COLUMNS[:3])))
         except (OSError, UnicodeDecodeError):
             ours = False
         if not ours:
@@ -565,25 +661,34 @@ def _compare_csv(result: Path) -> Path:
 
 def _print_compare(table):
     typer.echo("per controller (quantiles over the samples that did not diverge):")
-    head = (f"{'controller':18} {'n':>5} {'success':>8} {'diverged':>8} "
+    head = (f"{'controller':18} {'n':>5} {'success [95 % CI]':>22} {'diverged':>8} "
             f"{'RMS e angles p50':>16} {'p95':>9} {'RMS e alt p50':>14} {'p95':>9} "
             f"{'chatter U2-4 p50':>16} {'effort U2-4 p50':>15} {'effort U1 p50':>13}")
     typer.echo(head)
-    typer.echo(f"{'':18} {'':>5} {'':>8} {'':>8} {'[rad]':>16} {'[rad]':>9} {'[m]':>14} {'[m]':>9} "
+    typer.echo(f"{'':18} {'':>5} {'':>22} {'':>8} {'[rad]':>16} {'[rad]':>9} {'[m]':>14} {'[m]':>9} "
                f"{'[N·m/s]':>16} {'[N·m]':>15} {'[N]':>13}")
     for r in table.itertuples():
-        typer.echo(f"{r.controller:18} {r.n:5d} {_fmt_pct(r.success_rate):>8} "
+        typer.echo(f"{r.controller:18} {r.n:5d} "
+                   f"{_fmt_rate(r.success_rate, r.success_ci_lo, r.success_ci_hi):>22} "
                    f"{_fmt_pct(r.diverged_rate):>8} {_fmt(r.rms_e_angles_p50):>16} "
                    f"{_fmt(r.rms_e_angles_p95):>9} {_fmt(r.rms_e_alt_p50):>14} "
                    f"{_fmt(r.rms_e_alt_p95):>9} {_fmt(r.tv_u_torques_p50):>16} "
                    f"{_fmt(r.rms_u_torques_p50):>15} {_fmt(r.rms_u_alt_p50):>13}")
+    if not table["success_infeasible_rate"].isna().all():
+        typer.echo("success & infeasible (succeeded only with more thrust than "
+                   "metric.thrust_weight_limit × m g): " + ", ".join(
+                       f"{r.controller} {_fmt_pct(r.success_infeasible_rate)}"
+                       for r in table.itertuples()))
 
 
 @app.command()
 @user_errors
 def summarize(
     file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
-    by: Annotated[Optional[str], typer.Option(help="Group by bins of this parameter (or metric).")] = None,
+    by: Annotated[Optional[list[str]], typer.Option(
+        help="Group by this parameter or metric; repeat to group by every combination "
+             "(--by A --by B). A mode groups by label, a grid by value, anything else by "
+             "--bins equal-width bins.")] = None,
     bins: Annotated[int, typer.Option(help="Number of equal-width bins for --by "
                                            "(a gridded parameter, with few repeated values, is grouped by value).")] = 10,
     metric: Annotated[Optional[list[str]], typer.Option(
@@ -593,10 +698,19 @@ def summarize(
         help="Only the samples whose column NAME equals VALUE (repeatable; modes by label, "
              "e.g. control.kind=pid).")] = None,
     csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON {rates, quantiles}.")] = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print JSON {rates, quantiles, drivers}.")] = False,
 ):
-    """Success rate and metric quantiles of a sweep, overall or per bin.
+    """Success rate and metric quantiles of a sweep, overall or per group, and
+    the varied parameters ranked by how much they explain success.
 
+    Every group is also split by the categorical parameters that vary in the
+    file (control.kind, control.switching, ...): controllers are never pooled.
+    Success rates carry a 95 % Wilson interval; 'success & infeasible' counts
+    the successes that needed more thrust than metric.thrust_weight_limit × m g.
+    The ranking: mutual information (bits, bias-corrected) between success and
+    each parameter's groups (labels, grid values or equal-count bins) within each
+    combination of the other categorical parameters (docs/results.md).
     Quantiles (5, 50, 95 %) and maximum are over finite values; success means
     not diverged and every channel settled into its band (metric.<ch>.band).
     """
@@ -609,43 +723,33 @@ def summarize(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
-    df = _filter(df, where or [])
-    if by is None:
-        metrics = metric
-    else:
-        metrics = metric or [f"rms_e_late_{ch}" for ch in L.CHANNELS]
+    df = results.where(df, where or [])
+    metrics = metric if (metric or not by) else [f"rms_e_late_{ch}" for ch in L.CHANNELS]
     rates, quants = results.summarize(df, by=by, bins=bins, metrics=metrics)
-    if csv and as_json:
-        raise UserError("--csv and --json: choose one")
+    varied = results.varied_columns(df, meta)
+    ranking = results.rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
     if csv:
         typer.echo(rates.to_csv(index=False), nl=False)
         typer.echo(quants.to_csv(index=False), nl=False)
         return
     if as_json:
-        typer.echo(json.dumps({"file": str(file), "by": by, "rates": _records(rates),
-                               "quantiles": _records(quants)}, indent=1))
+        typer.echo(json.dumps({"file": str(file), "by": by or [],
+                               "split": results.split_columns(df, exclude=by or []),
+                               "rates": _records(rates), "quantiles": _records(quants),
+                               "drivers": [] if ranking is None else _records(ranking),
+                               "drivers_method": results.RANK_METHOD}, indent=1))
         return
     sweep_name = meta.get("sweep", {}).get("name", "?")
     typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples"
                + ("" if meta.get("complete", True) else f" (INCOMPLETE: {meta.get('n_done')} of {meta.get('n_total')})"))
-    if by is None:
+    if ranking is not None and len(ranking):
+        _print_ranking(ranking)
+    if not by:
         _print_summary(rates, quants)
         return
-    ms = list(dict.fromkeys(quants["metric"]))
-    head = f"{by + ' in':>24} {'n':>6} {'success':>8} {'diverged':>8} " + " ".join(f"{'p50 ' + m:>22}" for m in ms)
-    typer.echo(head)
-    from .params import MODE, SPECS, format_value
-    spec = SPECS.get(by)
-    for r in rates.itertuples():
-        if isinstance(r.lo, str):
-            span = r.lo
-        elif spec is not None and spec.kind == MODE:
-            span = format_value(spec, r.lo)
-        else:
-            span = f"{r.lo:.4g}" if r.lo == r.hi else f"[{r.lo:.4g}, {r.hi:.4g}]"
-        med = quants[quants["group"] == r.group].set_index("metric")["p50"]
-        typer.echo(f"{span:>24} {r.n:6d} {_fmt_pct(r.success_rate):>8} {_fmt_pct(r.diverged_rate):>8} "
-                   + " ".join(f"{_fmt(float(med[m])):>22}" for m in ms))
+    keys = _key_columns(rates)
+    typer.echo(f"groups: {' x '.join(keys)}; success [95 % Wilson interval]")
+    _print_groups(rates, quants, keys)
 
 
 def _records(df):
@@ -658,23 +762,9 @@ def _records(df):
 
 
 def _filter(df, where):
-    """Rows whose column equals the value of each NAME=VALUE."""
-    from .params import SPECS, parse_value
-    for text in where:
-        name, sep, value = text.partition("=")
-        name = name.strip()
-        if not sep:
-            raise UserError(f"--where {text}: expected NAME=VALUE")
-        if name not in df.columns:
-            raise UserError(f"--where {name}: not a column of this result")
-        if name in SPECS:
-            v = parse_value(name, value.strip())
-            df = df[df[name].to_numpy(float) == v]
-        else:
-            df = df[df[name].astype(str) == value.strip()]
-        if df.empty:
-            raise UserError(f"--where {text}: no sample matches")
-    return df
+    """Rows whose column equals the value of each NAME=VALUE (results.where)."""
+    from .results import where as where_rows
+    return where_rows(df, where)
 
 
 def _fmt_pct(x):
@@ -686,7 +776,9 @@ def _fmt_pct(x):
 def plot(
     file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
     x: Annotated[Optional[str], typer.Option(help="Parameter on the x axis (default: each varied one).")] = None,
-    y: Annotated[Optional[str], typer.Option(help="Second parameter, for a success map over (x, y).")] = None,
+    y: Annotated[Optional[str], typer.Option(
+        help="Second parameter, with --x, for a success map over (x, y) (default: the map "
+             "over the two parameters that explain success best).")] = None,
     metric: Annotated[Optional[str], typer.Option(
         "--metric", "-m", help="Metric against x (default: rms_e_late of x's channel).")] = None,
     bins: Annotated[int, typer.Option(help="Bins per axis.", min=1)] = 10,
@@ -696,10 +788,16 @@ def plot(
         help="Only the samples whose column NAME equals VALUE (repeatable); the figure "
              "names get a suffix.")] = None,
 ):
-    """Figures of a sweep, written beside the file.
+    """Figures of a sweep, written beside the file (how to read them: docs/results.md).
 
-    A metric against a parameter (binned median, 5-95 % band, success rate,
-    failures marked), a success map over two parameters, metric histograms.
+    The varied parameters ranked by how much they explain success (mutual
+    information, bits, between success and each parameter's groups: labels,
+    grid values or equal-count bins, within each label of the other categorical
+    parameters); a metric against a parameter (median, 5-95 % band, success rate
+    with its 95 % Wilson interval); the success map over the two top-ranked
+    parameters, or over --x and --y; histograms split by success. Every figure
+    draws one line or panel per label of a categorical parameter that varies
+    (control.kind, ...), never a pooled one; axes carry the file's units.
     """
     from . import results
     df, meta = results.read_results(file)

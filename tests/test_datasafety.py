@@ -311,7 +311,7 @@ def test_string_columns_in_summarize_and_plot(result):
     r = invoke("summarize", result, "--by", "controller", "--json")
     assert r.exit_code == 0, r.output
     rates = json.loads(r.output)["rates"]
-    assert [x["lo"] for x in rates] == ["do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid"]
+    assert [x["controller"] for x in rates] == ["do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid"]
     assert all(x["n"] == 3 for x in rates)
     r = invoke("summarize", result, "--by", "controller")
     assert r.exit_code == 0 and "linear_smc" in r.output

@@ -281,13 +281,13 @@ def test_summary_by_bins_equals_pandas_cut(result_file):
     for row in data["rates"]:
         sel = df[cut == row["group"]]
         assert row["n"] == len(sel) and row["success"] == int(sel["success"].sum())
-        assert row["lo"] == pytest.approx(edges[row["group"]])
+        assert row["dist.roll.amplitude.lo"] == pytest.approx(edges[row["group"]])
     assert sum(r["n"] for r in data["rates"]) == len(df)
     # terminal and CSV forms
     r = invoke("summarize", result_file, "--by", "dist.roll.amplitude", "--bins", 4)
     assert r.exit_code == 0 and "p50 rms_e_late_roll" in r.output
     r = invoke("summarize", result_file, "--csv")
-    assert r.exit_code == 0 and r.output.startswith("group,lo,hi,n,success")
+    assert r.exit_code == 0 and r.output.startswith("group,n,success,success_rate,success_ci_lo")
 
 
 def test_summary_groups_a_gridded_parameter_by_value(tmp_path):
@@ -296,9 +296,11 @@ def test_summary_groups_a_gridded_parameter_by_value(tmp_path):
            "--out", out)
     r = invoke("summarize", out, "--by", "dist.roll.observer_frequency", "--json")
     rates = json.loads(r.output)["rates"]
-    assert [x["lo"] for x in rates] == [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25,
-                                        1.5, 1.75, 2.0]
-    assert all(x["n"] == 6 for x in rates)   # 3 controllers x 2 draws
+    grid = [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25, 1.5, 1.75, 2.0]
+    # by value, and split by controller (never pooled): 3 x 13 groups of 2 draws
+    assert [(x["control.kind"], x["dist.roll.observer_frequency.lo"]) for x in rates] == \
+        [(k, f) for k in ("do_ntsmc", "ntsmc_no_observer", "pid") for f in grid]
+    assert all(x["n"] == 2 for x in rates)
 
 
 def test_plot_command_png_and_svg(result_file):
