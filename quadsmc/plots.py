@@ -318,7 +318,8 @@ def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",),
         axes[1, j].set_title("width of the 95 % Wilson interval", fontsize=8)
     fig.colorbar(im, ax=axes[0, :].tolist(), label="success rate [-]")
     fig.colorbar(iw, ax=axes[1, :].tolist(), label="interval width [-]")
-    fig.suptitle(_wrap(f"success rate over {px} × {py}" + (f"; {note}" if note else ""), 90),
+    width = int(fig.get_figwidth() * 10)       # characters that fit at this font size
+    fig.suptitle(_wrap(f"success rate over {px} × {py}" + (f"; {note}" if note else ""), width),
                  fontsize=10)
     return _save(fig, path, fmt)
 
@@ -375,6 +376,8 @@ def histograms(df, metrics: list[str], path: Path, fmt=("png",), split: list[str
             edges = np.linspace(lo_, hi_ if hi_ > lo_ else lo_ + 1.0, 31)
             for (name, sel), c in zip(ser, cols):
                 for flag, ls, what in ((True, "-", "successful"), (False, "--", "failed")):
+                    if not split:      # one series: the two outcomes in two colours as well
+                        c = colors(2)[0 if flag else 1]
                     x = w[sel & (ok == flag) & np.isfinite(w)]
                     if x.size:
                         h = ax.hist(x, bins=edges, histtype="step", lw=1.2, ls=ls, color=c)[2][0]
