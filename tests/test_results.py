@@ -376,3 +376,18 @@ def test_plot_refuses_y_without_x(amp_file):
     r = invoke("plot", amp_file, "--y", "dist.alt.amplitude")
     assert r.exit_code == 2 and "--y: goes with --x" in r.output
     assert sorted(p.name for p in amp_file.parent.iterdir()) == before
+
+
+def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path):
+    """One small real run: the boundary the issue found by hand (yaw ×
+    altitude, not roll × pitch) is the one the figures choose."""
+    out = tmp_path / "amp.parquet"
+    r = invoke("amplitude", "--n", 200, "--out", out, "--plot", "-q")
+    assert r.exit_code == 0, r.output
+    maps = [p.name for p in tmp_path.glob("amp-success-*.png")]
+    assert maps in (["amp-success-dist.alt.amplitude-dist.yaw.amplitude.png"],
+                    ["amp-success-dist.yaw.amplitude-dist.alt.amplitude.png"]), maps
+    data = json.loads(invoke("summarize", out, "--json").output)
+    assert {d["parameter"] for d in data["drivers"][:2]} == {"dist.yaw.amplitude",
+                                                             "dist.alt.amplitude"}
+    assert "mutual information" in data["drivers_method"]
