@@ -439,6 +439,7 @@ def _print_ranking(ranking):
     typer.echo("what explains success: " + "\n  ".join(textwrap.wrap(f"({RANK_METHOD})", 96)))
     if ranking["spread"].max() == 0.0:
         typer.echo("  nothing to rank: every group has the same success rate")
+        return
     w = max(len(p) for p in ranking["parameter"])
     for i, r in enumerate(ranking.itertuples(), 1):
         same = f"  (= {r.same_as})" if r.same_as else ""

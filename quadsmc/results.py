@@ -509,6 +509,9 @@ def summarize(df, by=None, bins: int = 10, metrics: list[str] | None = None, spl
     by = _by_list(by)
     for k in by:
         _check_column(df, k, "--by")
+        if k in rate_columns():
+            raise UserError(f"--by {k}: names a column of the rates table itself; filter on it "
+                            f"instead (--where {k}=True)")
     whole_number("--bins", bins, 1, MAX_BINS)
     metrics = metric_columns(df) if metrics is None else metrics
     for m in metrics:
@@ -603,7 +606,7 @@ def rank_drivers(df, params: list[str], bins: int = 10):
     information: controllers are not pooled). ``spread`` is the largest minus
     the smallest group success rate, averaged over the strata the same way.
     Identical columns (``dist.*.x`` varied together) count once, the others
-    named in ``same_as``.
+    named in ``same_as``; a parameter held at one value is left out.
 
     Returns a DataFrame sorted by ``mutual_information`` (then ``spread``),
     one row per parameter: ``parameter, same_as, kind, groups,
@@ -640,6 +643,8 @@ def rank_drivers(df, params: list[str], bins: int = 10):
             rates = [s[sel & (codes == c)].mean() for c in np.unique(codes[sel])]
             spread += k * (max(rates) - min(rates))
             used += k
+        if np.unique(codes[codes >= 0]).size < 2:
+            continue                         # held at one value (e.g. by --where): no driver
         rows.append({"parameter": p, "same_as": ", ".join(names[1:]), "kind": kind,
                      "groups": int(np.unique(codes[codes >= 0]).size),
                      "mutual_information": mi / used if used else 0.0,

@@ -207,6 +207,9 @@ def test_cli_by_twice_and_mode_labels(fm_file):
         assert x["success_ci_hi"] == pytest.approx(min(hi, 1), abs=1e-12)
     r = invoke("summarize", fm_file, "--by", "dist.roll.observer_frequency")
     assert r.exit_code == 0 and "pid" in r.output and "1.75" in r.output
+    data = json.loads(invoke("summarize", fm_file, "--where", "control.kind=pid", "--json").output)
+    assert "control.kind" not in {d["parameter"] for d in data["drivers"]}   # held at one label
+    assert [x["n"] for x in data["rates"]] == [13 * 20] and data["split"] == []
     r = invoke("summarize", fm_file, "--by", "control.kind", "--by", "control.kind")
     assert r.exit_code == 2 and r.output.count("\n") == 1 and "given twice" in r.output
 
@@ -365,6 +368,7 @@ def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkey
     (["--by", "dist.roll.amplitude", "--by", "dist.pitch.amplitude", "--by",
       "dist.yaw.amplitude", "--by", "dist.alt.amplitude", "--bins", 20], "at most 10000"),
     (["--where", "control.kind=bang"], "control.kind"),
+    (["--by", "success"], "--by success: names a column of the rates table"),
 ])
 def test_bad_summary_input_is_one_line(fm_file, args, fragment):
     r = invoke("summarize", fm_file, *args)
