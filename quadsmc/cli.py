@@ -815,6 +815,25 @@ def plot(
         typer.echo(str(p))
 
 
+@app.command()
+@user_errors
+def report(
+    file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", "-o", help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
+    bins: Annotated[int, typer.Option(help="Bins per axis of the figures (grids by value).")] = 10,
+):
+    """Write one self-contained HTML page of a sweep (figures embedded).
+
+    The sweep definition and the command that reproduces it, the varied
+    parameters ranked by how much they explain success, the success map over the
+    two top-ranked ones, the tables per category (controller, ...) with 95 %
+    Wilson intervals and infeasible successes, and the metric figures.
+    """
+    from .report import write_report
+    typer.echo(str(write_report(file, out=out, bins=bins)))
+
+
 # ---------------------------------------------------------------------------
 # tuning (quadsmc/tune.py)
 # ---------------------------------------------------------------------------

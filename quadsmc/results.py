@@ -571,7 +571,8 @@ def _mutual_information(x: np.ndarray, s: np.ndarray) -> float:
     nz = p > 0
     mi = float((p[nz] * np.log2(p[nz] / (px @ ps)[nz])).sum())
     bias = (table.shape[0] - 1) * (table.shape[1] - 1) / (2 * n * math.log(2))
-    return max(mi - bias, 0.0)
+    mi -= bias
+    return mi if mi > 1e-12 else 0.0     # rounding leaves ~1e-16 for independent columns
 
 
 def driver_codes(df, name: str, bins: int):

@@ -395,3 +395,83 @@ def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path):
     assert {d["parameter"] for d in data["drivers"][:2]} == {"dist.yaw.amplitude",
                                                              "dist.alt.amplitude"}
     assert "mutual information" in data["drivers_method"]
+
+
+# --------------------------------------------------------------------------
+# the HTML report
+# --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def report_file(tmp_path_factory):
+    from quadsmc.sweep import SweepDef
+    from pathlib import Path
+    df, meta = mismatch_frame()
+    sweep = SweepDef.from_toml(Path(__file__).parents[1] / "sweeps" / "frequency_mismatch.toml")
+    meta["sweep"] = sweep.to_dict()
+    out = tmp_path_factory.mktemp("rep") / "fm.parquet"
+    results.write_parquet(df, out, meta)
+    r = invoke("report", out, "--bins", 5)
+    assert r.exit_code == 0, r.output
+    return out.parent / "fm-report.html", sweep
+
+
+def _images(page: str):
+    from html.parser import HTMLParser
+    found = []
+
+    class P(HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            if tag == "img":
+                found.append(dict(attrs)["src"])
+    P().feed(page)
+    return found
+
+
+def test_report_is_one_page_with_every_figure_embedded(report_file):
+    import base64
+    import io
+    import matplotlib.image
+    page = report_file[0].read_text()
+    srcs = _images(page)
+    assert len(srcs) >= 4
+    for src in srcs:
+        assert src.startswith("data:image/png;base64,")       # self-contained
+        img = matplotlib.image.imread(io.BytesIO(base64.b64decode(src.split(",", 1)[1])))
+        assert img.shape[0] > 100 and img.shape[1] > 100
+    for kind in ("do_ntsmc", "ntsmc_no_observer", "pid"):
+        assert f"<td class='l'>{kind}</td>" in page                   # a row per controller
+    assert "95 % Wilson" in page and "What explains success" in page
+    assert "quadsweep run sweep.toml" in page
+
+
+def test_report_definition_reproduces_the_sweep(report_file):
+    import html as html_lib
+    import re
+    import tomllib
+    from quadsmc.sweep import SweepDef
+    page, sweep = report_file[0].read_text(), report_file[1]
+    text = html_lib.unescape(re.search(r"<pre>(.*?)</pre>", page, re.S).group(1))
+    again = SweepDef.from_dict(tomllib.loads(text))
+    assert again.digest == sweep.digest
+
+
+def test_report_refuses_to_replace_a_file_it_did_not_write(tmp_path, amp_file):
+    foreign = tmp_path / "mine.html"
+    foreign.write_text("<p>my notes</p>")
+    r = invoke("report", amp_file, "--out", foreign)
+    assert r.exit_code == 2 and r.output.count("\n") == 1 and "not written by quadsmc" in r.output
+    assert foreign.read_text() == "<p>my notes</p>"
+    r = invoke("report", amp_file, "--out", tmp_path / "x.png")
+    assert r.exit_code == 2 and "an .html file" in r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.html"]
+
+
+@pytest.mark.skipif(not __import__("shutil").which("chromium"),
+                    reason="needs the system's chromium (apt-get install chromium)")
+def test_report_renders_in_headless_chromium_with_every_image_decoded(report_file):
+    import subprocess
+    page = report_file[0]
+    n = len(_images(page.read_text()))
+    dom = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu",
+                          "--dump-dom", page.resolve().as_uri()],
+                         capture_output=True, text=True, timeout=120).stdout
+    assert f'data-images-decoded="{n}/{n}"' in dom
