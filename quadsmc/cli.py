@@ -552,35 +552,118 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
 
 
 def _key_metrics():
-    """The metrics a sweep command prints: error, settling, effort, chattering."""
+    """The metrics a sweep command prints: error, settling, effort, chattering,
+    and the actuator demand (where the file records it)."""
     from .core import layout as L
     keys = ("rms_e_late", "max_abs_e", "settle_time", "max_abs_u", "tv_u")
-    return [f"{k}_{ch}" for k in keys for ch in L.CHANNELS] + ["sat_fraction"]
+    return [f"{k}_{ch}" for k in keys for ch in L.CHANNELS] + [
+        "sat_fraction", "max_rotor_speed", "max_thrust_weight"]
+
+
+def _fmt_rate(rate, lo, hi) -> str:
+    """A success rate and its 95 % interval: ``54.3% [51.2, 57.4]``."""
+    if isinstance(rate, float) and math.isnan(rate):
+        return "—"
+    return f"{rate:.1%} [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def _key_columns(rates) -> list[str]:
+    from .results import rate_columns
+    return [c for c in rates.columns if c not in rate_columns()
+            and not c.endswith((".lo", ".hi"))]
 
 
 def _print_summary(rates, quants):
-    from .console import table
+    """Overall (no groups) or per group of the categorical split."""
+    keys = _key_columns(rates)
+    if keys:
+        typer.echo(f"split by {', '.join(keys)} (never pooled); success = not diverged and every "
+                   "channel settled into its band; [95 % Wilson interval]")
+        _print_groups(rates, quants, keys, p50=False)
+        _print_quantiles(quants, keys)
+        return
     r = rates.iloc[0]
-    typer.echo(f"success {r.success_rate:.1%} ({r.success} of {r.n}: not diverged and every "
-               f"channel settled into its band)   diverged {r.diverged_rate:.1%}")
-    table(["metric", "unit", "finite", "p5", "p50", "p95", "max"],
-          [[q.metric, q.unit, f"{q.count:d}", *(_fmt(v) for v in (q.p5, q.p50, q.p95, q.max))]
-           for q in quants.itertuples()], left=2)
+    typer.echo(f"success {_fmt_rate(r.success_rate, r.success_ci_lo, r.success_ci_hi)} "
+               f"({r.success} of {r.n}: not diverged and every channel settled into its band; "
+               f"[95 % Wilson interval])   diverged {_fmt_pct(r.diverged_rate)}")
+    typer.echo(_feasibility_line(r))
+    _print_quantiles(quants, [])
+
+
+def _feasibility_line(r) -> str:
+    if isinstance(r.success_infeasible, float) and math.isnan(r.success_infeasible):
+        return "feasibility: not recorded in this file (no 'feasible' column)"
+    return (f"success & infeasible: {int(r.success_infeasible)} ({_fmt_pct(r.success_infeasible_rate)}"
+            f" of all) succeeded only with more thrust than metric.thrust_weight_limit × m g; "
+            f"feasible success {_fmt_rate(r.feasible_success_rate, r.feasible_success_ci_lo, r.feasible_success_ci_hi)}")
+
+
+def _print_quantiles(quants, keys):
+    from .console import table
+    if quants.empty:
+        return
+    table(["metric", "unit", *keys, "finite", "p5", "p50", "p95", "max"],
+          [[r["metric"], r["unit"], *(str(r[k]) for k in keys), f"{r['count']:d}",
+            *(_fmt(float(r[c])) for c in ("p5", "p50", "p95", "max"))]
+           for r in quants.to_dict(orient="records")], left=2 + len(keys))
+
+
+def _print_groups(rates, quants, keys, p50=True):
+    """One line per group: its level of each key, n, success with interval,
+    divergence, infeasible successes (and the p50 of each metric)."""
+    from .console import table
+    ms = list(dict.fromkeys(quants["metric"])) if p50 and not quants.empty else []
+    feas = not rates["success_infeasible"].isna().all()
+    rows = []
+    for r in rates.to_dict(orient="records"):
+        row = [*(str(r[k]) for k in keys), f"{r['n']:d}",
+               _fmt_rate(r["success_rate"], r["success_ci_lo"], r["success_ci_hi"]),
+               _fmt_pct(r["diverged_rate"])]
+        if feas:
+            row.append(f"{int(r['success_infeasible']):d}")
+        if ms:
+            med = quants[quants["group"] == r["group"]].set_index("metric")["p50"]
+            row += [_fmt(float(med[m])) for m in ms]
+        rows.append(row)
+    table([*keys, "n", "success [95 % CI]", "diverged", *(["succ&infeas"] if feas else []),
+           *("p50 " + m for m in ms)], rows, left=len(keys))
+    if not feas:
+        typer.echo("feasibility: not recorded in this file (no 'feasible' column)")
+
+
+def _print_ranking(ranking):
+    from .results import RANK_METHOD
+    import textwrap
+    typer.echo("what explains success: " + "\n  ".join(textwrap.wrap(f"({RANK_METHOD})", 96)))
+    if ranking["spread"].max() == 0.0:
+        typer.echo("  nothing to rank: every group has the same success rate")
+        return
+    w = max(len(p) for p in ranking["parameter"])
+    for i, r in enumerate(ranking.itertuples(), 1):
+        same = f"  (= {r.same_as})" if r.same_as else ""
+        typer.echo(f"{i:3d}. {r.parameter:{w}}  {r.mutual_information:7.4f} bit  "
+                   f"spread {r.spread:5.2f}  {r.groups} {r.kind}{same}")
 
 
 def _plots(df, meta, path, bins, svg, x, y, metric):
+    """The robustness figures of a sweep (logic in plots.py and results.py):
+    the ranking of the drivers of failure, each varied parameter against its
+    metric, the success map over --x/--y or the two top-ranked parameters,
+    histograms; all split by the categorical parameters that vary."""
     from .core import layout as L
-    from .plots import histograms, metric_vs_param, success_map
-    varied = [v for v in meta.get("varied", []) if v in df.columns]
+    from .plots import histograms, metric_vs_param, ranking_figure, success_map
+    from .budget import MAX_BINS, whole_number
+    from .results import boundary_pair, is_numeric, rank_drivers, varied_columns
+    varied = varied_columns(df, meta)
     xs = [x] if x else varied
     if not xs:
         raise UserError("plot: the file names no varied parameter; pass --x PARAM")
-    from .budget import MAX_BINS, whole_number
-    from .results import is_numeric
     whole_number("--bins", bins, 1, MAX_BINS)
     for p in xs + ([y] if y else []):
         if p not in df.columns:
             raise UserError(f"--x/--y {p}: not a column of this result")
+    if y and not x:
+        raise UserError("--y: goes with --x (the map's other axis)")
     if metric and metric not in df.columns:
         raise UserError(f"--metric {metric}: not a column of this result")
     if metric and not is_numeric(df[metric]):
@@ -590,17 +673,27 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     stem = path.name.removesuffix(".parquet")
     base = path.parent / stem
     written = []
+    ranking = rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
+    if ranking is not None and len(ranking):
+        written += ranking_figure(ranking, Path(f"{base}-drivers"), fmt)
     for p in xs:
         ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
         ms = [metric] if metric else ([f"rms_e_late_{ch}"] if ch else
                                       [f"rms_e_late_{c}" for c in L.CHANNELS])
         for m in ms:
             written += metric_vs_param(df, p, m, bins, Path(f"{base}-{m}-vs-{p}"), fmt)
-    pair = (x, y) if (x and y) else (tuple(varied[:2]) if len(varied) >= 2 and not x else None)
+    if x and y:
+        pair, note = (x, y), "chosen by hand (--x/--y)"
+    elif not x and ranking is not None:
+        pair, note = boundary_pair(ranking), "the two parameters that explain success best"
+    else:
+        pair = None
     if pair:
-        written += success_map(df, pair[0], pair[1], bins, Path(f"{base}-success-{pair[0]}-{pair[1]}"), fmt)
+        written += success_map(df, pair[0], pair[1], bins,
+                               Path(f"{base}-success-{pair[0]}-{pair[1]}"), fmt, note=note)
     hist = [m for k in ("rms_e_late", "max_abs_e", "settle_time", "tv_u")
             for m in (f"{k}_{c}" for c in L.CHANNELS) if m in df.columns]
+    hist += [m for m in ("max_thrust_weight",) if m in df.columns]
     written += histograms(df, hist, Path(f"{base}-histograms"), fmt)
     return written
 
@@ -781,7 +874,7 @@ def _compare_csv(result: Path) -> Path:
         try:
             with open(csv_path) as fh:
                 ours = (os.path.isfile(csv_path) and not os.path.islink(csv_path)
-                        and fh.readline().strip() == ",".join(COMPARE_COLUMNS))
+                        and fh.readline().strip().startswith(",".join(COMPARE_COLUMNS[:3])))
         except (OSError, UnicodeDecodeError):
             ours = False
         if not ours:
@@ -792,7 +885,7 @@ def _compare_csv(result: Path) -> Path:
 
 #: The columns of compare's printed table: (column of results.compare_table,
 #: header, unit); the JSON (--json) and the CSV carry every column at full precision.
-COMPARE_PRINTED = (("n", "n", ""), ("success_rate", "success", ""),
+COMPARE_PRINTED = (("n", "n", ""), ("success_rate", "success [95 % CI]", ""),
                    ("diverged_rate", "diverged", ""),
                    ("rms_e_angles_p50", "RMS e angles p50", "[rad]"), ("rms_e_angles_p95", "p95", "[rad]"),
                    ("rms_e_alt_p50", "RMS e alt p50", "[m]"), ("rms_e_alt_p95", "p95", "[m]"),
@@ -805,19 +898,32 @@ def _print_compare(table):
     from .console import table as print_table
     typer.echo("per controller (quantiles over the samples that did not diverge):")
 
-    def cell(col, v):
+    def cell(col, r):
+        if col == "success_rate":
+            return _fmt_rate(r["success_rate"], r["success_ci_lo"], r["success_ci_hi"])
+        v = r[col]
         return f"{v:d}" if col == "n" else _fmt_pct(v) if col.endswith("_rate") else _fmt(v)
     print_table(["controller", *(h for _, h, _ in COMPARE_PRINTED)],
-                [[r["controller"], *(cell(c, r[c]) for c, _, _ in COMPARE_PRINTED)]
+                [[r["controller"], *(cell(c, r) for c, _, _ in COMPARE_PRINTED)]
                  for r in table.to_dict(orient="records")],
                 units=["", *(u for _, _, u in COMPARE_PRINTED)])
+    if not table["success_infeasible_rate"].isna().all():
+        typer.echo("success & infeasible (succeeded only with more thrust than "
+                   "metric.thrust_weight_limit × m g): " + ", ".join(
+                       f"{r.controller} {_fmt_pct(r.success_infeasible_rate)}"
+                       for r in table.itertuples()))
 
 
 @command("summarize")
 @user_errors
 def summarize(
-    file: Annotated[Path, typer.Argument(metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
-    by: Annotated[Optional[str], typer.Option(metavar="NAME", help="Group by bins of this parameter (or metric).")] = None,
+    file: Annotated[Path, typer.Argument(
+        metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
+    by: Annotated[Optional[list[str]], typer.Option(
+        metavar="NAME",
+        help="Group by this parameter or metric; repeat to group by every combination "
+             "(--by A --by B). A mode groups by label, a grid by value, anything else by "
+             "--bins equal-width bins.")] = None,
     bins: Annotated[int, typer.Option(metavar="N", help="Number of equal-width bins for --by "
                                            "(a gridded parameter, with few repeated values, is grouped by value).")] = 10,
     metric: Annotated[Optional[list[str]], typer.Option(
@@ -828,10 +934,19 @@ def summarize(
         help="Only the samples whose column NAME equals VALUE (repeatable; modes by label, "
              "e.g. control.kind=pid).")] = None,
     csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON {rates, quantiles}.")] = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print JSON {rates, quantiles, drivers}.")] = False,
 ):
-    """Success rate and metric quantiles of a sweep, overall or per bin.
+    """Success rate and metric quantiles of a sweep, overall or per group, and
+    the varied parameters ranked by how much they explain success.
 
+    Every group is also split by the categorical parameters that vary in the
+    file (control.kind, control.switching, ...): controllers are never pooled.
+    Success rates carry a 95 % Wilson interval; 'success & infeasible' counts
+    the successes that needed more thrust than metric.thrust_weight_limit × m g.
+    The ranking: mutual information (bits, bias-corrected) between success and
+    each parameter's groups (labels, grid values or equal-count bins) within each
+    combination of the other categorical parameters (docs/results.md).
     Quantiles (5, 50, 95 %) and maximum are over finite values; success means
     not diverged and every channel settled into its band (metric.<ch>.band).
     """
@@ -844,43 +959,33 @@ def summarize(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
-    df = _filter(df, where or [])
-    if by is None:
-        metrics = metric
-    else:
-        metrics = metric or [f"rms_e_late_{ch}" for ch in L.CHANNELS]
+    df = results.where(df, where or [])
+    metrics = metric if (metric or not by) else [f"rms_e_late_{ch}" for ch in L.CHANNELS]
     rates, quants = results.summarize(df, by=by, bins=bins, metrics=metrics)
-    if csv and as_json:
-        raise UserError("--csv and --json: choose one")
+    varied = results.varied_columns(df, meta)
+    ranking = results.rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
     if csv:
         typer.echo(rates.to_csv(index=False), nl=False)
         typer.echo(quants.to_csv(index=False), nl=False)
         return
     if as_json:
-        typer.echo(json.dumps({"file": str(file), "by": by, "rates": _records(rates),
-                               "quantiles": _records(quants)}, indent=1))
+        typer.echo(json.dumps({"file": str(file), "by": by or [],
+                               "split": results.split_columns(df, exclude=by or []),
+                               "rates": _records(rates), "quantiles": _records(quants),
+                               "drivers": [] if ranking is None else _records(ranking),
+                               "drivers_method": results.RANK_METHOD}, indent=1))
         return
     sweep_name = meta.get("sweep", {}).get("name", "?")
     typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples"
                + ("" if meta.get("complete", True) else f" (INCOMPLETE: {meta.get('n_done')} of {meta.get('n_total')})"))
-    if by is None:
+    if ranking is not None and len(ranking):
+        _print_ranking(ranking)
+    if not by:
         _print_summary(rates, quants)
         return
-    ms = list(dict.fromkeys(quants["metric"]))
-    head = f"{by + ' in':>24} {'n':>6} {'success':>8} {'diverged':>8} " + " ".join(f"{'p50 ' + m:>22}" for m in ms)
-    typer.echo(head)
-    from .params import MODE, SPECS, format_value
-    spec = SPECS.get(by)
-    for r in rates.itertuples():
-        if isinstance(r.lo, str):
-            span = r.lo
-        elif spec is not None and spec.kind == MODE:
-            span = format_value(spec, r.lo)
-        else:
-            span = f"{r.lo:.4g}" if r.lo == r.hi else f"[{r.lo:.4g}, {r.hi:.4g}]"
-        med = quants[quants["group"] == r.group].set_index("metric")["p50"]
-        typer.echo(f"{span:>24} {r.n:6d} {_fmt_pct(r.success_rate):>8} {_fmt_pct(r.diverged_rate):>8} "
-                   + " ".join(f"{_fmt(float(med[m])):>22}" for m in ms))
+    keys = _key_columns(rates)
+    typer.echo(f"groups: {' x '.join(keys)}; success [95 % Wilson interval]")
+    _print_groups(rates, quants, keys)
 
 
 def _clean(v):
@@ -895,25 +1000,9 @@ def _records(df):
 
 
 def _filter(df, where):
-    """Rows whose column equals the value of each NAME=VALUE."""
-    from .params import SPECS, parse_value
-    for text in where:
-        name, sep, value = text.partition("=")
-        name = name.strip()
-        if not sep:
-            raise UserError(f"--where {text}: expected NAME=VALUE")
-        if name not in df.columns:
-            raise UserError(f"--where {name}: not a column of this result")
-        if name in SPECS:
-            from .frames import codes_of     # a mode column holds labels (or old codes)
-            v = parse_value(name, value.strip())
-            df = df[(codes_of(df[name], name) if SPECS[name].kind == "mode"
-                     else df[name].to_numpy(float)) == v]
-        else:
-            df = df[df[name].astype(str) == value.strip()]
-        if df.empty:
-            raise UserError(f"--where {text}: no sample matches")
-    return df
+    """Rows whose column equals the value of each NAME=VALUE (results.where)."""
+    from .results import where as where_rows
+    return where_rows(df, where)
 
 
 def _fmt_pct(x):
@@ -928,7 +1017,8 @@ def plot(
     x: Annotated[Optional[str], typer.Option(
         metavar="NAME", help="Parameter on the x axis (default: each varied one).")] = None,
     y: Annotated[Optional[str], typer.Option(
-        metavar="NAME", help="Second parameter, for a success map over (x, y).")] = None,
+        metavar="NAME", help="Second parameter, with --x, for a success map over (x, y) (default: "
+                             "the map over the two parameters that explain success best).")] = None,
     metric: Annotated[Optional[str], typer.Option(
         "--metric", "-m", metavar="NAME",
         help="Metric against x (default: rms_e_late of x's channel).")] = None,
@@ -940,10 +1030,16 @@ def plot(
              "names get a suffix.")] = None,
     quiet: QuietOpt = False,
 ):
-    """Figures of a sweep, written beside the file.
+    """Figures of a sweep, written beside the file (how to read them: docs/results.md).
 
-    A metric against a parameter (binned median, 5-95 % band, success rate,
-    failures marked), a success map over two parameters, metric histograms.
+    The varied parameters ranked by how much they explain success (mutual
+    information, bits, between success and each parameter's groups: labels,
+    grid values or equal-count bins, within each label of the other categorical
+    parameters); a metric against a parameter (median, 5-95 % band, success rate
+    with its 95 % Wilson interval); the success map over the two top-ranked
+    parameters, or over --x and --y; histograms split by success. Every figure
+    draws one line or panel per label of a categorical parameter that varies
+    (control.kind, ...), never a pooled one; axes carry the file's units.
     """
     from . import results
     df, meta = results.read_results(file)
@@ -958,6 +1054,25 @@ def plot(
     written = _plots(df, meta, target, bins, svg, x, y, metric)
     for p in written if not quiet else ():
         typer.echo(str(p))
+
+
+@app.command()
+@user_errors
+def report(
+    file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", "-o", help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
+    bins: Annotated[int, typer.Option(help="Bins per axis of the figures (grids by value).")] = 10,
+):
+    """Write one self-contained HTML page of a sweep (figures embedded).
+
+    The sweep definition and the command that reproduces it, the varied
+    parameters ranked by how much they explain success, the success map over the
+    two top-ranked ones, the tables per category (controller, ...) with 95 %
+    Wilson intervals and infeasible successes, and the metric figures.
+    """
+    from .report import write_report
+    typer.echo(str(write_report(file, out=out, bins=bins)))
 
 
 # ---------------------------------------------------------------------------
