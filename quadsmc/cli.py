@@ -205,6 +205,7 @@ EXAMPLES = {
     "sweeps": "quadsweep sweeps",
     "init": "quadsweep init amplitude my.toml",
     "schema": "quadsweep schema > sweep.schema.json",
+    "report": "quadsweep report results/amplitude.parquet",
 }
 
 
@@ -1056,13 +1057,15 @@ def plot(
         typer.echo(str(p))
 
 
-@app.command()
+@command("report")
 @user_errors
 def report(
-    file: Annotated[Path, typer.Argument(help="A quadsmc sweep result (Parquet file or parts directory).")],
+    file: Annotated[Path, typer.Argument(
+        metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
     out: Annotated[Optional[Path], typer.Option(
-        "--out", "-o", help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
-    bins: Annotated[int, typer.Option(help="Bins per axis of the figures (grids by value).")] = 10,
+        "--out", "-o", metavar="PATH",
+        help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
+    bins: Annotated[int, typer.Option(metavar="N", help="Bins per axis of the figures (grids by value).")] = 10,
 ):
     """Write one self-contained HTML page of a sweep (figures embedded).
 

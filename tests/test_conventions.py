@@ -152,8 +152,11 @@ def test_sweep_json_matches_the_table(tmp_path):
     assert table.exit_code == 0
     lines = table.stdout.splitlines()
     rate = doc["rates"][0]
-    assert f"success {_fmt_pct(rate['success_rate'])} ({rate['success']} of {rate['n']}" in lines[1]
-    rows = {line.split()[0]: line.split() for line in lines[2:]}
+    ci = f"[{100 * rate['success_ci_lo']:.1f}, {100 * rate['success_ci_hi']:.1f}]"
+    assert (f"success {_fmt_pct(rate['success_rate'])} {ci} ({rate['success']} of {rate['n']}"
+            in lines[1])
+    assert lines[2].startswith("success & infeasible: " + str(int(rate["success_infeasible"])))
+    rows = {line.split()[0]: line.split() for line in lines[3:]}
     assert len(doc["quantiles"]) == len(rows) - 1                 # and the header row
     for q in doc["quantiles"]:
         cells = rows[q["metric"]]

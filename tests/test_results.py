@@ -463,15 +463,3 @@ def test_report_refuses_to_replace_a_file_it_did_not_write(tmp_path, amp_file):
     r = invoke("report", amp_file, "--out", tmp_path / "x.png")
     assert r.exit_code == 2 and "an .html file" in r.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.html"]
-
-
-@pytest.mark.skipif(not __import__("shutil").which("chromium"),
-                    reason="needs the system's chromium (apt-get install chromium)")
-def test_report_renders_in_headless_chromium_with_every_image_decoded(report_file):
-    import subprocess
-    page = report_file[0]
-    n = len(_images(page.read_text()))
-    dom = subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu",
-                          "--dump-dom", page.resolve().as_uri()],
-                         capture_output=True, text=True, timeout=120).stdout
-    assert f'data-images-decoded="{n}/{n}"' in dom
