@@ -5,6 +5,8 @@ in the compiled kernel.
 """
 from __future__ import annotations
 
+import os
+
 import contextlib
 import enum
 from collections.abc import Iterable, Mapping
@@ -162,26 +164,37 @@ class Trajectory:
                 f"overrides: {over or 'none (the paper scenario)'})")
 
     def plot(self, out_dir, *, overwrite: bool = False) -> list:
-        """Write the standard figures (the paper's figures 4-15, one PNG each,
-        and ``overview.png``) into ``out_dir`` (made if missing) and return
-        their paths. Existing figures there are replaced only with
-        ``overwrite``; otherwise nothing is written and a UserError names one."""
+        """Write the standard figures into ``out_dir`` (made if missing) and
+        return their paths: the paper's figures 4-15 (one PNG each),
+        ``overview.png``, ``sliding.png``, and the tracking figures
+        ``path3d.png`` and ``tracking_error.png``. Existing figures there are
+        replaced only with ``overwrite``; otherwise nothing is written and a
+        UserError names one."""
+        import shutil
+        import tempfile
         from pathlib import Path
 
         from .core import layout as L
         from .errors import UserError
-        from .plots import PAPER_FIGURES, trajectory_figures
+        from .path_plots import tracking_figures
+        from .plots import trajectory_figures
         out_dir = Path(out_dir)
-        if not overwrite and out_dir.is_dir():
-            names = {"overview.png"} | {f"fig{k:02d}_" for v in PAPER_FIGURES.values() for k in v}
-            taken = sorted(p.name for p in out_dir.iterdir()
-                           if p.name == "overview.png" or p.name[:6] in names)
-            if taken:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.figs-"))
+        try:
+            refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
+            drawn = trajectory_figures(self.frame, refs, tmp) + tracking_figures(self.frame, tmp)
+            names = sorted(p.name for p in drawn)
+            taken = [n for n in names if (out_dir / n).exists()]
+            if taken and not overwrite:
                 raise UserError(f"{out_dir / taken[0]}: exists; pass overwrite=True to replace "
                                 "the figures")
-        out_dir.mkdir(parents=True, exist_ok=True)
-        refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
-        return trajectory_figures(self.frame, refs, out_dir)
+            out_dir.mkdir(parents=True, exist_ok=True)
+            for n in names:
+                os.replace(tmp / n, out_dir / n)
+            return [out_dir / n for n in names]
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
 
     def to_xarray(self):
         """The trajectory as an ``xarray.Dataset`` over the dimension ``t``: one

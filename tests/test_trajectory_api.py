@@ -37,7 +37,9 @@ def test_plot_writes_the_standard_figures_and_never_replaces_them(traj, tmp_path
     written = traj.plot(out)
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(p.name for p in written)
-    assert len(written) == 4 * 3 + 1 and "overview.png" in names     # figures 4-15 and the overview
+    # figures 4-15, the overview, the sliding variables, the path and the tracking errors
+    assert len(written) == 4 * 3 + 4 and {"overview.png", "sliding.png", "path3d.png",
+                                          "tracking_error.png"} <= set(names)
     assert all(p.stat().st_size > 1000 and p.read_bytes()[:4] == b"\x89PNG" for p in written)
     before = {p: p.stat().st_mtime_ns for p in written}
     with pytest.raises(UserError, match="exists; pass overwrite=True"):
