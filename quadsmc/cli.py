@@ -232,6 +232,9 @@ ParamsOpt = Annotated[Optional[Path], typer.Option(
     help="A parameter file of NAME = VALUE lines (e.g. the best.toml of 'quadsweep tune'), "
          "applied before --set, which still overrides it.")]
 
+ResultArg = Annotated[Path, typer.Argument(
+    metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")]
+
 QuietOpt = Annotated[bool, typer.Option(
     "--quiet", "-q", help="Print errors only: no notice, progress, table or file list "
                           "(what --json asks for is still printed).")]
@@ -918,8 +921,7 @@ def _print_compare(table):
 @command("summarize")
 @user_errors
 def summarize(
-    file: Annotated[Path, typer.Argument(
-        metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
+    file: ResultArg,
     by: Annotated[Optional[list[str]], typer.Option(
         metavar="NAME",
         help="Group by this parameter or metric; repeat to group by every combination "
@@ -1013,8 +1015,7 @@ def _fmt_pct(x):
 @command("plot")
 @user_errors
 def plot(
-    file: Annotated[Path, typer.Argument(
-        metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
+    file: ResultArg,
     x: Annotated[Optional[str], typer.Option(
         metavar="NAME", help="Parameter on the x axis (default: each varied one).")] = None,
     y: Annotated[Optional[str], typer.Option(
@@ -1060,8 +1061,7 @@ def plot(
 @command("report")
 @user_errors
 def report(
-    file: Annotated[Path, typer.Argument(
-        metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")],
+    file: ResultArg,
     out: Annotated[Optional[Path], typer.Option(
         "--out", "-o", metavar="PATH",
         help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
