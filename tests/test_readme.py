@@ -53,11 +53,15 @@ def _norm(line):
 
 
 def _shown_commands():
+    """(command, the lines shown after it) for each ``$ quadsweep`` line of a
+    text block; a block may hold several commands."""
     out = []
     for block in _blocks("text"):
-        lines = block.rstrip("\n").splitlines()
-        if lines and lines[0].startswith("$ quadsweep "):
-            out.append((lines[0][2:], lines[1:]))
+        for line in block.rstrip("\n").splitlines():
+            if line.startswith("$ quadsweep "):
+                out.append((line[2:], []))
+            elif out and block.startswith("$ "):
+                out[-1][1].append(line)
     return out
 
 
@@ -99,3 +103,18 @@ def test_speed_table_is_the_benchmark_file_it_names():
             assert float(ns.replace(",", "")) == pytest.approx(round(value, digits)), name
             checked += 1
     assert checked >= 3
+
+
+def test_python_example_prints_what_is_shown(tmp_path):
+    """The README's Python block, run as it stands; the text block after it
+    holds lines of what it prints."""
+    m = re.search(r"```python\n(.*?)```\s*```text\n(.*?)```", README, re.S)
+    assert m, "a Python example followed by its output"
+    script = tmp_path / "example.py"
+    script.write_text(m.group(1))
+    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=600, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert proc.returncode == 0, proc.stderr
+    got = [_norm(x) for x in proc.stdout.splitlines()]
+    for line in m.group(2).strip().splitlines():
+        assert _norm(line) in got, f"README shows {line!r}; the example printed:\n{proc.stdout}"
