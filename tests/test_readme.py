@@ -93,7 +93,7 @@ def test_shown_output_is_what_the_command_prints(cmd, shown, workdir):
 def test_speed_table_is_the_benchmark_file_it_names():
     m = re.search(r"\((benchmarks/results/[\w.-]+\.json)\)", README)
     assert m, "the speed section names its result file"
-    rows = {r["name"]: r for r in json.loads((ROOT / m.group(1)).read_text())["rows"]}
+    rows = {r["name"]: r for r in json.loads((ROOT / m.group(1)).read_text())["rows"] if "name" in r}
     table = re.findall(r"^\| ([^|]+?) \| ([\d,]+(?:\.\d+)?) \|", README, re.M)
     checked = 0
     for name, ns in table:
