@@ -375,11 +375,7 @@ def simulate(
                                       horizon=scenario["sim.horizon"], metrics=traj.metrics)
             results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
             if plot:
-                from .plots import trajectory_figures
-                refs = {ch: scenario[f"ref.{ch}"] for ch in L.CHANNELS}
-                trajectory_figures(traj.frame, refs, tmp)
-                from .path_plots import tracking_figures
-                tracking_figures(traj.frame, tmp)
+                traj.plot(tmp, overwrite=True)     # the figures Trajectory.plot draws
             # the marker: what quadsmc wrote here, so --overwrite may replace it
             (tmp / outputs.MARKER).write_text(results.dumps(
                 {"kind": "trajectory", "files": sorted(os.listdir(tmp)), "meta": meta}))

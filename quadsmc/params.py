@@ -478,11 +478,11 @@ def validate_table(table: np.ndarray) -> None:
 def reference_bound(table: np.ndarray, ch_i: int) -> np.ndarray:
     """The largest |r(t)| of channel ``ch_i``'s reference over [0, horizon],
     per row (SPEC §11; the sine's bound |r0| + |A| is reached or approached)."""
-    col = lambda f: table[:, L.ch_col(ch_i, f)]   # noqa: E731
-    kind, r0, amp = col(L.F_RKIND), col(L.F_REF), col(L.F_RAMP)
+    kind, r0, amp, rate, t0 = (table[:, L.ch_col(ch_i, f)]
+                               for f in (L.F_RKIND, L.F_REF, L.F_RAMP, L.F_RRATE, L.F_RT0))
     horizon = table[:, column("sim.horizon")]
     moved = np.maximum(np.abs(r0), np.abs(r0 + amp))
-    ramp_end = r0 + col(L.F_RRATE) * np.maximum(horizon - col(L.F_RT0), 0.0)
+    ramp_end = r0 + rate * np.maximum(horizon - t0, 0.0)
     return np.select(
         [kind == L.RK_STEP, kind == L.RK_RAMP, kind == L.RK_SINE, kind == L.RK_QUINTIC],
         [moved, np.maximum(np.abs(r0), np.abs(ramp_end)), np.abs(r0) + np.abs(amp), moved],

@@ -33,6 +33,7 @@ from pathlib import Path
 import pytest
 
 from test_readme import _norm
+from test_readme import first_missing as readme_first_missing
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -77,18 +78,7 @@ def transcripts(text: str) -> list[tuple[str, list[str]]]:
 
 def first_missing(shown: list[str], printed: str) -> str | None:
     """The first shown line that is not in ``printed`` (in order), or None."""
-    got = [_dnorm(x) for x in printed.splitlines()]
-    i = 0
-    for line in shown:
-        if line.strip() in ("...", "…"):
-            continue
-        want = _dnorm(line)
-        while i < len(got) and got[i] != want:
-            i += 1
-        if i == len(got):
-            return line
-        i += 1
-    return None
+    return readme_first_missing(shown, printed, norm=_dnorm)
 
 
 def run(cmd: str, cwd: Path) -> subprocess.CompletedProcess:

@@ -52,6 +52,23 @@ def _norm(line):
     return " ".join(line.split())
 
 
+def first_missing(shown: list[str], printed: str, norm=_norm) -> str | None:
+    """The first shown line that is not in ``printed`` (in order, each line
+    through ``norm``; ``...`` lines skipped), or None."""
+    got = [norm(x) for x in printed.splitlines()]
+    i = 0
+    for line in shown:
+        if line.strip() in ("...", "…"):
+            continue
+        want = norm(line)
+        while i < len(got) and got[i] != want:
+            i += 1
+        if i == len(got):
+            return line
+        i += 1
+    return None
+
+
 def _shown_commands():
     """(command, the lines shown after it) for each ``$ quadsweep`` line of a
     text block; a block may hold several commands."""
@@ -77,17 +94,9 @@ def test_shown_output_is_what_the_command_prints(cmd, shown, workdir):
     proc = subprocess.run([sys.executable, "-m", "quadsmc.cli", *argv[1:]], cwd=workdir,
                           capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    got = [_norm(x) for x in proc.stdout.splitlines()]
-    i = 0
-    for line in shown:
-        if line.strip() in ("...", "…"):
-            continue
-        want = _norm(line)
-        while i < len(got) and got[i] != want:
-            i += 1
-        assert i < len(got), f"{cmd}: README shows\n  {line}\nwhich is not in its output:\n" + \
-            proc.stdout
-        i += 1
+    miss = first_missing(shown, proc.stdout)
+    assert miss is None, f"{cmd}: README shows\n  {miss}\nwhich is not in its output:\n" + \
+        proc.stdout
 
 
 def test_speed_table_is_the_benchmark_file_it_names():
