@@ -13,6 +13,11 @@
   ``simulate`` (the trace driver, a traced run's extra compile). A second
   fresh process times a first ``simulate`` alone (``quadsweep simulate``'s
   cold start).
+* cold commands: ``quadsweep amplitude``, ``compare`` and ``run
+  sweeps/frequency_mismatch.toml`` with a few samples each, each a fresh
+  process with an empty ``NUMBA_CACHE_DIR``, whole process wall: the compile
+  of everything that study needs (since the drivers are compiled per set of
+  option loops, only the loops the study uses), plus start-up and a tiny run.
 
 ``--python`` and ``--repo`` run all of it with another checkout and its venv
 (e.g. the kernel before the rewrite: ``git worktree add /tmp/oldk cc6fbb0``,
@@ -84,6 +89,25 @@ def _cold(python: str, cwd: Path, mode: str) -> dict:
     return out
 
 
+#: study -> CLI arguments of a tiny run of it (compile-bound)
+COLD_COMMANDS = {
+    "amplitude": ["amplitude", "--n", "16"],
+    "compare": ["compare", "--n", "4"],
+    "frequency_mismatch": ["run", "sweeps/frequency_mismatch.toml", "--n", "1"],
+}
+
+
+def _cold_commands(cli: list[str], repo: Path, tmp: Path) -> dict:
+    out = {}
+    for name, args in COLD_COMMANDS.items():
+        with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache, MPLBACKEND="Agg")
+            args = [str(repo / a) if a.startswith("sweeps/") else a for a in args]
+            out[name] = _wall(cli + args + ["--out", str(tmp / f"cold-{name}.parquet")], repo, env)
+        print(f"  cold: {name} (empty cache, whole process) {out[name]:.1f} s", flush=True)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.endtoend",
                                  description=__doc__.split("\n\n")[0],
@@ -93,6 +117,8 @@ def main(argv=None) -> int:
                     help="checkout whose sweeps/ to use, and the working directory")
     ap.add_argument("--repeats", type=int, default=2, help="runs of each CLI command")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile processes")
+    ap.add_argument("--only-cold-commands", action="store_true",
+                    help="only the cold commands (each study's first run with an empty cache)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     repo = args.repo.resolve()
@@ -105,6 +131,13 @@ def main(argv=None) -> int:
     cli = _cli(args.python)
     with tempfile.TemporaryDirectory(prefix="e2e-") as tmp:
         tmp = Path(tmp)
+        if not args.no_cold:
+            res["cold_commands_s"] = _cold_commands(cli, repo, tmp)
+        if args.only_cold_commands:
+            print(json.dumps(res, indent=1))
+            if args.json:
+                args.json.write_text(json.dumps(res, indent=1))
+            return 0
         # warm numba's default cache (a compile the first time), not timed as a result
         t = _wall([args.python, "-c", "import quadsmc; quadsmc.simulate({'sim.horizon': 1e-3}); "
                    "quadsmc.run_table(quadsmc.make_table(1, {'sim.horizon': 1e-3}))"], repo, env)

@@ -201,7 +201,7 @@ EXAMPLES = {
     "summarize": "quadsweep summarize results/amplitude.parquet --by dist.yaw.amplitude --bins 5",
     "plot": "quadsweep plot results/amplitude.parquet --x dist.roll.amplitude --svg",
     "tune": "quadsweep tune sweeps/tune.toml --trials 50",
-    "warmup": "NUMBA_CACHE_DIR=/shared/numba quadsweep warmup",
+    "warmup": "NUMBA_CACHE_DIR=/shared/numba quadsweep warmup amplitude compare",
     "sweeps": "quadsweep sweeps",
     "init": "quadsweep init amplitude my.toml",
     "schema": "quadsweep schema > sweep.schema.json",
@@ -362,7 +362,7 @@ def simulate(
     plot = _plot_wanted(plot, plots)
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
-    _warm(quiet)                                      # input checked: compile (once) now
+    _warm(quiet, lambda: _paths_of(scenario.row[None, :]))     # input checked: compile now
     with outputs.OutputLock(out):
         outputs.check_target(out, overwrite=overwrite)   # again, under the lock
         traj = run_one(scenario, every=every)
@@ -487,12 +487,20 @@ class Backend:
                             n_threads=threads or 1)
 
 
-def _warm(quiet: bool):
+def _paths_of(table):
+    """The option loops ``table``'s rows need (core.blocked.table_paths)."""
+    from .core.blocked import table_paths
+    return table_paths(table)
+
+
+def _warm(quiet: bool, paths=None):
     """Compile or load the kernels now, with the notice on stderr if a compile
-    is coming (quadsmc/warm.py), so that what follows is timed without it."""
+    is coming (quadsmc/warm.py), so that what follows is timed without it.
+    ``paths``: the option-path mask of what will run, or a function giving it
+    (default: the paper scenario's)."""
     from .console import notice
     from .warm import warm
-    return warm(notice(quiet))
+    return warm(notice(quiet), paths=paths)
 
 
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
@@ -517,7 +525,7 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
         res = run_sweep(defn, out, chunk_size=chunk_size, n_threads=threads, resume=resume,
                         overwrite=overwrite, progress=progress, executor=executor,
                         single_file=single,
-                        on_start=(lambda: _warm(quiet)) if local_kernels else None)
+                        on_start=(lambda paths: _warm(quiet, paths)) if local_kernels else None)
     except KeyboardInterrupt as exc:
         r = exc.args[0] if exc.args else None
         if r is not None:
@@ -1139,24 +1147,41 @@ def tune(
 # ---------------------------------------------------------------------------
 @command("warmup")
 @user_errors
-def warmup(quiet: QuietOpt = False, as_json: JsonOpt = False):
+def warmup(
+    sweeps: Annotated[Optional[list[str]], typer.Argument(
+        metavar="[NAME|PATH]...", help="Sweeps to compile for: shipped names ('quadsweep sweeps') "
+                                       "or sweep files. Default: the paper scenario (what "
+                                       "'quadsweep simulate' and the amplitude study run).",
+        show_default=False)] = None,
+    quiet: QuietOpt = False, as_json: JsonOpt = False,
+):
     """Compile the simulation kernels, or load them from numba's cache, and say which.
 
-    Every kernel a sweep and a simulation need. The first run after an install
-    (or a change of quadsmc/core) compiles, about a minute; later runs load the
-    cache in about a second. Run it in a Docker image, a CI job or a Dask
-    worker's start-up, with NUMBA_CACHE_DIR pointing at the cache to fill
-    (docs/cluster.md).
+    The kernels are compiled per set of option loops (noise, motor lag, the
+    baselines, ...): each sweep named compiles the ones its samples use, so a
+    cluster image warms exactly what it will run. The first run after an
+    install (or a change of quadsmc/core) compiles, about half a minute for the
+    paper scenario and more with options; later runs load the cache in about
+    a second. Run it in a Docker image, a CI job or a Dask worker's start-up,
+    with NUMBA_CACHE_DIR pointing at the cache to fill (docs/cluster.md).
     """
     from .console import notice
+    from .sweep import SweepDef
     from .warm import warm
-    w = warm(notice(quiet))
+    targets = [(name, SweepDef.load(name)) for name in (sweeps or [])]   # bad names: before any compile
+    done = []
+    for name, defn in targets or [("paper scenario", None)]:
+        w = warm(notice(quiet), paths=None if defn is None else defn.paths)
+        done.append((name, w))
+        if not quiet and not as_json:
+            how = "compiled" if w.compiled else "loaded from the cache"
+            loops = ", ".join(w.paths) or "none"
+            typer.echo(f"{name}: kernels {how} in {w.seconds:.1f} s (option loops: {loops}; "
+                       f"cache: {w.cache_dir})")
     if as_json:
-        typer.echo(json.dumps(w.as_dict(), indent=1))
-    elif not quiet:
-        how = "compiled" if w.compiled else "loaded from the cache"
-        typer.echo(f"kernels {how} in {w.seconds:.1f} s ({len(w.kernels)} entry points; "
-                   f"cache: {w.cache_dir})")
+        out = (done[0][1].as_dict() if not sweeps
+               else {"sweeps": {name: w.as_dict() for name, w in done}})
+        typer.echo(json.dumps(out, indent=1))
 
 
 # ---------------------------------------------------------------------------

@@ -46,12 +46,15 @@ def run_chunk_task(sweep: dict, digest: str, a: int, b: int, n_threads: int | No
         defn = SweepDef.from_dict(sweep)
         if defn.digest != digest:  # pragma: no cover - would mean a version skew
             raise RuntimeError("sweep definition changed in transit")
-        entry = (defn, defn.varied_values(), defn.base_row())
+        values, row = defn.varied_values(), defn.base_row()
+        # the whole study's option loops, as run_sweep passes them locally:
+        # every chunk on this worker runs one compiled specialisation
+        entry = (defn, values, row, defn.paths(values, row))
         _WORKER_CACHE[digest] = entry
         while len(_WORKER_CACHE) > _WORKER_CACHE_SIZE:
             _WORKER_CACHE.popitem(last=False)
-    defn, values, row = entry
-    return a, b, compute_chunk(defn, values, row, a, b, n_threads)
+    defn, values, row, paths = entry
+    return a, b, compute_chunk(defn, values, row, a, b, n_threads, paths)
 
 
 _ADDRESS = re.compile(r"(?:(tcp|tls)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")

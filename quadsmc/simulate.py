@@ -17,10 +17,36 @@ import numpy as np
 
 from .budget import check_run
 from .core import layout as L
-from .core.blocked import run_batch_blocked, run_traced
+from .core.blocked import run_batch_blocked, run_traced, table_paths
 from .params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
 
-__all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads"]
+__all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads",
+           "option_paths"]
+
+#: ``QUADSMC_OPTION_LOOPS``: ``used`` (default) compiles, per table or study,
+#: only the option loops its rows need (core/blocked.py); ``all`` compiles
+#: every option loop into one specialisation that every table then runs on:
+#: one longer first compile (about three times the paper scenario's) instead
+#: of one per new set of options. For a machine that runs many different
+#: ad-hoc studies, and for the test suite. Rows give the same numbers either way.
+OPTION_LOOPS_ENV = "QUADSMC_OPTION_LOOPS"
+
+
+def compile_all_loops() -> bool:
+    """True with ``QUADSMC_OPTION_LOOPS=all``; any value but used/all is an error."""
+    from .errors import UserError
+    how = os.environ.get(OPTION_LOOPS_ENV, "used").strip().lower() or "used"
+    if how not in ("used", "all"):
+        raise UserError(f"{OPTION_LOOPS_ENV}: must be 'used' or 'all'; got {how!r}")
+    return how == "all"
+
+
+def option_paths(table: np.ndarray) -> tuple[bool, ...]:
+    """The option-path mask a table runs on: :func:`~quadsmc.core.blocked.table_paths`
+    of its rows, or every loop with ``QUADSMC_OPTION_LOOPS=all``."""
+    if compile_all_loops():
+        return (True,) * L.N_PATHS
+    return table_paths(table)
 
 
 class Status(enum.Enum):
@@ -79,7 +105,7 @@ def n_steps_of(table: np.ndarray) -> np.ndarray:
 
 
 def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,
-              n_threads: int | None = None, validate: bool = True) -> RunResult:
+              n_threads: int | None = None, validate: bool = True, paths=None) -> RunResult:
     """Simulate every row of a resolved parameter table.
 
     Every row runs on the lane-blocked driver (``core/blocked.py``); traced
@@ -95,6 +121,10 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
     every : record one point every ``every`` steps (the first and, when the
         step count is a multiple of ``every``, the last point included).
     n_threads : numba threads for this call (default: all).
+    paths : the option loops to compile in (``core.blocked.table_paths``;
+        default: :func:`option_paths`, those this table needs). A sweep passes
+        the whole study's to each chunk, so that one compiled specialisation
+        runs all of them.
     """
     trace_rows = check_run(table, trace_rows, every)   # step and trace budgets first
     table = np.ascontiguousarray(table, dtype=np.float64)
@@ -114,6 +144,8 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         check_driver(table, "blocked")
     metrics = np.full((n, L.N_METRICS), np.nan)
     out = {}
+    if paths is None:       # one specialisation for the traced rows and the rest
+        paths = option_paths(table)
     with threads(n_threads):
         if rows:
             sub = np.asarray(rows, dtype=np.int64)
@@ -122,15 +154,16 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
             traces = np.full((len(rows), n_rec, L.N_TRACE), np.nan)
             n_records = np.zeros(len(rows), dtype=np.int64)
             m_sub = np.full((len(rows), L.N_METRICS), np.nan)
-            run_traced(np.ascontiguousarray(table[sub]), int(every), traces, n_records, m_sub)
+            run_traced(np.ascontiguousarray(table[sub]), int(every), traces, n_records, m_sub,
+                       paths)
             metrics[sub] = m_sub
             out = {r: traces[k, : n_records[k]] for k, r in enumerate(rows)}
         rest = np.setdiff1d(np.arange(n), rows) if rows else None
         if rest is None:
-            run_batch_blocked(table, metrics)
+            run_batch_blocked(table, metrics, paths)
         elif rest.size:
             m_rest = np.full((rest.size, L.N_METRICS), np.nan)
-            run_batch_blocked(np.ascontiguousarray(table[rest]), m_rest)
+            run_batch_blocked(np.ascontiguousarray(table[rest]), m_rest, paths)
             metrics[rest] = m_rest
     return RunResult(metrics, out)
 

@@ -417,6 +417,22 @@ class SweepDef:
             worst = max(worst, float(budget.steps(t).max()))
         budget.check_work(self.n_total, worst)
 
+    def paths(self, values=None, row=None) -> tuple[bool, ...]:
+        """The option loops some sample of the study needs (one bool per
+        ``core.layout.BLOCK_PATHS``; every one with ``QUADSMC_OPTION_LOOPS=all``):
+        the one specialisation of the drivers that every chunk runs on, so a
+        study compiles (or loads) it once.
+        Builds the rows in chunks, as :meth:`validate_all` does."""
+        from .core.layout import N_PATHS
+        from .simulate import option_paths
+        values = self.varied_values() if values is None else values
+        row = self.base_row() if row is None else row
+        mask = (False,) * N_PATHS
+        for a in range(0, self.n_total, _VALIDATE_CHUNK):
+            t = self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row, validate=False)
+            mask = tuple(x or y for x, y in zip(mask, option_paths(t)))
+        return mask
+
     # -- (de)serialisation ------------------------------------------------
     def to_dict(self) -> dict:
         return {"name": self.name, "description": self.description, "n": int(self.n),
@@ -751,21 +767,24 @@ class _Terminate:
 INFO = "_quadsmc.json"   # in a parts or dataset directory: the sweep, its digest, completeness
 
 
-def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None) -> np.ndarray:
+def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None,
+                  paths=None) -> np.ndarray:
     """Metrics (b − a, M) of samples [a, b): the one unit of work of any backend.
-    The rows were validated (``validate_all``) before any chunk was sent."""
+    The rows were validated (``validate_all``) before any chunk was sent.
+    ``paths``: the study's :meth:`SweepDef.paths` (default: the chunk's own)."""
     from .simulate import run_table
     table = defn.table(values, a, b, row, validate=False)
-    return run_table(table, n_threads=n_threads, validate=False).metrics
+    return run_table(table, n_threads=n_threads, validate=False, paths=paths).metrics
 
 
-def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_threads=None):
+def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_threads=None,
+                paths=None):
     """The result rows (:func:`result_frame`) of samples [a, b), simulating
     them here unless a backend already did (``metrics``)."""
     from .simulate import run_table
     table = defn.table(values, a, b, row, validate=False)
     if metrics is None:
-        metrics = run_table(table, n_threads=n_threads, validate=False).metrics
+        metrics = run_table(table, n_threads=n_threads, validate=False, paths=paths).metrics
     budget.check_metrics(table, metrics)
     return result_frame(defn, a, table, metrics)
 
@@ -795,7 +814,7 @@ class _WriteFailed(Exception):
 def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
               n_threads: int | None = None, resume: bool = False, overwrite: bool = False,
               progress: bool = False, executor: Callable | None = None,
-              single_file: bool = True, on_start: Callable[[], object] | None = None
+              single_file: bool = True, on_start: Callable[..., object] | None = None
               ) -> SweepResult:
     """Run ``defn`` into ``out``, chunk by chunk.
 
@@ -813,8 +832,9 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     :class:`SweepInterrupted` / ``KeyboardInterrupt`` propagates with the
     :class:`SweepResult` as its first argument. A full disk keeps the finished
     parts for ``resume`` and raises a one-line :class:`UserError`.
-    ``on_start()`` runs once every input is checked and before the clock of
-    :attr:`SweepResult.seconds` starts: the CLI compiles the kernels there
+    ``on_start(paths)`` runs once every input is checked and before the clock
+    of :attr:`SweepResult.seconds` starts, with ``paths()`` giving the study's
+    :meth:`SweepDef.paths`: the CLI compiles the kernels there
     (:func:`quadsmc.warm.warm`), so bad input is refused without a compile and
     the compile is not counted as sweep time.
     """
@@ -831,21 +851,23 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     defn.validate_all(values, row)          # bad input: nothing written
     outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
     if on_start is not None:
-        on_start()
+        on_start(lambda: defn.paths(values, row))
         t0 = time.perf_counter()
+    paths = defn.paths(values, row)         # every chunk: one specialisation
     try:
         if hasattr(executor, "start"):
             executor.start()                # e.g. connect to a cluster, before writing
         with outputs.OutputLock(out):
             return _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume,
-                               overwrite, progress, executor, single_file, companions, t0)
+                               overwrite, progress, executor, single_file, companions, t0,
+                               paths)
     finally:
         if hasattr(executor, "close"):
             executor.close()
 
 
 def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, overwrite,
-                progress, executor, single_file, companions, t0) -> SweepResult:
+                progress, executor, single_file, companions, t0, paths) -> SweepResult:
     fresh = False
     if resume and parts.is_dir():
         _check_parts(parts, defn)
@@ -877,7 +899,7 @@ def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, ov
     part_meta = _meta(defn, row, complete=False, n_done=0, chunk=chunk_size)
 
     def compute(a, b):
-        return compute_chunk(defn, values, row, a, b, n_threads)
+        return compute_chunk(defn, values, row, a, b, n_threads, paths)
 
     def finish(complete: bool) -> int:
         ranges = sound_parts(parts, defn, repair=False)
@@ -976,11 +998,12 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
     values = defn.varied_values()
     row = defn.base_row()
     defn.validate_all(values, row)
+    paths = defn.paths(values, row)
     bar = Progress(defn.n_total, progress)
     frames = []
     try:
         for a, b in pending_chunks(defn.n_total, [], chunk_size):
-            frames.append(chunk_frame(defn, values, row, a, b, n_threads=n_threads))
+            frames.append(chunk_frame(defn, values, row, a, b, n_threads=n_threads, paths=paths))
             bar.update(b - a)
     finally:
         bar.close()

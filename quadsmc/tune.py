@@ -676,6 +676,10 @@ class Scorer:
         self.defn = scenarios or tdef.scenarios
         self.raw = _raw_table(self.defn)
         self.n_threads = n_threads
+        #: the option loops every trial runs on (core.blocked.table_paths):
+        #: the scenario set's, widened by check_ranges to what the tuned
+        #: ranges can reach, so the trials share one compiled specialisation
+        self.paths = None
 
     def table(self, columns: Mapping[str, float]) -> np.ndarray:
         t = self.raw.copy()
@@ -688,24 +692,36 @@ class Scorer:
     def check_ranges(self) -> None:
         """Each tuned range's ends (each choice) must give valid scenario rows, the
         other parameters at their base values; a lone p or q must keep 1 < p/q < 2
-        over its whole range."""
+        over its whole range. Also gathers :attr:`paths` from those tables."""
+        from .core.blocked import table_paths
+
+        tables = [self.table({})]
+
+        def checked(cols):
+            tables.append(self.table(cols))
         for p in self.tdef.params:
             if p.kind in ("odd", "choices") and re.fullmatch(r"gain\.[^.]+\.[pq]", p.name):
                 for v in _values_of(p) if p.kind == "odd" else p.choices:
                     try:
-                        self.table(p.columns(v))
+                        checked(p.columns(v))
                     except ParameterError as exc:
                         raise ParameterError(p.name, f"value {v} of the range breaks a rule: "
                                                      f"{str(exc)}") from None
                 continue
             for v in p.corners():
                 try:
-                    self.table(p.columns(v))
+                    checked(p.columns(v))
                 except ParameterError as exc:
                     raise ParameterError(p.name, f"{'choice' if p.kind in ('choices', 'pq') else 'range end'} "
                                                  f"{v} breaks a rule: {str(exc)}") from None
+        mask = None
+        for t in tables:
+            m = table_paths(t)
+            mask = m if mask is None else tuple(a or b for a, b in zip(mask, m))
+        self.paths = mask
 
     def score(self, columns: Mapping[str, float]) -> Score:
+        from .core.blocked import table_paths
         from .simulate import run_table
         tdef = self.tdef
         try:
@@ -713,8 +729,11 @@ class Scorer:
         except ParameterError as exc:
             pen = [-PENALTY if o.direction == "maximize" else PENALTY for o in tdef.objectives]
             return Score(pen, {}, [PENALTY] * len(tdef.constraints), invalid=str(exc))
+        paths = self.paths
+        if paths is not None:   # a trial outside the gathered set widens it, never fails
+            paths = tuple(a or b for a, b in zip(paths, table_paths(t)))
         t0 = time.perf_counter()
-        metrics = run_table(t, n_threads=self.n_threads, validate=False).metrics
+        metrics = run_table(t, n_threads=self.n_threads, validate=False, paths=paths).metrics
         k = time.perf_counter() - t0
         cols = metric_arrays(metrics)
         raw = _summaries(cols)

@@ -1,7 +1,18 @@
 """Shared fixtures. The kernel is compiled (or loaded from numba's cache) once
-per session by the first test that runs it; nothing here re-jits per test."""
-import numpy as np
-import pytest
+per session by the first test that runs it; nothing here re-jits per test.
+
+The suite runs with ``QUADSMC_OPTION_LOOPS=all`` (quadsmc/simulate.py): its
+tests move every parameter, and one specialisation with every option loop
+compiles once, where the default (per table, only the loops it uses) would
+compile one for each of the ~30 sets of options the tests use. The default
+itself is tested in tests/test_paths.py and tests/test_warm.py, which unset
+it; a row's numbers are the same either way (test_paths)."""
+import os
+
+os.environ.setdefault("QUADSMC_OPTION_LOOPS", "all")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 from quadsmc.core import layout as L
 

@@ -57,20 +57,22 @@ def test_warm_in_a_warm_process_loads_and_says_nothing():
     assert set(w.kernels) == set(entry_kernels())
 
 
-def test_sweep_clock_starts_after_on_start(tmp_path):
+def test_sweep_clock_starts_after_on_start(tmp_path, monkeypatch):
     """What the CLI compiles in on_start is not counted in the sweep's seconds;
     bad input is refused before on_start (no compile for a refusal)."""
+    monkeypatch.delenv("QUADSMC_OPTION_LOOPS", raising=False)    # the default: loops used
     calls = []
 
-    def slow_start():
-        calls.append(1)
+    def slow_start(paths):
+        calls.append(paths())       # the study's option loops: none for the amplitude study
+        warm(paths=paths)           # as the CLI does: compile (or load) what the study runs
         time.sleep(1.5)
     res = run_sweep(amplitude(n=4, base=TINY), tmp_path / "a.parquet", on_start=slow_start)
-    assert calls == [1] and res.complete and res.seconds < 1.5
+    assert calls == [(False,) * len(calls[0])] and res.complete and res.seconds < 1.5
     from quadsmc import UserError
     with pytest.raises(UserError):
         run_sweep(amplitude(n=4, base=TINY), tmp_path / "a.parquet", on_start=slow_start)
-    assert calls == [1]
+    assert len(calls) == 1
 
 
 def _warmup(env):
@@ -84,6 +86,7 @@ def test_warmup_compiles_into_an_empty_cache_then_loads_it(tmp_path):
     cache = tmp_path / "numba-cache"
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), MPLBACKEND="Agg")
     env.pop("QUADSMC_NO_JIT", None)
+    env.pop("QUADSMC_OPTION_LOOPS", None)           # the default: the loops a study uses
     first = _warmup(env)
     assert first.returncode == 0, first.stderr
     w1 = json.loads(first.stdout)
@@ -100,6 +103,26 @@ def test_warmup_compiles_into_an_empty_cache_then_loads_it(tmp_path):
     assert "compiling" not in second.stderr
     assert w2["seconds"] < w1["seconds"]
 
+    assert w1["paths"] == []                                 # the paper scenario: no option loop
     plain = subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup"], env=env,
                            capture_output=True, text=True, timeout=300)
     assert plain.returncode == 0 and "loaded from the cache" in plain.stdout
+
+    # a named sweep compiles its own option loops (compare: the baselines), once
+    third = subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup", "--json", "compare"],
+                           env=env, capture_output=True, text=True, timeout=900)
+    assert third.returncode == 0, third.stderr
+    w3 = json.loads(third.stdout)["sweeps"]["compare"]
+    assert w3["compiled"] is True and w3["paths"] == ["BASELINE"]
+    assert "compiling the simulation kernels" in third.stderr
+    again = subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup", "compare"],
+                           env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "compare: kernels loaded from the cache" in again.stdout
+    assert "option loops: BASELINE" in again.stdout and "compiling" not in again.stderr
+
+
+def test_warmup_refuses_an_unknown_sweep_before_compiling():
+    r = subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup", "no_such_sweep"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "no_such_sweep" in r.stderr and "compiling" not in r.stderr

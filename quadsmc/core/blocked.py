@@ -29,6 +29,17 @@ change only those lanes; so a block of paper-scenario samples pays for none
 of them. Trigonometric arguments beyond :data:`fmath.TRIG_LIMIT` are redone
 with libm in small scalar fix-ups (the same equations, exact trig).
 
+**Compiled per set of option loops.** Which option loops exist in the
+compiled step function at all is decided at compile time: :func:`_run_steps`
+(and the drivers above it) take one switch per ``L.BLOCK_PATHS``, ``None`` or
+``1``, and numba prunes a branch on ``switch is None`` before typing, so a
+loop switched off is never compiled. :func:`table_paths` finds the loops a
+table needs; a study runs all its chunks on its own set (``SweepDef.paths``),
+so it compiles (or loads) one specialisation: the paper scenario none of the
+option loops, ``compare`` the baselines'. A row's numbers do not depend on
+the set (the loops it needs run the same code in every set), and a set that
+leaves out a loop the table needs is refused (:func:`_check_mask`).
+
 **The trace driver** (:func:`run_traced`) is this driver with one live lane:
 it calls the same step function one step at a time and records the lane
 between steps. So a row's metrics are the same bits whether it is traced or
@@ -1047,13 +1058,21 @@ def _loop_last(w, nl, n, h6):
 # The step loop, shared by both drivers.
 # --------------------------------------------------------------------------
 @jit
-def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
+def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths, pow_on, tanh_on, noise_on, matched_on,
+               harm2_on, dnoise_on, steps_on, baseline_on, lag_on, ref_on, pos_on):
     """Steps n0 <= n < n1 of the block whose work array is ``w`` and which has
     ``n_alive`` live lanes; returns the number alive afterwards. At each step:
     the disturbances at the stage times, the control law at t_n (measurement
     noise first, at an update), its metrics, then one classic RK4 step with U
     and Ωr held; at n == n_total only the law and its metrics. ``paths`` says
     which block-level option loops this block needs (``L.BLOCK_PATHS``).
+
+    ``pow_on`` … ``pos_on`` (one per ``L.BLOCK_PATHS``, in that order) say at
+    compile time which option loops are compiled in at all: ``None`` prunes
+    that loop from this specialisation (numba removes a branch on ``arg is
+    None`` before typing, so the loop is never compiled), ``1`` keeps it and
+    ``paths`` decides per block. A study compiles only the loops its table
+    uses (:func:`table_paths`); the paper scenario compiles none of them.
 
     ``nl`` is L.LANES, passed at run time so that LLVM vectorises the lane loops
     instead of unrolling them (numba leaves the SLP vectoriser off).
@@ -1076,36 +1095,36 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths):
     for n in range(n0, n1):
         if n_alive == 0:
             break       # every lane of the block has diverged
-        if ref_:
+        if ref_on is not None and ref_:
             _loop_ref(w, nl, n * dt)
         n_far = _loop_disturbance(w, dd, nl, n)
-        if steps:
+        if steps_on is not None and steps:
             _loop_steps(w, dd, nl, n)
-        if harm2:
+        if harm2_on is not None and harm2:
             n_far += _loop_harmonic2(w, dd, nl, n)
-        if matched:
+        if matched_on is not None and matched:
             n_far += _loop_matched(w, dd, nl, n)
         if n_far > 0:
             _fix_disturbance(w, dd, n)
-        if dnoise:
+        if dnoise_on is not None and dnoise:
             _loop_disturbance_noise(w, dd, nl)
-        if noise:
+        if noise_on is not None and noise:
             _loop_noise(w, nl)
             _loop_measured_trig(w, nl)
-        if pos_:    # after the noise: it reads the measured ψ of this update
+        if pos_on is not None and pos_:    # after the noise: it reads the measured ψ of this update
             _loop_position(w, nl, n, n * dt)
         if _loop_trig(w, nl) > 0:      # of y_n: for the law and the first stage
             _fix_trig(w)
         _loop_law1(w, nl)
-        if pow_:
+        if pow_on is not None and pow_:
             _loop_pow(w, nl)
         _loop_law2(w, nl)
-        if tanh_:
+        if tanh_on is not None and tanh_:
             _loop_tanh(w, nl)
-        if baseline:
+        if baseline_on is not None and baseline:
             _loop_baselines(w, nl)
         _loop_law3(w, nl, n)
-        if lag_:
+        if lag_on is not None and lag_:
             _loop_lag(w, nl, n)
         _loop_metrics(w, nl, n, n >= half)
         if n == n_total:
@@ -1182,12 +1201,16 @@ def _init_blocks(table, rows, W, slot, alive, paths):
 
 
 @pjit
-def _phase(W, n_blocks, n0, n1, n_total, nl, paths, alive):
-    """Steps [n0, n1) of blocks 0 .. n_blocks − 1, in parallel."""
+def _phase(W, n_blocks, n0, n1, n_total, nl, paths, alive, pow_on, tanh_on, noise_on, matched_on,
+           harm2_on, dnoise_on, steps_on, baseline_on, lag_on, ref_on, pos_on):
+    """Steps [n0, n1) of blocks 0 .. n_blocks − 1, in parallel; ``pow_on`` …
+    ``pos_on`` are :func:`_run_steps`' compile-time switches."""
     for b in prange(n_blocks):
         if alive[b] > 0:
             dd = np.zeros(3 * L.DD_AT)
-            alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, alive[b], paths[b])
+            alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, alive[b], paths[b], pow_on,
+                                  tanh_on, noise_on, matched_on, harm2_on, dnoise_on, steps_on,
+                                  baseline_on, lag_on, ref_on, pos_on)
 
 
 @jit
@@ -1231,6 +1254,77 @@ def _compact(W, n_blocks, n_total, slot, alive, paths, metrics, final):
 # --------------------------------------------------------------------------
 # The drivers.
 # --------------------------------------------------------------------------
+#: The compile-time switches of :func:`_run_steps`, one per ``L.BLOCK_PATHS``:
+#: ``None`` compiles that option loop out, ``1`` in.
+ON = 1
+
+
+def switches(mask):
+    """``mask`` (one bool per ``L.BLOCK_PATHS``) as :func:`_run_steps`'
+    compile-time switches: each distinct mask is one specialisation of the
+    drivers, compiled (and cached) the first time it is used."""
+    return tuple(ON if m else None for m in mask)
+
+
+def _as_mask(paths):
+    """A mask from a tuple of bools or a collection of ``L.BLOCK_PATHS`` names."""
+    if isinstance(paths, (set, frozenset, list)) and all(isinstance(p, str) for p in paths):
+        unknown = sorted(set(paths) - set(L.BLOCK_PATHS))
+        if unknown:
+            raise ValueError(f"paths: unknown option path(s) {', '.join(unknown)} "
+                             f"(known: {', '.join(L.BLOCK_PATHS)})")
+        return tuple(p in paths for p in L.BLOCK_PATHS)
+    mask = tuple(bool(p) for p in paths)
+    if len(mask) != L.N_PATHS:
+        raise ValueError(f"paths: expected {L.N_PATHS} flags (one per {L.BLOCK_PATHS}); "
+                         f"got {len(mask)}")
+    return mask
+
+
+@jit
+def _table_paths(table, out):
+    """out[k] = 1 if some row of ``table`` needs option loop k (the rule of
+    :func:`_block_paths`, applied block by block)."""
+    n = table.shape[0]
+    W = np.zeros((1, L.N_ROWS * L.LANES))
+    slot = np.empty(L.LANES, dtype=np.int64)
+    alive = np.empty(1, dtype=np.int64)
+    paths = np.zeros((1, L.N_PATHS), dtype=np.int64)
+    rows = np.arange(n)
+    for a in range(0, n, L.LANES):
+        _init_blocks(table, rows[a:min(a + L.LANES, n)], W, slot, alive, paths)
+        for k in range(L.N_PATHS):
+            out[k] = max(out[k], paths[0, k])
+
+
+def _paths_array(table):
+    out = np.zeros(L.N_PATHS, dtype=np.int64)
+    if table.shape[0]:
+        _table_paths(np.ascontiguousarray(table, dtype=np.float64), out)
+    return out
+
+
+def table_paths(table):
+    """Which option loops (``L.BLOCK_PATHS``) some row of ``table`` needs, as a
+    tuple of bools: the specialisation of the drivers that runs it."""
+    return tuple(bool(v) for v in _paths_array(table))
+
+
+def path_names(mask):
+    """The names of the option loops a mask compiles in."""
+    return tuple(p for p, m in zip(L.BLOCK_PATHS, mask) if m)
+
+
+def _check_mask(paths, mask):
+    """Fail closed: a block needing an option loop that ``mask`` compiles out
+    would silently skip it."""
+    need = np.asarray(paths).reshape(-1, L.N_PATHS).any(axis=0)
+    missing = [p for p, n, m in zip(L.BLOCK_PATHS, need, mask) if n and not m]
+    if missing:
+        raise ValueError(f"paths: the table needs the option loop(s) {', '.join(missing)}, "
+                         "which the given paths leave out")
+
+
 #: Steps per phase. Between phases every block stops at the same step and the
 #: lanes still alive are packed into as few blocks as hold them (_compact): a
 #: lane that diverged early (42 % of the default amplitude study, mostly within
@@ -1255,18 +1349,21 @@ def _zeros_aligned(n, m):
     return buf[k:k + n * m].reshape(n, m)
 
 
-def _run_group(table, rows, n_total, metrics):
+def _run_group(table, rows, n_total, metrics, mask):
     """Every step of the rows ``rows`` of ``table`` (one number of steps and
-    one dt), phase by phase, packing the live lanes between phases."""
+    one dt), phase by phase, packing the live lanes between phases, on the
+    specialisation that compiles the option loops of ``mask``."""
     n_blocks = -(-len(rows) // L.LANES)
     W = _zeros_aligned(n_blocks, L.N_ROWS * L.LANES)  # the sums and the memory start at 0
     slot = np.empty(n_blocks * L.LANES, dtype=np.int64)
     alive = np.empty(n_blocks, dtype=np.int64)
     paths = np.zeros((n_blocks, L.N_PATHS), dtype=np.int64)
     _init_blocks(table, rows, W, slot, alive, paths)
+    _check_mask(paths, mask)
+    flags = switches(mask)
     for n0 in range(0, n_total + 1, PHASE):
         n1 = min(n0 + PHASE, n_total + 1)
-        _phase(W, n_blocks, n0, n1, n_total, L.LANES, paths, alive)
+        _phase(W, n_blocks, n0, n1, n_total, L.LANES, paths, alive, *flags)
         n_blocks = _compact(W, n_blocks, n_total, slot, alive, paths, metrics, n1 > n_total)
         if n_blocks == 0:
             break
@@ -1282,16 +1379,21 @@ def _check(table, metrics):
                          f"({n}, {L.N_METRICS})")
 
 
-def run_batch_blocked(table, metrics):
+def run_batch_blocked(table, metrics, paths=None):
     """Simulate every row of ``table`` (N, P) into ``metrics`` (N, M), lane-blocked.
 
     Rows are grouped by (number of steps, ``sim.dt``) and each group (up to
     ``MAX_BLOCKS`` blocks at a time) run phase by phase (:func:`_run_group`).
     The number of threads is numba's (``numba.set_num_threads``). Every row's
     metric row is written. Returns ``metrics``.
+
+    ``paths`` (default: :func:`table_paths` of ``table``) names the option
+    loops to compile in; a superset is allowed (a study passes its own to
+    every chunk, so that it compiles one specialisation), a subset is an error.
     """
     table = np.ascontiguousarray(table, dtype=np.float64)
     _check(table, metrics)
+    mask = table_paths(table) if paths is None else _as_mask(paths)
     metrics.fill(np.nan)
     # derive.n_steps: int(round(horizon / dt)), round half to even as np.rint
     steps = np.rint(table[:, L.P_HORIZON] / table[:, L.P_DT]).astype(np.int64)
@@ -1299,12 +1401,13 @@ def run_batch_blocked(table, metrics):
     for n_total, dt in sorted(set(zip(steps.tolist(), dts.tolist()))):
         idx = np.flatnonzero((steps == n_total) & (dts == dt))
         for a in range(0, len(idx), MAX_BLOCKS * L.LANES):
-            _run_group(table, idx[a:a + MAX_BLOCKS * L.LANES], int(n_total), metrics)
+            _run_group(table, idx[a:a + MAX_BLOCKS * L.LANES], int(n_total), metrics, mask)
     return metrics
 
 
 @jit
-def _run_traced(table, rows, every, traces, n_records, metrics):
+def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on, noise_on,
+                matched_on, harm2_on, dnoise_on, steps_on, baseline_on, lag_on, ref_on, pos_on):
     """One lane per row, one step at a time (see :func:`run_traced`): not a
     parallel loop, which would cost a parfor's compile time for what is
     usually one traced sample."""
@@ -1320,7 +1423,7 @@ def _run_traced(table, rows, every, traces, n_records, metrics):
         n_total = int(w[(L.R_C + L.D_NSTEPS) * L.LANES])
         tr = traces[i]
         k = 0
-        a = 1
+        a = alive[0]     # 1; a literal 1 would make numba compile _run_steps once more
         # L.LANES at run time: the constant itself would make numba compile
         # _run_steps and every lane loop again, for a literal 16
         nl = slot.shape[0]
@@ -1330,7 +1433,9 @@ def _run_traced(table, rows, every, traces, n_records, metrics):
                 tr[k, L.T_T] = n * dt
                 for s in range(L.N_PLANT):
                     tr[k, L.T_STATE + s] = w[(L.R_Y + s) * L.LANES]
-            a = _run_steps(w, dd, n, n + 1, n_total, nl, a, paths[0])
+            a = _run_steps(w, dd, n, n + 1, n_total, nl, a, paths[0], pow_on, tanh_on,
+                           noise_on, matched_on, harm2_on, dnoise_on, steps_on, baseline_on,
+                           lag_on, ref_on, pos_on)
             if rec:
                 for s in range(4):
                     tr[k, L.T_U + s] = w[(L.R_U + s) * L.LANES]
@@ -1348,14 +1453,16 @@ def _run_traced(table, rows, every, traces, n_records, metrics):
         _finish_lane(w, 0, n_total, metrics[i])
 
 
-def run_traced(table, every, traces, n_records, metrics):
+def run_traced(table, every, traces, n_records, metrics, paths=None):
     """Simulate every row of ``table`` (N, P) one lane each, recording row i
     into ``traces[i]`` (R, N_TRACE) every ``every`` steps; ``n_records[i]``
     gets the count and ``metrics[i]`` the metric row, the same bits as
-    :func:`run_batch_blocked` gives that row."""
+    :func:`run_batch_blocked` gives that row. ``paths`` as there."""
     table = np.ascontiguousarray(table, dtype=np.float64)
     _check(table, metrics)
+    mask = table_paths(table) if paths is None else _as_mask(paths)
+    _check_mask(_paths_array(table), mask)
     metrics.fill(np.nan)
     _run_traced(table, np.arange(table.shape[0], dtype=np.int64), every, traces, n_records,
-                metrics)
+                metrics, *switches(mask))
     return metrics
