@@ -82,8 +82,10 @@ def _cold(python: str, cwd: Path, mode: str) -> dict:
         proc = subprocess.run([python, "-c", _COLD, opts, mode], cwd=cwd, env=env,
                               capture_output=True, text=True)
         wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"cold compile ({mode}) failed:\n{proc.stderr[-2000:]}")
+    if proc.returncode != 0:    # e.g. an older checkout lacks some option: say so, go on
+        last = proc.stderr.strip().splitlines()[-1:] or ["?"]
+        print(f"  cold compile ({mode}) failed: {last[0]}", flush=True)
+        return {"error": last[0], "run_table_s": float("nan"), "simulate_s": float("nan")}
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     out["process_wall_s"] = wall
     return out
@@ -142,8 +144,11 @@ def main(argv=None) -> int:
         t = _wall([args.python, "-c", "import quadsmc; quadsmc.simulate({'sim.horizon': 1e-3}); "
                    "quadsmc.run_table(quadsmc.make_table(1, {'sim.horizon': 1e-3}))"], repo, env)
         print(f"  warm-up of the default cache: {t:.1f} s", flush=True)
+        # table and figures: --plot since figures are opt-in; before that, the default
+        old_plots = "--plots / --no-plots" in subprocess.run(
+            cli + ["compare", "--help"], capture_output=True, text=True, env=env).stdout
         commands = {
-            "compare": cli + ["compare", "--plot"],   # table and figures, as before --plot was opt-in
+            "compare": cli + ["compare"] + ([] if old_plots else ["--plot"]),
             "frequency_mismatch": cli + ["run", str(repo / "sweeps" / "frequency_mismatch.toml")],
         }
         for name, cmd in commands.items():
