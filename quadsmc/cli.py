@@ -350,6 +350,7 @@ def simulate(
     from . import results
     from .core import layout as L
     from .params import Scenario
+    from .simulate import option_paths
     from .simulate import simulate as run_one
 
     import numpy as np
@@ -362,7 +363,7 @@ def simulate(
     plot = _plot_wanted(plot, plots)
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
-    _warm(quiet, lambda: _paths_of(scenario.row[None, :]))     # input checked: compile now
+    _warm(quiet, lambda: option_paths(scenario.row[None, :]))  # input checked: compile now
     with outputs.OutputLock(out):
         outputs.check_target(out, overwrite=overwrite)   # again, under the lock
         traj = run_one(scenario, every=every)
@@ -485,12 +486,6 @@ class Backend:
         from .dask_backend import DaskExecutor
         return DaskExecutor(defn, scheduler=self.scheduler, workers=self.workers,
                             n_threads=threads or 1)
-
-
-def _paths_of(table):
-    """The option loops ``table``'s rows need (core.blocked.table_paths)."""
-    from .core.blocked import table_paths
-    return table_paths(table)
 
 
 def _warm(quiet: bool, paths=None):

@@ -24,6 +24,7 @@ import re
 import shutil
 import signal
 import contextlib
+import functools
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -423,15 +424,13 @@ class SweepDef:
         the one specialisation of the drivers that every chunk runs on, so a
         study compiles (or loads) it once.
         Builds the rows in chunks, as :meth:`validate_all` does."""
-        from .core.layout import N_PATHS
+        from .core.blocked import union
         from .simulate import option_paths
         values = self.varied_values() if values is None else values
         row = self.base_row() if row is None else row
-        mask = (False,) * N_PATHS
-        for a in range(0, self.n_total, _VALIDATE_CHUNK):
-            t = self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row, validate=False)
-            mask = tuple(x or y for x, y in zip(mask, option_paths(t)))
-        return mask
+        return union(*(option_paths(self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total),
+                                                row, validate=False))
+                       for a in range(0, self.n_total, _VALIDATE_CHUNK)))
 
     # -- (de)serialisation ------------------------------------------------
     def to_dict(self) -> dict:
@@ -850,10 +849,11 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     row = defn.base_row()
     defn.validate_all(values, row)          # bad input: nothing written
     outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
+    study_paths = functools.cache(lambda: defn.paths(values, row))   # built once
     if on_start is not None:
-        on_start(lambda: defn.paths(values, row))
+        on_start(study_paths)
         t0 = time.perf_counter()
-    paths = defn.paths(values, row)         # every chunk: one specialisation
+    paths = study_paths()                   # every chunk: one specialisation
     try:
         if hasattr(executor, "start"):
             executor.start()                # e.g. connect to a cluster, before writing

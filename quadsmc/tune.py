@@ -676,7 +676,7 @@ class Scorer:
         self.defn = scenarios or tdef.scenarios
         self.raw = _raw_table(self.defn)
         self.n_threads = n_threads
-        #: the option loops every trial runs on (core.blocked.table_paths):
+        #: the option loops every trial runs on (simulate.option_paths):
         #: the scenario set's, widened by check_ranges to what the tuned
         #: ranges can reach, so the trials share one compiled specialisation
         self.paths = None
@@ -693,12 +693,13 @@ class Scorer:
         """Each tuned range's ends (each choice) must give valid scenario rows, the
         other parameters at their base values; a lone p or q must keep 1 < p/q < 2
         over its whole range. Also gathers :attr:`paths` from those tables."""
-        from .core.blocked import table_paths
-
-        tables = [self.table({})]
+        from .core.blocked import union
+        from .simulate import option_paths
+        mask = option_paths(self.table({}))
 
         def checked(cols):
-            tables.append(self.table(cols))
+            nonlocal mask
+            mask = union(mask, option_paths(self.table(cols)))
         for p in self.tdef.params:
             if p.kind in ("odd", "choices") and re.fullmatch(r"gain\.[^.]+\.[pq]", p.name):
                 for v in _values_of(p) if p.kind == "odd" else p.choices:
@@ -714,15 +715,11 @@ class Scorer:
                 except ParameterError as exc:
                     raise ParameterError(p.name, f"{'choice' if p.kind in ('choices', 'pq') else 'range end'} "
                                                  f"{v} breaks a rule: {str(exc)}") from None
-        mask = None
-        for t in tables:
-            m = table_paths(t)
-            mask = m if mask is None else tuple(a or b for a, b in zip(mask, m))
         self.paths = mask
 
     def score(self, columns: Mapping[str, float]) -> Score:
-        from .core.blocked import table_paths
-        from .simulate import run_table
+        from .core.blocked import union
+        from .simulate import option_paths, run_table
         tdef = self.tdef
         try:
             t = self.table(columns)
@@ -731,7 +728,7 @@ class Scorer:
             return Score(pen, {}, [PENALTY] * len(tdef.constraints), invalid=str(exc))
         paths = self.paths
         if paths is not None:   # a trial outside the gathered set widens it, never fails
-            paths = tuple(a or b for a, b in zip(paths, table_paths(t)))
+            paths = union(paths, option_paths(t))
         t0 = time.perf_counter()
         metrics = run_table(t, n_threads=self.n_threads, validate=False, paths=paths).metrics
         k = time.perf_counter() - t0

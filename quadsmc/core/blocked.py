@@ -1059,7 +1059,7 @@ def _loop_last(w, nl, n, h6):
 # --------------------------------------------------------------------------
 @jit
 def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths, pow_on, tanh_on, noise_on, matched_on,
-               harm2_on, dnoise_on, steps_on, baseline_on, lag_on, ref_on, pos_on):
+               harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
     """Steps n0 <= n < n1 of the block whose work array is ``w`` and which has
     ``n_alive`` live lanes; returns the number alive afterwards. At each step:
     the disturbances at the stage times, the control law at t_n (measurement
@@ -1098,7 +1098,7 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths, pow_on, tanh_on, nois
         if ref_on is not None and ref_:
             _loop_ref(w, nl, n * dt)
         n_far = _loop_disturbance(w, dd, nl, n)
-        if steps_on is not None and steps:
+        if step_on is not None and steps:
             _loop_steps(w, dd, nl, n)
         if harm2_on is not None and harm2:
             n_far += _loop_harmonic2(w, dd, nl, n)
@@ -1202,14 +1202,14 @@ def _init_blocks(table, rows, W, slot, alive, paths):
 
 @pjit
 def _phase(W, n_blocks, n0, n1, n_total, nl, paths, alive, pow_on, tanh_on, noise_on, matched_on,
-           harm2_on, dnoise_on, steps_on, baseline_on, lag_on, ref_on, pos_on):
+           harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
     """Steps [n0, n1) of blocks 0 .. n_blocks − 1, in parallel; ``pow_on`` …
     ``pos_on`` are :func:`_run_steps`' compile-time switches."""
     for b in prange(n_blocks):
         if alive[b] > 0:
             dd = np.zeros(3 * L.DD_AT)
             alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, alive[b], paths[b], pow_on,
-                                  tanh_on, noise_on, matched_on, harm2_on, dnoise_on, steps_on,
+                                  tanh_on, noise_on, matched_on, harm2_on, dnoise_on, step_on,
                                   baseline_on, lag_on, ref_on, pos_on)
 
 
@@ -1264,6 +1264,23 @@ def switches(mask):
     compile-time switches: each distinct mask is one specialisation of the
     drivers, compiled (and cached) the first time it is used."""
     return tuple(ON if m else None for m in mask)
+
+
+def union(*masks):
+    """The mask that compiles in every loop of any of ``masks``."""
+    return tuple(any(col) for col in zip(*masks)) if masks else (False,) * L.N_PATHS
+
+
+def _check_switch_names():
+    """The drivers' switch arguments are named after ``L.BLOCK_PATHS``, in its
+    order (``POW`` -> ``pow_on``): a path added to the layout without its
+    switch, or switches passed in another order, fail at import."""
+    want = [f"{p.lower()}_on" for p in L.BLOCK_PATHS]
+    for f in (_run_steps, _phase, _run_traced):
+        code = getattr(f, "py_func", f).__code__
+        got = list(code.co_varnames[code.co_argcount - L.N_PATHS:code.co_argcount])
+        if got != want:  # pragma: no cover - a layout change without its switch
+            raise RuntimeError(f"blocked.{code.co_name}: switch arguments {got} != {want}")
 
 
 def _as_mask(paths):
@@ -1407,7 +1424,7 @@ def run_batch_blocked(table, metrics, paths=None):
 
 @jit
 def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on, noise_on,
-                matched_on, harm2_on, dnoise_on, steps_on, baseline_on, lag_on, ref_on, pos_on):
+                matched_on, harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
     """One lane per row, one step at a time (see :func:`run_traced`): not a
     parallel loop, which would cost a parfor's compile time for what is
     usually one traced sample."""
@@ -1434,7 +1451,7 @@ def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on,
                 for s in range(L.N_PLANT):
                     tr[k, L.T_STATE + s] = w[(L.R_Y + s) * L.LANES]
             a = _run_steps(w, dd, n, n + 1, n_total, nl, a, paths[0], pow_on, tanh_on,
-                           noise_on, matched_on, harm2_on, dnoise_on, steps_on, baseline_on,
+                           noise_on, matched_on, harm2_on, dnoise_on, step_on, baseline_on,
                            lag_on, ref_on, pos_on)
             if rec:
                 for s in range(4):
@@ -1460,9 +1477,13 @@ def run_traced(table, every, traces, n_records, metrics, paths=None):
     :func:`run_batch_blocked` gives that row. ``paths`` as there."""
     table = np.ascontiguousarray(table, dtype=np.float64)
     _check(table, metrics)
-    mask = table_paths(table) if paths is None else _as_mask(paths)
-    _check_mask(_paths_array(table), mask)
+    need = _paths_array(table)
+    mask = tuple(bool(v) for v in need) if paths is None else _as_mask(paths)
+    _check_mask(need, mask)
     metrics.fill(np.nan)
     _run_traced(table, np.arange(table.shape[0], dtype=np.int64), every, traces, n_records,
                 metrics, *switches(mask))
     return metrics
+
+
+_check_switch_names()
