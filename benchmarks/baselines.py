@@ -8,7 +8,7 @@ classic RK4, dt = 1 ms, control held over each step):
 * ``blocked`` — :func:`quadsmc.core.blocked.run_batch_blocked`, the
   lane-blocked sweep driver every sweep runs on, 1 or 2 threads (metrics);
 * ``traced``  — :func:`quadsmc.core.blocked.run_traced`, its one-lane form
-  that records trajectories (one sample per ``prange`` iteration; here it
+  that records trajectories (one lane per sample, one step per call; here it
   records steps 0 and N only, which gives the final state the checks use);
 * ``numpy``   — :func:`quadsmc.reference.simulate`, a plain NumPy batch RK4
   vectorised over samples (records only the first and last step);
@@ -151,13 +151,17 @@ def _best_of(repeats: int, make, call):
     return best, peak, outs
 
 
+#: how the sweep driver runs on several threads (quadsmc/_threads.py)
+THREADS = "Python threads over nogil kernels"
+
+
 def _threads_name(threads: int) -> str:
     return f"{threads} thread{'s' if threads > 1 else ''}"
 
 
 def run_traced_row(table: np.ndarray, threads: int, repeats: int, n_check: int) -> dict:
     """Time ``quadsmc.core.blocked.run_traced`` (one lane per sample, one
-    ``prange`` iteration per sample; records steps 0 and N only): what a
+    step per call of the step function; records steps 0 and N only): what a
     traced row of ``run_table`` / ``simulate`` costs per sample-step.
 
     Returns the first ``n_check`` final states (the baselines' check) and
@@ -180,7 +184,7 @@ def run_traced_row(table: np.ndarray, threads: int, repeats: int, n_check: int) 
                   None, traces[:k, 1, L.T_STATE:L.T_STATE + L.N_PLANT],
                   note=f"best of {repeats}; one lane per sample, records steps 0 and N; "
                        f"first call (cache load) {cache_load_s:.2f} s")
-    out["threading_layer"] = numba.threading_layer()
+    out["threading_layer"] = THREADS
     out["diverged"] = int(metrics[:, L.M_DIVERGED].sum())
     out["metrics_head"] = metrics[:k].tolist()
     return out
@@ -204,7 +208,7 @@ def run_blocked(table: np.ndarray, threads: int, repeats: int, n_check: int) -> 
                   None, [], note=f"best of {repeats}; metrics only; first call (cache load) "
                                  f"{cache_load_s:.2f} s")
     del out["final"]
-    out["threading_layer"] = numba.threading_layer()
+    out["threading_layer"] = THREADS
     out["diverged"] = int(metrics[:, L.M_DIVERGED].sum())
     out["metrics_head"] = metrics[:n_check].tolist()
     return out

@@ -22,6 +22,10 @@ from ._cache import drop_stale_kernel_cache as _drop_stale_kernel_cache  # noqa:
 if _os.environ.get("QUADSMC_NO_JIT", "") in ("", "0"):
     _drop_stale_kernel_cache()
 
+from ._threads import install as _install_threads  # noqa: E402
+
+_install_threads()   # the sweep driver's worker threads (the core imports no threading)
+
 from .errors import ParameterError, QuadsmcError, UserError
 from .params import PARAM_NAMES, SPECS, Scenario, make_table
 from .simulate import RunResult, Status, Trajectory, run_table, simulate

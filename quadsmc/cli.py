@@ -441,7 +441,7 @@ OutOpt = Annotated[Optional[Path], typer.Option(
 ChunkOpt = Annotated[int, typer.Option(
     metavar="N", help="Samples per chunk: the unit of streaming, of resuming and of a Dask task.")]
 ThreadsOpt = Annotated[Optional[int], typer.Option(
-    metavar="N", help="Numba threads (default: every core).")]
+    metavar="N", help="Threads the kernels run on (default: every core).")]
 ResumeOpt = Annotated[bool, typer.Option(
     help="Continue an interrupted sweep (same arguments) from its finished chunks.")]
 OverwriteOpt = Annotated[bool, typer.Option(help="Replace an existing --out.")]

@@ -77,8 +77,8 @@ def entry_kernels() -> dict[str, object]:
 
     from .core import blocked
     found = {}
-    for driver in (blocked.run_batch_blocked, blocked._run_group, blocked.run_traced,
-                   blocked._paths_array):
+    for driver in (blocked.run_batch_blocked, blocked._run_group, blocked._run_phase,
+                   blocked.run_traced, blocked._paths_array):
         for name in driver.__code__.co_names:
             obj = getattr(blocked, name, None)
             if isinstance(obj, CPUDispatcher):

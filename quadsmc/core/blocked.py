@@ -59,12 +59,13 @@ same alone, in any batch, at any position and on any number of threads.
 """
 import math
 
+import numba
 import numpy as np
 
 from . import layout as L
 from .derive import derive
 from .fmath import TRIG_LIMIT, cbrt, sincos, where
-from .jit import ijit, jit, pjit, prange
+from .jit import ijit, jit
 from .model import (
     actuator_step, allocate, attitude_rhs, dhat_of, dhat_rate, diverged, finish_channel, finish_global,
     baseline_bracket, baseline_surface, harmonic_stages, is_baseline, lagged, levant_rhs, levant_v0, metric_step, observer_rhs,
@@ -1200,12 +1201,13 @@ def _init_blocks(table, rows, W, slot, alive, paths):
         _block_paths(w, slot, b, paths)
 
 
-@pjit
-def _phase(W, n_blocks, n0, n1, n_total, nl, paths, alive, pow_on, tanh_on, noise_on, matched_on,
+@jit
+def _phase(W, b0, b1, n0, n1, n_total, nl, paths, alive, pow_on, tanh_on, noise_on, matched_on,
            harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
-    """Steps [n0, n1) of blocks 0 .. n_blocks − 1, in parallel; ``pow_on`` …
-    ``pos_on`` are :func:`_run_steps`' compile-time switches."""
-    for b in prange(n_blocks):
+    """Steps [n0, n1) of blocks b0 .. b1 − 1: one share of a phase
+    (:func:`_run_phase` runs the shares on threads; this releases the GIL).
+    ``pow_on`` … ``pos_on`` are :func:`_run_steps`' compile-time switches."""
+    for b in range(b0, b1):
         if alive[b] > 0:
             dd = np.zeros(3 * L.DD_AT)
             alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, alive[b], paths[b], pow_on,
@@ -1366,6 +1368,44 @@ def _zeros_aligned(n, m):
     return buf[k:k + n * m].reshape(n, m)
 
 
+def _serial(calls, width):
+    """Run each of ``calls`` (functions of no argument) in turn."""
+    for call in calls:
+        call()
+
+
+#: How the shares of a phase run: ``run_shares(calls, width)`` calls every
+#: one of ``calls`` (functions of no argument; any order, up to ``width`` at
+#: once) and returns when all are done. Serial here; ``import quadsmc``
+#: installs a thread pool (``quadsmc/_threads.py``), so that the core itself
+#: imports no threading. The shares are independent blocks, so how they are
+#: run never changes a bit.
+run_shares = _serial
+
+#: Shares a phase is cut into per thread: a thread that is done early (its
+#: blocks hold fewer live lanes) takes another.
+SHARES_PER_THREAD = 4
+
+
+def _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width):
+    """Steps [n0, n1) of blocks 0 .. n_blocks − 1, on up to ``width`` threads:
+    contiguous shares of the blocks, each one :func:`_phase` call.
+
+    A plain loop with Python threads rather than a ``numba.prange``: a parfor
+    costs about 4 s of compile per specialisation (numba's parfor lowering and
+    its gufunc), more than the threads cost at run time (a call per share per
+    250 steps)."""
+    k = min(n_blocks, SHARES_PER_THREAD * width) if width > 1 else 1
+    if k <= 1:
+        _phase(W, 0, n_blocks, n0, n1, n_total, L.LANES, paths, alive, *flags)
+        return
+    edges = [n_blocks * i // k for i in range(k + 1)]
+
+    def share(b0, b1):
+        return lambda: _phase(W, b0, b1, n0, n1, n_total, L.LANES, paths, alive, *flags)
+    run_shares([share(edges[i], edges[i + 1]) for i in range(k)], width)
+
+
 def _run_group(table, rows, n_total, metrics, mask):
     """Every step of the rows ``rows`` of ``table`` (one number of steps and
     one dt), phase by phase, packing the live lanes between phases, on the
@@ -1378,9 +1418,10 @@ def _run_group(table, rows, n_total, metrics, mask):
     _init_blocks(table, rows, W, slot, alive, paths)
     _check_mask(paths, mask)
     flags = switches(mask)
+    width = numba.get_num_threads()     # this thread's setting (simulate.threads)
     for n0 in range(0, n_total + 1, PHASE):
         n1 = min(n0 + PHASE, n_total + 1)
-        _phase(W, n_blocks, n0, n1, n_total, L.LANES, paths, alive, *flags)
+        _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width)
         n_blocks = _compact(W, n_blocks, n_total, slot, alive, paths, metrics, n1 > n_total)
         if n_blocks == 0:
             break

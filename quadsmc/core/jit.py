@@ -31,17 +31,3 @@ def ijit(func):
     if DISABLED:
         return func
     return numba.njit(inline="always", **OPTIONS)(func)
-
-
-def pjit(func):
-    """Compile a driver whose outer loop is a ``numba.prange`` over samples."""
-    if DISABLED:
-        return func
-    return numba.njit(parallel=True, **OPTIONS)(func)
-
-
-if DISABLED:  # pragma: no cover - debugging aid
-    prange = range
-else:
-    prange = numba.prange
-
