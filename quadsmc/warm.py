@@ -1,9 +1,10 @@
 """Compile (or load from numba's cache) the kernels before a run, and say so.
 
 The first run after an install, or after a change to ``quadsmc/core``,
-compiles the kernels: about half a minute on a laptop core for the paper
-scenario, more for a study with options, during which nothing
-else happens. :func:`warm` makes that visible (a line or a spinner on stderr)
+compiles the kernels: about 15 s on two cores (half a minute on one) for
+the paper scenario, more for a study with options, during which nothing
+else happens. With a second CPU, a helper process compiles part of it
+(``quadsmc/_precompile.py``). :func:`warm` makes that visible (a line or a spinner on stderr)
 and keeps it out of the timed run: the CLI calls it before a sweep or a
 simulation, so the printed samples/s is the kernel's speed, not the compiler's.
 ``quadsweep warmup`` calls it alone, for Docker images, CI and Dask workers.
@@ -31,10 +32,11 @@ import numpy as np
 __all__ = ["COMPILE_SECONDS", "Warmup", "entry_kernels", "needs_compile", "notice_text", "warm"]
 
 #: What the notice promises before any compile was measured here: a cold
-#: compile of every kernel took 37-60 s on an idle core of the machines we
-#: measured (several minutes on a loaded one). After a compile its time is kept
+#: compile of what a study needs took 14-20 s on the 2-CPU machine we measure
+#: on (two processes, quadsmc/_precompile.py), about twice that on one core,
+#: several times that on a loaded machine. After a compile its time is kept
 #: beside the cache (:data:`SECONDS_FILE`) and the next notice quotes that.
-COMPILE_SECONDS = 60
+COMPILE_SECONDS = 30
 SECONDS_FILE = "quadsmc-compile-seconds"
 
 
@@ -161,6 +163,7 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     """
     import contextlib
 
+    from . import _precompile
     from ._cache import kernel_cache_dir
     from .simulate import run_table
     kernels = entry_kernels()
@@ -175,8 +178,23 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     held = notice(notice_text()) if notice is not None and (coming or always_notice) else None
     t0 = time.perf_counter()
     with held if hasattr(held, "__enter__") else contextlib.nullcontext():
-        if mask is None:
-            mask = tuple(paths())
+        # a second core compiles lane loops meanwhile (quadsmc/_precompile.py)
+        helper = _precompile.start() if coming else None
+        try:
+            if helper is not None:
+                _precompile.compile_setup(_tiny_table())
+            if mask is None:
+                mask = tuple(paths())
+            if helper is not None and needs_compile(mask):
+                _precompile.send_mask(helper, mask)
+                _precompile.compile_from_end(helper, mask)
+                _precompile.compile_traced(helper, mask)
+            else:                           # only the set-up kernels were missing
+                _precompile.finish(helper, wait=False)
+        except BaseException:               # Ctrl-C, say: stop the helper too
+            _precompile.finish(helper, wait=False)
+            raise
+        _precompile.finish(helper)
         run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
     seconds = time.perf_counter() - t0
     after = _hits_and_misses(kernels)

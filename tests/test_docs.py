@@ -11,7 +11,7 @@ temporary directory, with this interpreter's ``quadsweep`` first on PATH.
 The one machine-dependent value the docs show besides times is the kernel
 cache directory ``quadsweep warmup`` prints (docs/cluster.md): it is masked
 (``cache: ...)``). cluster.md's first warmup points NUMBA_CACHE_DIR at the
-fresh directory, so it really compiles and the "about 60 s" notice (the default
+fresh directory, so it really compiles and the "about 30 s" notice (the default
 before any compile was measured there) is machine-independent.
 
 Docs whose commands take minutes (:data:`SLOW`: the tuning run of

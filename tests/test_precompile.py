@@ -1,0 +1,146 @@
+"""The two-core cold compile (quadsmc/_precompile.py): its lists of lane
+loops match the calls of the step function, a helper that fails leaves the
+work to this process, and a cold warm-up shares the compile with the helper
+and leaves a cache that the next process only loads."""
+import ast
+import inspect
+import io
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from quadsmc import _precompile as P
+from quadsmc import warm as W
+from quadsmc.core import blocked as B
+from quadsmc.core import layout as L
+
+
+def _kind(node) -> str:
+    """The argument name :data:`P.signature` knows for a call argument of
+    ``_run_steps``."""
+    text = ast.unparse(node)
+    if text.startswith("dd"):
+        return "dd"        # dd or a stage slice of it
+    return {"w": "w", "nl": "nl", "n": "n", "n * dt": "t", "h6": "h", "n >= half": "late"}[text]
+
+
+def _calls_of_run_steps():
+    """(name, argument kinds, option path or None) of every lane-loop call in
+    ``_run_steps``, in source order."""
+    tree = ast.parse(inspect.getsource(B._run_steps.py_func))
+    found = []
+
+    def visit(node, path):
+        if isinstance(node, ast.If):
+            names = {n.id for n in ast.walk(node.test) if isinstance(n, ast.Name)}
+            switch = [n for n in names if n.endswith("_on")]
+            inner = switch[0][:-3].upper() if switch else path
+            visit(node.test, inner)       # `if _loop_trig(...) > 0:` calls before its body
+            for child in node.body:
+                visit(child, inner)
+            for child in node.orelse:
+                visit(child, path)
+            return
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            if node.func.id.startswith(("_loop_", "_fix_")):
+                found.append((node.func.id, tuple(_kind(a) for a in node.args), path))
+        for child in ast.iter_child_nodes(node):
+            visit(child, path)
+    visit(tree, None)
+    return found
+
+
+def test_the_lists_are_the_step_functions_calls():
+    """COMMON is every loop _run_steps runs unconditionally, in its order (the
+    RK4 stages repeat; the first call counts), with the arguments it passes;
+    OPTION[path] the loops behind that path's switch. A loop added to the step
+    without its entry, or called with other arguments, fails here."""
+    calls = _calls_of_run_steps()
+    common = []
+    for name, kinds, path in calls:
+        if path is None and name not in [c[0] for c in common]:
+            common.append((name, kinds))
+    assert tuple(common) == P.COMMON
+    option = {}
+    for name, kinds, path in calls:
+        if path is not None:
+            option.setdefault(path, []).append((name, kinds))
+    assert set(P.OPTION) == set(L.BLOCK_PATHS) == set(option)
+    for path, entries in option.items():
+        assert tuple(entries) == P.OPTION[path], path
+    for name, kinds in P.loops((True,) * L.N_PATHS):
+        assert len(inspect.signature(getattr(B, name).py_func).parameters) == len(kinds), name
+
+
+def test_a_mask_runs_its_own_option_loops_after_the_common_ones():
+    mask = tuple(p in ("NOISE", "LAG") for p in L.BLOCK_PATHS)
+    names = [n for n, _ in P.loops(mask)]
+    assert names == [n for n, _ in P.COMMON] + ["_loop_noise", "_loop_measured_trig", "_loop_lag"]
+
+
+def test_the_helper_refuses_a_bad_mask_and_stops_without_one(monkeypatch):
+    monkeypatch.setattr(P, "COMMON", ())
+    for text, code in (("", 0), ("01\n", 2), ("x" * L.N_PATHS + "\n", 2)):
+        monkeypatch.setattr(sys, "stdin", io.StringIO(text))
+        assert P._helper() == code
+
+
+def test_a_dead_helper_leaves_the_work_to_this_process(monkeypatch):
+    dead = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"], stdin=subprocess.PIPE,
+                            text=True)
+    dead.wait()
+    P.send_mask(dead, (False,) * L.N_PATHS)          # no error for a helper that is gone
+    assert P.compile_from_end(dead, (True,) * L.N_PATHS) == []
+    monkeypatch.setattr(W, "_cached", lambda d, mask=None: False)
+    assert P.compile_traced(dead, (False,) * L.N_PATHS) is False
+    assert P.finish(dead) is False and P.finish(None) is False
+
+
+def test_no_helper_on_one_cpu_or_without_the_jit(monkeypatch):
+    monkeypatch.setattr(P, "usable_cpus", lambda: 1)
+    assert P.start() is None
+
+
+_COLD = r"""
+import json, sys
+from numba.core import event
+from quadsmc import _precompile as P
+from quadsmc.core import blocked as B
+from quadsmc.warm import warm, needs_compile
+if sys.argv[1] == "first":
+    with event.install_recorder("numba:compile") as rec:
+        w = warm()
+    here = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
+                   if e.is_start and "dispatcher" in e.data})
+    sigs = {n: len(getattr(B, n).signatures) for n, _ in P.COMMON}
+    print(json.dumps({"compiled": w.compiled, "here": here, "sigs": sigs}))
+else:
+    print(json.dumps({"needs": needs_compile(), "compiled": warm().compiled}))
+"""
+
+
+@pytest.mark.skipif(P.usable_cpus() < 2, reason="the helper needs a second CPU")
+def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
+    """A fresh process with an empty cache: warm() compiles, part of the lane
+    loops in the helper (this process compiles some of COMMON, not all, and
+    none of them twice: the signatures it compiles them for are the ones the
+    step function asks for); the next process only loads."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("QUADSMC_NO_JIT", None)
+    env.pop("QUADSMC_OPTION_LOOPS", None)
+
+    def run(which):
+        r = subprocess.run([sys.executable, "-c", _COLD, which], capture_output=True, text=True,
+                           timeout=900, env=env)
+        assert r.returncode == 0, r.stderr
+        return json.loads(r.stdout.strip().splitlines()[-1])
+    first = run("first")
+    common = {n for n, _ in P.COMMON}
+    here = set(first["here"]) & common
+    assert first["compiled"] and here and here != common, first
+    assert all(first["sigs"][n] == 1 for n in here), first["sigs"]
+    assert not {n for opts in P.OPTION.values() for n, _ in opts} & set(first["here"])
+    assert run("second") == {"needs": False, "compiled": False}
