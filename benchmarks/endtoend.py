@@ -14,10 +14,14 @@
   fresh process times a first ``simulate`` alone (``quadsweep simulate``'s
   cold start).
 * cold commands: ``quadsweep amplitude``, ``compare`` and ``run
-  sweeps/frequency_mismatch.toml`` with a few samples each, each a fresh
-  process with an empty ``NUMBA_CACHE_DIR``, whole process wall: the compile
-  of everything that study needs (since the drivers are compiled per set of
-  option loops, only the loops the study uses), plus start-up and a tiny run.
+  sweeps/frequency_mismatch.toml`` with a few samples each, a one-second
+  ``quadsweep simulate`` and ``QUADSMC_OPTION_LOOPS=all quadsweep warmup``
+  (every option loop), each a fresh process with an empty
+  ``NUMBA_CACHE_DIR``, whole process wall: the compile of everything that
+  command needs (since the drivers are compiled per set of option loops, only
+  the loops the study uses), plus start-up and a tiny run. The CLI compiles
+  on two cores where it has them (``quadsmc/_precompile.py``); the
+  ``run_table`` rows above are a library call's compile, on one.
 
 ``--python`` and ``--repo`` run all of it with another checkout and its venv
 (e.g. the kernel before the rewrite: ``git worktree add /tmp/oldk cc6fbb0``,
@@ -91,21 +95,31 @@ def _cold(python: str, cwd: Path, mode: str) -> dict:
     return out
 
 
-#: study -> CLI arguments of a tiny run of it (compile-bound)
+#: name -> (CLI arguments of a tiny, compile-bound run, what its --out is
+#: (a suffix; None: no --out), extra environment)
 COLD_COMMANDS = {
-    "amplitude": ["amplitude", "--n", "16"],
-    "compare": ["compare", "--n", "4"],
-    "frequency_mismatch": ["run", "sweeps/frequency_mismatch.toml", "--n", "1"],
+    "amplitude": (["amplitude", "--n", "16"], ".parquet", {}),
+    "compare": (["compare", "--n", "4"], ".parquet", {}),
+    "frequency_mismatch": (["run", "sweeps/frequency_mismatch.toml", "--n", "1"], ".parquet", {}),
+    "simulate": (["simulate", "--set", "sim.horizon=1"], "", {}),
+    "warmup_all_loops": (["warmup"], None, {"QUADSMC_OPTION_LOOPS": "all"}),
 }
 
 
 def _cold_commands(cli: list[str], repo: Path, tmp: Path) -> dict:
     out = {}
-    for name, args in COLD_COMMANDS.items():
+    for name, (args, suffix, extra) in COLD_COMMANDS.items():
         with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
-            env = dict(os.environ, NUMBA_CACHE_DIR=cache, MPLBACKEND="Agg")
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache, MPLBACKEND="Agg", **extra)
             args = [str(repo / a) if a.startswith("sweeps/") else a for a in args]
-            out[name] = _wall(cli + args + ["--out", str(tmp / f"cold-{name}.parquet")], repo, env)
+            if suffix is not None:
+                args = args + ["--out", str(tmp / f"cold-{name}{suffix}")]
+            try:
+                out[name] = _wall(cli + args, repo, env)
+            except SystemExit as e:     # an older checkout may lack the command: say so, go on
+                print(f"  cold: {name} failed: {str(e).splitlines()[0]}", flush=True)
+                out[name] = float("nan")
+                continue
         print(f"  cold: {name} (empty cache, whole process) {out[name]:.1f} s", flush=True)
     return out
 
