@@ -227,7 +227,7 @@ def _table(rows, results, kernel_ns, cold, ratio_label) -> str:
 def _machine_text(info: dict, layer: str | None) -> str:
     return (f"machine: {info['cpu']}; {info['logical_cpus']} logical CPUs "
             f"({info['usable_cpus']} usable); Python {info['python']}, numpy {info['numpy']}, "
-            f"numba {info['numba']} (threading layer {layer or '?'}), scipy {info['scipy']}, "
+            f"numba {info['numba']} (threads: {layer or '?'}), scipy {info['scipy']}, "
             f"jax {info['jax'] or 'not installed'}")
 
 

@@ -20,6 +20,16 @@ can share the work through the cache:
   (which calls it) while the helper compiles ``_phase``;
 * then it waits for the helper and loads what the helper cached.
 
+The helper prints ``steps`` once ``_run_steps`` is saved and ``compiled K``
+(its own compiles) at the end; it checks first that it would cache where
+this process looks, for the same CPU key (else it exits at once), and stops
+if this process is gone. Of the kernels that have several versions in the
+cache (``_run_steps`` and ``_phase`` per option-path mask, ``_run_traced``,
+``_finish_lane``, ``_fold``), each is compiled by one of the two processes
+only: numba rewrites a kernel's whole index at each save, so two processes
+saving different versions of one kernel could drop one of them. Its stderr
+goes to :data:`LOG_FILE` beside the cache; :data:`HELPER_ENV` turns it off.
+
 Where the two meet, a loop may be compiled by both (a few seconds lost; the
 same bits, numba caches by signature). Whatever goes wrong in the helper
 (killed, no second core, an unwritable cache), this process compiles the rest
@@ -34,7 +44,6 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 #: The lane loops every step runs, in the order ``_run_steps`` calls them,
 #: each with the names of the arguments it takes there; a name gives the
@@ -104,49 +113,132 @@ def loops(mask) -> list[tuple[str, tuple]]:
     return out
 
 
-def _cache_writable() -> bool:
-    from ._cache import kernel_cache_dir
-    root = kernel_cache_dir()
+#: ``QUADSMC_COMPILE_HELPER=0`` (or off/no/false) compiles on one core, as a
+#: library call does: for a machine short of memory (the helper is a second
+#: process of several hundred MB while it compiles) or a CPU quota below the
+#: CPUs the process may run on.
+HELPER_ENV = "QUADSMC_COMPILE_HELPER"
+
+#: The file the helper's stderr goes to, beside the kernel cache.
+LOG_FILE = "quadsmc-compile-helper.log"
+
+
+def enabled() -> bool:
+    """Whether :func:`start` may start a helper: the kernels are compiled
+    (not ``QUADSMC_NO_JIT``), :data:`HELPER_ENV` does not turn it off, and
+    there are two CPUs to use (usable CPUs and numba's thread limit)."""
+    import numba
+
+    from .core.jit import DISABLED
+    off = os.environ.get(HELPER_ENV, "").strip().lower() in ("0", "off", "no", "false")
+    return not (DISABLED or off or min(usable_cpus(), numba.config.NUMBA_NUM_THREADS) < 2)
+
+
+def _cache_identity() -> tuple[str, str]:
+    """Where numba caches the step function and the key of this CPU and
+    numba build: a helper that would cache elsewhere or for another key
+    cannot help (another checkout first on its path, other CPU features)."""
+    from .core import blocked
+    d = blocked._run_steps
+    return str(d._cache._cache_path), repr(d.targetctx.codegen().magic_tuple())
+
+
+def _cache_writable(path: str) -> bool:
     try:
-        root.mkdir(parents=True, exist_ok=True)
+        os.makedirs(path, exist_ok=True)
     except OSError:
         return False
-    return os.access(root, os.W_OK)
+    return os.access(path, os.W_OK)
 
 
-def start() -> subprocess.Popen | None:
-    """Start the helper, or None where it cannot help: one usable CPU,
-    kernels not compiled (``QUADSMC_NO_JIT``), or no on-disk cache to share.
-    It waits for :func:`send_mask` after its common loops."""
-    from .core.jit import DISABLED
-    if DISABLED or usable_cpus() < 2 or not _cache_writable():
+class Helper:
+    """The helper process and what it has said: it prints ``steps`` once
+    ``_run_steps`` is in the cache and ``compiled K`` (its own compiles) at
+    the end; a reader thread queues its lines."""
+
+    def __init__(self, proc: subprocess.Popen):
+        import queue
+        import threading
+        self.proc = proc
+        self.lines: queue.Queue = queue.Queue()
+        self.compiled = 0
+        self._said: set[str] = set()
+        threading.Thread(target=self._read, daemon=True, name="quadsmc-helper-reader").start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.put(line.strip())
+        self.lines.put(None)            # the helper's stdout closed: it has exited
+
+    def poll(self):
+        return self.proc.poll()
+
+    def wait_for(self, word: str, timeout: float) -> bool:
+        """True once the helper has said ``word``; False if it exits or
+        ``timeout`` seconds pass first."""
+        import queue
+        deadline = time.monotonic() + timeout
+        while word not in self._said:
+            left = deadline - time.monotonic()
+            if left <= 0 or None in self._said:
+                return False
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                return False
+            if line is None:
+                self._said.add(None)
+            else:
+                self._said.add(line.split()[0] if line else "")
+                if line.startswith("compiled "):
+                    self.compiled = int(line.split()[1])
+        return True
+
+
+def start() -> Helper | None:
+    """Start the helper, or None where it cannot help (:func:`enabled`; or no
+    writable on-disk cache to share). It waits for :func:`send_mask` after
+    its common loops."""
+    if not enabled():
         return None
-    root = str(Path(__file__).resolve().parents[1])
+    cache_path, magic = _cache_identity()
+    if not _cache_writable(cache_path):
+        return None
+    # this quadsmc first on the helper's path (-P: not the current directory)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
         [root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     try:
-        return subprocess.Popen([sys.executable, "-m", "quadsmc._precompile"], env=env,
-                                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, text=True)
+        log = open(os.path.join(cache_path, LOG_FILE), "w")
+    except OSError:
+        log = subprocess.DEVNULL
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-P", "-m", "quadsmc._precompile", cache_path, magic, str(os.getpid())],
+            env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True)
     except OSError:
         return None
+    finally:
+        if log is not subprocess.DEVNULL:
+            log.close()
+    return Helper(proc)
 
 
-def send_mask(helper: subprocess.Popen, mask) -> None:
+def send_mask(helper: Helper, mask) -> None:
     """Tell the helper which option loops to compile (and for which mask the
     step function)."""
     try:
-        helper.stdin.write("".join("1" if m else "0" for m in mask) + "\n")
-        helper.stdin.close()
+        helper.proc.stdin.write("".join("1" if m else "0" for m in mask) + "\n")
+        helper.proc.stdin.close()
     except (OSError, ValueError):   # the helper is gone: this process compiles it all
         pass
 
 
-def _cached(name) -> bool:
+def _cached(name, mask=None) -> bool:
     from .core import blocked
     from .warm import _cached as cached
-    return cached(getattr(blocked, name))
+    return cached(getattr(blocked, name), mask)
 
 
 def compile_setup(table) -> None:
@@ -164,7 +256,7 @@ def compile_setup(table) -> None:
                      np.zeros((1, L.N_PATHS), dtype=np.int64), np.zeros((0, L.N_METRICS)), True)
 
 
-def compile_from_end(helper: subprocess.Popen, mask) -> list[str]:
+def compile_from_end(helper: Helper, mask) -> list[str]:
     """Compile the option loops of ``mask`` and then :data:`COMMON`, each list
     from its end, stopping in each at the first loop the helper has cached
     (and altogether once the helper has exited); the first loop of each list
@@ -184,62 +276,89 @@ def compile_from_end(helper: subprocess.Popen, mask) -> list[str]:
     return done
 
 
-def compile_traced(helper: subprocess.Popen, mask, poll: float = 0.1) -> bool:
-    """Once the helper has cached ``_run_steps`` for ``mask``, compile the
-    trace driver here (on no row: nothing runs); False (nothing compiled) if
-    the helper exits first."""
+def compile_traced(helper: Helper, mask) -> bool:
+    """Once the helper says ``_run_steps`` for ``mask`` is in the cache,
+    compile the trace driver here (on no row: nothing runs); False (nothing
+    compiled) if the helper exits or :data:`WAIT_SECONDS` pass first."""
     import numpy as np
 
     from .core import blocked
     from .core import layout as L
-    from .warm import _cached as cached
-    while not cached(blocked._run_steps, mask):
-        if helper.poll() is not None:
-            return False
-        time.sleep(poll)
+    if not helper.wait_for("steps", WAIT_SECONDS):
+        return False
     blocked._run_traced(np.zeros((0, L.N_PARAMS)), np.zeros(0, dtype=np.int64), 1,
                         np.zeros((0, 1, L.N_TRACE)), np.zeros(0, dtype=np.int64),
                         np.zeros((0, L.N_METRICS)), *blocked.switches(mask))
     return True
 
 
-def finish(helper: subprocess.Popen | None, *, wait: bool = True) -> bool:
+def finish(helper: Helper | None, *, wait: bool = True) -> bool:
     """Wait for the helper (``wait=False``: stop it now), killing it after
-    :data:`WAIT_SECONDS`; True if it compiled its share."""
+    :data:`WAIT_SECONDS`; True if it compiled its share. Its own compile
+    count is then ``helper.compiled``."""
     if helper is None:
         return False
+    proc = helper.proc
     try:
         if not wait:
-            helper.kill()
-        return helper.wait(timeout=WAIT_SECONDS) == 0
+            proc.kill()
+        code = proc.wait(timeout=WAIT_SECONDS)
+        helper.wait_for("compiled", 5.0)        # its last line, if it got there
+        return code == 0
     except subprocess.TimeoutExpired:
         return False
     finally:
-        if helper.poll() is None:
-            helper.kill()
-            helper.wait()
-        if helper.stdin is not None and not helper.stdin.closed:
-            try:
-                helper.stdin.close()
-            except OSError:
-                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pipe in (proc.stdin,):
+            if pipe is not None and not pipe.closed:
+                try:
+                    pipe.close()
+                except OSError:
+                    pass
 
 
-def _helper() -> int:
-    """The helper's share (see the module's docstring); its exit code."""
+def _misses() -> int:
+    """Kernels compiled in this process (numba's cache-miss counters)."""
+    from numba.core.registry import CPUDispatcher
+
+    from .core import blocked
+    return sum(sum(d.stats.cache_misses.values()) for d in vars(blocked).values()
+               if isinstance(d, CPUDispatcher))
+
+
+def _helper(argv) -> int:
+    """The helper's share (see the module's docstring); its exit code: 0
+    done, 2 a bad mask, 3 a cache that is not the parent's, 4 the parent is
+    gone."""
     import numpy as np
 
     from .core import blocked
     from .core import layout as L
+    if len(argv) != 3 or (argv[0], argv[1]) != _cache_identity():
+        return 3        # it would compile into another cache, or for another key
+    parent = int(argv[2])
+
+    def orphaned() -> bool:
+        return os.getppid() != parent
+
+    def out(text: str) -> None:
+        print(text, flush=True)
     for name, names in COMMON:
-        if _cached(name):       # this process got there from the other end
+        if orphaned():
+            return 4
+        if _cached(name):       # the parent got there from the other end
             break
         getattr(blocked, name).compile(signature(names))
     text = sys.stdin.readline().strip()
     if len(text) != L.N_PATHS or set(text) - {"0", "1"}:
+        out(f"compiled {_misses()}")
         return 0 if text == "" else 2      # no mask: nothing more to do
     mask = tuple(c == "1" for c in text)
     for name, names in loops(mask)[len(COMMON):]:
+        if orphaned():
+            return 4
         if _cached(name):
             break
         getattr(blocked, name).compile(signature(names))
@@ -249,9 +368,13 @@ def _helper() -> int:
     paths = np.zeros((1, L.N_PATHS), dtype=np.int64)
     flags = blocked.switches(mask)
     blocked._run_steps(W[0], np.zeros(3 * L.DD_AT), 0, 0, 1, L.LANES, 0, paths[0], *flags)
+    out("steps")                # cached (numba saves before the call returns)
+    if orphaned():
+        return 4
     blocked._phase(W, 0, 0, 0, 0, 1, L.LANES, paths, np.zeros(1, dtype=np.int64), *flags)
+    out(f"compiled {_misses()}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(_helper())
+    sys.exit(_helper(sys.argv[1:]))

@@ -33,13 +33,22 @@ def run_shares(calls, width: int) -> None:
         for call in calls:
             call()
         return
+    from concurrent.futures import FIRST_EXCEPTION, wait
     futures = [_pool(width).submit(call) for call in calls]
+    done, rest = wait(futures, return_when=FIRST_EXCEPTION)
+    if rest:                    # one failed: drop what has not started, let the rest end
+        for f in rest:
+            f.cancel()
+        wait(rest)
     for f in futures:
-        f.result()
+        if not f.cancelled():
+            f.result()
 
 
 def _forget_pools() -> None:
+    global _lock
     _pools.clear()
+    _lock = threading.Lock()      # a fork may have copied it held
 
 
 if hasattr(os, "register_at_fork"):

@@ -32,7 +32,7 @@ import numpy as np
 __all__ = ["COMPILE_SECONDS", "Warmup", "entry_kernels", "needs_compile", "notice_text", "warm"]
 
 #: What the notice promises before any compile was measured here: a cold
-#: compile of what a study needs took 14-20 s on the 2-CPU machine we measure
+#: compile of what a study needs took 17-28 s on the 2-CPU machine we measure
 #: on (two processes, quadsmc/_precompile.py), about twice that on one core,
 #: several times that on a loaded machine. After a compile its time is kept
 #: beside the cache (:data:`SECONDS_FILE`) and the next notice quotes that.
@@ -198,7 +198,7 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
         run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
     seconds = time.perf_counter() - t0
     after = _hits_and_misses(kernels)
-    compiled = after[1] > before[1]
+    compiled = after[1] > before[1] or (helper is not None and helper.compiled > 0)
     if compiled:
         try:   # what the next notice quotes (after a change of the core, say)
             (kernel_cache_dir() / SECONDS_FILE).write_text(f"{seconds:.1f}\n")

@@ -13,7 +13,6 @@ import sys
 import pytest
 
 from quadsmc import _precompile as P
-from quadsmc import warm as W
 from quadsmc.core import blocked as B
 from quadsmc.core import layout as L
 
@@ -83,25 +82,69 @@ def test_a_mask_runs_its_own_option_loops_after_the_common_ones():
 
 def test_the_helper_refuses_a_bad_mask_and_stops_without_one(monkeypatch):
     monkeypatch.setattr(P, "COMMON", ())
+    me = [*P._cache_identity(), str(os.getppid())]
     for text, code in (("", 0), ("01\n", 2), ("x" * L.N_PATHS + "\n", 2)):
         monkeypatch.setattr(sys, "stdin", io.StringIO(text))
-        assert P._helper() == code
+        assert P._helper(me) == code
 
 
-def test_a_dead_helper_leaves_the_work_to_this_process(monkeypatch):
-    dead = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"], stdin=subprocess.PIPE,
-                            text=True)
-    dead.wait()
+def test_a_dead_helper_leaves_the_work_to_this_process():
+    proc = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    dead = P.Helper(proc)
+    proc.wait()
     P.send_mask(dead, (False,) * L.N_PATHS)          # no error for a helper that is gone
     assert P.compile_from_end(dead, (True,) * L.N_PATHS) == []
-    monkeypatch.setattr(W, "_cached", lambda d, mask=None: False)
-    assert P.compile_traced(dead, (False,) * L.N_PATHS) is False
-    assert P.finish(dead) is False and P.finish(None) is False
+    assert P.compile_traced(dead, (False,) * L.N_PATHS) is False     # and no wait
+    assert P.finish(dead) is False and dead.compiled == 0 and P.finish(None) is False
 
 
-def test_no_helper_on_one_cpu_or_without_the_jit(monkeypatch):
-    monkeypatch.setattr(P, "usable_cpus", lambda: 1)
+def test_a_helper_that_is_silent_is_not_waited_for_past_the_deadline():
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    quiet = P.Helper(proc)
+    try:
+        assert quiet.wait_for("steps", 0.3) is False and quiet.poll() is None
+    finally:
+        assert P.finish(quiet, wait=False) is False and quiet.poll() is not None
+
+
+@pytest.mark.parametrize("why", ["one cpu", "no jit", "switched off", "numba threads"])
+def test_no_helper_where_it_cannot_help(monkeypatch, why):
+    import numba
+
+    from quadsmc.core import jit
+    if why == "one cpu":
+        monkeypatch.setattr(P, "usable_cpus", lambda: 1)
+    elif why == "no jit":
+        monkeypatch.setattr(jit, "DISABLED", True)
+    elif why == "switched off":
+        monkeypatch.setenv(P.HELPER_ENV, "0")
+    else:
+        monkeypatch.setattr(numba.config, "NUMBA_NUM_THREADS", 1)
+    assert not P.enabled() and P.start() is None
+
+
+def test_no_helper_without_a_writable_cache(monkeypatch):
+    monkeypatch.setattr(P, "usable_cpus", lambda: 2)
+    monkeypatch.setattr(P, "_cache_writable", lambda path: False)
     assert P.start() is None
+
+
+def test_the_helper_checks_the_cache_and_the_parent(monkeypatch, capsys):
+    """It exits at once (3) when it would cache elsewhere, or for another CPU
+    key, than its parent; 4 when the parent is gone; without a mask it only
+    reports what it compiled."""
+    monkeypatch.setattr(P, "COMMON", ())
+    path, magic = P._cache_identity()
+    assert P._helper([path + "-elsewhere", magic, str(os.getppid())]) == 3
+    assert P._helper([path, magic + "x", str(os.getppid())]) == 3
+    monkeypatch.setattr(sys, "stdin", io.StringIO(""))
+    assert P._helper([path, magic, str(os.getppid())]) == 0
+    assert capsys.readouterr().out.startswith("compiled ")
+    monkeypatch.setattr(sys, "stdin", io.StringIO("1" * L.N_PATHS + "\n"))
+    monkeypatch.setattr(P, "OPTION", {p: (("_loop_pow", ("w", "nl")),) for p in L.BLOCK_PATHS})
+    assert P._helper([path, magic, str(os.getpid() + 999999)]) == 4
 
 
 _COLD = r"""
@@ -140,7 +183,9 @@ def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
     first = run("first")
     common = {n for n, _ in P.COMMON}
     here = set(first["here"]) & common
-    assert first["compiled"] and here and here != common, first
+    assert first["compiled"] and here != common, first
     assert all(first["sigs"][n] == 1 for n in here), first["sigs"]
+    # the step function and the sweep driver: the helper's, loaded here
+    assert not {"_run_steps", "_phase"} & set(first["here"]), first["here"]
     assert not {n for opts in P.OPTION.values() for n, _ in opts} & set(first["here"])
     assert run("second") == {"needs": False, "compiled": False}

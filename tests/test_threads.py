@@ -51,6 +51,8 @@ def test_a_forked_child_makes_its_own_pool():
     assert 2 in _threads._pools
     pid = os.fork()
     if pid == 0:    # the child: the copied pool has no threads; a new one must be made
+        import signal
+        signal.alarm(30)        # a child that hangs dies (and fails the test) instead
         code = 1
         try:
             code = 3 if _threads._pools else 0
@@ -61,3 +63,18 @@ def test_a_forked_child_makes_its_own_pool():
         os._exit(code)
     _, status = os.waitpid(pid, 0)
     assert os.waitstatus_to_exitcode(status) == 0
+
+
+def test_shares_of_several_blocks_give_the_bits_of_one_thread():
+    """150 rows: 10 blocks cut into 8 uneven shares on 2 threads, lanes dying
+    at different times; every metric the same bits as on 1 thread."""
+    import numpy as np
+
+    from quadsmc import make_table, run_table
+    from quadsmc.core import layout as L
+    table = make_table(150, {"sim.horizon": 1.5, "dist.*.amplitude": np.linspace(0.0, 12.0, 150)})
+    one = run_table(table, n_threads=1).metrics
+    two = run_table(table, n_threads=2).metrics
+    died = one[:, L.M_DIVERGED]
+    assert 0 < died.sum() < len(died)
+    np.testing.assert_array_equal(one, two)

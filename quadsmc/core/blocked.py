@@ -65,7 +65,7 @@ import numpy as np
 from . import layout as L
 from .derive import derive
 from .fmath import TRIG_LIMIT, cbrt, sincos, where
-from .jit import ijit, jit
+from .jit import DISABLED, ijit, jit
 from .model import (
     actuator_step, allocate, attitude_rhs, dhat_of, dhat_rate, diverged, finish_channel, finish_global,
     baseline_bracket, baseline_surface, harmonic_stages, is_baseline, lagged, levant_rhs, levant_v0, metric_step, observer_rhs,
@@ -1418,7 +1418,8 @@ def _run_group(table, rows, n_total, metrics, mask):
     _init_blocks(table, rows, W, slot, alive, paths)
     _check_mask(paths, mask)
     flags = switches(mask)
-    width = numba.get_num_threads()     # this thread's setting (simulate.threads)
+    # this thread's setting (simulate.threads); one thread for the Python kernels
+    width = 1 if DISABLED else numba.get_num_threads()
     for n0 in range(0, n_total + 1, PHASE):
         n1 = min(n0 + PHASE, n_total + 1)
         _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width)
