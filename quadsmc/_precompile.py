@@ -256,23 +256,33 @@ def compile_setup(table) -> None:
                      np.zeros((1, L.N_PATHS), dtype=np.int64), np.zeros((0, L.N_METRICS)), True)
 
 
+def _walk(entries, stop, done: list) -> bool:
+    """Compile ``entries`` ((name, argument names) of lane loops) in order, up
+    to the first one already cached (the other process got there first),
+    appending the names compiled to ``done``; False if ``stop()`` said to
+    stop altogether."""
+    from .core import blocked
+    for name, names in entries:
+        if stop():
+            return False
+        if _cached(name):
+            break
+        getattr(blocked, name).compile(signature(names))
+        done.append(name)
+    return True
+
+
 def compile_from_end(helper: Helper, mask) -> list[str]:
     """Compile the option loops of ``mask`` and then :data:`COMMON`, each list
     from its end, stopping in each at the first loop the helper has cached
     (and altogether once the helper has exited); the first loop of each list
     is the helper's, so that a list of one is not compiled twice. Returns the
     names compiled here."""
-    from .core import blocked
     option = loops(mask)[len(COMMON):]
-    done = []
+    done: list[str] = []
     for part in (option, list(COMMON)):
-        for name, names in reversed(part[1:]):
-            if helper.poll() is not None:
-                return done
-            if _cached(name):
-                break
-            getattr(blocked, name).compile(signature(names))
-            done.append(name)
+        if not _walk(reversed(part[1:]), lambda: helper.poll() is not None, done):
+            break
     return done
 
 
@@ -311,12 +321,11 @@ def finish(helper: Helper | None, *, wait: bool = True) -> bool:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        for pipe in (proc.stdin,):
-            if pipe is not None and not pipe.closed:
-                try:
-                    pipe.close()
-                except OSError:
-                    pass
+        if proc.stdin is not None and not proc.stdin.closed:
+            try:
+                proc.stdin.close()
+            except OSError:
+                pass
 
 
 def _misses() -> int:
@@ -324,8 +333,9 @@ def _misses() -> int:
     from numba.core.registry import CPUDispatcher
 
     from .core import blocked
-    return sum(sum(d.stats.cache_misses.values()) for d in vars(blocked).values()
-               if isinstance(d, CPUDispatcher))
+    from .warm import _hits_and_misses
+    return _hits_and_misses({n: d for n, d in vars(blocked).items()
+                             if isinstance(d, CPUDispatcher)})[1]
 
 
 def _helper(argv) -> int:
@@ -345,23 +355,15 @@ def _helper(argv) -> int:
 
     def out(text: str) -> None:
         print(text, flush=True)
-    for name, names in COMMON:
-        if orphaned():
-            return 4
-        if _cached(name):       # the parent got there from the other end
-            break
-        getattr(blocked, name).compile(signature(names))
+    if not _walk(COMMON, orphaned, []):     # up to where the parent got from the other end
+        return 4
     text = sys.stdin.readline().strip()
     if len(text) != L.N_PATHS or set(text) - {"0", "1"}:
         out(f"compiled {_misses()}")
         return 0 if text == "" else 2      # no mask: nothing more to do
     mask = tuple(c == "1" for c in text)
-    for name, names in loops(mask)[len(COMMON):]:
-        if orphaned():
-            return 4
-        if _cached(name):
-            break
-        getattr(blocked, name).compile(signature(names))
+    if not _walk(loops(mask)[len(COMMON):], orphaned, []):
+        return 4
     # the step function and the sweep driver, each called on no step or no
     # block: compiled for exactly the types the drivers pass, nothing run
     W = blocked._zeros_aligned(1, L.N_ROWS * L.LANES)

@@ -14,6 +14,8 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
+from .core.blocked import _serial
+
 _pools: dict[int, ThreadPoolExecutor] = {}
 _lock = threading.Lock()
 
@@ -30,9 +32,7 @@ def run_shares(calls, width: int) -> None:
     """Call every one of ``calls`` (functions of no argument), up to ``width``
     at once, and return when all are done; the first exception is raised."""
     if width <= 1 or len(calls) <= 1:
-        for call in calls:
-            call()
-        return
+        return _serial(calls, width)
     from concurrent.futures import FIRST_EXCEPTION, wait
     futures = [_pool(width).submit(call) for call in calls]
     done, rest = wait(futures, return_when=FIRST_EXCEPTION)

@@ -1155,9 +1155,9 @@ def warmup(
     The kernels are compiled per set of option loops (noise, motor lag, the
     baselines, ...): each sweep named compiles the ones its samples use, so a
     cluster image warms exactly what it will run. The first run after an
-    install (or a change of quadsmc/core) compiles, about 15 s on two cores (half a
-    minute on one) for the paper scenario and more with options; later runs load the cache in about
-    a second. Run it in a Docker image, a CI job or a Dask worker's start-up,
+    install (or a change of quadsmc/core) compiles, about 15 s on two cores
+    (half a minute on one) for the paper scenario and more with options; later
+    runs load the cache in about a second. Run it in a Docker image, a CI job or a Dask worker's start-up,
     with NUMBA_CACHE_DIR pointing at the cache to fill (docs/cluster.md).
     """
     from .console import notice

@@ -189,12 +189,12 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
                 _precompile.send_mask(helper, mask)
                 _precompile.compile_from_end(helper, mask)
                 _precompile.compile_traced(helper, mask)
-            else:                           # only the set-up kernels were missing
+                _precompile.finish(helper)
+            else:       # no helper, or only the set-up kernels were missing
                 _precompile.finish(helper, wait=False)
         except BaseException:               # Ctrl-C, say: stop the helper too
             _precompile.finish(helper, wait=False)
             raise
-        _precompile.finish(helper)
         run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
     seconds = time.perf_counter() - t0
     after = _hits_and_misses(kernels)
