@@ -11,6 +11,7 @@ import datetime as _dt
 import json
 import math
 import os
+import statistics
 from pathlib import Path
 
 import numpy as np
@@ -259,7 +260,7 @@ def read_results(path: Path):
 # summaries
 # ---------------------------------------------------------------------------
 QUANTILES = (0.05, 0.5, 0.95)
-#: confidence level of every success-rate interval (Wilson score, scipy.stats)
+#: confidence level of every success-rate interval (Wilson score, :func:`wilson`)
 CI_LEVEL = 0.95
 #: a numeric column with at most this many distinct values, each used twice or
 #: more on average (or holding ±inf), is a grid: grouped by value, never binned
@@ -286,22 +287,39 @@ def metric_columns(df) -> list[str]:
 FEASIBILITY_METRICS = ("max_rotor_speed", "max_thrust_weight", "feasible")
 
 
-def binomial_interval(k, n, level: float = CI_LEVEL):
-    """Wilson score interval of a success rate: ``k`` successes in ``n`` trials.
+def wilson(k, n, z: float):
+    """Wilson score interval of ``k`` successes in ``n`` trials for the normal
+    quantile ``z``, in Newcombe's (1998) form, the one
+    ``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")`` evaluates
+    (``tests/test_results.py`` holds the two to 1e-12): centre
+    ``(2 n p + z²) / (2 (n + z²))``, half-width ``z √(4 n p q + z²) / (2 (n + z²))``,
+    with the ends exactly 0 at ``k = 0`` and 1 at ``k = n``; NaN where ``n <= 0``.
 
-    From ``scipy.stats.binomtest(k, n).proportion_ci(level, method="wilson")``;
-    NaN where ``n == 0``. Scalars give a ``(lo, hi)`` pair of floats, arrays a
-    pair of arrays of their shape.
+    Written out rather than taken from scipy.stats because importing
+    scipy.stats costs a summary about a second. Arrays broadcast; the result is
+    a pair of float arrays (0-d for scalars).
     """
-    from scipy.stats import binomtest
-    ka, na = np.asarray(k), np.asarray(n)
-    lo = np.full(np.broadcast(ka, na).shape, np.nan)
-    hi = lo.copy()
-    kb, nb = np.broadcast_to(ka, lo.shape), np.broadcast_to(na, lo.shape)
-    for i in np.ndindex(lo.shape):
-        if nb[i] > 0:
-            ci = binomtest(int(kb[i]), int(nb[i])).proportion_ci(level, method="wilson")
-            lo[i], hi[i] = ci.low, ci.high
+    ka, na = np.asarray(k, dtype=float), np.asarray(n, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = ka / na
+        denom = 2.0 * (na + z * z)
+        centre = (2.0 * na * p + z * z) / denom
+        delta = z / denom * np.sqrt(4.0 * na * p * (1.0 - p) + z * z)
+        lo = np.where(ka == 0, 0.0, centre - delta)
+        hi = np.where(ka == na, 1.0, centre + delta)
+    empty = ~(na > 0)
+    return np.where(empty, np.nan, lo), np.where(empty, np.nan, hi)
+
+
+def binomial_interval(k, n, level: float = CI_LEVEL):
+    """Wilson score interval of a success rate: ``k`` successes in ``n`` trials,
+    at confidence ``level`` (two-sided; :func:`wilson` with the normal
+    quantile of ``(1 + level) / 2``). NaN where ``n == 0``. Scalars give a
+    ``(lo, hi)`` pair of floats, arrays a pair of arrays of their shape.
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level: must be in (0, 1), got {level!r}")
+    lo, hi = wilson(k, n, statistics.NormalDist().inv_cdf(0.5 + 0.5 * level))
     if lo.ndim == 0:
         return float(lo), float(hi)
     return lo, hi

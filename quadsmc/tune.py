@@ -130,14 +130,10 @@ def aggregate(values: np.ndarray, how: str, worst: float = math.inf) -> float:
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n (95 % by default)."""
-    if n <= 0:
-        return (math.nan, math.nan)
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
+    """Wilson score interval of a binomial proportion k/n (95 % by default;
+    :func:`quadsmc.results.wilson`), NaN for ``n <= 0``."""
+    lo, hi = results.wilson(k, n, z)
+    return float(lo), float(hi)
 
 
 def _parse_aggregate(where: str, how) -> str:

@@ -99,6 +99,30 @@ def test_wilson_interval_equals_the_closed_form(k, n):
     assert lo <= k / n <= hi
 
 
+def test_wilson_interval_equals_scipy_at_every_level_and_shape():
+    """The written-out interval against scipy.stats.binomtest's, which it
+    replaced (so that a summary need not import scipy.stats)."""
+    from scipy.stats import binomtest
+    ks, ns = [], []
+    for n in (1, 2, 7, 40, 333, 5000):
+        for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+            ks.append(k), ns.append(n)
+    ks, ns = np.array(ks), np.array(ns)
+    for level in (0.5, 0.9, 0.95, 0.99, 0.999):
+        lo, hi = results.binomial_interval(ks.reshape(-1, 1), ns.reshape(-1, 1), level)
+        assert lo.shape == (len(ks), 1)
+        for i, (k, n) in enumerate(zip(ks, ns)):
+            ci = binomtest(int(k), int(n)).proportion_ci(level, method="wilson")
+            assert lo[i, 0] == pytest.approx(ci.low, abs=1e-12)
+            assert hi[i, 0] == pytest.approx(ci.high, abs=1e-12)
+            assert 0.0 <= lo[i, 0] <= k / n <= hi[i, 0] <= 1.0
+    assert results.binomial_interval(0, 9)[0] == 0.0 and results.binomial_interval(9, 9)[1] == 1.0
+    assert all(math.isnan(v) for v in results.binomial_interval(0, 0))
+    for bad in (0.0, 1.0, 95):
+        with pytest.raises(ValueError, match="level"):
+            results.binomial_interval(1, 2, bad)
+
+
 def test_intervals_contain_the_estimate_and_shrink_with_n():
     widths = []
     for n in (10, 100, 1000, 10000):
