@@ -50,31 +50,31 @@ import time
 #: type (:func:`signature`). ``tests/test_precompile.py`` checks the names
 #: against each loop's parameters and a cold compile's signatures.
 COMMON = (
-    ("_loop_disturbance", ("w", "dd", "nl", "n")),
+    ("_loop_disturbance", ("w", "dd", "n")),
     ("_fix_disturbance", ("w", "dd", "n")),
-    ("_loop_trig", ("w", "nl")),
+    ("_loop_trig", ("w",)),
     ("_fix_trig", ("w",)),
-    ("_loop_law1", ("w", "nl")),
-    ("_loop_law2", ("w", "nl")),
-    ("_loop_law3", ("w", "nl", "n")),
-    ("_loop_metrics", ("w", "nl", "n", "late")),
-    ("_loop_stage", ("w", "dd", "nl")),
-    ("_loop_last", ("w", "nl", "n", "h")),
+    ("_loop_law1", ("w",)),
+    ("_loop_law2", ("w",)),
+    ("_loop_law3", ("w", "n")),
+    ("_loop_metrics", ("w", "n", "late")),
+    ("_loop_stage", ("w", "dd")),
+    ("_loop_last", ("w", "n", "h")),
 )
 
 #: Each option loop (``layout.BLOCK_PATHS`` name -> the loops that path runs).
 OPTION = {
-    "REF": (("_loop_ref", ("w", "nl", "t")),),
-    "STEP": (("_loop_steps", ("w", "dd", "nl", "n")),),
-    "HARM2": (("_loop_harmonic2", ("w", "dd", "nl", "n")),),
-    "MATCHED": (("_loop_matched", ("w", "dd", "nl", "n")),),
-    "DNOISE": (("_loop_disturbance_noise", ("w", "dd", "nl")),),
-    "NOISE": (("_loop_noise", ("w", "nl")), ("_loop_measured_trig", ("w", "nl"))),
-    "POS": (("_loop_position", ("w", "nl", "n", "t")),),
-    "POW": (("_loop_pow", ("w", "nl")),),
-    "TANH": (("_loop_tanh", ("w", "nl")),),
-    "BASELINE": (("_loop_baselines", ("w", "nl")),),
-    "LAG": (("_loop_lag", ("w", "nl", "n")),),
+    "REF": (("_loop_ref", ("w", "t")),),
+    "STEP": (("_loop_steps", ("w", "dd", "n")),),
+    "HARM2": (("_loop_harmonic2", ("w", "dd", "n")),),
+    "MATCHED": (("_loop_matched", ("w", "dd", "n")),),
+    "DNOISE": (("_loop_disturbance_noise", ("w", "dd")),),
+    "NOISE": (("_loop_noise", ("w",)), ("_loop_measured_trig", ("w",))),
+    "POS": (("_loop_position", ("w", "n", "t")),),
+    "POW": (("_loop_pow", ("w",)),),
+    "TANH": (("_loop_tanh", ("w",)),),
+    "BASELINE": (("_loop_baselines", ("w",)),),
+    "LAG": (("_loop_lag", ("w", "n")),),
 }
 
 #: Seconds to wait for the helper before compiling the rest here.
@@ -92,11 +92,11 @@ def usable_cpus() -> int:
 def signature(names) -> tuple:
     """numba argument types for argument names of :data:`COMMON` /
     :data:`OPTION`: the block's work array ``w`` and a stage slice ``dd``
-    (1-D C-contiguous float64), ``nl`` and ``n`` (int64), ``t`` and ``h``
+    (1-D C-contiguous float64), ``n`` (int64), ``t`` and ``h``
     (float64), ``late`` (bool)."""
     from numba import types
     arr = types.Array(types.float64, 1, "C")
-    kinds = {"w": arr, "dd": arr, "nl": types.int64, "n": types.int64, "t": types.float64,
+    kinds = {"w": arr, "dd": arr, "n": types.int64, "t": types.float64,
              "h": types.float64, "late": types.boolean}
     return tuple(kinds[a] for a in names)
 
@@ -369,11 +369,11 @@ def _helper(argv) -> int:
     W = blocked._zeros_aligned(1, L.N_ROWS * L.LANES)
     paths = np.zeros((1, L.N_PATHS), dtype=np.int64)
     flags = blocked.switches(mask)
-    blocked._run_steps(W[0], np.zeros(3 * L.DD_AT), 0, 0, 1, L.LANES, 0, paths[0], *flags)
+    blocked._run_steps(W[0], np.zeros(3 * L.DD_AT), 0, 0, 1, 0, paths[0], *flags)
     out("steps")                # cached (numba saves before the call returns)
     if orphaned():
         return 4
-    blocked._phase(W, 0, 0, 0, 0, 1, L.LANES, paths, np.zeros(1, dtype=np.int64), *flags)
+    blocked._phase(W, 0, 0, 0, 0, 1, paths, np.zeros(1, dtype=np.int64), *flags)
     out(f"compiled {_misses()}")
     return 0
 

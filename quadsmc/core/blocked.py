@@ -13,8 +13,10 @@ that takes with numba:
 
 * the functions called inside a lane loop are inlined at numba-IR level
   (``ijit``);
-* the lane count reaches the loops at run time (``nl``), else LLVM unrolls the
-  16 iterations and, with numba's SLP vectoriser off, leaves them scalar;
+* every lane loop is ``for l in range(L.LANES)``, a trip count known at
+  compile time: LLVM then vectorises the whole loop, with no scalar remainder
+  and no run-time checks that rows of ``w`` do not overlap (a lane count
+  passed at run time, as until 2026-12-21, left both in every loop);
 * one flat array with constant row offsets, so that LLVM can prove that rows
   do not overlap.
 
@@ -213,9 +215,9 @@ def _step_ch(w, dd, l, t, dt, j):
 
 
 @jit
-def _loop_steps(w, dd, nl, n):
+def _loop_steps(w, dd, n):
     """The step disturbances, added to d_j once due (blocks that have one)."""
-    for l in range(nl):
+    for l in range(L.LANES):
         dt = w[(L.R_C + L.D_DT) * L.LANES + l]
         t = n * dt
         _step_ch(w, dd, l, t, dt, 0)
@@ -225,11 +227,11 @@ def _loop_steps(w, dd, nl, n):
 
 
 @jit
-def _loop_disturbance(w, dd, nl, n):
+def _loop_disturbance(w, dd, n):
     """d_j = τ sin(ω t + φ) at the stage times of step n, every lane; returns
     how many arguments left TRIG_LIMIT."""
     n_far = 0
-    for l in range(nl):
+    for l in range(L.LANES):
         dt = w[(L.R_C + L.D_DT) * L.LANES + l]
         t = n * dt
         n_far += (_dist_ch(w, dd, l, t, dt, 0) + _dist_ch(w, dd, l, t, dt, 1)
@@ -261,10 +263,10 @@ def _harm2_ch(w, dd, l, t, j):
 
 
 @jit
-def _loop_harmonic2(w, dd, nl, n):
+def _loop_harmonic2(w, dd, n):
     """The second harmonic τ2 sin(ω2 t + φ2) added to d_j (blocks that have one)."""
     n_far = 0
-    for l in range(nl):
+    for l in range(L.LANES):
         t = n * w[(L.R_C + L.D_DT) * L.LANES + l]
         n_far += (_harm2_ch(w, dd, l, t, 0) + _harm2_ch(w, dd, l, t, 1)
                   + _harm2_ch(w, dd, l, t, 2) + _harm2_ch(w, dd, l, t, 3))
@@ -313,18 +315,18 @@ def _dnoise_ch(w, dd, l, j):
 
 
 @jit
-def _loop_disturbance_noise(w, dd, nl):
+def _loop_disturbance_noise(w, dd):
     """Band-limited noise Σ_k a sin(w_k t + p_k), N_NOISE_TONES = 8 tones per
     channel, added to d_j (blocks that have it), after every other term."""
     # one lane loop per channel: with all 32 tones in one loop body LLVM's
     # dependence analysis gives up and the loop stays scalar
-    for l in range(nl):
+    for l in range(L.LANES):
         _dnoise_ch(w, dd, l, 0)
-    for l in range(nl):
+    for l in range(L.LANES):
         _dnoise_ch(w, dd, l, 1)
-    for l in range(nl):
+    for l in range(L.LANES):
         _dnoise_ch(w, dd, l, 2)
-    for l in range(nl):
+    for l in range(L.LANES):
         _dnoise_ch(w, dd, l, 3)
 
 
@@ -339,10 +341,10 @@ def _matched_ch(w, dd, l, t, j):
 
 
 @jit
-def _loop_matched(w, dd, nl, n):
+def _loop_matched(w, dd, n):
     """The matched disturbances m_j (blocks that have one; 0 in the others)."""
     n_far = 0
-    for l in range(nl):
+    for l in range(L.LANES):
         t = n * w[(L.R_C + L.D_DT) * L.LANES + l]
         n_far += (_matched_ch(w, dd, l, t, 0) + _matched_ch(w, dd, l, t, 1)
                   + _matched_ch(w, dd, l, t, 2) + _matched_ch(w, dd, l, t, 3))
@@ -419,11 +421,11 @@ def _noise_ch(w, l, j, upd, seed, k):
 
 
 @jit
-def _loop_noise(w, nl):
+def _loop_noise(w):
     """At a control update, the measurement noise of that update for every
     lane whose noise is on (blocks that have such a lane); held otherwise:
     output of channel j in stream 2j, its rate in 2j + 1, counter = update."""
-    for l in range(nl):
+    for l in range(L.LANES):
         upd = (w[L.R_CNT * L.LANES + l] == 0.0) & (w[(L.R_C + L.D_NOISE_ON) * L.LANES + l] != 0.0)
         seed = w[(L.R_C + L.D_NOISE_SEED) * L.LANES + l]
         k = w[L.R_NUPD * L.LANES + l]
@@ -443,11 +445,11 @@ def _trig_one(w, l, k):
 
 
 @jit
-def _loop_trig(w, nl):
+def _loop_trig(w):
     """sin, cos of φ, θ, ψ of the stage state (rows L.R_T) into L.R_TRIG; returns
     how many angles are beyond TRIG_LIMIT."""
     n_far = 0
-    for l in range(nl):
+    for l in range(L.LANES):
         n_far += _trig_one(w, l, 0) + _trig_one(w, l, 1) + _trig_one(w, l, 2)
     return n_far
 
@@ -472,11 +474,11 @@ def _mtrig_one(w, l, k):
 
 
 @jit
-def _loop_measured_trig(w, nl):
+def _loop_measured_trig(w):
     """cos φ, cos θ of the measured state (b(x) of the altitude law) for blocks
     with measurement noise; libm beyond TRIG_LIMIT."""
     n_far = 0
-    for l in range(nl):
+    for l in range(L.LANES):
         n_far += _mtrig_one(w, l, 0) + _mtrig_one(w, l, 1)
     if n_far > 0:
         for l in range(L.LANES):
@@ -524,10 +526,10 @@ def _store_powers(w, l, j, r):
 
 
 @jit
-def _loop_law1(w, nl):
+def _loop_law1(w):
     """d̂, its derivative and v = x2 + d̂ on the measured state, per kind; the
     5/3 powers of v (other p/q: :func:`_loop_pow`)."""
-    for l in range(nl):
+    for l in range(L.LANES):
         kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
         mode = w[(L.R_C + L.D_DERIVATIVE) * L.LANES + l]
         # the cube roots are taken here, not inside a helper: numba's nested
@@ -563,10 +565,10 @@ def _ref_ch(w, l, j, t):
 
 
 @jit
-def _loop_ref(w, nl, t):
+def _loop_ref(w, t):
     """r, ṙ, r̈ of every channel's reference at t = t_n (model.reference), for
     the blocks with a lane whose reference varies (a constant one gives r0, 0, 0)."""
-    for l in range(nl):
+    for l in range(L.LANES):
         _ref_ch(w, l, 0, t)
         _ref_ch(w, l, 1, t)
         _ref_ch(w, l, 2, t)
@@ -597,14 +599,14 @@ def _filter_refs(w, l, i, on):
 
 
 @jit
-def _loop_position(w, nl, n, t):
+def _loop_position(w, n, t):
     """The outer x–y loop at t_n (SPEC §12), for blocks with a lane that flies
     one: the path's reference; the command filters advanced to t_n; at an
     update the PD with feed-forward and the tilt commands; then the roll and
     pitch references from the filters, and the helix's climb."""
     first = n == 0
     c = L.R_C
-    for l in range(nl):
+    for l in range(L.LANES):
         on = w[(c + L.D_POS_ON) * L.LANES + l] != 0.0
         upd = w[L.R_CNT * L.LANES + l] == 0.0
         path = w[(c + L.D_PATH) * L.LANES + l]
@@ -634,9 +636,9 @@ def _loop_position(w, nl, n, t):
 
 
 @jit
-def _loop_pow(w, nl):
+def _loop_pow(w):
     """sig^(p/q), sig^(2−p/q) of v for the lanes whose p/q is not 5/3."""
-    for l in range(nl):
+    for l in range(L.LANES):
         _pow_ch(w, l, 0)
         _pow_ch(w, l, 1)
         _pow_ch(w, l, 2)
@@ -653,10 +655,10 @@ def _law2_ch(w, l, j, mode):
 
 
 @jit
-def _loop_law2(w, nl):
+def _loop_law2(w):
     """The NTSMC's sliding variable s and sw(s) for sign and sat (the
     baselines': :func:`_loop_baselines`)."""
-    for l in range(nl):
+    for l in range(L.LANES):
         mode = w[(L.R_C + L.D_SWITCHING) * L.LANES + l]
         _law2_ch(w, l, 0, mode)
         _law2_ch(w, l, 1, mode)
@@ -672,9 +674,9 @@ def _tanh_ch(w, l, j, on):
 
 
 @jit
-def _loop_tanh(w, nl):
+def _loop_tanh(w):
     """sw(s) = tanh(s/Φ) for the lanes that switch by tanh."""
-    for l in range(nl):
+    for l in range(L.LANES):
         on = w[(L.R_C + L.D_SWITCHING) * L.LANES + l] == L.SW_TANH
         _tanh_ch(w, l, 0, on)
         _tanh_ch(w, l, 1, on)
@@ -723,10 +725,10 @@ def _baseline_ch(w, l, j, kind, mode, a, a0, rate, pid, period, sat_prev):
 
 
 @jit
-def _loop_baselines(w, nl):
+def _loop_baselines(w):
     """s, sw(s) and B of the linear SMC and the PID for the lanes that run one
     (blocks that have such a lane), after the NTSMC's (law 2, tanh)."""
-    for l in range(nl):
+    for l in range(L.LANES):
         kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
         mode = w[(L.R_C + L.D_SWITCHING) * L.LANES + l]
         phid = _measured(w, l, L.X_PHID)
@@ -799,7 +801,7 @@ def _metrics_ch(w, l, j, i, n, live, late, first):
 
 
 @jit
-def _loop_law3(w, nl, n):
+def _loop_law3(w, n):
     """Inputs, rotor map and the control hold at t_n.
 
     At a control update (the lane's countdown at 0) the law's command is
@@ -807,7 +809,7 @@ def _loop_law3(w, nl, n):
     step: the held (or, with control.delay, the previous) command, the motor
     lag, and the applied U and Ωr through the plant's coefficients."""
     first = n == 0
-    for l in range(nl):
+    for l in range(L.LANES):
         live = w[L.R_ALIVE * L.LANES + l] != 0.0
         kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
         every = w[(L.R_C + L.D_EVERY) * L.LANES + l]
@@ -883,12 +885,12 @@ def _lag_one(w, l, i, lag, first):
 
 
 @jit
-def _loop_lag(w, nl, n):
+def _loop_lag(w, n):
     """The first-order motor lag (blocks that have it): the applied speeds
     follow the commanded ones, Ω ← Ω_cmd + λ (Ω − Ω_cmd), and the applied U
     and Ωr are those of the lagged speeds, for the lanes with a lag."""
     first = n == 0
-    for l in range(nl):
+    for l in range(L.LANES):
         lag = w[(L.R_C + L.D_LAG) * L.LANES + l]
         wa1 = _lag_one(w, l, 0, lag, first)
         wa2 = _lag_one(w, l, 1, lag, first)
@@ -898,11 +900,11 @@ def _loop_lag(w, nl, n):
 
 
 @jit
-def _loop_metrics(w, nl, n, late):
+def _loop_metrics(w, n, late):
     """The online metrics at t_n (SPEC §7). A loop of its own: fused with
     _loop_law3, whose stores it reads, the loop is not vectorised."""
     first = n == 0
-    for l in range(nl):
+    for l in range(L.LANES):
         live = w[L.R_ALIVE * L.LANES + l] != 0.0
         # channel j is driven by U[i]: roll→U2, pitch→U3, yaw→U4, alt→U1
         # (SPEC §5; spelled out: a run-time tuple lookup would be a switch)
@@ -948,10 +950,10 @@ def _estimators_ch(w, l, j):
 
 
 @jit
-def _loop_stage(w, ds, nl):
+def _loop_stage(w, ds):
     """Plant, observers and differentiators at the stage state, every lane;
     ``ds`` holds the disturbances at the stage time, L.R_TRIG its trigonometry."""
-    for l in range(nl):
+    for l in range(L.LANES):
         (w[(L.R_D + L.X_PHI) * L.LANES + l], w[(L.R_D + L.X_PHID) * L.LANES + l],
          w[(L.R_D + L.X_THETA) * L.LANES + l], w[(L.R_D + L.X_THETAD) * L.LANES + l],
          w[(L.R_D + L.X_PSI) * L.LANES + l], w[(L.R_D + L.X_PSID) * L.LANES + l]) = attitude_rhs(
@@ -1003,7 +1005,7 @@ _SAFE = 1e300
 
 
 @jit
-def _loop_last(w, nl, n, h6):
+def _loop_last(w, n, h6):
     """y_{n+1} = y + dt/6 (k1 + 2 k2 + 2 k3 + k4), stored in L.R_Y and L.R_T where
     the lane is live; then the divergence test (model.diverged) on the
     left-to-right sum of y_{n+1}, which is finite when every |y| < _SAFE and
@@ -1015,27 +1017,27 @@ def _loop_last(w, nl, n, h6):
         w[L.R_T * L.LANES + i] = y1
         small &= where(abs(y1) < _SAFE, 1, 0)
     if small == 0:
-        for l in range(nl):
+        for l in range(L.LANES):
             w[L.R_ACC * L.LANES + l] = 0.0
         for k in range(N_STATE):
-            for l in range(nl):
+            for l in range(L.LANES):
                 w[L.R_ACC * L.LANES + l] = w[L.R_ACC * L.LANES + l] + w[(L.R_T + k) * L.LANES + l]
     n_live = 0
-    for l in range(nl):
+    for l in range(L.LANES):
         n_live += where(w[L.R_ALIVE * L.LANES + l] != 0.0, 1, 0)
-    if n_live == nl:
+    if n_live == L.LANES:
         for i in range(N_STATE * L.LANES):
             w[L.R_Y * L.LANES + i] = w[L.R_T * L.LANES + i]
     else:
         for k in range(N_STATE):
-            for l in range(nl):
+            for l in range(L.LANES):
                 keep = w[L.R_ALIVE * L.LANES + l] == 0.0
                 y = where(keep, w[(L.R_Y + k) * L.LANES + l], w[(L.R_T + k) * L.LANES + l])
                 w[(L.R_Y + k) * L.LANES + l] = y
                 w[(L.R_T + k) * L.LANES + l] = y
     n_alive = 0
     n_died = 0
-    for l in range(nl):
+    for l in range(L.LANES):
         live = w[L.R_ALIVE * L.LANES + l] != 0.0
         acc = where(small != 0, 0.0, w[L.R_ACC * L.LANES + l])
         div = live & diverged(acc, w[(L.R_Y + L.X_PHI) * L.LANES + l],
@@ -1049,7 +1051,7 @@ def _loop_last(w, nl, n, h6):
         n_alive += where(live & (not div), 1, 0)
         n_died += where(div, 1, 0)
     if n_died > 0:
-        for l in range(nl):
+        for l in range(L.LANES):
             if w[L.R_NDIV * L.LANES + l] == n + 1:
                 _kill_lane(w, l)
     return n_alive
@@ -1059,7 +1061,7 @@ def _loop_last(w, nl, n, h6):
 # The step loop, shared by both drivers.
 # --------------------------------------------------------------------------
 @jit
-def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths, pow_on, tanh_on, noise_on, matched_on,
+def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on, matched_on,
                harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
     """Steps n0 <= n < n1 of the block whose work array is ``w`` and which has
     ``n_alive`` live lanes; returns the number alive afterwards. At each step:
@@ -1075,8 +1077,6 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths, pow_on, tanh_on, nois
     ``paths`` decides per block. A study compiles only the loops its table
     uses (:func:`table_paths`); the paper scenario compiles none of them.
 
-    ``nl`` is L.LANES, passed at run time so that LLVM vectorises the lane loops
-    instead of unrolling them (numba leaves the SLP vectoriser off).
     """
     half = n_total // 2
     dt = w[(L.R_C + L.D_DT) * L.LANES]     # the same for every lane of the block
@@ -1097,54 +1097,54 @@ def _run_steps(w, dd, n0, n1, n_total, nl, n_alive, paths, pow_on, tanh_on, nois
         if n_alive == 0:
             break       # every lane of the block has diverged
         if ref_on is not None and ref_:
-            _loop_ref(w, nl, n * dt)
-        n_far = _loop_disturbance(w, dd, nl, n)
+            _loop_ref(w, n * dt)
+        n_far = _loop_disturbance(w, dd, n)
         if step_on is not None and steps:
-            _loop_steps(w, dd, nl, n)
+            _loop_steps(w, dd, n)
         if harm2_on is not None and harm2:
-            n_far += _loop_harmonic2(w, dd, nl, n)
+            n_far += _loop_harmonic2(w, dd, n)
         if matched_on is not None and matched:
-            n_far += _loop_matched(w, dd, nl, n)
+            n_far += _loop_matched(w, dd, n)
         if n_far > 0:
             _fix_disturbance(w, dd, n)
         if dnoise_on is not None and dnoise:
-            _loop_disturbance_noise(w, dd, nl)
+            _loop_disturbance_noise(w, dd)
         if noise_on is not None and noise:
-            _loop_noise(w, nl)
-            _loop_measured_trig(w, nl)
+            _loop_noise(w)
+            _loop_measured_trig(w)
         if pos_on is not None and pos_:    # after the noise: it reads the measured ψ of this update
-            _loop_position(w, nl, n, n * dt)
-        if _loop_trig(w, nl) > 0:      # of y_n: for the law and the first stage
+            _loop_position(w, n, n * dt)
+        if _loop_trig(w) > 0:      # of y_n: for the law and the first stage
             _fix_trig(w)
-        _loop_law1(w, nl)
+        _loop_law1(w)
         if pow_on is not None and pow_:
-            _loop_pow(w, nl)
-        _loop_law2(w, nl)
+            _loop_pow(w)
+        _loop_law2(w)
         if tanh_on is not None and tanh_:
-            _loop_tanh(w, nl)
+            _loop_tanh(w)
         if baseline_on is not None and baseline:
-            _loop_baselines(w, nl)
-        _loop_law3(w, nl, n)
+            _loop_baselines(w)
+        _loop_law3(w, n)
         if lag_on is not None and lag_:
-            _loop_lag(w, nl, n)
-        _loop_metrics(w, nl, n, n >= half)
+            _loop_lag(w, n)
+        _loop_metrics(w, n, n >= half)
         if n == n_total:
             break
         # classic RK4 with U and Ωr held
-        _loop_stage(w, dd[:L.DD_AT], nl)
+        _loop_stage(w, dd[:L.DD_AT])
         _fold(w, h2, True)
-        if _loop_trig(w, nl) > 0:
+        if _loop_trig(w) > 0:
             _fix_trig(w)
-        _loop_stage(w, dd[L.DD_AT:2 * L.DD_AT], nl)
+        _loop_stage(w, dd[L.DD_AT:2 * L.DD_AT])
         _fold(w, h2, False)
-        if _loop_trig(w, nl) > 0:
+        if _loop_trig(w) > 0:
             _fix_trig(w)
-        _loop_stage(w, dd[L.DD_AT:2 * L.DD_AT], nl)
+        _loop_stage(w, dd[L.DD_AT:2 * L.DD_AT])
         _fold(w, dt, False)
-        if _loop_trig(w, nl) > 0:
+        if _loop_trig(w) > 0:
             _fix_trig(w)
-        _loop_stage(w, dd[2 * L.DD_AT:], nl)
-        n_alive = _loop_last(w, nl, n, h6)
+        _loop_stage(w, dd[2 * L.DD_AT:])
+        n_alive = _loop_last(w, n, h6)
     return n_alive
 
 
@@ -1202,7 +1202,7 @@ def _init_blocks(table, rows, W, slot, alive, paths):
 
 
 @jit
-def _phase(W, b0, b1, n0, n1, n_total, nl, paths, alive, pow_on, tanh_on, noise_on, matched_on,
+def _phase(W, b0, b1, n0, n1, n_total, paths, alive, pow_on, tanh_on, noise_on, matched_on,
            harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
     """Steps [n0, n1) of blocks b0 .. b1 − 1: one share of a phase
     (:func:`_run_phase` runs the shares on threads; this releases the GIL).
@@ -1210,7 +1210,7 @@ def _phase(W, b0, b1, n0, n1, n_total, nl, paths, alive, pow_on, tanh_on, noise_
     for b in range(b0, b1):
         if alive[b] > 0:
             dd = np.zeros(3 * L.DD_AT)
-            alive[b] = _run_steps(W[b], dd, n0, n1, n_total, nl, alive[b], paths[b], pow_on,
+            alive[b] = _run_steps(W[b], dd, n0, n1, n_total, alive[b], paths[b], pow_on,
                                   tanh_on, noise_on, matched_on, harm2_on, dnoise_on, step_on,
                                   baseline_on, lag_on, ref_on, pos_on)
 
@@ -1397,12 +1397,12 @@ def _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width):
     250 steps)."""
     k = min(n_blocks, SHARES_PER_THREAD * width) if width > 1 else 1
     if k <= 1:
-        _phase(W, 0, n_blocks, n0, n1, n_total, L.LANES, paths, alive, *flags)
+        _phase(W, 0, n_blocks, n0, n1, n_total, paths, alive, *flags)
         return
     edges = [n_blocks * i // k for i in range(k + 1)]
 
     def share(b0, b1):
-        return lambda: _phase(W, b0, b1, n0, n1, n_total, L.LANES, paths, alive, *flags)
+        return lambda: _phase(W, b0, b1, n0, n1, n_total, paths, alive, *flags)
     run_shares([share(edges[i], edges[i + 1]) for i in range(k)], width)
 
 
@@ -1483,16 +1483,13 @@ def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on,
         tr = traces[i]
         k = 0
         a = alive[0]     # 1; a literal 1 would make numba compile _run_steps once more
-        # L.LANES at run time: the constant itself would make numba compile
-        # _run_steps and every lane loop again, for a literal 16
-        nl = slot.shape[0]
         for n in range(n_total + 1):
             rec = n % every == 0
             if rec:
                 tr[k, L.T_T] = n * dt
                 for s in range(L.N_PLANT):
                     tr[k, L.T_STATE + s] = w[(L.R_Y + s) * L.LANES]
-            a = _run_steps(w, dd, n, n + 1, n_total, nl, a, paths[0], pow_on, tanh_on,
+            a = _run_steps(w, dd, n, n + 1, n_total, a, paths[0], pow_on, tanh_on,
                            noise_on, matched_on, harm2_on, dnoise_on, step_on, baseline_on,
                            lag_on, ref_on, pos_on)
             if rec:
