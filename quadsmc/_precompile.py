@@ -34,9 +34,9 @@ Where the two meet, a loop may be compiled by both (a few seconds lost; the
 same bits, numba caches by signature). Whatever goes wrong in the helper
 (killed, no second core, an unwritable cache), this process compiles the rest
 itself: the helper can only save time, never change a result. Used by
-:func:`quadsmc.warm.warm` (the CLI, ``quadsweep warmup``) when a compile is
-coming; a program that calls :func:`quadsmc.run_table` directly compiles on
-one core, as numba does.
+:func:`quadsmc.warm.warm` when a compile is coming: by the CLI and
+``quadsweep warmup``, and by :func:`quadsmc.run_table` (so every library call,
+sweeps and ``simulate`` included) before a call that would compile.
 """
 from __future__ import annotations
 
@@ -113,8 +113,8 @@ def loops(mask) -> list[tuple[str, tuple]]:
     return out
 
 
-#: ``QUADSMC_COMPILE_HELPER=0`` (or off/no/false) compiles on one core, as a
-#: library call does: for a machine short of memory (the helper is a second
+#: ``QUADSMC_COMPILE_HELPER=0`` (or off/no/false) compiles on one core, in
+#: the calling process: for a machine short of memory (the helper is a second
 #: process of several hundred MB while it compiles) or a CPU quota below the
 #: CPUs the process may run on.
 HELPER_ENV = "QUADSMC_COMPILE_HELPER"

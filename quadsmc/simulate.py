@@ -9,6 +9,7 @@ import os
 
 import contextlib
 import enum
+import threading
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from .budget import check_run
 from .core import layout as L
-from .core.blocked import run_batch_blocked, run_traced, table_paths
+from .core.blocked import _as_mask, run_batch_blocked, run_traced, table_paths
 from .params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads",
@@ -104,6 +105,38 @@ def n_steps_of(table: np.ndarray) -> np.ndarray:
     return np.rint(table[:, column("sim.horizon")] / table[:, column("sim.dt")]).astype(np.int64)
 
 
+_COMPILING = threading.RLock()
+_STATE = threading.local()
+_WARM_MASKS: set = set()        # masks found compiled or cached, or warmed, in this process
+
+
+def _compile_first(paths) -> None:
+    """Before a call that would compile the drivers: compile them as the CLI
+    does (:func:`quadsmc.warm.warm`, silently), so that with a second CPU a
+    library call compiles in two processes too (``quadsmc/_precompile.py``:
+    about 20-28 s for a study on the 2-CPU machine we measure on, against
+    28-33 s for the paper path alone on one core). A look at numba's cache
+    index the first time a mask runs in this process (then a set lookup); a
+    no-op without a second CPU, under ``QUADSMC_NO_JIT`` or with
+    ``QUADSMC_COMPILE_HELPER=0``. Threads of one process take turns, so one
+    compiles and the others then load; the call that
+    :func:`~quadsmc.warm.warm` itself makes does not come back here."""
+    mask = _as_mask(paths)
+    if mask in _WARM_MASKS or getattr(_STATE, "warming", False):
+        return
+    from . import _precompile, warm
+    if not _precompile.enabled():
+        return
+    with _COMPILING:
+        if mask not in _WARM_MASKS and warm.needs_compile(mask):
+            _STATE.warming = True
+            try:
+                warm.warm(paths=mask)
+            finally:
+                _STATE.warming = False
+        _WARM_MASKS.add(mask)
+
+
 def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,
               n_threads: int | None = None, validate: bool = True, paths=None) -> RunResult:
     """Simulate every row of a resolved parameter table.
@@ -146,6 +179,7 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
     out = {}
     if paths is None:       # one specialisation for the traced rows and the rest
         paths = option_paths(table)
+    _compile_first(paths)
     with threads(n_threads):
         if rows:
             sub = np.asarray(rows, dtype=np.int64)

@@ -160,13 +160,14 @@ def test_a_paper_run_compiles_no_option_loop(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("QUADSMC_NO_JIT", None)
     env.pop("QUADSMC_OPTION_LOOPS", None)
+    env["QUADSMC_COMPILE_HELPER"] = "0"      # all of it here, so that it can be seen
     r = subprocess.run([sys.executable, "-c", _FRESH], capture_output=True, text=True,
                        timeout=900, env=env)
     assert r.returncode == 0, r.stderr
     names, signatures_match = json.loads(r.stdout.strip().splitlines()[-1])
     compiled = set(names)
-    # the two-core warm-up (quadsmc/_precompile.py) compiles these loops for
-    # the signatures the step function asks for
+    # the two-core compile (quadsmc/_precompile.py, off here) compiles these
+    # loops for the signatures the step function asks for
     assert signatures_match
     option = {"_loop_pow", "_loop_tanh", "_loop_noise", "_loop_measured_trig", "_loop_matched",
               "_loop_harmonic2", "_loop_disturbance_noise", "_loop_steps", "_loop_baselines",

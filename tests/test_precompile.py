@@ -23,7 +23,7 @@ def _kind(node) -> str:
     text = ast.unparse(node)
     if text.startswith("dd"):
         return "dd"        # dd or a stage slice of it
-    return {"w": "w", "nl": "nl", "n": "n", "n * dt": "t", "h6": "h", "n >= half": "late"}[text]
+    return {"w": "w", "n": "n", "n * dt": "t", "h6": "h", "n >= half": "late"}[text]
 
 
 def _calls_of_run_steps():
@@ -143,7 +143,7 @@ def test_the_helper_checks_the_cache_and_the_parent(monkeypatch, capsys):
     assert P._helper([path, magic, str(os.getppid())]) == 0
     assert capsys.readouterr().out.startswith("compiled ")
     monkeypatch.setattr(sys, "stdin", io.StringIO("1" * L.N_PATHS + "\n"))
-    monkeypatch.setattr(P, "OPTION", {p: (("_loop_pow", ("w", "nl")),) for p in L.BLOCK_PATHS})
+    monkeypatch.setattr(P, "OPTION", {p: (("_loop_pow", ("w",)),) for p in L.BLOCK_PATHS})
     assert P._helper([path, magic, str(os.getpid() + 999999)]) == 4
 
 
@@ -189,3 +189,69 @@ def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
     assert not {"_run_steps", "_phase"} & set(first["here"]), first["here"]
     assert not {n for opts in P.OPTION.values() for n, _ in opts} & set(first["here"])
     assert run("second") == {"needs": False, "compiled": False}
+
+
+def test_a_library_call_warms_first_only_when_a_compile_is_coming(monkeypatch):
+    """run_table calls warm() (the two-core compile) only when the drivers
+    would compile, never with the helper off, and not again from the call
+    that warm() itself makes."""
+    import numpy as np
+
+    import quadsmc
+    from quadsmc import warm
+    simulate = sys.modules["quadsmc.simulate"]      # quadsmc.simulate is the function
+    table = quadsmc.make_table(2, {"sim.horizon": 0.01})
+    calls = []
+
+    def fake_warm(paths=None, **kw):
+        calls.append(paths)
+        return simulate.run_table(table, paths=paths)     # as warm() does: no recursion
+    monkeypatch.setattr(warm, "warm", fake_warm)
+    monkeypatch.setattr(simulate, "_WARM_MASKS", set())
+    monkeypatch.setattr(P, "enabled", lambda: True)
+    monkeypatch.setattr(warm, "needs_compile", lambda mask=None: True)
+    m = simulate.run_table(table).metrics
+    assert calls == [simulate.option_paths(table)]
+    simulate.run_table(table)          # this mask is known warm now: not asked again
+    assert len(calls) == 1
+    simulate._WARM_MASKS.clear()
+    monkeypatch.setattr(warm, "needs_compile", lambda mask=None: False)
+    simulate.run_table(table)
+    simulate._WARM_MASKS.clear()
+    monkeypatch.setattr(warm, "needs_compile", lambda mask=None: True)
+    monkeypatch.setattr(P, "enabled", lambda: False)
+    np.testing.assert_array_equal(simulate.run_table(table).metrics, m)
+    assert len(calls) == 1
+
+
+_LIBRARY = r"""
+import json, os, sys
+import numpy as np
+import quadsmc
+from quadsmc import _precompile as P
+from quadsmc._cache import kernel_cache_dir
+m = quadsmc.run_table(quadsmc.make_table(3, {"sim.horizon": 0.2, "dist.*.amplitude": [0, 3, 9]})).metrics
+print(json.dumps({"log": (kernel_cache_dir() / P.LOG_FILE).exists(),
+                  "metrics": np.asarray(m).tolist()}))
+"""
+
+
+@pytest.mark.skipif(P.usable_cpus() < 2, reason="the helper needs a second CPU")
+def test_a_cold_library_call_compiles_with_the_helper(tmp_path):
+    """A fresh process with an empty cache and no CLI: run_table's first call
+    starts the helper (its log is beside the cache) and gives the numbers
+    this process gives."""
+    import numpy as np
+
+    import quadsmc
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    for k in ("QUADSMC_NO_JIT", "QUADSMC_OPTION_LOOPS", P.HELPER_ENV):
+        env.pop(k, None)
+    r = subprocess.run([sys.executable, "-c", _LIBRARY], capture_output=True, text=True,
+                       timeout=900, env=env)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["log"]
+    want = quadsmc.run_table(quadsmc.make_table(3, {"sim.horizon": 0.2,
+                                                    "dist.*.amplitude": [0, 3, 9]})).metrics
+    np.testing.assert_array_equal(np.array(got["metrics"], dtype=float), np.asarray(want))
