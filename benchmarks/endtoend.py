@@ -1,6 +1,7 @@
 """End-to-end wall times of the CLI and cold compile times, each in a fresh process.
 
     python -m benchmarks.endtoend [--python PATH] [--repo DIR] [--repeats 2] [--json PATH]
+        [--no-cold | --only-cold-commands | --only-library-cold]
 
 * ``quadsweep compare --plot`` (its shipped defaults: 4 controllers x 500 scenarios,
   T = 20 s; table and figures) and ``quadsweep run sweeps/frequency_mismatch.toml``
@@ -20,8 +21,9 @@
   ``NUMBA_CACHE_DIR``, whole process wall: the compile of everything that
   command needs (since the drivers are compiled per set of option loops, only
   the loops the study uses), plus start-up and a tiny run. The CLI compiles
-  on two cores where it has them (``quadsmc/_precompile.py``); the
-  ``run_table`` rows above are a library call's compile, on one.
+  on two cores where it has them (``quadsmc/_precompile.py``), and so, since
+  2026-12-21, does the ``run_table`` row above (which then compiles the
+  trace driver too, so the ``simulate`` after it only loads).
 
 ``--python`` and ``--repo`` run all of it with another checkout and its venv
 (e.g. the kernel before the rewrite: ``git worktree add /tmp/oldk cc6fbb0``,
@@ -124,6 +126,21 @@ def _cold_commands(cli: list[str], repo: Path, tmp: Path) -> dict:
     return out
 
 
+def _warm_commands(python: str, cli: list[str], repo: Path, env: dict) -> dict:
+    """Warm numba's default cache (a compile the first time, not timed as a
+    result); then the two end-to-end commands to time."""
+    t = _wall([python, "-c", "import quadsmc; quadsmc.simulate({'sim.horizon': 1e-3}); "
+               "quadsmc.run_table(quadsmc.make_table(1, {'sim.horizon': 1e-3}))"], repo, env)
+    print(f"  warm-up of the default cache: {t:.1f} s", flush=True)
+    # table and figures: --plot since figures are opt-in; before that, the default
+    old_plots = "--plots / --no-plots" in subprocess.run(
+        cli + ["compare", "--help"], capture_output=True, text=True, env=env).stdout
+    return {
+        "compare": cli + ["compare"] + ([] if old_plots else ["--plot"]),
+        "frequency_mismatch": cli + ["run", str(repo / "sweeps" / "frequency_mismatch.toml")],
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.endtoend",
                                  description=__doc__.split("\n\n")[0],
@@ -135,6 +152,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile processes")
     ap.add_argument("--only-cold-commands", action="store_true",
                     help="only the cold commands (each study's first run with an empty cache)")
+    ap.add_argument("--only-library-cold", action="store_true",
+                    help="only the library's cold compiles (first run_table, first simulate); "
+                         "QUADSMC_COMPILE_HELPER=0 in the environment times them on one core")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     repo = args.repo.resolve()
@@ -145,26 +165,18 @@ def main(argv=None) -> int:
     print(f"end to end: {repo} at {head}, {args.python}", flush=True)
     env = dict(os.environ, MPLBACKEND="Agg")
     cli = _cli(args.python)
+    if args.only_library_cold:
+        res["helper"] = os.environ.get("QUADSMC_COMPILE_HELPER", "")
     with tempfile.TemporaryDirectory(prefix="e2e-") as tmp:
         tmp = Path(tmp)
-        if not args.no_cold:
+        if not (args.no_cold or args.only_library_cold):
             res["cold_commands_s"] = _cold_commands(cli, repo, tmp)
         if args.only_cold_commands:
             print(json.dumps(res, indent=1))
             if args.json:
                 args.json.write_text(json.dumps(res, indent=1))
             return 0
-        # warm numba's default cache (a compile the first time), not timed as a result
-        t = _wall([args.python, "-c", "import quadsmc; quadsmc.simulate({'sim.horizon': 1e-3}); "
-                   "quadsmc.run_table(quadsmc.make_table(1, {'sim.horizon': 1e-3}))"], repo, env)
-        print(f"  warm-up of the default cache: {t:.1f} s", flush=True)
-        # table and figures: --plot since figures are opt-in; before that, the default
-        old_plots = "--plots / --no-plots" in subprocess.run(
-            cli + ["compare", "--help"], capture_output=True, text=True, env=env).stdout
-        commands = {
-            "compare": cli + ["compare"] + ([] if old_plots else ["--plot"]),
-            "frequency_mismatch": cli + ["run", str(repo / "sweeps" / "frequency_mismatch.toml")],
-        }
+        commands = {} if args.only_library_cold else _warm_commands(args.python, cli, repo, env)
         for name, cmd in commands.items():
             walls = []
             for k in range(args.repeats):

@@ -296,7 +296,7 @@ def wilson(k, n, z: float):
     with the ends exactly 0 at ``k = 0`` and 1 at ``k = n``; NaN where ``n <= 0``.
 
     Written out rather than taken from scipy.stats because importing
-    scipy.stats costs a summary about a second. Arrays broadcast; the result is
+    scipy.stats costs a summary about half a second. Arrays broadcast; the result is
     a pair of float arrays (0-d for scalars).
     """
     ka, na = np.asarray(k, dtype=float), np.asarray(n, dtype=float)

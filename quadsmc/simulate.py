@@ -110,30 +110,56 @@ _STATE = threading.local()
 _WARM_MASKS: set = set()        # masks found compiled or cached, or warmed, in this process
 
 
-def _compile_first(paths) -> None:
+def _new_lock_in_child() -> None:
+    global _COMPILING
+    _COMPILING = threading.RLock()      # a fork while another thread held it
+
+
+os.register_at_fork(after_in_child=_new_lock_in_child)
+
+
+@contextlib.contextmanager
+def warming():
+    """Within: :func:`run_table` does not warm first (what
+    :func:`quadsmc.warm.warm` runs itself, after its compile)."""
+    before = getattr(_STATE, "warming", False)
+    _STATE.warming = True
+    try:
+        yield
+    finally:
+        _STATE.warming = before
+
+
+def _compile_first(table: np.ndarray, paths) -> None:
     """Before a call that would compile the drivers: compile them as the CLI
-    does (:func:`quadsmc.warm.warm`, silently), so that with a second CPU a
-    library call compiles in two processes too (``quadsmc/_precompile.py``:
-    about 20-28 s for a study on the 2-CPU machine we measure on, against
-    28-33 s for the paper path alone on one core). A look at numba's cache
-    index the first time a mask runs in this process (then a set lookup); a
-    no-op without a second CPU, under ``QUADSMC_NO_JIT`` or with
-    ``QUADSMC_COMPILE_HELPER=0``. Threads of one process take turns, so one
-    compiles and the others then load; the call that
-    :func:`~quadsmc.warm.warm` itself makes does not come back here."""
+    does (:func:`quadsmc.warm.warm`, silently), so that a library call too
+    compiles in two processes where it may use two threads
+    (``quadsmc/_precompile.py``; benchmarks/README.md has the times). A look
+    at numba's cache index the first time a mask runs in this process, then a
+    set lookup.
+
+    Nothing happens on one thread (``n_threads=1``, as the Dask workers run,
+    or numba's limit), without a second CPU, under ``QUADSMC_NO_JIT``, with
+    ``QUADSMC_COMPILE_HELPER=0``, for an empty table, for a mask that leaves
+    out a loop the table needs (the driver refuses it), or inside
+    :func:`warming`. It can only save time: if the warm-up fails, the run
+    compiles what is missing itself. Threads of one process take turns, so
+    one compiles and the others then load."""
     mask = _as_mask(paths)
-    if mask in _WARM_MASKS or getattr(_STATE, "warming", False):
+    if mask in _WARM_MASKS or getattr(_STATE, "warming", False) or table.shape[0] == 0:
         return
     from . import _precompile, warm
-    if not _precompile.enabled():
+    if numba.get_num_threads() < 2 or not _precompile.enabled():
+        return
+    if not all(m or not need for need, m in zip(table_paths(table), mask)):
         return
     with _COMPILING:
         if mask not in _WARM_MASKS and warm.needs_compile(mask):
-            _STATE.warming = True
-            try:
-                warm.warm(paths=mask)
-            finally:
-                _STATE.warming = False
+            with warming():
+                try:
+                    warm.warm(paths=mask)
+                except Exception:   # noqa: BLE001 - the run below compiles what is missing
+                    pass
         _WARM_MASKS.add(mask)
 
 
@@ -158,6 +184,10 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         default: :func:`option_paths`, those this table needs). A sweep passes
         the whole study's to each chunk, so that one compiled specialisation
         runs all of them.
+
+    A first call that would compile the drivers for its ``paths`` compiles
+    them as the CLI does, with a helper process on a second CPU (silently;
+    ``QUADSMC_COMPILE_HELPER=0`` turns it off, and one thread never starts it).
     """
     trace_rows = check_run(table, trace_rows, every)   # step and trace budgets first
     table = np.ascontiguousarray(table, dtype=np.float64)
@@ -179,8 +209,8 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
     out = {}
     if paths is None:       # one specialisation for the traced rows and the rest
         paths = option_paths(table)
-    _compile_first(paths)
     with threads(n_threads):
+        _compile_first(table, paths)    # with a second CPU, a first compile uses it
         if rows:
             sub = np.asarray(rows, dtype=np.int64)
             steps = n_steps_of(table[sub])

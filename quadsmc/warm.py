@@ -114,7 +114,7 @@ def _cached(dispatcher, mask=None) -> bool:
         index = cache._cache_file._load_index()
         want = cache._index_key(None, dispatcher.targetctx.codegen())[1:]
         return any(tuple(key[1:]) == want and fits(key[0]) for key in index)
-    except Exception:  # numba internals moved: assume the worst, only the notice depends on it
+    except Exception:  # numba internals moved: assume the worst (a notice, a warm-up: time only)
         return False
 
 
@@ -165,7 +165,7 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
 
     from . import _precompile
     from ._cache import kernel_cache_dir
-    from .simulate import run_table
+    from .simulate import run_table, warming
     kernels = entry_kernels()
     setup_ready = all(_cached(d) for name, d in kernels.items() if name not in PER_MASK)
     mask = None
@@ -195,7 +195,8 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
         except BaseException:               # Ctrl-C, say: stop the helper too
             _precompile.finish(helper, wait=False)
             raise
-        run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
+        with warming():     # this run loads what was just compiled: no second warm-up
+            run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
     seconds = time.perf_counter() - t0
     after = _hits_and_misses(kernels)
     compiled = after[1] > before[1] or (helper is not None and helper.compiled > 0)

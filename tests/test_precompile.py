@@ -193,54 +193,79 @@ def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
 
 def test_a_library_call_warms_first_only_when_a_compile_is_coming(monkeypatch):
     """run_table calls warm() (the two-core compile) only when the drivers
-    would compile, never with the helper off, and not again from the call
-    that warm() itself makes."""
+    would compile: once per mask, never with the helper off, on one thread,
+    for an empty table or a mask the driver will refuse, and not from the run
+    that warm() itself makes; a warm-up that fails costs nothing but time."""
     import numpy as np
 
     import quadsmc
     from quadsmc import warm
     simulate = sys.modules["quadsmc.simulate"]      # quadsmc.simulate is the function
     table = quadsmc.make_table(2, {"sim.horizon": 0.01})
+    lag = quadsmc.make_table(1, {"sim.horizon": 0.01, "rotor.time_constant": 0.01})
     calls = []
 
     def fake_warm(paths=None, **kw):
         calls.append(paths)
-        return simulate.run_table(table, paths=paths)     # as warm() does: no recursion
+        with simulate.warming():                   # as warm() runs its tiny table
+            return simulate.run_table(table, paths=paths)
     monkeypatch.setattr(warm, "warm", fake_warm)
     monkeypatch.setattr(simulate, "_WARM_MASKS", set())
     monkeypatch.setattr(P, "enabled", lambda: True)
+    n_threads = [2]     # what numba.get_num_threads says inside run_table
+    monkeypatch.setattr(simulate.numba, "get_num_threads", lambda: n_threads[0])
     monkeypatch.setattr(warm, "needs_compile", lambda mask=None: True)
     m = simulate.run_table(table).metrics
     assert calls == [simulate.option_paths(table)]
     simulate.run_table(table)          # this mask is known warm now: not asked again
     assert len(calls) == 1
     simulate._WARM_MASKS.clear()
+    simulate.run_table(table[:0])
+    n_threads[0] = 1            # run_table(n_threads=1), a Dask worker's chunk
+    simulate.run_table(table)
+    n_threads[0] = 2
+    with pytest.raises(ValueError, match="LAG"):
+        simulate.run_table(lag, paths=set())       # refused by the driver, not warmed for
+    assert len(calls) == 1
+    simulate._WARM_MASKS.clear()
     monkeypatch.setattr(warm, "needs_compile", lambda mask=None: False)
     simulate.run_table(table)
+    assert len(calls) == 1
     simulate._WARM_MASKS.clear()
     monkeypatch.setattr(warm, "needs_compile", lambda mask=None: True)
     monkeypatch.setattr(P, "enabled", lambda: False)
     np.testing.assert_array_equal(simulate.run_table(table).metrics, m)
     assert len(calls) == 1
 
+    def broken_warm(paths=None, **kw):
+        calls.append(paths)
+        raise RuntimeError("the helper machinery moved")
+    monkeypatch.setattr(P, "enabled", lambda: True)
+    monkeypatch.setattr(warm, "warm", broken_warm)
+    np.testing.assert_array_equal(simulate.run_table(table).metrics, m)
+    simulate.run_table(table)
+    assert len(calls) == 2 and simulate.option_paths(table) in simulate._WARM_MASKS
+
 
 _LIBRARY = r"""
 import json, os, sys
 import numpy as np
+from numba.core import event
 import quadsmc
-from quadsmc import _precompile as P
-from quadsmc._cache import kernel_cache_dir
-m = quadsmc.run_table(quadsmc.make_table(3, {"sim.horizon": 0.2, "dist.*.amplitude": [0, 3, 9]})).metrics
-print(json.dumps({"log": (kernel_cache_dir() / P.LOG_FILE).exists(),
-                  "metrics": np.asarray(m).tolist()}))
+with event.install_recorder("numba:compile") as rec:
+    m = quadsmc.run_table(quadsmc.make_table(3, {"sim.horizon": 0.2,
+                                                 "dist.*.amplitude": [0, 3, 9]})).metrics
+here = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
+               if e.is_start and "dispatcher" in e.data})
+print(json.dumps({"here": here, "metrics": np.asarray(m).tolist()}))
 """
 
 
 @pytest.mark.skipif(P.usable_cpus() < 2, reason="the helper needs a second CPU")
 def test_a_cold_library_call_compiles_with_the_helper(tmp_path):
     """A fresh process with an empty cache and no CLI: run_table's first call
-    starts the helper (its log is beside the cache) and gives the numbers
-    this process gives."""
+    leaves the step function and the sweep driver to the helper (it loads
+    them) and gives the numbers this process gives."""
     import numpy as np
 
     import quadsmc
@@ -251,7 +276,7 @@ def test_a_cold_library_call_compiles_with_the_helper(tmp_path):
                        timeout=900, env=env)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
-    assert got["log"]
+    assert not {"_run_steps", "_phase"} & set(got["here"]), got["here"]
     want = quadsmc.run_table(quadsmc.make_table(3, {"sim.horizon": 0.2,
                                                     "dist.*.amplitude": [0, 3, 9]})).metrics
     np.testing.assert_array_equal(np.array(got["metrics"], dtype=float), np.asarray(want))
