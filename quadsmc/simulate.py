@@ -18,7 +18,7 @@ import numpy as np
 
 from .budget import check_run
 from .core import layout as L
-from .core.blocked import _as_mask, run_batch_blocked, run_traced, table_paths
+from .core.blocked import _as_mask, _check_mask, run_batch_blocked, run_traced, table_paths
 from .params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads",
@@ -140,9 +140,9 @@ def _compile_first(table: np.ndarray, paths) -> None:
 
     Nothing happens on one thread (``n_threads=1``, as the Dask workers run,
     or numba's limit), without a second CPU, under ``QUADSMC_NO_JIT``, with
-    ``QUADSMC_COMPILE_HELPER=0``, for an empty table, for a mask that leaves
-    out a loop the table needs (the driver refuses it), or inside
-    :func:`warming`. It can only save time: if the warm-up fails, the run
+    ``QUADSMC_COMPILE_HELPER=0``, for an empty table, or inside
+    :func:`warming`; a mask that leaves out a loop the table needs is refused
+    here, as the driver would, before anything compiles. It can only save time: if the warm-up fails, the run
     compiles what is missing itself. Threads of one process take turns, so
     one compiles and the others then load."""
     mask = _as_mask(paths)
@@ -151,15 +151,13 @@ def _compile_first(table: np.ndarray, paths) -> None:
     from . import _precompile, warm
     if numba.get_num_threads() < 2 or not _precompile.enabled():
         return
-    if not all(m or not need for need, m in zip(table_paths(table), mask)):
-        return
+    _check_mask(table_paths(table), mask)
     with _COMPILING:
         if mask not in _WARM_MASKS and warm.needs_compile(mask):
-            with warming():
-                try:
-                    warm.warm(paths=mask)
-                except Exception:   # noqa: BLE001 - the run below compiles what is missing
-                    pass
+            try:        # warm() runs its own tiny table within warming()
+                warm.warm(paths=mask)
+            except Exception:   # noqa: BLE001 - the run below compiles what is missing
+                pass
         _WARM_MASKS.add(mask)
 
 

@@ -1076,7 +1076,6 @@ def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on
     None`` before typing, so the loop is never compiled), ``1`` keeps it and
     ``paths`` decides per block. A study compiles only the loops its table
     uses (:func:`table_paths`); the paper scenario compiles none of them.
-
     """
     half = n_total // 2
     dt = w[(L.R_C + L.D_DT) * L.LANES]     # the same for every lane of the block
