@@ -1,6 +1,5 @@
-"""A cold compile on two cores: a helper process compiles lane loops from the
-start of a step while this one compiles the set-up kernels and loops from the
-end of a step.
+"""A cold compile on two cores: a helper process and this one share out the
+lane loops of a step, each compiled by exactly one of them.
 
 numba compiles one function at a time: a cold compile of what a run needs is
 about 27 s of one core on the 2-CPU machine we measure on
@@ -9,19 +8,34 @@ dispatcher asked for a signature looks in the cache first, so two processes
 can share the work through the cache:
 
 * **the helper** (``python -m quadsmc._precompile``) compiles the lane loops
-  every step runs (:data:`COMMON`) in the order of a step, then reads the
-  option-path mask on its stdin, compiles that mask's option loops
-  (:data:`OPTION`), the step function ``_run_steps`` and the sweep driver's
-  ``_phase``;
+  every step runs (:data:`COMMON`), then reads the option-path mask on its stdin and
+  compiles that mask's option loops (:data:`OPTION`); once every loop of the
+  mask is cached (its own and this process's), it compiles the step function
+  ``_run_steps`` and the sweep driver's ``_phase``;
 * **this process** starts it at once, compiles the set-up kernels (finding a
-  study's mask needs them), sends the mask, and then compiles the same lists
-  from their other ends, each loop only while the helper has not cached it;
-  once the helper has cached ``_run_steps`` it compiles the trace driver
-  (which calls it) while the helper compiles ``_phase``;
+  study's mask needs them), sends the mask, and then compiles from the same
+  lists whatever the helper has not taken; once the helper has cached
+  ``_run_steps`` it compiles the trace driver (which calls it) while the
+  helper compiles ``_phase``;
 * then it waits for the helper and loads what the helper cached.
 
-The helper prints ``steps`` once ``_run_steps`` is saved and ``compiled K``
-(its own compiles) at the end; it checks first that it would cache where
+**Claims.** Each lane loop is compiled by whichever process
+claims it first: a claim is a file created with ``O_EXCL`` in a directory
+this process makes for the helper (:func:`claim`), and a loop's ``.done``
+file beside it says it is compiled and saved (:func:`mark_done`; numba saves
+before ``compile`` returns). Both take them largest first
+(:data:`COMPILE_HINT`), so no loop is compiled twice, neither waits while
+loops are left, and what one may still be compiling when the other runs out
+is a short one; the helper then waits only for the loops this process is
+still compiling, before the step function that calls them. (Until
+2026-12-21 each process walked the lists from its own end and stopped at the
+first loop the other had cached: a loop both were compiling was compiled
+twice, and a study with one option loop left it to the helper while this
+process idled; benchmarks/README.md has the times.)
+
+The helper prints ``steps`` once ``_run_steps`` is saved, and ``loops
+NAME,...`` (the lane loops it compiled) and ``compiled K`` (its own
+compiles) at the end; it checks first that it would cache where
 this process looks, for the same CPU key (else it exits at once), and stops
 if this process is gone. Of the kernels that have several versions in the
 cache (``_run_steps`` and ``_phase`` per option-path mask, ``_run_traced``,
@@ -30,19 +44,20 @@ only: numba rewrites a kernel's whole index at each save, so two processes
 saving different versions of one kernel could drop one of them. Its stderr
 goes to :data:`LOG_FILE` beside the cache; :data:`HELPER_ENV` turns it off.
 
-Where the two meet, a loop may be compiled by both (a few seconds lost; the
-same bits, numba caches by signature). Whatever goes wrong in the helper
-(killed, no second core, an unwritable cache), this process compiles the rest
-itself: the helper can only save time, never change a result. Used by
-:func:`quadsmc.warm.warm` when a compile is coming: by the CLI and
+Whatever goes wrong in the helper (killed, no second core, an unwritable
+cache), this process compiles the rest itself: the helper can only save
+time, never change a result (the same bits: numba caches by signature).
+Used by :func:`quadsmc.warm.warm` when a compile is coming: by the CLI and
 ``quadsweep warmup``, and by :func:`quadsmc.run_table` (so every library call,
 sweeps and ``simulate`` included) before a call that would compile.
 """
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 
 #: The lane loops every step runs, in the order ``_run_steps`` calls them,
@@ -77,8 +92,77 @@ OPTION = {
     "LAG": (("_loop_lag", ("w", "n")),),
 }
 
+#: Seconds each lane loop took to compile (one process, numba's
+#: ``numba:compile`` events, exclusive of callees, the 2-CPU AMD EPYC of
+#: benchmarks/README.md, 2026-12-21): both processes claim them largest
+#: first, so that what either is still compiling when the other runs out is
+#: a short one. A hint for the order only: a wrong figure costs time, never a
+#: result; ``tests/test_precompile.py`` requires one for every lane loop.
+COMPILE_HINT = {
+    "_loop_disturbance_noise": 10.2, "_loop_baselines": 5.3, "_loop_pow": 5.1,
+    "_loop_noise": 4.3, "_loop_ref": 3.7, "_loop_law3": 3.5, "_loop_stage": 3.5,
+    "_loop_metrics": 3.4, "_loop_harmonic2": 3.2, "_loop_law1": 3.1,
+    "_loop_position": 3.0, "_loop_tanh": 2.8, "_loop_disturbance": 2.5,
+    "_loop_matched": 2.4, "_loop_steps": 1.4, "_loop_last": 1.2, "_loop_law2": 1.2,
+    "_loop_lag": 1.0, "_fix_disturbance": 1.0, "_loop_trig": 1.0,
+    "_loop_measured_trig": 0.8, "_fix_trig": 0.2,
+}
+
+
+def largest_first(entries) -> list[tuple[str, tuple]]:
+    """``entries`` ((name, argument names)) in the order the two processes
+    claim them: by :data:`COMPILE_HINT`, largest first (2 s for a name
+    without one)."""
+    return sorted(entries, key=lambda e: -COMPILE_HINT.get(e[0], 2.0))
+
+
+def shared(mask=None) -> list[tuple[str, tuple]]:
+    """What the two processes share out for option-path ``mask``: its lane
+    loops (:func:`loops`), largest first; without a mask (the helper, before
+    this process has sent it), :data:`COMMON`'s."""
+    return largest_first(COMMON if mask is None else loops(mask))
+
+
 #: Seconds to wait for the helper before compiling the rest here.
 WAIT_SECONDS = 900
+
+#: Seconds between looks at the claims directory while the helper waits for
+#: the loops this process is compiling.
+POLL_SECONDS = 0.05
+
+
+def claim(claims: str, name: str) -> bool:
+    """Claim lane loop ``name`` for this process: True if no process had
+    (the file ``claims/name`` is created here, atomically); False if another
+    process has it, or the claims directory is gone (the other process has
+    finished: nothing more to share)."""
+    try:
+        os.close(os.open(os.path.join(claims, name), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        return True
+    except OSError:
+        return False
+
+
+def mark_done(claims: str, name: str) -> None:
+    """Say that loop ``name``, claimed here, is compiled and in the cache."""
+    try:
+        os.close(os.open(os.path.join(claims, name + ".done"), os.O_CREAT | os.O_WRONLY))
+    except OSError:         # the directory is gone: nobody is waiting
+        pass
+
+
+def wait_done(claims: str, names, stop) -> bool:
+    """Wait until every loop of ``names`` (claimed by the other process) is
+    done; False if ``stop()`` says the other process is gone first, or the
+    claims directory disappears."""
+    left = list(names)
+    while left:
+        if not os.path.isdir(claims) or stop():
+            return False
+        left = [n for n in left if not os.path.exists(os.path.join(claims, n + ".done"))]
+        if left:
+            time.sleep(POLL_SECONDS)
+    return True
 
 
 def usable_cpus() -> int:
@@ -153,13 +237,18 @@ def _cache_writable(path: str) -> bool:
 
 class Helper:
     """The helper process and what it has said: it prints ``steps`` once
-    ``_run_steps`` is in the cache and ``compiled K`` (its own compiles) at
-    the end; a reader thread queues its lines."""
+    ``_run_steps`` is in the cache, and at the end ``loops NAME,...`` (the
+    lane loops it compiled) and ``compiled K`` (its own compiles); a reader
+    thread queues its lines."""
 
-    def __init__(self, proc: subprocess.Popen):
+    def __init__(self, proc: subprocess.Popen, claims: str | None = None):
         import queue
         import threading
         self.proc = proc
+        #: the claims directory shared with the helper (:func:`claim`)
+        self.claims = claims
+        #: the lane loops the helper compiled (its ``loops`` line)
+        self.loops: list[str] = []
         self.lines: queue.Queue = queue.Queue()
         self.compiled = 0
         self._said: set[str] = set()
@@ -192,6 +281,8 @@ class Helper:
                 self._said.add(line.split()[0] if line else "")
                 if line.startswith("compiled "):
                     self.compiled = int(line.split()[1])
+                elif line.startswith("loops"):
+                    self.loops = [n for n in line[len("loops"):].strip().split(",") if n]
         return True
 
 
@@ -210,19 +301,25 @@ def start() -> Helper | None:
     env["PYTHONPATH"] = os.pathsep.join(
         [root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     try:
+        claims = tempfile.mkdtemp(prefix="quadsmc-claims-")
+    except OSError:
+        return None
+    try:
         log = open(os.path.join(cache_path, LOG_FILE), "w")
     except OSError:
         log = subprocess.DEVNULL
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-P", "-m", "quadsmc._precompile", cache_path, magic, str(os.getpid())],
+            [sys.executable, "-P", "-m", "quadsmc._precompile", cache_path, magic, str(os.getpid()),
+             claims],
             env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True)
     except OSError:
+        shutil.rmtree(claims, ignore_errors=True)
         return None
     finally:
         if log is not subprocess.DEVNULL:
             log.close()
-    return Helper(proc)
+    return Helper(proc, claims)
 
 
 def send_mask(helper: Helper, mask) -> None:
@@ -256,33 +353,37 @@ def compile_setup(table) -> None:
                      np.zeros((1, L.N_PATHS), dtype=np.int64), np.zeros((0, L.N_METRICS)), True)
 
 
-def _walk(entries, stop, done: list) -> bool:
-    """Compile ``entries`` ((name, argument names) of lane loops) in order, up
-    to the first one already cached (the other process got there first),
-    appending the names compiled to ``done``; False if ``stop()`` said to
-    stop altogether."""
+def _walk(entries, stop, done: list, claims: str | None, theirs: list | None = None) -> bool:
+    """Compile each lane loop of ``entries`` ((name, argument names)) that is
+    not cached yet and that this process claims first (:func:`claim`; with
+    no ``claims`` directory, every one), in order, appending the names
+    compiled to ``done`` and those the other process has claimed to
+    ``theirs``; False if ``stop()`` said to stop altogether."""
     from .core import blocked
     for name, names in entries:
         if stop():
             return False
         if _cached(name):
-            break
+            continue
+        if claims is not None and not claim(claims, name):
+            if theirs is not None and name not in theirs:
+                theirs.append(name)
+            continue
         getattr(blocked, name).compile(signature(names))
         done.append(name)
+        if claims is not None:
+            mark_done(claims, name)
     return True
 
 
 def compile_from_end(helper: Helper, mask) -> list[str]:
-    """Compile the option loops of ``mask`` and then :data:`COMMON`, each list
-    from its end, stopping in each at the first loop the helper has cached
-    (and altogether once the helper has exited); the first loop of each list
-    is the helper's, so that a list of one is not compiled twice. Returns the
-    names compiled here."""
-    option = loops(mask)[len(COMMON):]
+    """Compile what the two processes share for ``mask`` (:func:`shared`:
+    largest first, as the helper does), each kernel only if this process
+    claims it first; stop once the helper has exited. Returns the names
+    compiled here. (The name is from when this process walked the lists from
+    their ends.)"""
     done: list[str] = []
-    for part in (option, list(COMMON)):
-        if not _walk(reversed(part[1:]), lambda: helper.poll() is not None, done):
-            break
+    _walk(shared(mask), lambda: helper.poll() is not None, done, helper.claims)
     return done
 
 
@@ -321,6 +422,8 @@ def finish(helper: Helper | None, *, wait: bool = True) -> bool:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if helper.claims is not None:
+            shutil.rmtree(helper.claims, ignore_errors=True)
         if proc.stdin is not None and not proc.stdin.closed:
             try:
                 proc.stdin.close()
@@ -339,30 +442,37 @@ def _misses() -> int:
 
 
 def _helper(argv) -> int:
-    """The helper's share (see the module's docstring); its exit code: 0
-    done, 2 a bad mask, 3 a cache that is not the parent's, 4 the parent is
-    gone."""
+    """The helper's share (see the module's docstring); its arguments are the
+    cache path and key it must share, the parent's pid and the claims
+    directory. Its exit code: 0 done, 2 a bad mask, 3 a cache that is not
+    the parent's, 4 the parent is gone."""
     import numpy as np
 
     from .core import blocked
     from .core import layout as L
-    if len(argv) != 3 or (argv[0], argv[1]) != _cache_identity():
+    if len(argv) != 4 or (argv[0], argv[1]) != _cache_identity():
         return 3        # it would compile into another cache, or for another key
-    parent = int(argv[2])
+    parent, claims = int(argv[2]), argv[3]
 
     def orphaned() -> bool:
         return os.getppid() != parent
 
     def out(text: str) -> None:
         print(text, flush=True)
-    if not _walk(COMMON, orphaned, []):     # up to where the parent got from the other end
+    mine: list[str] = []            # loops compiled here
+    theirs: list[str] = []          # loops the parent claimed first
+    if not _walk(shared(), orphaned, mine, claims, theirs):
         return 4
     text = sys.stdin.readline().strip()
     if len(text) != L.N_PATHS or set(text) - {"0", "1"}:
+        out(f"loops {','.join(mine)}")
         out(f"compiled {_misses()}")
         return 0 if text == "" else 2      # no mask: nothing more to do
     mask = tuple(c == "1" for c in text)
-    if not _walk(loops(mask)[len(COMMON):], orphaned, []):
+    if not _walk(shared(mask), orphaned, mine, claims, theirs):
+        return 4
+    # the step function calls them all: wait for the parent's share
+    if not wait_done(claims, theirs, orphaned):
         return 4
     # the step function and the sweep driver, each called on no step or no
     # block: compiled for exactly the types the drivers pass, nothing run
@@ -374,6 +484,7 @@ def _helper(argv) -> int:
     if orphaned():
         return 4
     blocked._phase(W, 0, 0, 0, 0, 1, paths, np.zeros(1, dtype=np.int64), *flags)
+    out(f"loops {','.join(mine)}")
     out(f"compiled {_misses()}")
     return 0
 

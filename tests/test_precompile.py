@@ -80,9 +80,27 @@ def test_a_mask_runs_its_own_option_loops_after_the_common_ones():
     assert names == [n for n, _ in P.COMMON] + ["_loop_noise", "_loop_measured_trig", "_loop_lag"]
 
 
-def test_the_helper_refuses_a_bad_mask_and_stops_without_one(monkeypatch):
+def test_both_processes_claim_the_loops_largest_first():
+    """Every lane loop has a compile-time hint (a loop added without one
+    fails here) and no hint names a loop that is gone; what the two
+    processes share for a mask is exactly its loops, largest first, and the
+    helper's list before it has the mask is COMMON's."""
+    every = {n for n, _ in P.loops((True,) * L.N_PATHS)}
+    assert set(P.COMPILE_HINT) == every
+    assert all(v > 0 for v in P.COMPILE_HINT.values())
+    for mask in ((False,) * L.N_PATHS, (True,) * L.N_PATHS,
+                 tuple(p in ("BASELINE", "DNOISE") for p in L.BLOCK_PATHS)):
+        order = P.shared(mask)
+        assert sorted(order) == sorted(P.loops(mask))
+        hints = [P.COMPILE_HINT[n] for n, _ in order]
+        assert hints == sorted(hints, reverse=True)
+    assert sorted(P.shared()) == sorted(P.COMMON)
+    assert P.shared((True,) * L.N_PATHS)[0][0] == max(P.COMPILE_HINT, key=P.COMPILE_HINT.get)
+
+
+def test_the_helper_refuses_a_bad_mask_and_stops_without_one(monkeypatch, tmp_path):
     monkeypatch.setattr(P, "COMMON", ())
-    me = [*P._cache_identity(), str(os.getppid())]
+    me = [*P._cache_identity(), str(os.getppid()), str(tmp_path)]
     for text, code in (("", 0), ("01\n", 2), ("x" * L.N_PATHS + "\n", 2)):
         monkeypatch.setattr(sys, "stdin", io.StringIO(text))
         assert P._helper(me) == code
@@ -131,20 +149,64 @@ def test_no_helper_without_a_writable_cache(monkeypatch):
     assert P.start() is None
 
 
-def test_the_helper_checks_the_cache_and_the_parent(monkeypatch, capsys):
+def test_the_helper_checks_the_cache_and_the_parent(monkeypatch, capsys, tmp_path):
     """It exits at once (3) when it would cache elsewhere, or for another CPU
-    key, than its parent; 4 when the parent is gone; without a mask it only
-    reports what it compiled."""
+    key, than its parent, or is not given a claims directory; 4 when the
+    parent is gone; without a mask it only reports what it compiled."""
     monkeypatch.setattr(P, "COMMON", ())
     path, magic = P._cache_identity()
-    assert P._helper([path + "-elsewhere", magic, str(os.getppid())]) == 3
-    assert P._helper([path, magic + "x", str(os.getppid())]) == 3
+    claims = str(tmp_path)
+    assert P._helper([path + "-elsewhere", magic, str(os.getppid()), claims]) == 3
+    assert P._helper([path, magic + "x", str(os.getppid()), claims]) == 3
+    assert P._helper([path, magic, str(os.getppid())]) == 3
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))
-    assert P._helper([path, magic, str(os.getppid())]) == 0
-    assert capsys.readouterr().out.startswith("compiled ")
+    assert P._helper([path, magic, str(os.getppid()), claims]) == 0
+    assert capsys.readouterr().out.splitlines() == ["loops ", "compiled 0"]
     monkeypatch.setattr(sys, "stdin", io.StringIO("1" * L.N_PATHS + "\n"))
     monkeypatch.setattr(P, "OPTION", {p: (("_loop_pow", ("w",)),) for p in L.BLOCK_PATHS})
-    assert P._helper([path, magic, str(os.getpid() + 999999)]) == 4
+    assert P._helper([path, magic, str(os.getpid() + 999999), claims]) == 4
+
+
+def test_a_claim_is_taken_once_and_a_done_loop_ends_the_wait(tmp_path):
+    """Two processes share out the loops by claim files: the first claim of a
+    name wins, every later one (any process) loses; a claims directory that
+    is gone gives no claim. wait_done returns once each loop the other
+    process claimed is marked done, and False at once if that process is
+    gone or the directory is removed."""
+    claims = str(tmp_path / "claims")
+    os.mkdir(claims)
+    assert P.claim(claims, "_loop_law1") is True
+    assert P.claim(claims, "_loop_law1") is False
+    other = subprocess.run([sys.executable, "-c",
+                            "import sys; from quadsmc._precompile import claim; "
+                            "print(claim(sys.argv[1], '_loop_law1'), claim(sys.argv[1], '_loop_law2'))",
+                            claims], capture_output=True, text=True, check=True)
+    assert other.stdout.split() == ["False", "True"]
+    assert P.claim(claims, "_loop_law2") is False
+    assert P.claim(str(tmp_path / "gone"), "_loop_law3") is False
+    assert P.wait_done(claims, [], lambda: False) is True
+    assert P.wait_done(claims, ["_loop_law1"], lambda: True) is False     # the other is gone
+    P.mark_done(claims, "_loop_law1")
+    assert P.wait_done(claims, ["_loop_law1"], lambda: False) is True
+    # a loop marked done from another thread while waiting
+    import threading
+    t = threading.Timer(0.3, P.mark_done, (claims, "_loop_law2"))
+    t.start()
+    assert P.wait_done(claims, ["_loop_law1", "_loop_law2"], lambda: False) is True
+    t.join()
+    import shutil
+    shutil.rmtree(claims)
+    assert P.wait_done(claims, ["_loop_law3"], lambda: False) is False
+    P.mark_done(claims, "_loop_law3")           # nobody waits: no error
+
+
+def test_a_helper_removes_its_claims_when_it_ends():
+    proc = subprocess.Popen([sys.executable, "-c", "pass"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    import tempfile
+    claims = tempfile.mkdtemp(prefix="quadsmc-claims-")
+    P.claim(claims, "_loop_law1")
+    assert P.finish(P.Helper(proc, claims)) is True and not os.path.exists(claims)
 
 
 _COLD = r"""
@@ -152,25 +214,36 @@ import json, sys
 from numba.core import event
 from quadsmc import _precompile as P
 from quadsmc.core import blocked as B
+from quadsmc.core import layout as L
 from quadsmc.warm import warm, needs_compile
+MASK = tuple(p in ("BASELINE", "LAG") for p in L.BLOCK_PATHS)
 if sys.argv[1] == "first":
+    helpers = []
+    finish = P.finish
+    def keep(helper, **kw):
+        helpers.append(helper)
+        return finish(helper, **kw)
+    P.finish = keep
     with event.install_recorder("numba:compile") as rec:
-        w = warm()
+        w = warm(paths=MASK)
     here = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
                    if e.is_start and "dispatcher" in e.data})
-    sigs = {n: len(getattr(B, n).signatures) for n, _ in P.COMMON}
-    print(json.dumps({"compiled": w.compiled, "here": here, "sigs": sigs}))
+    sigs = {n: len(getattr(B, n).signatures) for n, _ in P.loops(MASK)}
+    print(json.dumps({"compiled": w.compiled, "here": here, "sigs": sigs,
+                      "helper": [h.loops for h in helpers if h is not None]}))
 else:
-    print(json.dumps({"needs": needs_compile(), "compiled": warm().compiled}))
+    print(json.dumps({"needs": needs_compile(MASK), "compiled": warm(paths=MASK).compiled}))
 """
 
 
 @pytest.mark.skipif(P.usable_cpus() < 2, reason="the helper needs a second CPU")
 def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
-    """A fresh process with an empty cache: warm() compiles, part of the lane
-    loops in the helper (this process compiles some of COMMON, not all, and
-    none of them twice: the signatures it compiles them for are the ones the
-    step function asks for); the next process only loads."""
+    """A fresh process with an empty cache: warm() for a mask with two option
+    loops compiles, with each lane loop of that mask compiled exactly once,
+    by the helper or by this process (the claims), and each process doing
+    some; the signatures compiled here are the ones the step function asks
+    for; the step function and the sweep driver are the helper's; the next
+    process only loads."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("QUADSMC_NO_JIT", None)
     env.pop("QUADSMC_OPTION_LOOPS", None)
@@ -181,13 +254,16 @@ def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
         assert r.returncode == 0, r.stderr
         return json.loads(r.stdout.strip().splitlines()[-1])
     first = run("first")
-    common = {n for n, _ in P.COMMON}
-    here = set(first["here"]) & common
-    assert first["compiled"] and here != common, first
+    mask = tuple(p in ("BASELINE", "LAG") for p in L.BLOCK_PATHS)
+    every = [n for n, _ in P.loops(mask)]
+    here = set(first["here"]) & set(every)
+    assert first["compiled"] and len(first["helper"]) == 1, first
+    theirs = first["helper"][0]
+    assert sorted(here) + sorted(theirs) != [] and here and theirs, first
+    assert sorted(list(here) + theirs) == sorted(every), (sorted(here), theirs)   # each once
     assert all(first["sigs"][n] == 1 for n in here), first["sigs"]
     # the step function and the sweep driver: the helper's, loaded here
     assert not {"_run_steps", "_phase"} & set(first["here"]), first["here"]
-    assert not {n for opts in P.OPTION.values() for n, _ in opts} & set(first["here"])
     assert run("second") == {"needs": False, "compiled": False}
 
 

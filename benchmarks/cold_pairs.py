@@ -1,0 +1,85 @@
+"""Cold compiles of this checkout against another's, alternating, in one run.
+
+    python -m benchmarks.cold_pairs --python OTHER/.venv/bin/python
+        [--rounds 3] [--sweeps "" compare] [--json PATH]
+
+Each measurement is a fresh ``quadsweep warmup [SWEEP]`` (the compile a first
+run of that study waits for, start-up included, nothing simulated but the
+warm-up's tiny table) of one interpreter, with an empty ``NUMBA_CACHE_DIR``
+of its own. A cold compile takes 15-30 s on the 2-CPU machine we measure on
+and moves by several seconds with the machine's load, so the two
+interpreters alternate in ABBA order (this one first in odd rounds, the
+other first in even ones) and the table gives each one's mean and median
+over the rounds, and the mean of the per-round differences.
+
+e.g. yesterday's ``main``: ``git worktree add /tmp/headk main``, a venv
+there (``pip install -e .``), then ``--python /tmp/headk/.venv/bin/python``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+from .endtoend import _cli
+
+
+def cold_warmup(python: str, sweep: str) -> float:
+    """Wall seconds of one ``quadsweep warmup [sweep]`` with an empty cache."""
+    with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        env.pop("QUADSMC_OPTION_LOOPS", None)
+        cmd = _cli(python) + ["warmup"] + ([sweep] if sweep else [])
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cache)
+        seconds = time.perf_counter() - t0
+        if r.returncode != 0:
+            raise SystemExit(f"{' '.join(cmd)} failed: {r.stderr.strip()[-300:]}")
+        return seconds
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.cold_pairs",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--python", required=True, help="the other checkout's interpreter")
+    ap.add_argument("--rounds", type=int, default=3, help="ABBA rounds (4 runs each per command)")
+    ap.add_argument("--sweeps", nargs="*", default=["", "compare"],
+                    help="studies to warm up ('' for the paper scenario's kernels)")
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    pythons = {"this": sys.executable, "other": args.python}
+    runs = {s: {"this": [], "other": []} for s in args.sweeps}
+    for k in range(args.rounds):
+        for order in (("this", "other"), ("other", "this")):
+            for who in order:
+                for sweep in args.sweeps:
+                    t = cold_warmup(pythons[who], sweep)
+                    runs[sweep][who].append(t)
+                    print(f"  round {k + 1}: {who:5s} warmup {sweep or '(paper)':10s} {t:5.1f} s",
+                          flush=True)
+    out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "pythons": pythons,
+           "rounds": args.rounds, "seconds": runs, "summary": {}}
+    print(f"{'warmup':12s} {'this mean/median':>17s} {'other mean/median':>18s} {'mean diff':>10s}")
+    for sweep, r in runs.items():
+        # pair the k-th runs of each (same round, adjacent in time)
+        diffs = [a - b for a, b in zip(r["this"], r["other"])]
+        s = {who: {"mean": statistics.fmean(v), "median": statistics.median(v)}
+             for who, v in r.items()}
+        s["mean_difference"] = statistics.fmean(diffs)
+        out["summary"][sweep or "(paper)"] = s
+        print(f"{sweep or '(paper)':12s} {s['this']['mean']:8.1f} /{s['this']['median']:5.1f} s"
+              f" {s['other']['mean']:9.1f} /{s['other']['median']:5.1f} s {s['mean_difference']:+9.1f} s")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
