@@ -8,9 +8,12 @@ run of that study waits for, start-up included, nothing simulated but the
 warm-up's tiny table) of one interpreter, with an empty ``NUMBA_CACHE_DIR``
 of its own. A cold compile takes 15-30 s on the 2-CPU machine we measure on
 and moves by several seconds with the machine's load, so the two
-interpreters alternate in ABBA order (this one first in odd rounds, the
-other first in even ones) and the table gives each one's mean and median
-over the rounds, and the mean of the per-round differences.
+interpreters alternate: each round runs this, the other, the other, this
+(ABBA, so that a drift of the load hits both alike), and the table gives
+each one's mean and median over all its runs and the difference of the
+means. The JSON records each interpreter's checkout (``git describe
+--always --dirty`` of the directory its ``quadsmc`` comes from) and every
+run, and is written even when a run fails.
 
 e.g. yesterday's ``main``: ``git worktree add /tmp/headk main``, a venv
 there (``pip install -e .``), then ``--python /tmp/headk/.venv/bin/python``.
@@ -45,6 +48,18 @@ def cold_warmup(python: str, sweep: str) -> float:
         return seconds
 
 
+def _checkout(python: str) -> str:
+    """``git describe --always --dirty`` of the checkout ``python`` imports
+    quadsmc from (or why not)."""
+    r = subprocess.run([python, "-c", "import quadsmc, os; print(os.path.dirname(os.path.dirname("
+                        "os.path.abspath(quadsmc.__file__))))"], capture_output=True, text=True)
+    if r.returncode != 0:
+        return "quadsmc not importable"
+    g = subprocess.run(["git", "-C", r.stdout.strip(), "describe", "--always", "--dirty"],
+                       capture_output=True, text=True)
+    return g.stdout.strip() or f"not a git checkout: {r.stdout.strip()}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.cold_pairs",
                                  description=__doc__.split("\n\n")[0])
@@ -56,23 +71,25 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     pythons = {"this": sys.executable, "other": args.python}
     runs = {s: {"this": [], "other": []} for s in args.sweeps}
-    for k in range(args.rounds):
-        for order in (("this", "other"), ("other", "this")):
-            for who in order:
+    out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "pythons": pythons,
+           "checkouts": {who: _checkout(py) for who, py in pythons.items()},
+           "rounds": args.rounds, "seconds": runs, "summary": {}}
+    try:
+        for k in range(args.rounds):
+            for who in ("this", "other", "other", "this"):
                 for sweep in args.sweeps:
                     t = cold_warmup(pythons[who], sweep)
                     runs[sweep][who].append(t)
                     print(f"  round {k + 1}: {who:5s} warmup {sweep or '(paper)':10s} {t:5.1f} s",
                           flush=True)
-    out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "pythons": pythons,
-           "rounds": args.rounds, "seconds": runs, "summary": {}}
-    print(f"{'warmup':12s} {'this mean/median':>17s} {'other mean/median':>18s} {'mean diff':>10s}")
+    finally:
+        if args.json:       # what was measured, even if a run failed
+            args.json.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"{'warmup':12s} {'this mean/median':>17s} {'other mean/median':>18s} {'difference':>11s}")
     for sweep, r in runs.items():
-        # pair the k-th runs of each (same round, adjacent in time)
-        diffs = [a - b for a, b in zip(r["this"], r["other"])]
         s = {who: {"mean": statistics.fmean(v), "median": statistics.median(v)}
              for who, v in r.items()}
-        s["mean_difference"] = statistics.fmean(diffs)
+        s["mean_difference"] = s["this"]["mean"] - s["other"]["mean"]
         out["summary"][sweep or "(paper)"] = s
         print(f"{sweep or '(paper)':12s} {s['this']['mean']:8.1f} /{s['this']['median']:5.1f} s"
               f" {s['other']['mean']:9.1f} /{s['other']['median']:5.1f} s {s['mean_difference']:+9.1f} s")

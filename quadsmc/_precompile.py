@@ -7,11 +7,12 @@ about 27 s of one core on the 2-CPU machine we measure on
 dispatcher asked for a signature looks in the cache first, so two processes
 can share the work through the cache:
 
-* **the helper** (``python -m quadsmc._precompile``) compiles the lane loops
-  every step runs (:data:`COMMON`), then reads the option-path mask on its stdin and
-  compiles that mask's option loops (:data:`OPTION`); once every loop of the
-  mask is cached (its own and this process's), it compiles the step function
-  ``_run_steps`` and the sweep driver's ``_phase``;
+* **the helper** (``python -m quadsmc._precompile``) starts on the lane
+  loops every step runs (:data:`COMMON`) while this process compiles the
+  set-up kernels, then reads the option-path mask on its stdin and goes on
+  with the mask's loops (:data:`OPTION` and what is left of :data:`COMMON`);
+  once every loop of the mask is cached (its own and this process's), it
+  compiles the step function ``_run_steps`` and the sweep driver's ``_phase``;
 * **this process** starts it at once, compiles the set-up kernels (finding a
   study's mask needs them), sends the mask, and then compiles from the same
   lists whatever the helper has not taken; once the helper has cached
@@ -92,20 +93,21 @@ OPTION = {
     "LAG": (("_loop_lag", ("w", "n")),),
 }
 
-#: Seconds each lane loop took to compile (one process, numba's
-#: ``numba:compile`` events, exclusive of callees, the 2-CPU AMD EPYC of
-#: benchmarks/README.md, 2026-12-21): both processes claim them largest
+#: Seconds each lane loop took to compile, with the jitted helpers it calls
+#: (``python -m benchmarks.compile_times``: one process compiling every
+#: option loop, the 2-CPU AMD EPYC of benchmarks/README.md, 2026-12-21,
+#: benchmarks/results/2026-12-21-compile-times.json; they move by a third
+#: with the machine's load): both processes claim them largest
 #: first, so that what either is still compiling when the other runs out is
 #: a short one. A hint for the order only: a wrong figure costs time, never a
 #: result; ``tests/test_precompile.py`` requires one for every lane loop.
 COMPILE_HINT = {
-    "_loop_disturbance_noise": 10.2, "_loop_baselines": 5.3, "_loop_pow": 5.1,
-    "_loop_noise": 4.3, "_loop_ref": 3.7, "_loop_law3": 3.5, "_loop_stage": 3.5,
-    "_loop_metrics": 3.4, "_loop_harmonic2": 3.2, "_loop_law1": 3.1,
-    "_loop_position": 3.0, "_loop_tanh": 2.8, "_loop_disturbance": 2.5,
-    "_loop_matched": 2.4, "_loop_steps": 1.4, "_loop_last": 1.2, "_loop_law2": 1.2,
-    "_loop_lag": 1.0, "_fix_disturbance": 1.0, "_loop_trig": 1.0,
-    "_loop_measured_trig": 0.8, "_fix_trig": 0.2,
+    "_loop_disturbance_noise": 7.2, "_loop_baselines": 4.0, "_loop_pow": 4.0,
+    "_loop_law3": 3.7, "_loop_noise": 3.3, "_loop_metrics": 2.7, "_loop_law1": 2.6,
+    "_loop_position": 2.4, "_loop_stage": 2.3, "_loop_harmonic2": 2.2,
+    "_loop_matched": 2.1, "_loop_tanh": 1.9, "_loop_ref": 1.9, "_loop_disturbance": 1.7,
+    "_loop_lag": 1.0, "_loop_steps": 1.0, "_loop_law2": 0.9, "_loop_trig": 0.9,
+    "_fix_disturbance": 0.7, "_loop_last": 0.7, "_loop_measured_trig": 0.6, "_fix_trig": 0.2,
 }
 
 
@@ -132,21 +134,25 @@ POLL_SECONDS = 0.05
 
 
 def claim(claims: str, name: str) -> bool:
-    """Claim lane loop ``name`` for this process: True if no process had
-    (the file ``claims/name`` is created here, atomically); False if another
-    process has it, or the claims directory is gone (the other process has
-    finished: nothing more to share)."""
+    """Claim lane loop ``name`` for this process: True if no process had (the
+    file ``claims/name`` is created here, atomically), False if another
+    process has it. Any other failure to create the file (the directory gone,
+    no file handles or inodes left) also says True: this process compiles
+    the loop, at worst a second time, which costs time, never a result, and
+    nobody waits for a claim that was never made."""
     try:
-        os.close(os.open(os.path.join(claims, name), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        os.close(os.open(os.path.join(claims, name), os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
         return True
-    except OSError:
+    except FileExistsError:
         return False
+    except OSError:
+        return True
 
 
 def mark_done(claims: str, name: str) -> None:
     """Say that loop ``name``, claimed here, is compiled and in the cache."""
     try:
-        os.close(os.open(os.path.join(claims, name + ".done"), os.O_CREAT | os.O_WRONLY))
+        os.close(os.open(os.path.join(claims, name + ".done"), os.O_CREAT | os.O_WRONLY, 0o600))
     except OSError:         # the directory is gone: nobody is waiting
         pass
 
@@ -304,22 +310,26 @@ def start() -> Helper | None:
         claims = tempfile.mkdtemp(prefix="quadsmc-claims-")
     except OSError:
         return None
+    log = subprocess.DEVNULL
     try:
-        log = open(os.path.join(cache_path, LOG_FILE), "w")
-    except OSError:
-        log = subprocess.DEVNULL
-    try:
+        try:
+            log = open(os.path.join(cache_path, LOG_FILE), "w")
+        except OSError:
+            pass
         proc = subprocess.Popen(
             [sys.executable, "-P", "-m", "quadsmc._precompile", cache_path, magic, str(os.getpid()),
              claims],
             env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True)
+        return Helper(proc, claims)
     except OSError:
         shutil.rmtree(claims, ignore_errors=True)
         return None
+    except BaseException:       # Ctrl-C, say: no helper, no claims left behind
+        shutil.rmtree(claims, ignore_errors=True)
+        raise
     finally:
         if log is not subprocess.DEVNULL:
             log.close()
-    return Helper(proc, claims)
 
 
 def send_mask(helper: Helper, mask) -> None:
@@ -441,6 +451,13 @@ def _misses() -> int:
                              if isinstance(d, CPUDispatcher)})[1]
 
 
+def _missed(entries) -> list[str]:
+    """The lane loops of ``entries`` that this process compiled (numba's
+    cache-miss counters: by its own walk, or inside a caller's compile)."""
+    from .core import blocked
+    return [n for n, _ in entries if sum(getattr(blocked, n).stats.cache_misses.values())]
+
+
 def _helper(argv) -> int:
     """The helper's share (see the module's docstring); its arguments are the
     cache path and key it must share, the parent's pid and the claims
@@ -455,21 +472,23 @@ def _helper(argv) -> int:
     parent, claims = int(argv[2]), argv[3]
 
     def orphaned() -> bool:
-        return os.getppid() != parent
+        if os.getppid() == parent:
+            return False
+        shutil.rmtree(claims, ignore_errors=True)       # nobody else will now
+        return True
 
     def out(text: str) -> None:
         print(text, flush=True)
-    mine: list[str] = []            # loops compiled here
     theirs: list[str] = []          # loops the parent claimed first
-    if not _walk(shared(), orphaned, mine, claims, theirs):
+    if not _walk(shared(), orphaned, [], claims, theirs):
         return 4
     text = sys.stdin.readline().strip()
     if len(text) != L.N_PATHS or set(text) - {"0", "1"}:
-        out(f"loops {','.join(mine)}")
+        out(f"loops {','.join(_missed(COMMON))}")
         out(f"compiled {_misses()}")
         return 0 if text == "" else 2      # no mask: nothing more to do
     mask = tuple(c == "1" for c in text)
-    if not _walk(shared(mask), orphaned, mine, claims, theirs):
+    if not _walk(shared(mask), orphaned, [], claims, theirs):
         return 4
     # the step function calls them all: wait for the parent's share
     if not wait_done(claims, theirs, orphaned):
@@ -484,7 +503,7 @@ def _helper(argv) -> int:
     if orphaned():
         return 4
     blocked._phase(W, 0, 0, 0, 0, 1, paths, np.zeros(1, dtype=np.int64), *flags)
-    out(f"loops {','.join(mine)}")
+    out(f"loops {','.join(_missed(loops(mask)))}")
     out(f"compiled {_misses()}")
     return 0
 

@@ -108,6 +108,7 @@ def n_steps_of(table: np.ndarray) -> np.ndarray:
 _COMPILING = threading.RLock()
 _STATE = threading.local()
 _WARM_MASKS: set = set()        # masks found compiled or cached, or warmed, in this process
+_SETUP_HERE: list = []          # non-empty once the set-up kernels are in this process
 
 
 def _new_lock_in_child() -> None:
@@ -138,21 +139,43 @@ def _compile_first(table: np.ndarray, paths) -> None:
     at numba's cache index the first time a mask runs in this process, then a
     set lookup.
 
+    ``paths`` None: the table's own mask (:func:`option_paths`). Finding it
+    compiles the set-up kernels the first time; then the warm-up is given the
+    finding to do (as the CLI does), so that the helper compiles lane loops
+    meanwhile instead of starting only after them.
+
     Nothing happens on one thread (``n_threads=1``, as the Dask workers run,
     or numba's limit), without a second CPU, under ``QUADSMC_NO_JIT``, with
     ``QUADSMC_COMPILE_HELPER=0``, for an empty table, or inside
     :func:`warming`; a mask that leaves out a loop the table needs is refused
-    here, as the driver would, before anything compiles. It can only save time: if the warm-up fails, the run
-    compiles what is missing itself. Threads of one process take turns, so
-    one compiles and the others then load."""
-    mask = _as_mask(paths)
-    if mask in _WARM_MASKS or getattr(_STATE, "warming", False) or table.shape[0] == 0:
+    here, as the driver would, before anything compiles. It can only save
+    time: if the warm-up fails, the run compiles what is missing itself.
+    Threads of one process take turns, so one compiles and the others then
+    load."""
+    if getattr(_STATE, "warming", False) or table.shape[0] == 0:
+        return
+    if paths is None and _SETUP_HERE:
+        paths = option_paths(table)     # the set-up kernels are here: microseconds
+    mask = None if paths is None else _as_mask(paths)
+    if mask in _WARM_MASKS:
         return
     from . import _precompile, warm
     if numba.get_num_threads() < 2 or not _precompile.enabled():
         return
-    _check_mask(table_paths(table), mask)
     with _COMPILING:
+        if mask is None and not warm.setup_ready():
+            try:        # the set-up kernels compile beside the helper's loops
+                warm.warm(paths=lambda: option_paths(table))
+            except Exception:   # noqa: BLE001 - the run below compiles what is missing
+                pass
+            _WARM_MASKS.add(option_paths(table))
+            _SETUP_HERE.append(True)
+            return
+        if mask is None:
+            mask = option_paths(table)
+        else:
+            _check_mask(table_paths(table), mask)
+        _SETUP_HERE.append(True)
         if mask not in _WARM_MASKS and warm.needs_compile(mask):
             try:        # warm() runs its own tiny table within warming()
                 warm.warm(paths=mask)
@@ -205,10 +228,10 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         check_driver(table, "blocked")
     metrics = np.full((n, L.N_METRICS), np.nan)
     out = {}
-    if paths is None:       # one specialisation for the traced rows and the rest
-        paths = option_paths(table)
     with threads(n_threads):
         _compile_first(table, paths)    # with a second CPU, a first compile uses it
+        if paths is None:   # one specialisation for the traced rows and the rest
+            paths = option_paths(table)
         if rows:
             sub = np.asarray(rows, dtype=np.int64)
             steps = n_steps_of(table[sub])

@@ -29,10 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["COMPILE_SECONDS", "Warmup", "entry_kernels", "needs_compile", "notice_text", "warm"]
+__all__ = ["COMPILE_SECONDS", "Warmup", "entry_kernels", "needs_compile", "notice_text",
+           "setup_ready", "warm"]
 
 #: What the notice promises before any compile was measured here: a cold
-#: compile of what a study needs took 17-28 s on the 2-CPU machine we measure
+#: compile of what a study needs took 15-28 s on the 2-CPU machine we measure
 #: on (two processes, quadsmc/_precompile.py), about twice that on one core,
 #: several times that on a loaded machine. After a compile its time is kept
 #: beside the cache (:data:`SECONDS_FILE`) and the next notice quotes that.
@@ -126,6 +127,12 @@ def _paper_mask() -> tuple[bool, ...]:
     return (compile_all_loops(),) * N_PATHS
 
 
+def setup_ready() -> bool:
+    """Whether the set-up kernels (those that finding a table's option-path
+    mask runs) are compiled in this process or in numba's cache."""
+    return all(_cached(d) for name, d in entry_kernels().items() if name not in PER_MASK)
+
+
 def needs_compile(mask=None) -> bool:
     """Whether running a sweep or a simulation whose option-path mask is
     ``mask`` (default: the paper scenario's) would compile a kernel now."""
@@ -167,11 +174,10 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     from ._cache import kernel_cache_dir
     from .simulate import run_table, warming
     kernels = entry_kernels()
-    setup_ready = all(_cached(d) for name, d in kernels.items() if name not in PER_MASK)
     mask = None
     if not callable(paths):
         mask = _paper_mask() if paths is None else tuple(paths)
-    elif setup_ready:       # finding the mask compiles nothing
+    elif setup_ready():     # finding the mask compiles nothing
         mask = tuple(paths())
     coming = mask is None or needs_compile(mask)
     before = _hits_and_misses(kernels)

@@ -155,16 +155,59 @@ def test_the_helper_checks_the_cache_and_the_parent(monkeypatch, capsys, tmp_pat
     parent is gone; without a mask it only reports what it compiled."""
     monkeypatch.setattr(P, "COMMON", ())
     path, magic = P._cache_identity()
-    claims = str(tmp_path)
+    claims = str(tmp_path / "claims")
+    os.mkdir(claims)
     assert P._helper([path + "-elsewhere", magic, str(os.getppid()), claims]) == 3
     assert P._helper([path, magic + "x", str(os.getppid()), claims]) == 3
     assert P._helper([path, magic, str(os.getppid())]) == 3
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))
+    before = P._misses()        # what this process compiled before (a cold suite)
     assert P._helper([path, magic, str(os.getppid()), claims]) == 0
-    assert capsys.readouterr().out.splitlines() == ["loops ", "compiled 0"]
+    assert capsys.readouterr().out.splitlines() == ["loops ", f"compiled {before}"]
     monkeypatch.setattr(sys, "stdin", io.StringIO("1" * L.N_PATHS + "\n"))
     monkeypatch.setattr(P, "OPTION", {p: (("_loop_pow", ("w",)),) for p in L.BLOCK_PATHS})
     assert P._helper([path, magic, str(os.getpid() + 999999), claims]) == 4
+    assert not os.path.exists(claims)       # an orphan clears the claims: nobody else will
+
+
+def test_the_helper_waits_for_the_loops_the_parent_claimed(monkeypatch, capsys, tmp_path):
+    """A loop the parent claimed is not compiled by the helper: it waits for
+    the parent's .done before the step function, and gives up (4) if the
+    claims directory goes while it waits."""
+    import threading
+    import time
+    path, magic = P._cache_identity()
+    monkeypatch.setattr(P, "COMMON", (("_loop_law2", ("w",)),))
+    monkeypatch.setattr(P, "_cached", lambda name, mask=None: False)     # as on a cold cache
+    compiled = []
+    monkeypatch.setattr(P, "_walk", _counting_walk(P._walk, compiled))
+    for ending in ("done", "gone"):
+        claims = str(tmp_path / ending)
+        os.mkdir(claims)
+        assert P.claim(claims, "_loop_law2")          # the parent's
+        monkeypatch.setattr(sys, "stdin", io.StringIO("0" * L.N_PATHS + "\n"))
+        if ending == "done":
+            later = threading.Timer(0.5, P.mark_done, (claims, "_loop_law2"))
+        else:
+            later = threading.Timer(0.5, __import__("shutil").rmtree, (claims,))
+        t0 = time.perf_counter()
+        later.start()
+        code = P._helper([path, magic, str(os.getppid()), claims])
+        later.join()
+        assert time.perf_counter() - t0 >= 0.5 and compiled == []
+        assert code == (0 if ending == "done" else 4)
+        out = capsys.readouterr().out.splitlines()
+        assert (out[0] == "steps") if ending == "done" else (out == [])
+
+
+def _counting_walk(walk, compiled):
+    def counted(entries, stop, done, claims, theirs=None):
+        mine: list = []
+        ok = walk(entries, stop, mine, claims, theirs)
+        compiled.extend(mine)
+        done.extend(mine)
+        return ok
+    return counted
 
 
 def test_a_claim_is_taken_once_and_a_done_loop_ends_the_wait(tmp_path):
@@ -183,7 +226,9 @@ def test_a_claim_is_taken_once_and_a_done_loop_ends_the_wait(tmp_path):
                             claims], capture_output=True, text=True, check=True)
     assert other.stdout.split() == ["False", "True"]
     assert P.claim(claims, "_loop_law2") is False
-    assert P.claim(str(tmp_path / "gone"), "_loop_law3") is False
+    # any failure but "another has it" compiles here: nobody waits on a claim not made
+    assert P.claim(str(tmp_path / "gone"), "_loop_law3") is True
+    assert oct(os.stat(os.path.join(claims, "_loop_law1")).st_mode & 0o777) == oct(0o600)
     assert P.wait_done(claims, [], lambda: False) is True
     assert P.wait_done(claims, ["_loop_law1"], lambda: True) is False     # the other is gone
     P.mark_done(claims, "_loop_law1")
@@ -200,13 +245,31 @@ def test_a_claim_is_taken_once_and_a_done_loop_ends_the_wait(tmp_path):
     P.mark_done(claims, "_loop_law3")           # nobody waits: no error
 
 
-def test_a_helper_removes_its_claims_when_it_ends():
-    proc = subprocess.Popen([sys.executable, "-c", "pass"], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)
+@pytest.mark.parametrize("wait", [True, False])
+def test_a_helper_removes_its_claims_when_it_ends(wait):
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.2)"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     import tempfile
     claims = tempfile.mkdtemp(prefix="quadsmc-claims-")
     P.claim(claims, "_loop_law1")
-    assert P.finish(P.Helper(proc, claims)) is True and not os.path.exists(claims)
+    assert P.finish(P.Helper(proc, claims), wait=wait) is wait and not os.path.exists(claims)
+
+
+@pytest.mark.parametrize("error", [OSError, KeyboardInterrupt])
+def test_a_helper_that_cannot_start_leaves_no_claims(monkeypatch, tmp_path, error):
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(P, "enabled", lambda: True)
+
+    def refuse(*a, **k):
+        raise error("no")
+    monkeypatch.setattr(subprocess, "Popen", refuse)
+    if error is OSError:
+        assert P.start() is None
+    else:
+        with pytest.raises(KeyboardInterrupt):
+            P.start()
+    assert not [p for p in os.listdir(tmp_path) if p.startswith("quadsmc-claims-")]
 
 
 _COLD = r"""
@@ -284,9 +347,10 @@ def test_a_library_call_warms_first_only_when_a_compile_is_coming(monkeypatch):
     def fake_warm(paths=None, **kw):
         calls.append(paths)
         with simulate.warming():                   # as warm() runs its tiny table
-            return simulate.run_table(table, paths=paths)
+            return simulate.run_table(table, paths=paths() if callable(paths) else paths)
     monkeypatch.setattr(warm, "warm", fake_warm)
     monkeypatch.setattr(simulate, "_WARM_MASKS", set())
+    monkeypatch.setattr(simulate, "_SETUP_HERE", [True])
     monkeypatch.setattr(P, "enabled", lambda: True)
     n_threads = [2]     # what numba.get_num_threads says inside run_table
     monkeypatch.setattr(simulate.numba, "get_num_threads", lambda: n_threads[0])
@@ -321,27 +385,54 @@ def test_a_library_call_warms_first_only_when_a_compile_is_coming(monkeypatch):
     np.testing.assert_array_equal(simulate.run_table(table).metrics, m)
     simulate.run_table(table)
     assert len(calls) == 2 and simulate.option_paths(table) in simulate._WARM_MASKS
+    # the first call of a process whose set-up kernels are not compiled yet:
+    # the warm-up finds the mask itself (the helper compiles meanwhile), once
+    monkeypatch.setattr(warm, "warm", fake_warm)
+    simulate._WARM_MASKS.clear()
+    monkeypatch.setattr(simulate, "_SETUP_HERE", [])
+    monkeypatch.setattr(warm, "setup_ready", lambda: False)
+    np.testing.assert_array_equal(simulate.run_table(table).metrics, m)
+    assert len(calls) == 3 and callable(calls[-1]) and calls[-1]() == simulate.option_paths(table)
+    simulate.run_table(table)
+    assert len(calls) == 3 and simulate._SETUP_HERE
+    # with the set-up kernels cached, the mask is found first and decides
+    simulate._WARM_MASKS.clear()
+    monkeypatch.setattr(simulate, "_SETUP_HERE", [])
+    monkeypatch.setattr(warm, "setup_ready", lambda: True)
+    simulate.run_table(table)
+    assert len(calls) == 4 and calls[-1] == simulate.option_paths(table)
 
 
 _LIBRARY = r"""
-import json, os, sys
+import json, os, sys, time
 import numpy as np
 from numba.core import event
 import quadsmc
+from quadsmc import _precompile as P
+started = []
+start = P.start
+def timed_start():
+    started.append(time.time())
+    return start()
+P.start = timed_start
 with event.install_recorder("numba:compile") as rec:
     m = quadsmc.run_table(quadsmc.make_table(3, {"sim.horizon": 0.2,
                                                  "dist.*.amplitude": [0, 3, 9]})).metrics
 here = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
                if e.is_start and "dispatcher" in e.data})
-print(json.dumps({"here": here, "metrics": np.asarray(m).tolist()}))
+setup = min(t for t, e in rec.buffer if e.is_start and "dispatcher" in e.data
+            and e.data["dispatcher"].py_func.__name__ == "_table_paths")
+print(json.dumps({"here": here, "metrics": np.asarray(m).tolist(),
+                  "helper_first": bool(started) and started[0] < setup}))
 """
 
 
 @pytest.mark.skipif(P.usable_cpus() < 2, reason="the helper needs a second CPU")
 def test_a_cold_library_call_compiles_with_the_helper(tmp_path):
     """A fresh process with an empty cache and no CLI: run_table's first call
-    leaves the step function and the sweep driver to the helper (it loads
-    them) and gives the numbers this process gives."""
+    starts the helper before it compiles the set-up kernels (finding the
+    table's mask), leaves the step function and the sweep driver to the
+    helper (it loads them) and gives the numbers this process gives."""
     import numpy as np
 
     import quadsmc
@@ -353,6 +444,7 @@ def test_a_cold_library_call_compiles_with_the_helper(tmp_path):
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert not {"_run_steps", "_phase"} & set(got["here"]), got["here"]
+    assert "_table_paths" in got["here"] and got["helper_first"]
     want = quadsmc.run_table(quadsmc.make_table(3, {"sim.horizon": 0.2,
                                                     "dist.*.amplitude": [0, 3, 9]})).metrics
     np.testing.assert_array_equal(np.array(got["metrics"], dtype=float), np.asarray(want))
