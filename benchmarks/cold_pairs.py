@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 
-from .endtoend import _cli
+from .endtoend import _cli, _wall
 
 
 def cold_warmup(python: str, sweep: str) -> float:
@@ -39,20 +39,15 @@ def cold_warmup(python: str, sweep: str) -> float:
     with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         env.pop("QUADSMC_OPTION_LOOPS", None)
-        cmd = _cli(python) + ["warmup"] + ([sweep] if sweep else [])
-        t0 = time.perf_counter()
-        r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cache)
-        seconds = time.perf_counter() - t0
-        if r.returncode != 0:
-            raise SystemExit(f"{' '.join(cmd)} failed: {r.stderr.strip()[-300:]}")
-        return seconds
+        return _wall(_cli(python) + ["warmup"] + ([sweep] if sweep else []), Path(cache), env)
 
 
 def _checkout(python: str) -> str:
     """``git describe --always --dirty`` of the checkout ``python`` imports
     quadsmc from (or why not)."""
     r = subprocess.run([python, "-c", "import quadsmc, os; print(os.path.dirname(os.path.dirname("
-                        "os.path.abspath(quadsmc.__file__))))"], capture_output=True, text=True)
+                        "os.path.abspath(quadsmc.__file__))))"], capture_output=True, text=True,
+                       cwd=tempfile.gettempdir())     # not this checkout's quadsmc by mistake
     if r.returncode != 0:
         return "quadsmc not importable"
     g = subprocess.run(["git", "-C", r.stdout.strip(), "describe", "--always", "--dirty"],
@@ -69,6 +64,8 @@ def main(argv=None) -> int:
                     help="studies to warm up ('' for the paper scenario's kernels)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
     pythons = {"this": sys.executable, "other": args.python}
     runs = {s: {"this": [], "other": []} for s in args.sweeps}
     out = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "pythons": pythons,
