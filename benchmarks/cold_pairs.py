@@ -30,7 +30,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 from .endtoend import _cli, _wall
 
 
@@ -53,6 +52,21 @@ def _checkout(python: str) -> str:
     g = subprocess.run(["git", "-C", r.stdout.strip(), "describe", "--always", "--dirty"],
                        capture_output=True, text=True)
     return g.stdout.strip() or f"not a git checkout: {r.stdout.strip()}"
+
+
+def _summarise(runs: dict, summary: dict) -> None:
+    """Each command's mean and median per interpreter and the difference of
+    the means, into ``summary`` and printed (commands with runs of both)."""
+    print(f"{'warmup':12s} {'this mean/median':>17s} {'other mean/median':>18s} {'difference':>11s}")
+    for sweep, r in runs.items():
+        if not (r["this"] and r["other"]):
+            continue
+        s = {who: {"mean": statistics.fmean(v), "median": statistics.median(v)}
+             for who, v in r.items()}
+        s["mean_difference"] = s["this"]["mean"] - s["other"]["mean"]
+        summary[sweep or "(paper)"] = s
+        print(f"{sweep or '(paper)':12s} {s['this']['mean']:8.1f} /{s['this']['median']:5.1f} s"
+              f" {s['other']['mean']:9.1f} /{s['other']['median']:5.1f} s {s['mean_difference']:+9.1f} s")
 
 
 def main(argv=None) -> int:
@@ -79,19 +93,10 @@ def main(argv=None) -> int:
                     runs[sweep][who].append(t)
                     print(f"  round {k + 1}: {who:5s} warmup {sweep or '(paper)':10s} {t:5.1f} s",
                           flush=True)
-    finally:
-        if args.json:       # what was measured, even if a run failed
+    finally:            # what was measured, even if a run failed
+        _summarise(runs, out["summary"])
+        if args.json:
             args.json.write_text(json.dumps(out, indent=1) + "\n")
-    print(f"{'warmup':12s} {'this mean/median':>17s} {'other mean/median':>18s} {'difference':>11s}")
-    for sweep, r in runs.items():
-        s = {who: {"mean": statistics.fmean(v), "median": statistics.median(v)}
-             for who, v in r.items()}
-        s["mean_difference"] = s["this"]["mean"] - s["other"]["mean"]
-        out["summary"][sweep or "(paper)"] = s
-        print(f"{sweep or '(paper)':12s} {s['this']['mean']:8.1f} /{s['this']['median']:5.1f} s"
-              f" {s['other']['mean']:9.1f} /{s['other']['median']:5.1f} s {s['mean_difference']:+9.1f} s")
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
 

@@ -386,12 +386,11 @@ def _walk(entries, stop, done: list, claims: str | None, theirs: list | None = N
     return True
 
 
-def compile_from_end(helper: Helper, mask) -> list[str]:
+def compile_share(helper: Helper, mask) -> list[str]:
     """Compile what the two processes share for ``mask`` (:func:`shared`:
     largest first, as the helper does), each kernel only if this process
     claims it first; stop once the helper has exited. Returns the names
-    compiled here. (The name is from when this process walked the lists from
-    their ends.)"""
+    compiled here."""
     done: list[str] = []
     _walk(shared(mask), lambda: helper.poll() is not None, done, helper.claims)
     return done

@@ -18,7 +18,8 @@ import numpy as np
 
 from .budget import check_run
 from .core import layout as L
-from .core.blocked import _as_mask, _check_mask, run_batch_blocked, run_traced, table_paths
+from .core.blocked import (_as_mask, _check_mask, _table_paths, run_batch_blocked,
+                           run_traced, table_paths)
 from .params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads",
@@ -108,7 +109,6 @@ def n_steps_of(table: np.ndarray) -> np.ndarray:
 _COMPILING = threading.RLock()
 _STATE = threading.local()
 _WARM_MASKS: set = set()        # masks found compiled or cached, or warmed, in this process
-_SETUP_HERE: list = []          # non-empty once the set-up kernels are in this process
 
 
 def _new_lock_in_child() -> None:
@@ -154,7 +154,7 @@ def _compile_first(table: np.ndarray, paths) -> None:
     load."""
     if getattr(_STATE, "warming", False) or table.shape[0] == 0:
         return
-    if paths is None and _SETUP_HERE:
+    if paths is None and _setup_here():
         paths = option_paths(table)     # the set-up kernels are here: microseconds
     mask = None if paths is None else _as_mask(paths)
     if mask in _WARM_MASKS:
@@ -164,24 +164,32 @@ def _compile_first(table: np.ndarray, paths) -> None:
         return
     with _COMPILING:
         if mask is None and not warm.setup_ready():
-            try:        # the set-up kernels compile beside the helper's loops
-                warm.warm(paths=lambda: option_paths(table))
-            except Exception:   # noqa: BLE001 - the run below compiles what is missing
-                pass
-            _WARM_MASKS.add(option_paths(table))
-            _SETUP_HERE.append(True)
-            return
-        if mask is None:
+            _try_warm(lambda: option_paths(table))  # the set-up kernels beside the helper's loops
             mask = option_paths(table)
         else:
-            _check_mask(table_paths(table), mask)
-        _SETUP_HERE.append(True)
-        if mask not in _WARM_MASKS and warm.needs_compile(mask):
-            try:        # warm() runs its own tiny table within warming()
-                warm.warm(paths=mask)
-            except Exception:   # noqa: BLE001 - the run below compiles what is missing
-                pass
+            if mask is None:
+                mask = option_paths(table)
+            else:
+                _check_mask(table_paths(table), mask)
+            if mask not in _WARM_MASKS and warm.needs_compile(mask):
+                _try_warm(mask)
         _WARM_MASKS.add(mask)
+
+
+def _setup_here() -> bool:
+    """Whether this process has the set-up kernels (compiled or loaded):
+    then finding a table's mask costs microseconds."""
+    return bool(getattr(_table_paths, "signatures", True))
+
+
+def _try_warm(paths) -> None:
+    """:func:`quadsmc.warm.warm` for ``paths`` (a mask, or a function that
+    finds it); a failure costs only time: the run compiles what is missing."""
+    from . import warm
+    try:            # warm() runs its own tiny table within warming()
+        warm.warm(paths=paths)
+    except Exception:   # noqa: BLE001 - the run after it compiles what is missing
+        pass
 
 
 def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,

@@ -127,10 +127,12 @@ def _paper_mask() -> tuple[bool, ...]:
     return (compile_all_loops(),) * N_PATHS
 
 
-def setup_ready() -> bool:
+def setup_ready(kernels=None) -> bool:
     """Whether the set-up kernels (those that finding a table's option-path
-    mask runs) are compiled in this process or in numba's cache."""
-    return all(_cached(d) for name, d in entry_kernels().items() if name not in PER_MASK)
+    mask runs) are compiled in this process or in numba's cache; ``kernels``:
+    :func:`entry_kernels`, if the caller has them."""
+    kernels = entry_kernels() if kernels is None else kernels
+    return all(_cached(d) for name, d in kernels.items() if name not in PER_MASK)
 
 
 def needs_compile(mask=None) -> bool:
@@ -177,7 +179,7 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     mask = None
     if not callable(paths):
         mask = _paper_mask() if paths is None else tuple(paths)
-    elif setup_ready():     # finding the mask compiles nothing
+    elif setup_ready(kernels):      # finding the mask compiles nothing
         mask = tuple(paths())
     coming = mask is None or needs_compile(mask)
     before = _hits_and_misses(kernels)
@@ -193,7 +195,7 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
                 mask = tuple(paths())
             if helper is not None and needs_compile(mask):
                 _precompile.send_mask(helper, mask)
-                _precompile.compile_from_end(helper, mask)
+                _precompile.compile_share(helper, mask)
                 _precompile.compile_traced(helper, mask)
                 _precompile.finish(helper)
             else:       # no helper, or only the set-up kernels were missing

@@ -112,7 +112,7 @@ def test_a_dead_helper_leaves_the_work_to_this_process():
     dead = P.Helper(proc)
     proc.wait()
     P.send_mask(dead, (False,) * L.N_PATHS)          # no error for a helper that is gone
-    assert P.compile_from_end(dead, (True,) * L.N_PATHS) == []
+    assert P.compile_share(dead, (True,) * L.N_PATHS) == []
     assert P.compile_traced(dead, (False,) * L.N_PATHS) is False     # and no wait
     assert P.finish(dead) is False and dead.compiled == 0 and P.finish(None) is False
 
@@ -350,7 +350,7 @@ def test_a_library_call_warms_first_only_when_a_compile_is_coming(monkeypatch):
             return simulate.run_table(table, paths=paths() if callable(paths) else paths)
     monkeypatch.setattr(warm, "warm", fake_warm)
     monkeypatch.setattr(simulate, "_WARM_MASKS", set())
-    monkeypatch.setattr(simulate, "_SETUP_HERE", [True])
+    monkeypatch.setattr(simulate, "_setup_here", lambda: True)
     monkeypatch.setattr(P, "enabled", lambda: True)
     n_threads = [2]     # what numba.get_num_threads says inside run_table
     monkeypatch.setattr(simulate.numba, "get_num_threads", lambda: n_threads[0])
@@ -389,16 +389,18 @@ def test_a_library_call_warms_first_only_when_a_compile_is_coming(monkeypatch):
     # the warm-up finds the mask itself (the helper compiles meanwhile), once
     monkeypatch.setattr(warm, "warm", fake_warm)
     simulate._WARM_MASKS.clear()
-    monkeypatch.setattr(simulate, "_SETUP_HERE", [])
-    monkeypatch.setattr(warm, "setup_ready", lambda: False)
+    setup_here = simulate._setup_here
+    monkeypatch.setattr(simulate, "_setup_here", lambda: False)
+    monkeypatch.setattr(warm, "setup_ready", lambda kernels=None: False)
     np.testing.assert_array_equal(simulate.run_table(table).metrics, m)
     assert len(calls) == 3 and callable(calls[-1]) and calls[-1]() == simulate.option_paths(table)
+    monkeypatch.setattr(simulate, "_setup_here", setup_here)    # the warm-up brought them here
     simulate.run_table(table)
-    assert len(calls) == 3 and simulate._SETUP_HERE
+    assert len(calls) == 3 and simulate._setup_here()
     # with the set-up kernels cached, the mask is found first and decides
     simulate._WARM_MASKS.clear()
-    monkeypatch.setattr(simulate, "_SETUP_HERE", [])
-    monkeypatch.setattr(warm, "setup_ready", lambda: True)
+    monkeypatch.setattr(simulate, "_setup_here", lambda: False)
+    monkeypatch.setattr(warm, "setup_ready", lambda kernels=None: True)
     simulate.run_table(table)
     assert len(calls) == 4 and calls[-1] == simulate.option_paths(table)
 
