@@ -18,7 +18,14 @@ that takes with numba:
   and no run-time checks that rows of ``w`` do not overlap (a lane count
   passed at run time, as until 2026-12-21, left both in every loop);
 * one flat array with constant row offsets, so that LLVM can prove that rows
-  do not overlap.
+  do not overlap (a loop that also reads a second array gets run-time
+  overlap checks instead, so :func:`_loop_stage` copies its slice of ``dd``
+  into ``w`` first);
+* a value kept unless a condition holds (a running maximum, a held command)
+  is stored through :func:`fmath.update`, not :func:`fmath.where`: LLVM's
+  code generator turns the store of ``select(c, x, load p)`` to ``p`` into a
+  masked store, ``vmaskmovpd``, which costs several cycles each on AMD Zen
+  (the metrics loop took 3.5× as long with them until 2026-12-22).
 
 **Every parameter runs here.** All four controller kinds, ``control.every``
 and ``control.delay`` (a per-lane countdown and selects), the motor lag,
@@ -66,7 +73,7 @@ import numpy as np
 
 from . import layout as L
 from .derive import derive
-from .fmath import TRIG_LIMIT, cbrt, sincos, where
+from .fmath import TRIG_LIMIT, cbrt, sincos, update, where
 from .jit import DISABLED, ijit, jit
 from .model import (
     actuator_step, allocate, attitude_rhs, dhat_of, dhat_rate, diverged, finish_channel, finish_global,
@@ -243,12 +250,12 @@ def _loop_disturbance(w, dd, n):
 def _add_stages(dd, l, j, d0, d1, d2, on):
     """Add a term to the stage values of d_j where ``on``; returns d_j(t_n)."""
     a = dd[j * L.LANES + l]
-    d = where(on, a + d0, a)
+    d = update(on, a + d0, a)
     dd[j * L.LANES + l] = d
     a = dd[(2 * N_CH + j) * L.LANES + l]
-    dd[(2 * N_CH + j) * L.LANES + l] = where(on, a + d1, a)
+    dd[(2 * N_CH + j) * L.LANES + l] = update(on, a + d1, a)
     a = dd[(4 * N_CH + j) * L.LANES + l]
-    dd[(4 * N_CH + j) * L.LANES + l] = where(on, a + d2, a)
+    dd[(4 * N_CH + j) * L.LANES + l] = update(on, a + d2, a)
     return d
 
 
@@ -414,10 +421,10 @@ def _noise_ch(w, l, j, upd, seed, k):
     g_pos, g_vel = gaussian_pair(seed, j, k)
     sd = w[(L.R_C + L.D_NOISE_STD + 2 * j) * L.LANES + l]
     old = w[(L.R_MEAS + 2 * j) * L.LANES + l]
-    w[(L.R_MEAS + 2 * j) * L.LANES + l] = where(upd, where(sd > 0.0, sd * g_pos, 0.0), old)
+    w[(L.R_MEAS + 2 * j) * L.LANES + l] = update(upd, where(sd > 0.0, sd * g_pos, 0.0), old)
     sd = w[(L.R_C + L.D_NOISE_STD + 2 * j + 1) * L.LANES + l]
     old = w[(L.R_MEAS + 2 * j + 1) * L.LANES + l]
-    w[(L.R_MEAS + 2 * j + 1) * L.LANES + l] = where(upd, where(sd > 0.0, sd * g_vel, 0.0), old)
+    w[(L.R_MEAS + 2 * j + 1) * L.LANES + l] = update(upd, where(sd > 0.0, sd * g_vel, 0.0), old)
 
 
 @jit
@@ -547,9 +554,9 @@ def _pow_ch(w, l, j):
     sig_pq, sig_2m = sig_powers(w[(L.R_V + j) * L.LANES + l], w[(o + L.DC_PQ) * L.LANES + l],
                                 w[(o + L.DC_2MPQ) * L.LANES + l])
     old = w[(L.R_SIGPQ + j) * L.LANES + l]
-    w[(L.R_SIGPQ + j) * L.LANES + l] = where(general, sig_pq, old)
+    w[(L.R_SIGPQ + j) * L.LANES + l] = update(general, sig_pq, old)
     old = w[(L.R_SIG2M + j) * L.LANES + l]
-    w[(L.R_SIG2M + j) * L.LANES + l] = where(general, sig_2m, old)
+    w[(L.R_SIG2M + j) * L.LANES + l] = update(general, sig_2m, old)
 
 
 @ijit
@@ -670,7 +677,7 @@ def _loop_law2(w):
 def _tanh_ch(w, l, j, on):
     sw = switch_tanh(w[(L.R_S + j) * L.LANES + l], w[(_ch(j) + L.DC_INV_BL) * L.LANES + l])
     old = w[(L.R_SW + j) * L.LANES + l]
-    w[(L.R_SW + j) * L.LANES + l] = where(on, sw, old)
+    w[(L.R_SW + j) * L.LANES + l] = update(on, sw, old)
 
 
 @jit
@@ -713,15 +720,15 @@ def _baseline_ch(w, l, j, kind, mode, a, a0, rate, pid, period, sat_prev):
                           w[(o + L.DC_PID_KP) * L.LANES + l], w[(o + L.DC_PID_KI) * L.LANES + l],
                           w[(o + L.DC_PID_KD) * L.LANES + l], w[(L.R_PIDI + j) * L.LANES + l])
     old = w[(L.R_S + j) * L.LANES + l]
-    w[(L.R_S + j) * L.LANES + l] = where(on, s, old)
+    w[(L.R_S + j) * L.LANES + l] = update(on, s, old)
     old = w[(L.R_SW + j) * L.LANES + l]
-    w[(L.R_SW + j) * L.LANES + l] = where(on, sw, old)
+    w[(L.R_SW + j) * L.LANES + l] = update(on, sw, old)
     w[(L.R_BR + j) * L.LANES + l] = br
     # then, at an update, the PID integral (the law above used the old one),
     # frozen while the previous update's command clipped a rotor
     old = w[(L.R_PIDI + j) * L.LANES + l]
     new = pid_integral(old, e1, period, sat_prev, w[(o + L.DC_PID_IMAX) * L.LANES + l])
-    w[(L.R_PIDI + j) * L.LANES + l] = where(pid, new, old)
+    w[(L.R_PIDI + j) * L.LANES + l] = update(pid, new, old)
 
 
 @jit
@@ -754,9 +761,9 @@ def _hold_ch(w, l, j, kind, upd):
     """At an update: the d̂ and s of channel j that the metrics and the trace
     report until the next update."""
     old = w[(L.R_DHATH + j) * L.LANES + l]
-    w[(L.R_DHATH + j) * L.LANES + l] = where(upd, reported_dhat(kind, w[(L.R_DHAT + j) * L.LANES + l]), old)
+    w[(L.R_DHATH + j) * L.LANES + l] = update(upd, reported_dhat(kind, w[(L.R_DHAT + j) * L.LANES + l]), old)
     old = w[(L.R_SH + j) * L.LANES + l]
-    w[(L.R_SH + j) * L.LANES + l] = where(upd, w[(L.R_S + j) * L.LANES + l], old)
+    w[(L.R_SH + j) * L.LANES + l] = update(upd, w[(L.R_S + j) * L.LANES + l], old)
 
 
 @ijit
@@ -765,9 +772,9 @@ def _rotor(w, l, i, wi, upd, delayed):
     update's with control.delay), applied unless there is a motor lag
     (:func:`_loop_lag`)."""
     nxt = w[(L.R_WNEXT + i) * L.LANES + l]
-    cmd = where(upd, where(delayed, nxt, wi), w[(L.R_WAPP + i) * L.LANES + l])
+    cmd = update(upd, where(delayed, nxt, wi), w[(L.R_WAPP + i) * L.LANES + l])
     w[(L.R_WAPP + i) * L.LANES + l] = cmd
-    w[(L.R_WNEXT + i) * L.LANES + l] = where(upd, wi, nxt)
+    w[(L.R_WNEXT + i) * L.LANES + l] = update(upd, wi, nxt)
     return cmd
 
 
@@ -853,7 +860,7 @@ def _loop_law3(w, n):
         wa4 = _rotor(w, l, 3, w4, upd, delayed)
         _apply(w, l, wa1, wa2, wa3, wa4, True)
         old = w[L.R_NSAT * L.LANES + l]
-        w[L.R_NSAT * L.LANES + l] = where(live & satc, old + 1.0, old)
+        w[L.R_NSAT * L.LANES + l] = update(live & satc, old + 1.0, old)
 
 
 @ijit
@@ -874,7 +881,7 @@ def _apply(w, l, wa1, wa2, wa3, wa4, on):
 @ijit
 def _put(w, l, r, x, on):
     """Row r of lane l becomes x where ``on``."""
-    w[r * L.LANES + l] = where(on, x, w[r * L.LANES + l])
+    w[r * L.LANES + l] = update(on, x, w[r * L.LANES + l])
 
 
 @ijit
@@ -952,7 +959,15 @@ def _estimators_ch(w, l, j):
 @jit
 def _loop_stage(w, ds):
     """Plant, observers and differentiators at the stage state, every lane;
-    ``ds`` holds the disturbances at the stage time, L.R_TRIG its trigonometry."""
+    ``ds`` holds the disturbances at the stage time, L.R_TRIG its trigonometry.
+
+    ``ds`` is first copied into rows L.R_DS, so that the lane loop reads and
+    writes ``w`` alone, at constant offsets: LLVM then proves at compile time
+    that no load meets a store. Reading ``ds`` itself (a second array) made it
+    check that at run time, one comparison per pair of rows, about 100
+    instructions per call (until 2026-12-22)."""
+    for i in range(2 * N_CH * L.LANES):
+        w[L.R_DS * L.LANES + i] = ds[i]
     for l in range(L.LANES):
         (w[(L.R_D + L.X_PHI) * L.LANES + l], w[(L.R_D + L.X_PHID) * L.LANES + l],
          w[(L.R_D + L.X_THETA) * L.LANES + l], w[(L.R_D + L.X_THETAD) * L.LANES + l],
@@ -964,8 +979,8 @@ def _loop_stage(w, ds):
             w[(L.R_C + L.D_A5) * L.LANES + l], w[(L.R_C + L.D_B1) * L.LANES + l],
             w[(L.R_C + L.D_B2) * L.LANES + l], w[(L.R_C + L.D_B3) * L.LANES + l],
             w[(L.R_U + 1) * L.LANES + l], w[(L.R_U + 2) * L.LANES + l], w[(L.R_U + 3) * L.LANES + l],
-            ds[l], ds[L.LANES + l], ds[2 * L.LANES + l],
-            ds[N_CH * L.LANES + l], ds[(N_CH + 1) * L.LANES + l], ds[(N_CH + 2) * L.LANES + l])
+            w[L.R_DS * L.LANES + l], w[(L.R_DS + 1) * L.LANES + l], w[(L.R_DS + 2) * L.LANES + l],
+            w[(L.R_DS + N_CH) * L.LANES + l], w[(L.R_DS + N_CH + 1) * L.LANES + l], w[(L.R_DS + N_CH + 2) * L.LANES + l])
         (w[(L.R_D + L.X_Z) * L.LANES + l], w[(L.R_D + L.X_ZD) * L.LANES + l],
          w[(L.R_D + L.X_X) * L.LANES + l], w[(L.R_D + L.X_XD) * L.LANES + l],
          w[(L.R_D + L.X_Y) * L.LANES + l], w[(L.R_D + L.X_YD) * L.LANES + l]) = translational_rhs(
@@ -974,7 +989,7 @@ def _loop_stage(w, ds):
             w[L.R_TRIG * L.LANES + l], w[(L.R_TRIG + 1) * L.LANES + l], w[(L.R_TRIG + 2) * L.LANES + l],
             w[(L.R_TRIG + 3) * L.LANES + l], w[(L.R_TRIG + 4) * L.LANES + l], w[(L.R_TRIG + 5) * L.LANES + l],
             w[L.R_U1M * L.LANES + l], w[L.R_U1MG * L.LANES + l], w[(L.R_C + L.D_G) * L.LANES + l],
-            ds[3 * L.LANES + l], ds[(N_CH + 3) * L.LANES + l],
+            w[(L.R_DS + 3) * L.LANES + l], w[(L.R_DS + N_CH + 3) * L.LANES + l],
             w[(L.R_C + L.D_DRAG) * L.LANES + l] != 0.0, w[(L.R_C + L.D_AX) * L.LANES + l],
             w[(L.R_C + L.D_AY) * L.LANES + l], w[(L.R_C + L.D_AZ) * L.LANES + l])
         _estimators_ch(w, l, 0)
@@ -1011,10 +1026,16 @@ def _loop_last(w, n, h6):
     left-to-right sum of y_{n+1}, which is finite when every |y| < _SAFE and
     only otherwise formed. A lane that diverges gets a zero state. Returns the
     lanes alive."""
+    n_live = 0
+    for l in range(L.LANES):
+        n_live += where(w[L.R_ALIVE * L.LANES + l] != 0.0, 1, 0)
+    every = n_live == L.LANES      # then y_{n+1} goes to L.R_Y in the same pass
     small = 1
     for i in range(N_STATE * L.LANES):
-        y1 = w[L.R_Y * L.LANES + i] + h6 * (w[L.R_K * L.LANES + i] + w[L.R_D * L.LANES + i])
+        y = w[L.R_Y * L.LANES + i]
+        y1 = y + h6 * (w[L.R_K * L.LANES + i] + w[L.R_D * L.LANES + i])
         w[L.R_T * L.LANES + i] = y1
+        w[L.R_Y * L.LANES + i] = update(every, y1, y)
         small &= where(abs(y1) < _SAFE, 1, 0)
     if small == 0:
         for l in range(L.LANES):
@@ -1022,13 +1043,7 @@ def _loop_last(w, n, h6):
         for k in range(N_STATE):
             for l in range(L.LANES):
                 w[L.R_ACC * L.LANES + l] = w[L.R_ACC * L.LANES + l] + w[(L.R_T + k) * L.LANES + l]
-    n_live = 0
-    for l in range(L.LANES):
-        n_live += where(w[L.R_ALIVE * L.LANES + l] != 0.0, 1, 0)
-    if n_live == L.LANES:
-        for i in range(N_STATE * L.LANES):
-            w[L.R_Y * L.LANES + i] = w[L.R_T * L.LANES + i]
-    else:
+    if not every:
         for k in range(N_STATE):
             for l in range(L.LANES):
                 keep = w[L.R_ALIVE * L.LANES + l] == 0.0
@@ -1046,7 +1061,7 @@ def _loop_last(w, n, h6):
                               w[(L.R_C + L.D_MAX_ANGLE) * L.LANES + l],
                               w[(L.R_C + L.D_MAX_ALT_ERR) * L.LANES + l])
         old = w[L.R_NDIV * L.LANES + l]
-        w[L.R_NDIV * L.LANES + l] = where(div, float(n + 1), old)
+        w[L.R_NDIV * L.LANES + l] = update(div, float(n + 1), old)
         w[L.R_ALIVE * L.LANES + l] = where(live & (not div), 1.0, 0.0)
         n_alive += where(live & (not div), 1, 0)
         n_died += where(div, 1, 0)

@@ -18,6 +18,9 @@ it scalar. Here are the functions the closed loop needs, written with selects
 * :func:`atan` — Cephes ``atan.c`` with its branches as selects (about 1 ulp;
   the tilt commands of the position loop, SPEC §12).
 
+:func:`where` is a select without a branch; :func:`update` the same for a
+value stored back where its third operand was loaded from (see its docstring).
+
 Every function gives the same bits in the vector loop and in scalar code
 (fastmath stays off and fused multiply-adds are explicit, :func:`fma`), so a
 sample's numbers do not depend on which lane, or which path, computes it.
@@ -26,6 +29,7 @@ import math
 
 import numpy as np
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 from .jit import DISABLED, ijit
@@ -42,6 +46,8 @@ if DISABLED:  # pragma: no cover - plain-Python debugging mode
 
     def where(cond, a, b):
         return a if cond else b
+
+    update = where
 
     def fma(a, b, c):   # not fused: debugging only
         return a * b + c
@@ -75,6 +81,26 @@ else:
             c = context.is_true(builder, cond, args[0])
             return builder.select(c, context.cast(builder, args[1], a, ty),
                                   context.cast(builder, args[2], b, ty))
+        return ty(cond, a, b), codegen
+
+    @intrinsic
+    def update(typingctx, cond, a, b):
+        """``where(cond, a, b)`` for a value ``b`` loaded from the place the
+        result is stored to: ``b`` passes through an LLVM ``freeze`` (the same
+        value, never poison here) so that the code generator does not turn
+        the store of ``select(cond, a, load p)`` to ``p`` into a masked store
+        (``vmaskmovpd``, several cycles each on AMD Zen)."""
+        ty = typingctx.unify_types(a, b)
+        if ty is None or not isinstance(cond, types.Boolean):
+            return None
+
+        def codegen(context, builder, signature, args):
+            c = context.is_true(builder, cond, args[0])
+            old = context.cast(builder, args[2], b, ty)
+            # llvmlite's builder has no freeze; its generic instruction prints as one
+            frozen = cgutils.ir.Instruction(builder.block, old.type, "freeze", [old])
+            builder._insert(frozen)
+            return builder.select(c, context.cast(builder, args[1], a, ty), frozen)
         return ty(cond, a, b), codegen
 
     @intrinsic

@@ -225,6 +225,7 @@ N_ROWS = declare("R_", (
     ("D", N_STATE),        # the current stage's derivative
     ("C", N_DERIVED),    # derived constants (core/derive.py), one column per lane
     ("DIST", N_CH),        # d_j(t_n), for the metrics
+    ("DS", 2 * N_CH),      # d_j, m_j at the current RK4 stage's time (a copy of its dd slice)
     ("TRIG", 6),           # sin, cos of φ, θ, ψ at the stage state
     ("MTRIG", 2),          # cos φ, cos θ of the measured state (noise on)
     ("U", 4),              # applied U1..U4 over the step

@@ -16,7 +16,7 @@ Section numbers refer to docs/SPEC.md.
 """
 import math
 
-from .fmath import atan, clamp, powr, sign, sincos, tanh, where
+from .fmath import update, atan, clamp, powr, sign, sincos, tanh, where
 from .jit import ijit, jit
 from .layout import (
     DER_LEVANT, DER_MODEL, K_LINEAR_SMC, PATH_CIRCLE, PATH_FIGURE8, PATH_HELIX, PATH_WAYPOINTS, RK_CONSTANT, RK_QUINTIC, RK_RAMP, RK_SINE, RK_STEP, K_NTSMC_NO_DO, K_PID, M_CH, M_CH_STRIDE,
@@ -41,7 +41,7 @@ def harmonic_stages(amp, s0, c0, ch, sh, cdt, sdt):
 @ijit
 def with_step(d, t, step, t_step):
     """d plus the step disturbance once t reaches t_step (§10)."""
-    return where((step != 0.0) & (t >= t_step), d + step, d)
+    return update((step != 0.0) & (t >= t_step), d + step, d)
 
 
 # --------------------------------------------------------------------------
@@ -391,17 +391,17 @@ def metric_step(e, u, dtl, n, live, late, first, band,
     Returns the eleven sums in the order they are passed."""
     ae = abs(e)
     au = abs(u)
-    return (where(live & (ae > max_e), ae, max_e),
-            where(live, ae, e_last),
-            where(live, sum_e2 + e * e, sum_e2),
-            where(live & (ae >= band), float(n), last_out),
-            where(live & (au > max_u), au, max_u),
-            where(live, sum_u2 + u * u, sum_u2),
-            where(live & (not first), tv_u + abs(u - u_prev), tv_u),
-            where(live, u, u_prev),
-            where(live & late, late_e2 + e * e, late_e2),
-            where(live & late, late_dt2 + dtl * dtl, late_dt2),
-            where(live & late & (ae > max_e_late), ae, max_e_late))
+    return (update(live & (ae > max_e), ae, max_e),
+            update(live, ae, e_last),
+            update(live, sum_e2 + e * e, sum_e2),
+            update(live & (ae >= band), float(n), last_out),
+            update(live & (au > max_u), au, max_u),
+            update(live, sum_u2 + u * u, sum_u2),
+            update(live & (not first), tv_u + abs(u - u_prev), tv_u),
+            update(live, u, u_prev),
+            update(live & late, late_e2 + e * e, late_e2),
+            update(live & late, late_dt2 + dtl * dtl, late_dt2),
+            update(live & late & (ae > max_e_late), ae, max_e_late))
 
 
 @ijit
@@ -410,8 +410,8 @@ def position_metric_step(live, late, ex, ey, ez, psum, psum_late, pmax, pmax_lat
     squares, over the second half too, and its maxima."""
     e2 = ex * ex + ey * ey + ez * ez
     e = math.sqrt(abs(e2))
-    return (where(live, psum + e2, psum), where(live & late, psum_late + e2, psum_late),
-            where(live & (e > pmax), e, pmax), where(live & late & (e > pmax_late), e, pmax_late))
+    return (update(live, psum + e2, psum), update(live & late, psum_late + e2, psum_late),
+            update(live & (e > pmax), e, pmax), update(live & late & (e > pmax_late), e, pmax_late))
 
 
 @ijit
@@ -431,8 +431,8 @@ def actuator_step(live, w1, w2, w3, w4, tw, max_w2, max_tw):
     a = where(w1 > w2, w1, w2)
     b = where(w3 > w4, w3, w4)
     wm = where(a > b, a, b)
-    return (where(live & (wm > max_w2), wm, max_w2),
-            where(live & (tw > max_tw), tw, max_tw))
+    return (update(live & (wm > max_w2), wm, max_w2),
+            update(live & (tw > max_tw), tw, max_tw))
 
 
 @jit
