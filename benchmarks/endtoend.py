@@ -134,7 +134,7 @@ def _warm_commands(python: str, cli: list[str], repo: Path, env: dict) -> dict:
     print(f"  warm-up of the default cache: {t:.1f} s", flush=True)
     # table and figures: --plot since figures are opt-in; before that, the default
     old_plots = "--plots / --no-plots" in subprocess.run(
-        cli + ["compare", "--help"], capture_output=True, text=True, env=env).stdout
+        cli + ["compare", "--help"], capture_output=True, text=True, env=env, cwd=repo).stdout
     return {
         "compare": cli + ["compare"] + ([] if old_plots else ["--plot"]),
         "frequency_mismatch": cli + ["run", str(repo / "sweeps" / "frequency_mismatch.toml")],
