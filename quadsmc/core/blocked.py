@@ -1223,7 +1223,7 @@ def _phase(W, b0, b1, n0, n1, n_total, paths, alive, pow_on, tanh_on, noise_on, 
     ``pow_on`` … ``pos_on`` are :func:`_run_steps`' compile-time switches."""
     for b in range(b0, b1):
         if alive[b] > 0:
-            dd = np.zeros(3 * L.DD_AT)
+            dd = _zeros_aligned(1, 3 * L.DD_AT)[0]
             alive[b] = _run_steps(W[b], dd, n0, n1, n_total, alive[b], paths[b], pow_on,
                                   tanh_on, noise_on, matched_on, harm2_on, dnoise_on, step_on,
                                   baseline_on, lag_on, ref_on, pos_on)
@@ -1371,12 +1371,16 @@ PHASE = 250
 MAX_BLOCKS = 512
 
 
+@jit
 def _zeros_aligned(n, m):
     """np.zeros((n, m)) starting on a 64-byte boundary (one cache line). numpy
     aligns to 16 bytes only; a row of L.LANES doubles is then split over two
     lines, and with 512-bit vectors every load and store of the lane loops
     straddles a line boundary. m · 8 is a multiple of 64 (LANES = 16), so every
-    block's work array is aligned too."""
+    block's work array is aligned too. Jitted, so that the trace driver and
+    :func:`_phase` align theirs as well (until 2026-12-22 they took numpy's,
+    and a traced run's speed moved by a third from one process to the next
+    with where its array happened to start)."""
     buf = np.zeros(n * m + 8)
     k = (-buf.ctypes.data % 64) // 8
     return buf[k:k + n * m].reshape(n, m)
@@ -1485,13 +1489,13 @@ def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on,
     parallel loop, which would cost a parfor's compile time for what is
     usually one traced sample."""
     for i in range(rows.shape[0]):
-        W = np.zeros((1, L.N_ROWS * L.LANES))
+        W = _zeros_aligned(1, L.N_ROWS * L.LANES)
         slot = np.empty(L.LANES, dtype=np.int64)
         alive = np.empty(1, dtype=np.int64)
         paths = np.zeros((1, L.N_PATHS), dtype=np.int64)
         _init_blocks(table, rows[i:i + 1], W, slot, alive, paths)
         w = W[0]
-        dd = np.zeros(3 * L.DD_AT)
+        dd = _zeros_aligned(1, 3 * L.DD_AT)[0]
         dt = w[(L.R_C + L.D_DT) * L.LANES]
         n_total = int(w[(L.R_C + L.D_NSTEPS) * L.LANES])
         tr = traces[i]
