@@ -208,6 +208,21 @@ def _plan_rng(seed: int, plan: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), _PLANS[plan][1]]))
 
 
+@contextlib.contextmanager
+def warnings_after_checks():
+    """Hold the warnings raised while a sweep's samples are drawn and checked,
+    and say them only once every check has passed: input that is refused gets
+    its one line (the error), not a warning about itself before it (a Sobol'
+    plan with n = 3 and an amplitude past the value budget, found by
+    tests/test_properties.py). If the block raises, they are dropped."""
+    import warnings
+    with warnings.catch_warnings(record=True) as held:
+        warnings.simplefilter("always")
+        yield
+    for w in held:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
 def plan_points(plan: str, d: int, n: int, rng: np.random.Generator) -> np.ndarray:
     """(n, d) points in [0, 1)^d of the scipy.stats.qmc engine ``plan`` seeded by
     ``rng``: the same generator state gives the same points."""
@@ -845,10 +860,11 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
         outputs.check_target(out, overwrite=overwrite, resume=resume)
     parts = parts_dir(out) if single_file else out
     companions = (parts,) if single_file else ()
-    values = defn.varied_values()
-    row = defn.base_row()
-    defn.validate_all(values, row)          # bad input: nothing written
-    outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
+    with warnings_after_checks():           # a refusal is its one line, no warning before it
+        values = defn.varied_values()
+        row = defn.base_row()
+        defn.validate_all(values, row)          # bad input: nothing written
+        outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
     study_paths = functools.cache(lambda: defn.paths(values, row))   # built once
     if on_start is not None:
         on_start(study_paths)
@@ -995,9 +1011,10 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
         df, meta = results.read_results(res.path)
         df.attrs["quadsmc"] = meta
         return df
-    values = defn.varied_values()
-    row = defn.base_row()
-    defn.validate_all(values, row)
+    with warnings_after_checks():
+        values = defn.varied_values()
+        row = defn.base_row()
+        defn.validate_all(values, row)
     paths = defn.paths(values, row)
     bar = Progress(defn.n_total, progress)
     frames = []

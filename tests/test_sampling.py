@@ -136,3 +136,30 @@ def test_a_sobol_sweep_file_runs(tmp_path):
     assert r.exit_code == 0, r.output
     x = pd.read_parquet(out)["dist.roll.amplitude"]
     assert sorted(strata(x, 0, 4, 4)) == [0, 1, 2, 3]
+
+
+def _sobol_file(tmp_path, n, high):
+    f = tmp_path / "s.toml"
+    f.write_text(f'name = "s"\nn = {n}\n[base]\n"sim.horizon" = 0.01\n'
+                 f'[vary."dist.roll.amplitude"]\ndist = "sobol"\nlow = 0.0\nhigh = {high}\n')
+    return f
+
+
+def test_refused_sobol_sweep_is_one_line_without_the_power_of_two_warning(tmp_path):
+    """A Sobol' plan with n = 3 warns while it is drawn; when a drawn value is
+    then refused (past the value budget), the refusal is the one line, not the
+    warning and then the error (found by tests/test_properties.py)."""
+    out = tmp_path / "o.parquet"
+    r = CliRunner().invoke(app, ["run", str(_sobol_file(tmp_path, 3, 1e300)), "--out", str(out), "-q"])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: dist.roll.amplitude:"), lines
+    assert not out.exists()
+
+
+def test_an_accepted_sobol_sweep_still_says_the_warning_once(tmp_path):
+    out = tmp_path / "o.parquet"
+    r = CliRunner().invoke(app, ["run", str(_sobol_file(tmp_path, 3, 1.0)), "--out", str(out), "-q"])
+    assert r.exit_code == 0, r.output
+    warned = [ln for ln in r.stderr.splitlines() if ln.startswith("warning:")]
+    assert len(warned) == 1 and "not a power of 2" in warned[0], r.stderr
