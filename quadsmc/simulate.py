@@ -131,7 +131,7 @@ def warming():
         _STATE.warming = before
 
 
-def _compile_first(table: np.ndarray, paths) -> None:
+def _compile_first(table: np.ndarray, paths):
     """Before a call that would compile the drivers: compile them as the CLI
     does (:func:`quadsmc.warm.warm`, silently), so that a library call too
     compiles in two processes where it may use two threads
@@ -151,17 +151,18 @@ def _compile_first(table: np.ndarray, paths) -> None:
     here, as the driver would, before anything compiles. It can only save
     time: if the warm-up fails, the run compiles what is missing itself.
     Threads of one process take turns, so one compiles and the others then
-    load."""
+    load. Returns the mask where it found or checked one (the caller need not
+    find it again), else None."""
     if getattr(_STATE, "warming", False) or table.shape[0] == 0:
-        return
+        return None
     if paths is None and _setup_here():
         paths = option_paths(table)     # the set-up kernels are here: microseconds
     mask = None if paths is None else _as_mask(paths)
     if mask in _WARM_MASKS:
-        return
+        return mask
     from . import _precompile, warm
     if numba.get_num_threads() < 2 or not _precompile.enabled():
-        return
+        return mask
     with _COMPILING:
         if mask is None and not warm.setup_ready():
             _try_warm(lambda: option_paths(table))  # the set-up kernels beside the helper's loops
@@ -174,6 +175,7 @@ def _compile_first(table: np.ndarray, paths) -> None:
             if mask not in _WARM_MASKS and warm.needs_compile(mask):
                 _try_warm(mask)
         _WARM_MASKS.add(mask)
+    return mask
 
 
 def _setup_here() -> bool:
@@ -237,9 +239,9 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
     metrics = np.full((n, L.N_METRICS), np.nan)
     out = {}
     with threads(n_threads):
-        _compile_first(table, paths)    # with a second CPU, a first compile uses it
+        found = _compile_first(table, paths)    # with a second CPU, a first compile uses it
         if paths is None:   # one specialisation for the traced rows and the rest
-            paths = option_paths(table)
+            paths = option_paths(table) if found is None else found
         if rows:
             sub = np.asarray(rows, dtype=np.int64)
             steps = n_steps_of(table[sub])

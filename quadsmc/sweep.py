@@ -423,6 +423,15 @@ class SweepDef:
             raise ParameterError(exc.name, msg.split(": ", 1)[1]) from None
         return t
 
+    def checked_values(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """(:meth:`varied_values`, :meth:`base_row`), every sample checked
+        (:meth:`validate_all`); a warning raised meanwhile is said only once
+        the checks pass (:func:`warnings_after_checks`)."""
+        with warnings_after_checks():
+            values, row = self.varied_values(), self.base_row()
+            self.validate_all(values, row)
+        return values, row
+
     def validate_all(self, values=None, row=None) -> None:
         """Build and check every sample's row (in chunks) before anything runs."""
         values = self.varied_values() if values is None else values
@@ -860,10 +869,8 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
         outputs.check_target(out, overwrite=overwrite, resume=resume)
     parts = parts_dir(out) if single_file else out
     companions = (parts,) if single_file else ()
-    with warnings_after_checks():           # a refusal is its one line, no warning before it
-        values = defn.varied_values()
-        row = defn.base_row()
-        defn.validate_all(values, row)          # bad input: nothing written
+    with warnings_after_checks():           # nor before a refused target
+        values, row = defn.checked_values()     # bad input: nothing written
         outputs.check_target(out, overwrite=overwrite, resume=resume, companions=companions)
     study_paths = functools.cache(lambda: defn.paths(values, row))   # built once
     if on_start is not None:
@@ -1011,10 +1018,7 @@ def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = Non
         df, meta = results.read_results(res.path)
         df.attrs["quadsmc"] = meta
         return df
-    with warnings_after_checks():
-        values = defn.varied_values()
-        row = defn.base_row()
-        defn.validate_all(values, row)
+    values, row = defn.checked_values()
     paths = defn.paths(values, row)
     bar = Progress(defn.n_total, progress)
     frames = []

@@ -46,7 +46,7 @@ from .core import layout as L
 from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NATURAL, NONNEG, ODD, POS, POS_INF, POSINT, ANGLE, SPECS, column,
                      expand_name, format_value, parse_value, resolve, validate_table)
-from .sweep import SweepDef, _with_cli, warnings_after_checks
+from .sweep import SweepDef, _with_cli
 
 __all__ = ["TuneDef", "TuneParam", "Objective", "Constraint", "Scorer", "aggregate",
            "wilson_interval", "run_tune", "TuneInterrupted", "PENALTY", "SAMPLERS",
@@ -625,10 +625,8 @@ class TuneDef:
 def _raw_table(defn: SweepDef) -> np.ndarray:
     """The scenario set's rows before the derived columns are filled, so that a
     tuned observer pole still sets k1 and k2."""
-    with warnings_after_checks():     # refused input: its one line, no warning before it
-        values = defn.varied_values()
-        defn.validate_all(values)
-    t = np.tile(defn.base_row(), (defn.n_total, 1))
+    values, row = defn.checked_values()
+    t = np.tile(row, (defn.n_total, 1))
     for nm, col in values.items():
         t[:, column(nm)] = col
     return t

@@ -68,20 +68,29 @@ else:
     f2i = _bitcast(types.float64, types.int64)   # the bits of a float64 as an int64
     i2f = _bitcast(types.int64, types.float64)   # the float64 whose bits are an int64
 
-    @intrinsic
-    def where(typingctx, cond, a, b):
-        """``a if cond else b`` as one LLVM ``select``: no branch for the loop
-        vectoriser to if-convert (numba lowers a conditional expression, ``and``
-        and ``or`` to branches, which it does not always flatten)."""
+    def _select(typingctx, cond, a, b, freeze):
+        """The typing and code of :func:`where` and :func:`update`: one LLVM
+        ``select``, its third operand passed through ``freeze`` if asked."""
         ty = typingctx.unify_types(a, b)
         if ty is None or not isinstance(cond, types.Boolean):
             return None
 
         def codegen(context, builder, signature, args):
             c = context.is_true(builder, cond, args[0])
-            return builder.select(c, context.cast(builder, args[1], a, ty),
-                                  context.cast(builder, args[2], b, ty))
+            x = context.cast(builder, args[1], a, ty)
+            y = context.cast(builder, args[2], b, ty)
+            if freeze:      # llvmlite's builder has no freeze; its generic instruction prints as one
+                y = cgutils.ir.Instruction(builder.block, y.type, "freeze", [y])
+                builder._insert(y)
+            return builder.select(c, x, y)
         return ty(cond, a, b), codegen
+
+    @intrinsic
+    def where(typingctx, cond, a, b):
+        """``a if cond else b`` as one LLVM ``select``: no branch for the loop
+        vectoriser to if-convert (numba lowers a conditional expression, ``and``
+        and ``or`` to branches, which it does not always flatten)."""
+        return _select(typingctx, cond, a, b, False)
 
     @intrinsic
     def update(typingctx, cond, a, b):
@@ -90,18 +99,7 @@ else:
         value, never poison here) so that the code generator does not turn
         the store of ``select(cond, a, load p)`` to ``p`` into a masked store
         (``vmaskmovpd``, several cycles each on AMD Zen)."""
-        ty = typingctx.unify_types(a, b)
-        if ty is None or not isinstance(cond, types.Boolean):
-            return None
-
-        def codegen(context, builder, signature, args):
-            c = context.is_true(builder, cond, args[0])
-            old = context.cast(builder, args[2], b, ty)
-            # llvmlite's builder has no freeze; its generic instruction prints as one
-            frozen = cgutils.ir.Instruction(builder.block, old.type, "freeze", [old])
-            builder._insert(frozen)
-            return builder.select(c, context.cast(builder, args[1], a, ty), frozen)
-        return ty(cond, a, b), codegen
+        return _select(typingctx, cond, a, b, True)
 
     @intrinsic
     def fma(typingctx, a, b, c):

@@ -16,7 +16,7 @@ Section numbers refer to docs/SPEC.md.
 """
 import math
 
-from .fmath import update, atan, clamp, powr, sign, sincos, tanh, where
+from .fmath import atan, clamp, powr, sign, sincos, tanh, update, where
 from .jit import ijit, jit
 from .layout import (
     DER_LEVANT, DER_MODEL, K_LINEAR_SMC, PATH_CIRCLE, PATH_FIGURE8, PATH_HELIX, PATH_WAYPOINTS, RK_CONSTANT, RK_QUINTIC, RK_RAMP, RK_SINE, RK_STEP, K_NTSMC_NO_DO, K_PID, M_CH, M_CH_STRIDE,
