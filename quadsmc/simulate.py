@@ -9,6 +9,7 @@ import os
 
 import contextlib
 import enum
+import functools
 import threading
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -164,16 +165,17 @@ def _compile_first(table: np.ndarray, paths):
     if numba.get_num_threads() < 2 or not _precompile.enabled():
         return mask
     with _COMPILING:
-        if mask is None and not warm.setup_ready():
-            _try_warm(lambda: option_paths(table))  # the set-up kernels beside the helper's loops
+        cold = mask is None and not warm.setup_ready()
+        if cold:    # the set-up kernels compile beside the helper's loops
+            find = functools.cache(lambda: option_paths(table))    # by warm() or here, once
+            _try_warm(find)
+            mask = find()
+        elif mask is None:
             mask = option_paths(table)
         else:
-            if mask is None:
-                mask = option_paths(table)
-            else:
-                _check_mask(table_paths(table), mask)
-            if mask not in _WARM_MASKS and warm.needs_compile(mask):
-                _try_warm(mask)
+            _check_mask(table_paths(table), mask)
+        if not cold and mask not in _WARM_MASKS and warm.needs_compile(mask):
+            _try_warm(mask)
         _WARM_MASKS.add(mask)
     return mask
 

@@ -26,6 +26,7 @@ import signal
 import contextlib
 import functools
 import time
+import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -215,7 +216,6 @@ def warnings_after_checks():
     its one line (the error), not a warning about itself before it (a Sobol'
     plan with n = 3 and an amplitude past the value budget, found by
     tests/test_properties.py). If the block raises, they are dropped."""
-    import warnings
     with warnings.catch_warnings(record=True) as held:
         warnings.simplefilter("always")
         yield
@@ -227,7 +227,6 @@ def plan_points(plan: str, d: int, n: int, rng: np.random.Generator) -> np.ndarr
     """(n, d) points in [0, 1)^d of the scipy.stats.qmc engine ``plan`` seeded by
     ``rng``: the same generator state gives the same points."""
     import inspect
-    import warnings
 
     from scipy.stats import qmc
     cls = getattr(qmc, _PLANS[plan][0])
