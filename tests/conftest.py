@@ -17,6 +17,29 @@ import pytest  # noqa: E402
 from quadsmc.core import layout as L
 
 
+TIERS = ("fast", "slow", "all")
+
+
+def pytest_addoption(parser):
+    # argparse's choices: an unknown tier is a usage error (exit 4), not an empty run
+    parser.addoption("--tier", choices=TIERS, default="fast",
+                     help="which tests to run: fast (default, every test not marked slow), "
+                          "slow (only those marked slow) or all")
+
+
+def pytest_collection_modifyitems(config, items):
+    tier = config.getoption("--tier")
+    if tier == "all":
+        return
+    keep, drop = [], []
+    for item in items:
+        slow = item.get_closest_marker("slow") is not None
+        (keep if slow == (tier == "slow") else drop).append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+        items[:] = keep
+
+
 @pytest.fixture(scope="session")
 def paper_run():
     """The paper scenario, traced at every step (one 20 s run for the session)."""
