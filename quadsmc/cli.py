@@ -17,7 +17,6 @@ import os
 import shutil
 import signal
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Annotated, Optional
@@ -355,7 +354,7 @@ def simulate(
 
     import numpy as np
 
-    from . import budget, outputs
+    from . import budget, outputs, owned
 
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
     scenario = Scenario.from_assignments(with_params(params_file, set_))
@@ -364,36 +363,27 @@ def simulate(
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
     _warm(quiet, lambda: option_paths(scenario.row[None, :]))  # input checked: compile now
-    with outputs.OutputLock(out):
+    with outputs.OutputLock(out) as lock:
         outputs.check_target(out, overwrite=overwrite)   # again, under the lock
         traj = run_one(scenario, every=every)
         budget.check_metrics(scenario.row[None, :], np.array([[traj.metrics[m]
                                                                 for m in L.METRIC_NAMES]]))
-        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+        tmp = outputs.temp_dir(out, lock)
         try:
             meta = results.provenance(kind="trajectory", overrides=scenario.overrides,
                                       every=every, dt=scenario["sim.dt"],
                                       horizon=scenario["sim.horizon"], metrics=traj.metrics)
             results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
             if plot:
-                traj.plot(tmp, overwrite=True)     # the figures Trajectory.plot draws
-            # the marker: what quadsmc wrote here, so --overwrite may replace it
-            (tmp / outputs.MARKER).write_text(results.dumps(
-                {"kind": "trajectory", "files": sorted(os.listdir(tmp)), "meta": meta}))
-            old = out.with_name(f".{out.name}.tmp-old-{os.getpid()}")
-            if os.path.lexists(out):          # ours (checked above): set aside, then swap
-                os.rename(out, old)
-            try:
-                tmp.rename(out)
-            except OSError:
-                if os.path.lexists(old):
-                    os.rename(old, out)       # put the previous result back
-                raise
-            if os.path.lexists(old):
-                outputs.remove(old)
+                traj.draw_figures(tmp)     # the figures Trajectory.plot draws
+            # the manifest: what quadsmc wrote here, so that --overwrite may replace it
+            owned.write_manifest(tmp, {"kind": "trajectory", "meta": meta},
+                                 files={n: owned.file_entry(tmp / n) for n in sorted(os.listdir(tmp))})
+            outputs.install_dir(tmp, out, lock)
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
+            lock.register(tmp, False)
 
     _print_trajectory(traj, out, quiet, as_json)
 
@@ -537,14 +527,17 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
         typer.echo(f"{defn.name}: {defn.n_total} samples in {res.seconds:.1f} s"
                    + (f" ({rate:,.0f} samples/s)" if rate is not None else "")
                    + f" -> {res.path}")
+    from .outputs import OutputLock
     if report is not None:
-        report(res.path, head)
+        with OutputLock(res.path):          # what is written beside the result
+            report(res.path, head)
         return
     rates, quants = results.summarize_file(res.path, _key_metrics())
     written = []
     if plot:
         df, meta = results.read_results(res.path)
-        written = _plots(df, meta, res.path, bins=10, svg=False, x=None, y=None, metric=None)
+        with OutputLock(res.path):
+            written = _plots(df, meta, res.path, bins=10, svg=False, x=None, y=None, metric=None)
     if as_json:
         typer.echo(json.dumps({**head, "rates": _records(rates), "quantiles": _records(quants),
                                "figures": [str(p) for p in written]}, indent=1))
@@ -837,13 +830,15 @@ def compare(
     base = parse_assignments(with_params(params_file, set_))
     plot = _plot_wanted(plot, plots)
 
+    seen = {}
+
     def report(path, head):
         df, _ = results.read_results(path)
         table = results.compare_table(df)
         p = Path(path)
         stem = p.name.removesuffix(".parquet")
-        csv_path = _compare_csv(p)
-        table.to_csv(csv_path, index=False)
+        csv_path, fingerprint = seen.get(str(p)) or _compare_csv(p)
+        _write_compare_csv(csv_path, fingerprint, table)
         written = []
         if plot:
             from .plots import compare_figures
@@ -861,29 +856,47 @@ def compare(
             typer.echo(f"figures: {', '.join(str(w) for w in written)}")
 
     if out is not None:
-        _compare_csv(out)                  # before anything runs
+        seen[str(Path(out))] = _compare_csv(out)     # before anything runs
     _run_study(study(n=n, seed=seed, amax=max_, controllers=kinds, base=base), out, chunk_size,
                threads, quiet, False, resume, overwrite,
                Backend(backend, scheduler, workers, single_file), report=report, as_json=as_json)
 
 
-def _compare_csv(result: Path) -> Path:
-    """The comparison table's path beside ``result``; an existing file there is
-    replaced only if it is a comparison table (its header), i.e. ours."""
-    from .results import COMPARE_COLUMNS
+def _compare_csv(result: Path) -> tuple[Path, tuple | None]:
+    """The comparison table's path beside ``result`` and, if a file is there,
+    its fingerprint (inode, mtime, size). A CSV carries no write token, so an
+    existing one is quadsmc's only if it is, byte for byte, the table quadsmc
+    makes of the result beside it (nothing is lost by replacing it);
+    anything else is refused."""
+    from .results import compare_table, read_results
     p = Path(result)
     csv_path = p.parent / f"{p.name.removesuffix('.parquet')}-compare.csv"
-    if os.path.lexists(csv_path):
+    if not os.path.lexists(csv_path):
+        return csv_path, None
+    st = os.lstat(csv_path)
+    ours = False
+    if os.path.isfile(csv_path) and not os.path.islink(csv_path) and os.path.lexists(p):
         try:
-            with open(csv_path) as fh:
-                ours = (os.path.isfile(csv_path) and not os.path.islink(csv_path)
-                        and fh.readline().strip().startswith(",".join(COMPARE_COLUMNS[:3])))
-        except (OSError, UnicodeDecodeError):
+            ours = csv_path.read_bytes() == \
+                compare_table(read_results(p)[0]).to_csv(index=False).encode()
+        except (OSError, UserError, KeyError, ValueError):
             ours = False
-        if not ours:
-            raise UserError(f"{csv_path}: exists and was not written by quadsmc; refusing to "
-                            "replace it (move it away)")
-    return csv_path
+    if not ours:
+        raise UserError(f"{csv_path}: exists and is not the comparison table quadsmc made of "
+                        f"{p}; refusing to replace it (move it away)")
+    return csv_path, (st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+def _write_compare_csv(csv_path: Path, seen: tuple | None, table) -> None:
+    """Write the table where :func:`_compare_csv` allowed it, if the file there
+    is still the one it saw."""
+    from .owned import write_bytes
+    if os.path.lexists(csv_path):
+        st = os.lstat(csv_path)
+        if seen is None or (st.st_ino, st.st_mtime_ns, st.st_size) != seen:
+            raise UserError(f"{csv_path}: appeared or changed while the study ran; refusing to "
+                            "replace it (move it away and run 'quadsweep compare' again)")
+    write_bytes(csv_path, table.to_csv(index=False).encode())
 
 
 #: The columns of compare's printed table: (column of results.compare_table,
@@ -971,15 +984,16 @@ def summarize(
         typer.echo(quants.to_csv(index=False), nl=False)
         return
     if as_json:
-        typer.echo(json.dumps({"file": str(file), "by": by or [],
+        typer.echo(json.dumps({"file": str(file), "by": by or [], **_completeness(meta),
                                "split": results.split_columns(df, exclude=by or []),
                                "rates": _records(rates), "quantiles": _records(quants),
                                "drivers": [] if ranking is None else _records(ranking),
                                "drivers_method": results.RANK_METHOD}, indent=1))
         return
     sweep_name = meta.get("sweep", {}).get("name", "?")
-    typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples"
-               + ("" if meta.get("complete", True) else f" (INCOMPLETE: {meta.get('n_done')} of {meta.get('n_total')})"))
+    typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples" + _incomplete_note(meta))
+    for line in meta.get("unread", []):
+        typer.echo(f"warning: {line}", err=True)
     if ranking is not None and len(ranking):
         _print_ranking(ranking)
     if not by:
@@ -988,6 +1002,25 @@ def summarize(
     keys = _key_columns(rates)
     typer.echo(f"groups: {' x '.join(keys)}; success [95 % Wilson interval]")
     _print_groups(rates, quants, keys)
+
+
+def _completeness(meta: dict) -> dict:
+    """What the rows of a sweep result prove (results.read_meta), for --json."""
+    if "n_total" not in meta:
+        return {}
+    return {"complete": bool(meta.get("complete")), "n_done": meta.get("n_done"),
+            "n_total": meta.get("n_total"), "missing": meta.get("missing", []),
+            "unread": meta.get("unread", [])}
+
+
+def _incomplete_note(meta: dict) -> str:
+    """`` (INCOMPLETE: 1100 of 2000; missing samples 1100..1999)`` or nothing."""
+    if meta.get("complete", True) or "n_total" not in meta:
+        return ""
+    missing = meta.get("missing", [])
+    spans = ", ".join(f"{a}..{b - 1}" for a, b in missing[:3]) + (", ..." if len(missing) > 3 else "")
+    return (f" (INCOMPLETE: {meta.get('n_done')} of {meta.get('n_total')}"
+            + (f"; missing samples {spans}" if spans else "") + ")")
 
 
 def _clean(v):
@@ -1052,7 +1085,9 @@ def plot(
         tag = "-".join(w.replace("=", "_").replace("/", "_") for w in where)
         stem = target.name.removesuffix(".parquet")
         target = target.parent / f"{stem}-where-{tag}.parquet"
-    written = _plots(df, meta, target, bins, svg, x, y, metric)
+    from .outputs import OutputLock
+    with OutputLock(file, option="plot"):    # its figures are written beside it
+        written = _plots(df, meta, target, bins, svg, x, y, metric)
     for p in written if not quiet else ():
         typer.echo(str(p))
 

@@ -16,7 +16,6 @@ written with ``repr`` so that reading them back gives the very same double.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -88,15 +87,9 @@ def _toml_value(name: str, value) -> str:
 
 def write_params_file(path: Path, values: Mapping[str, float | str],
                       comments: Iterable[str] = ()) -> Path:
-    """Write ``values`` ({name or pattern: value}) as a parameter file, atomically."""
-    path = Path(path)
+    """Write ``values`` ({name or pattern: value}) as a parameter file,
+    atomically, with quadsmc's write token in a comment (quadsmc.owned)."""
+    from .owned import write_text_with_token
     lines = [f"# {c}" if c else "#" for c in comments]
     lines += [f'"{name}" = {_toml_value(name, v)}' for name, v in values.items()]
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text("\n".join(lines) + "\n")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return write_text_with_token(Path(path), lambda token: "\n".join([*lines, f"# {token}"]) + "\n")

@@ -147,20 +147,14 @@ def trajectory_figures(frame, refs: dict[str, float], out_dir: Path) -> list[Pat
                 (_output_panel if what == "output" else _input_panel)(ax, frame, ch, refs[ch])
                 _finish(ax)
             ax.set_title(f"Fig. {fig_no}: {ch} {title}")
-            path = out_dir / f"fig{fig_no:02d}_{ch}_{what}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
+            written += save_figure(fig, out_dir / f"fig{fig_no:02d}_{ch}_{what}")
     fig, axes = plt.subplots(4, 1, figsize=(7, 8), sharex=True, constrained_layout=True)
     for ax, ch in zip(axes, L.CHANNELS):
         _sliding_panel(ax, frame, ch, refs[ch])
         ax.grid(alpha=0.3)
     _finish(axes[-1])
     fig.suptitle("sliding variable s per channel")
-    path = out_dir / "sliding.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    written.append(path)
+    written += save_figure(fig, out_dir / "sliding")
     panels = (_output_panel, _input_panel, _dtilde_panel, _sliding_panel)
     fig, axes = plt.subplots(4, 4, figsize=(17, 11), constrained_layout=True)
     for i, ch in enumerate(L.CHANNELS):
@@ -169,10 +163,7 @@ def trajectory_figures(frame, refs: dict[str, float], out_dir: Path) -> list[Pat
             _finish(ax)
     fig.suptitle("quadsmc: output, control input (envelope), observer error |d − d̂| "
                  "and sliding variable per channel")
-    path = out_dir / "overview.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    written.append(path)
+    written += save_figure(fig, out_dir / "overview", dpi=90)
     return written
 
 
@@ -398,39 +389,51 @@ def histograms(df, metrics: list[str], path: Path, fmt=("png",), split: list[str
 #: written into every figure (PNG text chunk, SVG metadata) so that quadsmc
 #: recognises its own figures before replacing one (docs/data-safety.md)
 FIGURE_MARK = "quadsmc figure"
+#: the formats a figure may be saved in, and the metadata key that carries its
+#: mark and write token (quadsmc.owned) in each
+_TOKEN_FIELD = {"png": "quadsmc", "svg": "Identifier"}
 
 
 def figure_is_ours(p: Path) -> bool:
-    """A PNG or SVG quadsmc wrote (its mark within the first 64 kB)."""
-    try:
-        with open(p, "rb") as fh:
-            return os.path.isfile(p) and not os.path.islink(p) and \
-                FIGURE_MARK.encode() in fh.read(65536)
-    except OSError:
-        return False
+    """A figure quadsmc wrote and nobody changed since (its write token)."""
+    from .owned import file_problem
+    return file_problem(p) is None
 
 
 def check_figure_target(p: Path) -> None:
-    """Refuse to replace a file beside a result that quadsmc did not write."""
+    """Refuse to replace a file that quadsmc cannot prove it wrote."""
     from .errors import UserError
-    if os.path.lexists(p) and not figure_is_ours(p):
-        raise UserError(f"{p}: exists and was not written by quadsmc; refusing to replace it "
-                        "(move it away)")
+    from .owned import file_problem
+    if os.path.lexists(p):
+        why = file_problem(p)
+        if why:
+            raise UserError(f"{p}: exists and {why}; quadsmc replaces only what it can prove "
+                            "it wrote (move it away)")
 
 
-def _save(fig, path: Path, fmt) -> list[Path]:
+def save_figure(fig, path: Path, fmt=("png",), dpi: int = 110, register=None) -> list[Path]:
+    """The one figure saver: ``fig`` as ``<path>.<f>`` for each format ``f``
+    (``png``, ``svg``), each written atomically with quadsmc's mark and write
+    token in its metadata; an existing file there is replaced only if quadsmc
+    wrote it. The figure is closed."""
+    from .owned import OwnedWrite
     plt = _plt()
     out = []
     try:
         for f in fmt:
             p = Path(f"{path}.{f}")
             check_figure_target(p)
-            key = "Software" if f == "png" else "Creator"
-            fig.savefig(p, dpi=110, metadata={key: FIGURE_MARK} if f in ("png", "svg") else None)
+            with OwnedWrite(p, register) as w:
+                md = ({"Software": FIGURE_MARK, _TOKEN_FIELD[f]: w.token} if f == "png" else
+                      {"Creator": FIGURE_MARK, _TOKEN_FIELD[f]: w.token})
+                fig.savefig(w.fh, format=f, dpi=dpi, metadata=md)
             out.append(p)
     finally:
         plt.close(fig)
     return out
+
+
+_save = save_figure
 
 
 def compare_figures(df, amp_col: str, base: Path, bins: int = 12, fmt=("png",)) -> list[Path]:

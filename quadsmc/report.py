@@ -13,7 +13,7 @@ import html
 import json
 import math
 import os
-import tempfile
+import shutil
 from pathlib import Path
 
 from .errors import UserError
@@ -99,17 +99,13 @@ def _img(path: Path, alt: str) -> str:
 
 
 def check_report_target(p: Path) -> None:
-    """Refuse to replace a file that is not a quadsmc report."""
+    """Refuse to replace a file that quadsmc cannot prove it wrote."""
+    from .owned import file_problem
     if os.path.lexists(p):
-        try:
-            with open(p, "rb") as fh:
-                ours = (os.path.isfile(p) and not os.path.islink(p)
-                        and REPORT_MARK.encode() in fh.read(4096))
-        except OSError:
-            ours = False
-        if not ours:
-            raise UserError(f"{p}: exists and was not written by quadsmc; refusing to replace "
-                            "it (move it away)")
+        why = file_problem(p)
+        if why:
+            raise UserError(f"{p}: exists and {why}; quadsmc replaces only what it can prove "
+                            "it wrote (move it away)")
 
 
 def report_path(result: Path) -> Path:
@@ -120,9 +116,7 @@ def report_path(result: Path) -> Path:
 def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
     """Write the HTML page of ``result`` to ``out`` (default: beside it,
     ``<stem>-report.html``), atomically; returns its path."""
-    from . import plots, results
     from .budget import MAX_BINS, whole_number
-    from .core import layout as L
     whole_number("--bins", bins, 2, MAX_BINS)
     out = Path(out) if out is not None else report_path(result)
     if out.suffix.lower() not in (".html", ".htm"):
@@ -130,6 +124,21 @@ def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
     check_report_target(out)
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: the directory {out.parent} does not exist")
+    from .outputs import OutputLock
+    from .owned import write_text_with_token
+    with OutputLock(result, option="report") as lock, OutputLock(out) as out_lock:
+        check_report_target(out)          # again, under the lock
+        page = _page(result, out, bins, lock)
+        write_text_with_token(out, lambda token: page.replace("{token}", token, 1),
+                              out_lock.register)
+    return out
+
+
+def _page(result: Path, out: Path, bins: int, lock) -> str:
+    """The report's HTML, with ``{token}`` where its write token goes."""
+    from . import plots, results
+    from .core import layout as L
+    from .outputs import temp_dir
     df, meta = results.read_results(result)
     if "success" not in df.columns:
         raise UserError(f"{result}: not a quadsmc sweep result (no 'success' column)")
@@ -147,7 +156,8 @@ def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
              + f"; quadsmc {html.escape(str(meta.get('version', '?')))}, created "
              + f"{html.escape(str(meta.get('created', '?')))}. "
              + html.escape(str(sweep.get("description", ""))) + "</p>"]
-    with tempfile.TemporaryDirectory(prefix=".quadsmc-report-", dir=out.parent) as tmp:
+    tmp = temp_dir(out, lock)
+    try:
         base = Path(tmp) / "f"
         # --- reproduce
         if sweep:
@@ -212,16 +222,15 @@ def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
         if hist:
             parts.append(_img(plots.histograms(df, hist, Path(f"{base}-hist"))[0],
                               "metric distributions"))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        lock.register(tmp, False)
     page = ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
             f"<meta name='generator' content='{REPORT_MARK}'>"
+            "<meta name='quadsmc-written' content='{token}'>"
             f"<title>quadsmc report: {html.escape(str(name))}</title>"
             f"<style>{_STYLE}</style><script>{_CHECK}</script></head><body>\n"
             + "\n".join(parts) + "\n</body></html>\n")
-    tmp_out = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    try:
-        tmp_out.write_text(page, encoding="utf-8")
-        os.replace(tmp_out, out)
-    finally:
-        if tmp_out.exists():
-            tmp_out.unlink()
-    return out
+    return page
+
+

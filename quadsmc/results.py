@@ -10,7 +10,6 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import os
 import statistics
 from pathlib import Path
 
@@ -18,9 +17,10 @@ import numpy as np
 
 from .core import layout as L
 from .errors import UserError
+from . import owned, store
+from .owned import META_KEY
 from .params import MODE, OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT, format_value
 
-META_KEY = b"quadsmc"
 
 
 # ---------------------------------------------------------------------------
@@ -145,65 +145,95 @@ def arrow_table(df, meta: dict):
     return table.cast(schema)
 
 
-def write_parquet(df, path: Path, meta: dict) -> Path:
-    """Write atomically: a temporary file beside ``path``, then a rename."""
+def write_parquet(df, path: Path, meta: dict, register=None, on_finished=None) -> Path:
+    """Write atomically with quadsmc's write token (:mod:`quadsmc.owned`) and
+    Parquet page checksums: a temporary file beside ``path``, then a rename.
+    ``register``: the output lock's record of temporary files;
+    ``on_finished(tmp)``: called with the finished temporary file before it
+    takes its name (a sweep journals the part's hash there)."""
+    return write_arrow(arrow_table(df, meta), path, register=register, on_finished=on_finished)
+
+
+def write_arrow(table, path: Path, register=None, on_finished=None) -> Path:
+    """An Arrow table written as :func:`write_parquet` writes a DataFrame."""
     import pyarrow.parquet as pq
+
+    from .owned import TOKEN_KEY, OwnedWrite
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        pq.write_table(arrow_table(df, meta), tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with OwnedWrite(path, register, on_finished) as w:
+        md = dict(table.schema.metadata or {})
+        md[TOKEN_KEY] = w.token.encode()
+        pq.write_table(table.replace_schema_metadata(md), w.fh, write_page_checksum=True)
     return path
 
 
 def _parts_of(path: Path) -> list[Path]:
-    """The Parquet parts of a dataset or parts directory (regular files only)."""
-    parts = sorted(p for p in path.glob("*.parquet") if p.is_file())
-    if not parts:
-        raise UserError(f"{path}: holds no finished chunks (no Parquet parts)")
-    return parts
+    """The sound Parquet parts of a sweep's dataset or parts directory, in
+    sample order: those its records prove unchanged (:mod:`quadsmc.store`)."""
+    st = _directory_state(path)[1]
+    if not st.ranges:
+        raise UserError(f"{path}: holds no sound part: {st.problems[0]}" if st.problems
+                        else f"{path}: holds no finished chunks (no Parquet parts)")
+    return [path / store.part_name(a, b) for a, b in st.ranges]
 
 
 def _read_table(path: Path, columns=None):
-    """One Parquet file, or a one-line UserError saying what is wrong with it."""
+    """One Parquet file, or a one-line UserError saying what is wrong with it
+    (its page checksums are verified as it is read)."""
     import pyarrow.parquet as pq
     try:
-        return pq.read_table(path, columns=columns)
+        return pq.read_table(path, columns=columns, page_checksum_verification=True)
     except Exception as exc:  # pyarrow raises several types for a damaged file
         what = "a damaged part" if path.parent.name.endswith(".parts") or \
-            (path.parent / "_quadsmc.json").exists() else "damaged or truncated"
+            (path.parent / owned.MANIFEST).exists() else "damaged or truncated"
         hint = "; --resume recomputes it" if what == "a damaged part" else ""
         raise UserError(f"{path}: {what} ({type(exc).__name__}: "
                         f"{' '.join(str(exc).split())[:120]}){hint}") from None
 
 
+def _directory_state(path: Path):
+    """(manifest metadata, store.PartsState) of a sweep's dataset or parts directory."""
+    rec, why = owned.load_records(path)
+    if rec is None:
+        raise UserError(f"{path}: not a quadsmc sweep directory ({why})")
+    meta = rec.get("meta")
+    if not isinstance(meta, dict) or not isinstance(meta.get("n_total"), int) \
+            or not isinstance(rec.get("sweep_digest"), str):
+        raise UserError(f"{path / owned.MANIFEST}: unreadable sweep description")
+    return meta, store.parts_state(path, rec["sweep_digest"], meta["n_total"], rec)
+
+
+def _ranges_of(ids: np.ndarray) -> list[tuple[int, int]]:
+    """Sorted distinct sample ids as maximal ranges [a, b)."""
+    if not len(ids):
+        return []
+    cut = np.flatnonzero(np.diff(ids) != 1) + 1
+    return [(int(g[0]), int(g[-1]) + 1) for g in np.split(ids, cut)]
+
+
+def _proven(meta: dict, done: list[tuple[int, int]], problems: list[str]) -> dict:
+    """``meta`` with ``complete``, ``n_done`` and ``missing`` as the rows prove them."""
+    n_total = int(meta.get("n_total", 0))
+    n_done = sum(b - a for a, b in done)
+    missing = store.missing_ranges(n_total, done)
+    return {**meta, "complete": not missing and n_done == n_total, "n_done": n_done,
+            "missing": [list(r) for r in missing], "unread": list(problems)}
+
+
 def read_meta(path: Path) -> dict:
-    """The quadsmc metadata of a Parquet file or dataset directory."""
+    """The quadsmc metadata of a Parquet file or dataset directory. For a
+    sweep, ``complete``, ``n_done`` and ``missing`` (sample ranges ``[a, b)``)
+    are what the rows prove, whatever the stored metadata says; ``unread``
+    lists the parts that were not counted, one line each."""
     import pyarrow.parquet as pq
     from .outputs import check_input
     path = check_input(Path(path))
-    info = path / "_quadsmc.json"
-    if path.is_dir() and info.exists():   # a dataset or parts directory of a sweep
-        try:
-            meta = json.loads(info.read_text())["meta"]
-            if not isinstance(meta, dict):
-                raise ValueError
-            return meta
-        except (OSError, ValueError, KeyError, TypeError):
-            raise UserError(f"{info}: unreadable sweep description") from None
+    if path.is_dir():                    # a dataset or parts directory of a sweep
+        meta, st = _directory_state(path)
+        return _proven(meta, st.ranges, st.problems)
     try:
-        if path.is_dir():
-            parts = sorted(path.glob("*.parquet"))
-            if not parts:
-                raise UserError(f"{path}: a directory with no Parquet parts")
-            schema = pq.read_schema(check_input(parts[0]))
-        else:
-            schema = pq.read_schema(path)
-    except UserError:
-        raise
+        f = pq.ParquetFile(path)
+        schema = f.schema_arrow
     except Exception as exc:  # pyarrow raises several types for a bad file
         raise UserError(f"{path}: not a readable Parquet file ({type(exc).__name__})") from None
     raw = (schema.metadata or {}).get(META_KEY)
@@ -211,10 +241,16 @@ def read_meta(path: Path) -> dict:
         raise UserError(f"{path}: not a quadsmc result (no 'quadsmc' metadata in the file)")
     try:
         meta = json.loads(raw)
-    except ValueError:
+    except (ValueError, RecursionError):
         meta = None
     if not isinstance(meta, dict):
         raise UserError(f"{path}: damaged quadsmc metadata")
+    if meta.get("kind") == "sweep" and "sample_id" in schema.names:
+        if not isinstance(meta.get("n_total"), int):
+            raise UserError(f"{path}: damaged quadsmc metadata (no whole n_total)")
+        ids = np.unique(_read_table(path, columns=["sample_id"]).column(0).to_numpy())
+        ids = ids[(ids >= 0) & (ids < meta["n_total"])]
+        return _proven(meta, _ranges_of(ids.astype(np.int64)), [])
     return meta
 
 

@@ -297,34 +297,49 @@ class Trajectory:
         """Write the standard figures into ``out_dir`` (made if missing) and
         return their paths: the paper's figures 4-15 (one PNG each),
         ``overview.png``, ``sliding.png``, and the tracking figures
-        ``path3d.png`` and ``tracking_error.png``. Existing figures there are
-        replaced only with ``overwrite``; otherwise nothing is written and a
-        UserError names one."""
-        import shutil
-        import tempfile
+        ``path3d.png`` and ``tracking_error.png``. An existing figure there is
+        replaced only with ``overwrite`` and only if quadsmc wrote it (its
+        write record still matches); otherwise nothing is written and a
+        UserError names it."""
+        from pathlib import Path
+
+        from .errors import UserError
+        from .outputs import OutputLock, temp_dir
+        from .owned import file_problem
+        out_dir = Path(out_dir)
+        with OutputLock(out_dir, option="plot") as lock:
+            tmp = temp_dir(out_dir, lock)
+            try:
+                names = sorted(p.name for p in self.draw_figures(tmp))
+                for n in names:
+                    target = out_dir / n
+                    if os.path.lexists(target):
+                        why = file_problem(target)
+                        if why or not overwrite:
+                            raise UserError(f"{target}: exists" + (
+                                f" and {why}; quadsmc replaces only what it can prove it wrote "
+                                "(move it away)" if why else "; pass overwrite=True to replace "
+                                "the figures"))
+                out_dir.mkdir(parents=True, exist_ok=True)
+                for n in names:
+                    os.replace(tmp / n, out_dir / n)
+                return [out_dir / n for n in names]
+            finally:
+                import shutil
+                shutil.rmtree(tmp, ignore_errors=True)
+                lock.register(tmp, False)
+
+    def draw_figures(self, out_dir) -> list:
+        """Draw the figures :meth:`plot` writes straight into the directory
+        ``out_dir`` (a new one of the caller's) and return their paths."""
         from pathlib import Path
 
         from .core import layout as L
-        from .errors import UserError
         from .path_plots import tracking_figures
         from .plots import trajectory_figures
         out_dir = Path(out_dir)
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.figs-"))
-        try:
-            refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
-            drawn = trajectory_figures(self.frame, refs, tmp) + tracking_figures(self.frame, tmp)
-            names = sorted(p.name for p in drawn)
-            taken = [n for n in names if (out_dir / n).exists()]
-            if taken and not overwrite:
-                raise UserError(f"{out_dir / taken[0]}: exists; pass overwrite=True to replace "
-                                "the figures")
-            out_dir.mkdir(parents=True, exist_ok=True)
-            for n in names:
-                os.replace(tmp / n, out_dir / n)
-            return [out_dir / n for n in names]
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+        refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
+        return trajectory_figures(self.frame, refs, out_dir) + tracking_figures(self.frame, out_dir)
 
     def to_xarray(self):
         """The trajectory as an ``xarray.Dataset`` over the dimension ``t``: one

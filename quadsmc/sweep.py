@@ -21,7 +21,6 @@ import json
 import math
 import os
 import re
-import shutil
 import signal
 import contextlib
 import functools
@@ -33,7 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import budget, outputs, results
+from . import budget, outputs, owned, results
+from .store import (DAMAGED, PartsState, done_ranges, missing_ranges, part_name,  # noqa: F401
+                    part_problem, parts_state, pending_chunks)
 from .console import SweepProgress as Progress  # Rich on a terminal, nothing otherwise
 from .core import layout as L
 from .errors import ParameterError, UserError, check_keys
@@ -548,6 +549,8 @@ class SweepResult:
     complete: bool
     seconds: float
     parts: Path | None = None
+    #: names left in the parts directory that quadsmc did not write (it stays)
+    left: list[str] = field(default_factory=list)
 
 
 def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: np.ndarray):
@@ -572,34 +575,6 @@ def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: 
     return label_modes(df)
 
 
-_PART = re.compile(r"part-(\d{9})-(\d{9})\.parquet$")
-
-
-def _part_name(a: int, b: int) -> str:
-    return f"part-{a:09d}-{b:09d}.parquet"
-
-
-def done_ranges(parts: Path) -> list[tuple[int, int]]:
-    out = []
-    for p in parts.glob("part-*.parquet"):
-        m = _PART.search(p.name)
-        if m:
-            out.append((int(m.group(1)), int(m.group(2))))
-    return sorted(out)
-
-
-def pending_chunks(n_total: int, done: list[tuple[int, int]], chunk: int) -> list[tuple[int, int]]:
-    """Chunks of at most ``chunk`` samples covering what ``done`` does not."""
-    todo, cur = [], 0
-    for a, b in sorted(done) + [(n_total, n_total)]:
-        while cur < a:
-            nxt = min(a, cur + chunk)
-            todo.append((cur, nxt))
-            cur = nxt
-        cur = max(cur, b)
-    return todo
-
-
 def _meta(defn: SweepDef, row: np.ndarray, *, complete: bool, n_done: int, chunk: int) -> dict:
     varied = set(defn.varied_names)
     return results.provenance(
@@ -610,52 +585,34 @@ def _meta(defn: SweepDef, row: np.ndarray, *, complete: bool, n_done: int, chunk
         varied=defn.varied_names)
 
 
-def _part_problem(path: Path, a: int, b: int, digest: str) -> str | None:
-    """None if ``path`` is a sound part of samples [a, b) of the sweep ``digest``."""
-    import pyarrow.parquet as pq
-    try:
-        f = pq.ParquetFile(path)
-        raw = (f.schema_arrow.metadata or {}).get(results.META_KEY)
-        if raw is None or json.loads(raw).get("sweep_digest") != digest:
-            return "belongs to another sweep"
-        if f.metadata.num_rows != b - a:
-            return f"holds {f.metadata.num_rows} rows, not {b - a}"
-        ids = f.read(columns=["sample_id"]).column(0).to_numpy()
-    except Exception as exc:  # pyarrow raises several types for a damaged file
-        return f"is damaged ({type(exc).__name__})"
-    if not np.array_equal(ids, np.arange(a, b)):
-        return f"does not hold samples {a}..{b - 1}"
-    return None
-
-
 def sound_parts(parts: Path, defn: SweepDef, repair: bool) -> list[tuple[int, int]]:
     """The parts of ``parts`` that belong to ``defn``, one per chunk, in order.
 
-    A damaged part, one of another sweep, or one overlapping an earlier one is
-    deleted when ``repair`` (under the output lock, before a resume: its
-    samples are recomputed), otherwise reported as one line."""
-    ranges = []
-    for a, b in done_ranges(parts):
-        f = parts / _part_name(a, b)
-        why = None if a < b <= defn.n_total else "is outside this sweep's samples"
-        why = why or _part_problem(f, a, b, defn.digest)
-        if why is None:
-            ranges.append((a, b))
-        elif repair:
-            f.unlink()
-        else:
-            raise UserError(f"{f}: {why}; run with --resume to recompute it")
-    kept, cur = [], 0
-    for a, b in sorted(ranges, key=lambda r: (r[0], -r[1])):
-        if a >= cur:
-            kept.append((a, b))
-            cur = b
-        elif repair:
-            (parts / _part_name(a, b)).unlink()
-        else:
-            raise UserError(f"{parts / _part_name(a, b)}: overlaps another part; "
-                            "run with --resume to repair")
-    return kept
+    Without ``repair`` any other part-named file is one line (UserError).
+    With ``repair`` (under the output lock, before a resume) a recorded part
+    that changed since it was written is set aside as ``<name>.damaged`` (kept,
+    never deleted: quadsmc deletes only what still matches its record) and
+    its samples are recomputed; a part-named file of nobody's record is left
+    alone, and refused only if its name is one this run must write."""
+    st = parts_state(parts, defn.digest, defn.n_total)
+    if not repair:
+        if st.problems:
+            raise UserError(st.problems[0] + "; run with --resume to recompute it")
+        return st.ranges
+    for name in st.damaged:
+        with contextlib.suppress(FileNotFoundError):
+            os.rename(parts / name, parts / (name + DAMAGED))
+            owned.journal_append(parts, {"file": name, "removed": True})
+    return st.ranges
+
+
+def _check_names_free(parts: Path, todo) -> None:
+    """No file of someone else's holds a part name this run will write."""
+    for a, b in todo:
+        p = parts / part_name(a, b)
+        if os.path.lexists(p):
+            raise UserError(f"{p}: a file quadsmc did not write has the name of a part it must "
+                            "write; move it away and rerun")
 
 
 @contextlib.contextmanager
@@ -673,11 +630,13 @@ def _signals_deferred():
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
-    """Stream the part files, in sample order, into one Parquet file (atomic).
+def merge_parts(parts: Path, out: Path, meta: dict, ranges=None, register=None) -> int:
+    """Stream the part files, in sample order, into one Parquet file (atomic,
+    with quadsmc's write token and page checksums).
 
-    Only parts carrying this sweep's digest (``meta["sweep_digest"]``), one per
-    chunk and holding exactly their chunk's samples, are accepted."""
+    Only parts the journal proves unchanged (their SHA-256), carrying this
+    sweep's digest (``meta["sweep_digest"]``), one per chunk and holding
+    exactly their chunk's samples, are accepted."""
     import pyarrow.parquet as pq
 
     from .frames import label_modes_arrow
@@ -688,44 +647,53 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
         if a < cur:
             raise UserError(f"{parts}: parts overlap at sample {a}; run with --resume to repair")
         cur = b
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    if not ranges:
+        return 0
+    rec, why = owned.read_manifest(parts)
+    if rec is None:
+        raise UserError(f"{parts}: {why}")
+    files = owned.recorded_files(parts, rec)
     n = 0
-    writer = None
-    try:
-        for a, b in ranges:
-            f = parts / _part_name(a, b)
-            try:
-                t = pq.read_table(f)
-                raw = (t.schema.metadata or {}).get(results.META_KEY)
-                ok = raw is not None and json.loads(raw).get("sweep_digest") == digest
-            except Exception as exc:
-                if isinstance(exc, OSError) and exc.errno:
-                    raise        # the disk, not the part
-                raise UserError(f"{f}: damaged part ({type(exc).__name__}); run with --resume "
-                                "to recompute it") from None
-            if not ok:
-                raise UserError(f"{f}: belongs to another sweep; run with --resume to recompute it")
-            if t.num_rows != b - a or not np.array_equal(t.column("sample_id").to_numpy(),
-                                                         np.arange(a, b)):
-                raise UserError(f"{f}: does not hold samples {a}..{b - 1}; run with --resume "
-                                "to recompute it")
-            t = label_modes_arrow(t)   # a part written before mode labels reads as a new one
-            if writer is None:
-                schema = t.schema.with_metadata({results.META_KEY: results.dumps(meta).encode()})
-                writer = pq.ParquetWriter(tmp, schema)
-            writer.write_table(t.cast(schema))
-            n += t.num_rows
-        if writer is not None:
-            writer.close()
-            writer = None
-            os.replace(tmp, out)
-    finally:
+    with owned.OwnedWrite(out, register) as w:
+        writer = None
+        try:
+            for a, b in ranges:
+                f = parts / part_name(a, b)
+                if not owned.entry_matches(f, files.get(f.name)):
+                    raise UserError(f"{f}: changed since quadsmc wrote it (its SHA-256 no longer "
+                                    "matches); run with --resume to recompute it")
+                try:
+                    t = pq.read_table(f, page_checksum_verification=True)
+                    raw = (t.schema.metadata or {}).get(results.META_KEY)
+                    ok = raw is not None and json.loads(raw).get("sweep_digest") == digest
+                except Exception as exc:
+                    if isinstance(exc, OSError) and exc.errno:
+                        raise        # the disk, not the part
+                    raise UserError(f"{f}: damaged part ({type(exc).__name__}); run with "
+                                    "--resume to recompute it") from None
+                if not ok:
+                    raise UserError(f"{f}: belongs to another sweep; run with --resume to "
+                                    "recompute it")
+                if t.num_rows != b - a or not np.array_equal(t.column("sample_id").to_numpy(),
+                                                             np.arange(a, b)):
+                    raise UserError(f"{f}: does not hold samples {a}..{b - 1}; run with --resume "
+                                    "to recompute it")
+                t = label_modes_arrow(t)   # a part written before mode labels reads as a new one
+                if writer is None:
+                    schema = t.schema.with_metadata({
+                        results.META_KEY: results.dumps(meta).encode(),
+                        owned.TOKEN_KEY: w.token.encode()})
+                    writer = pq.ParquetWriter(w.fh, schema, write_page_checksum=True)
+                writer.write_table(t.cast(schema))
+                n += t.num_rows
+        except BaseException:
+            with _signals_deferred():
+                if writer is not None:
+                    with contextlib.suppress(Exception):
+                        writer.close()
+            raise
         with _signals_deferred():
-            if writer is not None:
-                with contextlib.suppress(Exception):
-                    writer.close()
-            with contextlib.suppress(OSError):
-                tmp.unlink()
+            writer.close()
     return n
 
 
@@ -734,12 +702,10 @@ def parts_dir(out: Path) -> Path:
 
 
 def _check_parts(parts: Path, defn: SweepDef) -> None:
-    info = parts / INFO
-    try:
-        stored = json.loads(info.read_text())
-    except (OSError, ValueError):
-        raise UserError(f"{parts}: not a quadsmc sweep (no readable {INFO})") from None
-    if not isinstance(stored, dict) or stored.get("sweep_digest") != defn.digest:
+    rec, why = owned.read_manifest(parts)
+    if rec is None:
+        raise UserError(f"--resume: {parts} {why}; quadsmc continues only what it wrote")
+    if rec.get("sweep_digest") != defn.digest:
         raise UserError(f"--resume: {parts} holds a different sweep (definition, n or seed differ); "
                         "run it with the same arguments, or start afresh without --resume")
 
@@ -749,14 +715,11 @@ def find_resumable(defn: SweepDef, root: Path = Path("results"),
     """The newest unfinished sweep under ``root`` holding this very sweep, as its
     output path (a ``*.parquet.parts`` directory, or a dataset directory)."""
     best = None
-    for parts in root.glob(f"{defn.name}-*"):
-        if not parts.is_dir() or parts.name.endswith(".parts") != single_file:
+    for parts in root.glob(f"{outputs.glob_escape(defn.name)}-*"):
+        if not parts.is_dir() or parts.is_symlink() or parts.name.endswith(".parts") != single_file:
             continue
-        try:
-            stored = json.loads((parts / INFO).read_text())
-        except (OSError, ValueError):
-            continue
-        if stored.get("sweep_digest") == defn.digest:
+        rec, _ = owned.read_manifest(parts)
+        if rec is not None and rec.get("sweep_digest") == defn.digest:
             if best is None or parts.stat().st_mtime > best.stat().st_mtime:
                 best = parts
     if best is None:
@@ -786,7 +749,7 @@ class _Terminate:
         return False
 
 
-INFO = "_quadsmc.json"   # in a parts or dataset directory: the sweep, its digest, completeness
+INFO = owned.MANIFEST   # in a parts or dataset directory: the sweep, its digest, completeness
 
 
 def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None,
@@ -817,16 +780,12 @@ def local_executor(todo, compute):
         yield a, b, compute(a, b)
 
 
-def _write_info(target: Path, defn: SweepDef, meta: dict) -> None:
-    """The directory's marker: the sweep, its digest and the metadata."""
-    tmp = target / f".{INFO}.tmp"
-    try:
-        tmp.write_text(results.dumps({"sweep_digest": defn.digest, "sweep": defn.to_dict(),
-                                      "meta": meta, "files": []}))
-        os.replace(tmp, target / INFO)
-    finally:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+def _write_info(target: Path, defn: SweepDef, meta: dict, register=None) -> None:
+    """The directory's manifest: the sweep, its digest and the metadata (its
+    parts are recorded in the journal beside it)."""
+    owned.write_manifest(target, {"kind": "sweep-parts", "sweep_digest": defn.digest,
+                                  "sweep": defn.to_dict(), "meta": meta},
+                         register=register, journal=True)
 
 
 class _WriteFailed(Exception):
@@ -879,106 +838,147 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
     try:
         if hasattr(executor, "start"):
             executor.start()                # e.g. connect to a cluster, before writing
-        with outputs.OutputLock(out):
-            return _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume,
-                               overwrite, progress, executor, single_file, companions, t0,
-                               paths)
+        with outputs.OutputLock(out) as lock:
+            return _Locked(defn, out, parts, values, row, chunk_size, n_threads, single_file,
+                           paths, lock).run(resume, overwrite, progress, executor, t0)
     finally:
         if hasattr(executor, "close"):
             executor.close()
 
 
-def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, overwrite,
-                progress, executor, single_file, companions, t0, paths) -> SweepResult:
-    fresh = False
-    if resume and parts.is_dir():
-        _check_parts(parts, defn)
-    elif resume and single_file and os.path.lexists(out):
-        meta = results.read_meta(out)
-        if meta.get("sweep_digest") != defn.digest:
-            raise UserError(f"--resume: {out} holds a different sweep")
-        if meta.get("complete"):
-            return SweepResult(out, defn.n_total, defn.n_total, True, 0.0)
-        raise UserError(f"--resume: {out} is incomplete but its parts directory {parts} is gone")
-    else:
-        outputs.check_target(out, overwrite=overwrite, companions=companions)  # under the lock
+class _Locked:
+    """One sweep's writing, under its output lock: the parts, the merge, the
+    clean-up (run_sweep's body)."""
+
+    def __init__(self, defn, out, parts, values, row, chunk_size, n_threads, single_file,
+                 paths, lock):
+        self.defn, self.out, self.parts = defn, out, parts
+        self.values, self.row, self.chunk_size, self.n_threads = values, row, chunk_size, n_threads
+        self.single_file, self.paths, self.lock = single_file, paths, lock
+        self.companions = (parts,) if single_file else ()
+        self.fresh = False
+
+    def _prepare(self, resume: bool, overwrite: bool) -> SweepResult | None:
+        defn, out, parts = self.defn, self.out, self.parts
+        if resume and parts.is_dir():
+            _check_parts(parts, defn)
+            if self.single_file and os.path.lexists(out):
+                why = outputs.not_ours(out)     # the merge will replace it
+                if why:
+                    raise UserError(f"--out {out}: exists and {why}; quadsmc replaces only what "
+                                    "it can prove it wrote (move it away)")
+            return None
+        if resume and self.single_file and os.path.lexists(out):
+            meta = results.read_meta(out)
+            if meta.get("sweep_digest") != defn.digest:
+                raise UserError(f"--resume: {out} holds a different sweep")
+            if meta.get("complete"):
+                return SweepResult(out, defn.n_total, defn.n_total, True, 0.0)
+            raise UserError(f"--resume: {out} is incomplete but its parts directory {parts} "
+                            "is gone")
+        outputs.check_target(out, overwrite=overwrite, companions=self.companions)  # under the lock
         for p in (parts, out):
             if os.path.lexists(p):
                 outputs.remove(p)
         try:
             parts.mkdir()
-            fresh = True
-            _write_info(parts, defn, _meta(defn, row, complete=False, n_done=0, chunk=chunk_size))
+            self.fresh = True
+            _write_info(parts, defn, self._meta(False, 0), self.lock.register)
         except OSError as exc:
-            if fresh:
-                shutil.rmtree(parts, ignore_errors=True)
+            if self.fresh:
+                owned.remove_owned_dir(parts)
+                with contextlib.suppress(OSError):
+                    parts.rmdir()
             raise UserError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+        return None
 
-    done = sound_parts(parts, defn, repair=True)
-    n_done = sum(b - a for a, b in done)
-    todo = pending_chunks(defn.n_total, done, chunk_size)
-    bar = Progress(defn.n_total, progress, already=n_done)
-    part_meta = _meta(defn, row, complete=False, n_done=0, chunk=chunk_size)
+    def _meta(self, complete: bool, n_done: int) -> dict:
+        return _meta(self.defn, self.row, complete=complete, n_done=n_done, chunk=self.chunk_size)
 
-    def compute(a, b):
-        return compute_chunk(defn, values, row, a, b, n_threads, paths)
+    def _write_part(self, a: int, b: int, df, part_meta) -> None:
+        name = part_name(a, b)
 
-    def finish(complete: bool) -> int:
-        ranges = sound_parts(parts, defn, repair=False)
+        def journal(tmp):       # before the part takes its name: every part is recorded
+            owned.journal_append(self.parts, {"file": name, **owned.file_entry(tmp)})
+        results.write_parquet(df, self.parts / name, part_meta, register=self.lock.register,
+                              on_finished=journal)
+
+    def _finish(self, complete: bool) -> tuple[int, list[str]]:
+        defn, parts = self.defn, self.parts
+        ranges = parts_state(parts, defn.digest, defn.n_total).ranges
         k = sum(b - a for a, b in ranges)
         if complete and k != defn.n_total:   # pragma: no cover - a part vanished mid-run
             raise UserError(f"{parts}: holds {k} of {defn.n_total} samples at the end; "
                             "run with --resume to recompute the rest")
-        meta = _meta(defn, row, complete=complete, n_done=k, chunk=chunk_size)
-        if single_file:
+        meta = self._meta(complete, k)
+        left: list[str] = []
+        if self.single_file:
             if k:
-                merge_parts(parts, out, meta, ranges)
+                merge_parts(parts, self.out, meta, ranges, register=self.lock.register)
             if complete:
-                shutil.rmtree(parts)
+                left = owned.remove_owned_dir(parts)
         else:
-            _write_info(parts, defn, meta)
-        return k
+            _write_info(parts, defn, meta, self.lock.register)
+        return k, left
 
-    def kept() -> int:
-        return sum(b - a for a, b in done_ranges(parts))
+    def run(self, resume, overwrite, progress, executor, t0) -> SweepResult:
+        done_result = self._prepare(resume, overwrite)
+        if done_result is not None:
+            return done_result
+        defn, out, parts = self.defn, self.out, self.parts
+        done = sound_parts(parts, defn, repair=True)
+        n_done = sum(b - a for a, b in done)
+        todo = pending_chunks(defn.n_total, done, self.chunk_size)
+        _check_names_free(parts, todo)
+        bar = Progress(defn.n_total, progress, already=n_done)
+        part_meta = self._meta(False, 0)
 
-    def disk_error(exc, what) -> UserError:
-        bar.close()
-        k = kept()
-        why = exc.strerror or str(exc).split("\n")[0]
-        return UserError(f"--out {out}: {why} while {what}; the {k} finished samples are kept in "
-                         f"{parts}: free some space and rerun with --resume --out {out}")
+        def compute(a, b):
+            return compute_chunk(defn, self.values, self.row, a, b, self.n_threads, self.paths)
 
-    try:
-        with _Terminate():
-            for a, b, metrics in (executor or local_executor)(todo, compute):
-                df = chunk_frame(defn, values, row, a, b, metrics)
-                try:
-                    results.write_parquet(df, parts / _part_name(a, b), part_meta)
-                except OSError as exc:
-                    raise _WriteFailed(exc, f"writing samples {a}..{b - 1}") from None
-                bar.update(b - a)
-    except KeyboardInterrupt as exc:
+        def disk_error(exc, what) -> UserError:
+            bar.close()
+            k = sum(b - a for a, b in done_ranges(parts))
+            why = exc.strerror or str(exc).split("\n")[0]
+            return UserError(f"--out {out}: {why} while {what}; the {k} finished samples are kept "
+                             f"in {parts}: free some space and rerun with --resume --out {out}")
+
+        try:
+            with _Terminate():
+                for a, b, metrics in (executor or local_executor)(todo, compute):
+                    df = chunk_frame(defn, self.values, self.row, a, b, metrics)
+                    try:
+                        self._write_part(a, b, df, part_meta)
+                    except OSError as exc:
+                        raise _WriteFailed(exc, f"writing samples {a}..{b - 1}") from None
+                    bar.update(b - a)
+        except KeyboardInterrupt as exc:
+            bar.close()
+            try:
+                k, _ = self._finish(complete=False)
+            except OSError as err:
+                raise disk_error(err, "merging the finished chunks") from None
+            res = SweepResult(out, k, defn.n_total, False, time.perf_counter() - t0, parts)
+            raise type(exc)(res) from None
+        except _WriteFailed as exc:
+            raise disk_error(*exc.args) from None
+        except BaseException:
+            bar.close()
+            if self.fresh and not done_ranges(parts):   # nothing finished: leave nothing behind
+                owned.remove_owned_dir(parts)
+            raise
         bar.close()
         try:
-            k = finish(complete=False)
+            _, left = self._finish(complete=True)
         except OSError as err:
-            raise disk_error(err, "merging the finished chunks") from None
-        res = SweepResult(out, k, defn.n_total, False, time.perf_counter() - t0, parts)
-        raise type(exc)(res) from None
-    except _WriteFailed as exc:
-        raise disk_error(*exc.args) from None
-    except BaseException:
-        bar.close()
-        if fresh and kept() == 0:   # nothing finished: leave nothing behind
-            shutil.rmtree(parts, ignore_errors=True)
-        raise
-    bar.close()
-    try:
-        finish(complete=True)
-    except OSError as err:
-        raise disk_error(err, "merging the parts") from None
-    return SweepResult(out, defn.n_total, defn.n_total, True, time.perf_counter() - t0)
+            raise disk_error(err, "merging the parts") from None
+        if left:
+            warnings.warn(f"{parts}: kept, because it holds {len(left)} file(s) quadsmc did not "
+                          f"write or could not verify ({', '.join(left[:3])}"
+                          f"{', ...' if len(left) > 3 else ''}); the result is complete in {out}",
+                          stacklevel=2)
+        return SweepResult(out, defn.n_total, defn.n_total, True, time.perf_counter() - t0,
+                           left=left)
 
 
 def sweep(definition: SweepDef | Mapping | str | Path, *, out: Path | None = None,

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import results
+from . import outputs, owned, results
 from .core import layout as L
 from .errors import ParameterError, UserError, check_keys
 from .params import (MODE, NATURAL, NONNEG, ODD, POS, POS_INF, POSINT, ANGLE, SPECS, column,
@@ -1192,19 +1192,9 @@ def history_figure(tdef: TuneDef, df, defaults: Mapping[str, float], path_stem: 
         ax.legend(fontsize=7, loc="best")
     axes[-1, 0].set_xlabel("trial")
     fig.suptitle(f"tuning '{tdef.name}': optimisation history", fontsize=10)
-    return _save(plt, fig, path_stem, fmt)
-
-
-def _save(plt, fig, path_stem: Path, fmt) -> list[Path]:
-    """Write ``fig`` as PATH_STEM.<ext> for each format in ``fmt`` and close it."""
+    from .plots import save_figure
     fig.tight_layout()
-    out = []
-    for ext in fmt:
-        p = path_stem.with_name(path_stem.name + f".{ext}")
-        fig.savefig(p, dpi=110)
-        out.append(p)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path_stem, fmt)
 
 
 def pareto_figure(tdef: TuneDef, df, front: list[int], defaults: Mapping[str, float],
@@ -1238,7 +1228,9 @@ def pareto_figure(tdef: TuneDef, df, front: list[int], defaults: Mapping[str, fl
                 (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
         ax.legend(fontsize=7, loc="best")
     fig.suptitle(f"tuning '{tdef.name}': Pareto front on the tuning scenarios", fontsize=10)
-    return _save(plt, fig, path_stem, fmt)
+    from .plots import save_figure
+    fig.tight_layout()
+    return save_figure(fig, path_stem, fmt)
 
 
 # ---------------------------------------------------------------------------
@@ -1314,10 +1306,8 @@ def _scenario_toml(defn: SweepDef, path: Path) -> Path:
     for e in d["vary"]:
         lines += ["", f"[vary.{json.dumps(e['name'])}]"]
         lines += [f"{k} = {val(v)}" for k, v in e.items() if k != "name"]
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-    return path
+    from .owned import write_text_with_token
+    return write_text_with_token(path, lambda token: "\n".join([*lines, "", f"# {token}"]) + "\n")
 
 
 def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: int | None = None,
@@ -1338,27 +1328,118 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
     scorer = Scorer(tdef, n_threads=n_threads)      # validates the scenario set
     scorer.check_ranges()
     vdef = tdef.validation_def() if validate else None
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a directory")
+    _tune_dir_records(out)                       # before anything is written
     url = storage or f"sqlite:///{out / 'study.db'}"
     if storage is not None:
         storage_obj = open_storage(url)          # before anything is written
-    created = not out.exists()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"--out {out}: cannot create ({exc.strerror})") from None
-    try:
-        if storage is None:
-            storage_obj = open_storage(url)
-        with _claim_lock(url):
-            study = load_study(tdef, storage_obj, optuna)
-            stale = fail_stale_trials(study, optuna, locked=sqlite_path(url) is not None)
-    except UserError:
-        if created:                  # bad input: leave nothing behind
-            import shutil
-            shutil.rmtree(out, ignore_errors=True)
-        raise
+    with outputs.OutputLock(out) as lock:
+        prior = _tune_dir_records(out)           # again, under the lock
+        tdir = _TuneDir(out, prior, tdef)
+        try:
+            if prior is None:
+                try:
+                    out.mkdir()
+                except OSError as exc:
+                    raise UserError(f"--out {out}: cannot create ({exc.strerror})") from None
+                tdir.record()                    # the directory is quadsmc's from now on
+            if storage is None:
+                storage_obj = open_storage(url)
+                tdir.record()                    # the database is recorded by its inode
+            with _claim_lock(url):
+                study = load_study(tdef, storage_obj, optuna)
+                stale = fail_stale_trials(study, optuna, locked=sqlite_path(url) is not None)
+        except UserError:
+            if prior is None and out.is_dir():   # bad input: leave nothing behind
+                with contextlib.suppress(OSError):
+                    _close_storage(locals().get("storage_obj"))
+                owned.remove_owned_dir(out)
+            raise
+        try:
+            return _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef,
+                                n_threads, svg, echo, progress, t_run, tdir)
+        finally:
+            tdir.record()
+
+
+def _close_storage(storage_obj) -> None:
+    engine = getattr(storage_obj, "engine", None)
+    if engine is not None:
+        engine.dispose()
+
+
+#: files SQLite and the claim lock make beside a study database
+_SQLITE_COMPANIONS = ("-wal", "-shm", "-journal", ".lock")
+
+
+def _tune_dir_records(out: Path) -> dict | None:
+    """None if ``out`` does not exist yet; the manifest of a tuning directory
+    quadsmc made there; else a one-line UserError. ``tune --out`` follows the
+    rule of every command: quadsmc writes only into what it can prove it made,
+    and only while nothing there is someone else's."""
+    out = Path(out)
+    if str(out) in ("", ".") or outputs._protected(out):
+        raise UserError(f"--out {out}: is the current directory or a parent of it; quadsmc "
+                        "never writes into those (name a new directory)")
+    if not os.path.lexists(out):
+        return None
+    if os.path.islink(out):
+        raise UserError(f"--out {out}: is a symbolic link; quadsmc neither writes through nor "
+                        "replaces links (give the real path)")
+    if not os.path.isdir(out):
+        raise UserError(f"--out {out}: exists and is not a directory")
+    rec, why = owned.read_manifest(out)
+    if rec is None:
+        raise UserError(f"--out {out}: exists and {why}; quadsmc writes only into a directory "
+                        "it made (name a new directory, or the --out of an earlier tune run)")
+    if rec.get("kind") != "tune":
+        raise UserError(f"--out {out}: is a quadsmc {rec.get('kind', 'output')} directory, not a "
+                        "tuning one (name a new directory)")
+    foreign = owned.foreign_entries(out, rec, allow=_companion_of(rec))
+    if foreign:
+        raise UserError(f"--out {out}: holds {foreign[0]!r}, which quadsmc did not write or which "
+                        "changed since; quadsmc writes only where nothing is someone else's "
+                        "(move it away or name a new directory)")
+    return rec
+
+
+def _companion_of(rec: dict):
+    """Names SQLite makes beside a recorded database (its journal, WAL, lock)."""
+    dbs = [n for n, e in rec.get("files", {}).items() if isinstance(e, dict) and "ino" in e]
+    return lambda name: any(name == db + c for db in dbs for c in _SQLITE_COMPANIONS)
+
+
+class _TuneDir:
+    """The records of a tuning directory: what this and earlier runs wrote."""
+
+    def __init__(self, out: Path, prior: dict | None, tdef):
+        self.out, self.tdef = Path(out), tdef
+        self.files = dict(prior.get("files", {})) if prior else {}
+        self.written: set[str] = set()
+
+    def wrote(self, *paths) -> None:
+        for p in paths:
+            p = Path(p)
+            if p.parent == self.out:
+                self.written.add(p.name)
+
+    def record(self) -> None:
+        """(Re)write the manifest: the files this run wrote, the study
+        database by its inode, and what earlier runs wrote that is unchanged."""
+        if not self.out.is_dir():
+            return
+        files = {n: e for n, e in self.files.items() if owned.entry_matches(self.out / n, e)}
+        for name in sorted(self.written):
+            if os.path.lexists(self.out / name):
+                files[name] = owned.file_entry(self.out / name)
+        if os.path.isfile(self.out / "study.db") and not os.path.islink(self.out / "study.db"):
+            files["study.db"] = owned.inode_entry(self.out / "study.db")
+        self.files = files
+        owned.write_manifest(self.out, {"kind": "tune", "name": self.tdef.name,
+                                        "tune_digest": self.tdef.digest}, files=files)
+
+
+def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n_threads, svg,
+                 echo, progress, t_run, tdir) -> TuneResult:
     if stale:
         echo(f"marked {stale} trial(s) of a killed run as FAIL")
     n_before = sum(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False))
@@ -1372,12 +1453,13 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
     except KeyboardInterrupt:
         with contextlib.suppress(Exception):
             df = trials_frame(tdef, study, optuna)
-            _write_trials(tdef, df, out, url)
+            tdir.wrote(_write_trials(tdef, df, out, url))
         raise
     t_io = time.perf_counter()
     df = trials_frame(tdef, study, optuna)
     files = [_write_trials(tdef, df, out, url)]
     files.append(_scenario_toml(tdef.scenarios, out / "scenarios.toml"))
+    tdir.wrote(*files)
     timing.io += time.perf_counter() - t_io
     best, feasible = best_trials(tdef, df)
     res = TuneResult(out, df, best, feasible, None, timing, files)
@@ -1407,11 +1489,9 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
         f"on its tuning set ({scorer.defn.n_total} scenarios, seed {tdef.scenarios.seed}): {summary}",
         "use: quadsweep amplitude --params best.toml   (--set still overrides a value)"]))
     if len(best) > 1:
-        pdir = out / "pareto"
-        pdir.mkdir(exist_ok=True)
-        for k in best:
-            write_params_file(pdir / f"trial-{k}.toml", candidate_report(tdef, byn.loc[k]),
-                              [f"Pareto-optimal gains of tuning '{tdef.name}', trial {k}"])
+        _write_pareto_dir(out / "pareto", tdef, best, byn)
+        tdir.wrote(out / "pareto")
+    tdir.wrote(*files)
     timing.io += time.perf_counter() - t_io
     echo(("best trial " if len(best) == 1 else f"{len(best)} Pareto-optimal trials, first ")
          + f"{best[0]}: " + ", ".join(f"{k} = {v}" for k, v in candidate_report(tdef, head).items())
@@ -1427,9 +1507,9 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
             tuning_scores[label] = _stored_score(tdef, byn.loc[k], scorer)
         vt = validate_candidates(tdef, listing, tuning_scores, vdef, n_threads=n_threads)
         t_io = time.perf_counter()
-        vpath = out / "validation.csv"
-        vt.to_csv(vpath, index=False)
+        vpath = owned.write_bytes(out / "validation.csv", vt.to_csv(index=False).encode())
         files.append(vpath)
+        tdir.wrote(vpath)
         timing.io += time.perf_counter() - t_io
         res.validation = vt
         _print_validation(tdef, vt, vdef, scorer.defn, echo)
@@ -1438,6 +1518,22 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
     echo(timing.line())
     res.files = files
     return res
+
+
+def _write_pareto_dir(pdir: Path, tdef, best, byn) -> None:
+    """``pareto/``: one parameter file per Pareto-optimal trial, a directory
+    with a manifest of its own (the previous run's set is replaced: it was
+    checked quadsmc's and unchanged before this run began)."""
+    from .paramfile import write_params_file
+    if os.path.lexists(pdir):
+        owned.remove_owned_dir(pdir)
+    pdir.mkdir()
+    names = []
+    for k in best:
+        names.append(write_params_file(pdir / f"trial-{k}.toml", candidate_report(tdef, byn.loc[k]),
+                                       [f"Pareto-optimal gains of tuning '{tdef.name}', trial {k}"]).name)
+    owned.write_manifest(pdir, {"kind": "tune-pareto"},
+                         files={n: owned.file_entry(pdir / n) for n in names})
 
 
 def _stored_score(tdef: TuneDef, row, scorer: Scorer) -> Score:

@@ -319,7 +319,7 @@ def test_sigterm_outside_a_sweep_exits_143_and_leaves_nothing(tmp_path):
     out = tmp_path / "long"
     proc = _spawn(["simulate", "--set", "sim.horizon=1000", "--every", 10000, "--out", out],
                   tmp_path)
-    lock = tmp_path / ".long.lock"
+    lock = tmp_path / ".long.quadsmc-lock"
     t0 = time.time()
     while not lock.exists():
         assert proc.poll() is None, proc.communicate()

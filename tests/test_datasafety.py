@@ -136,13 +136,26 @@ def test_merge_takes_only_this_studys_parts_one_per_chunk(tmp_path):
     (parts / foreign.name).write_bytes(foreign.read_bytes())      # another study's part
     (parts / "part-000000002-000000004.parquet").write_bytes(
         (parts / "part-000000000-000000005.parquet").read_bytes())  # an overlapping one
+    theirs = {n: (parts / n).read_bytes() for n in (foreign.name, "part-000000002-000000004.parquet")}
     meta = {"sweep_digest": d.digest}
-    with pytest.raises(UserError, match="another sweep|overlap|does not hold"):
-        merge_parts(parts, tmp_path / "m.parquet", meta)
-    assert not (tmp_path / "m.parquet").exists()
-    res = run_sweep(d, out, chunk_size=5, resume=True)           # repairs and recomputes
-    assert res.complete
+    # neither file is in the parts journal: the merge takes only the two recorded parts
+    assert merge_parts(parts, tmp_path / "m.parquet", meta) == 10
+    merged = pd.read_parquet(tmp_path / "m.parquet")
+    assert merged["sample_id"].tolist() == list(range(10))
+    # a resume must write samples 10..14, whose part name a file of someone else's holds
+    with pytest.raises(UserError, match="part-000000010-000000015.parquet: a file quadsmc did not "
+                                        "write has the name of a part it must write"):
+        run_sweep(d, out, chunk_size=5, resume=True)
+    (parts / foreign.name).rename(tmp_path / "moved-away.parquet")
+    with pytest.warns(UserWarning, match="kept, because it holds 1 file"):
+        res = run_sweep(d, out, chunk_size=5, resume=True)           # recomputes the rest
+    assert res.complete and res.left == ["part-000000002-000000004.parquet"]
     pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
+    # the user's files are as they were; quadsmc's parts and records are gone
+    assert sorted(os.listdir(parts)) == ["part-000000002-000000004.parquet"]
+    assert (parts / "part-000000002-000000004.parquet").read_bytes() == \
+        theirs["part-000000002-000000004.parquet"]
+    assert (tmp_path / "moved-away.parquet").read_bytes() == theirs[foreign.name]
 
 
 # --------------------------------------------------------------------------
@@ -376,15 +389,22 @@ def test_damaged_results_are_one_line_and_resume_recomputes(tmp_path):
     parts = tmp_path / "part.parquet.parts"
     (parts / "part-000000000-000000004.parquet").write_bytes(b"")
     (parts / "part-000000004-000000008.parquet").write_bytes(b"PAR1 not really")
-    one_line_refusal(invoke("summarize", parts), "damaged part")
-    stale = [tmp_path / ".part.parquet.tmp-999999", parts / ".part-000000000-000000004.parquet.tmp-1"]
-    for s in stale:        # what a second Ctrl-C during a merge could leave behind
+    one_line_refusal(invoke("summarize", parts), "changed since quadsmc wrote it")
+    # files a user made with names like quadsmc's old temporary files are the user's
+    lookalike = [tmp_path / ".part.parquet.tmp-999999", parts / ".part-000000000-000000004.parquet.tmp-1"]
+    for s in lookalike:
         s.write_bytes(b"half")
     r = invoke("amplitude", "--n", 12, "--seed", 4, *TINY, "--chunk-size", 4, "--out", out,
                "--resume", "-q")
     assert r.exit_code == 0, r.output
     pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
-    assert not any(s.exists() for s in stale)
+    assert all(s.read_bytes() == b"half" for s in lookalike)
+    # the two damaged parts were set aside, never deleted, and the directory kept for them
+    assert "kept, because it holds 3 file(s)" in r.stderr
+    assert sorted(os.listdir(parts)) == [".part-000000000-000000004.parquet.tmp-1",
+                                         "part-000000000-000000004.parquet.damaged",
+                                         "part-000000004-000000008.parquet.damaged"]
+    assert (parts / "part-000000004-000000008.parquet.damaged").read_bytes() == b"PAR1 not really"
 
 
 def _free_port():
@@ -485,12 +505,12 @@ def test_figures_and_tables_beside_a_result_replace_only_our_own(tmp_path):
     r = invoke(*args, "--overwrite")               # our own figures: replaced
     assert r.exit_code == 0, r.output
     (tmp_path / "amp-histograms.png").write_bytes(b"the user's picture")
-    one_line_refusal(invoke("plot", out), "amp-histograms.png: exists and was not written")
+    one_line_refusal(invoke("plot", out), "amp-histograms.png: exists and carries no quadsmc write record")
     assert (tmp_path / "amp-histograms.png").read_bytes() == b"the user's picture"
     cmp = tmp_path / "c.parquet"
     (tmp_path / "c-compare.csv").write_text("my,own,table\n")
     one_line_refusal(invoke("compare", "--n", 1, *TINY, "--out", cmp, "-q", "--no-plots"),
-                     "c-compare.csv: exists and was not written")
+                     "c-compare.csv: exists and is not the comparison table quadsmc made")
     assert (tmp_path / "c-compare.csv").read_text() == "my,own,table\n"
     assert not cmp.exists()                        # refused before anything ran
     (tmp_path / "c-compare.csv").unlink()

@@ -148,14 +148,19 @@ def test_a_resume_merges_old_float_parts_with_new_label_parts(tmp_path):
     defn = SweepDef.load("switching", n=2, overrides=["sim.horizon=0.3"])
     out = tmp_path / "s.parquet"
     res = run_sweep(defn, tmp_path / "full.parquet", chunk_size=2)
+    from quadsmc import owned
     parts = parts_dir(out)
     parts.mkdir()
     full = pq.read_table(res.path)
     meta = json.loads(full.schema.metadata[results.META_KEY])
+    owned.write_manifest(parts, {"sweep_digest": defn.digest, "meta": meta}, journal=True)
     for a in range(0, 6, 2):
         piece = full.slice(a, 2).replace_schema_metadata(full.schema.metadata)
         pq.write_table(piece, parts / f"part-{a:09d}-{a + 2:09d}.parquet")
     _old_style(parts / "part-000000000-000000002.parquet", parts / "part-000000000-000000002.parquet")
+    for a in range(0, 6, 2):          # recorded in the journal, as a sweep records its parts
+        name = f"part-{a:09d}-{a + 2:09d}.parquet"
+        owned.journal_append(parts, {"file": name, **owned.file_entry(parts / name)})
     assert merge_parts(parts, out, meta) == 6
     a, _ = results.read_results(out)
     b, _ = results.read_results(res.path)

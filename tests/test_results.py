@@ -3,6 +3,9 @@ grids kept apart, units, binomial intervals and feasibility. Synthetic result
 frames written with results.write_parquet keep these tests fast."""
 import json
 import math
+import re
+
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -367,7 +370,10 @@ def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkey
     real = matplotlib.figure.Figure.savefig
 
     def keep(self, path, *a, **k):
-        seen.append((str(path), self.axes))
+        # quadsmc saves into a temporary file (.<name>.quadsmc-tmp-...) renamed over <name>
+        tmp = Path(getattr(path, "name", path))
+        name = re.sub(r"^\.(.*)\.quadsmc-tmp-\d+-[0-9a-f]+$", r"\1", tmp.name)
+        seen.append((str(tmp.with_name(name)), self.axes))
         return real(self, path, *a, **k)
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
     written = plots.trajectory_figures(frame, dict.fromkeys(L.CHANNELS, 0.0), tmp_path)
@@ -482,7 +488,7 @@ def test_report_refuses_to_replace_a_file_it_did_not_write(tmp_path, amp_file):
     foreign = tmp_path / "mine.html"
     foreign.write_text("<p>my notes</p>")
     r = invoke("report", amp_file, "--out", foreign)
-    assert r.exit_code == 2 and r.output.count("\n") == 1 and "not written by quadsmc" in r.output
+    assert r.exit_code == 2 and r.output.count("\n") == 1 and "carries no quadsmc write record" in r.output
     assert foreign.read_text() == "<p>my notes</p>"
     r = invoke("report", amp_file, "--out", tmp_path / "x.png")
     assert r.exit_code == 2 and "an .html file" in r.output

@@ -378,11 +378,11 @@ def test_existing_out_is_not_overwritten(tmp_path):
     out = tmp_path / "o.parquet"
     out.write_text("precious")
     r = invoke("amplitude", "--n", 4, "--set", "sim.horizon=0.1", "--out", out)
-    assert r.exit_code == 2 and "not a quadsmc result" in r.output
+    assert r.exit_code == 2 and "carries no quadsmc write record" in r.output
     assert out.read_text() == "precious"
     # not ours: --overwrite does not replace it either
     r = invoke("amplitude", "--n", 4, "--set", "sim.horizon=0.1", "--out", out, "--overwrite")
-    assert r.exit_code == 2 and "not a quadsmc result" in r.output
+    assert r.exit_code == 2 and "carries no quadsmc write record" in r.output
     assert out.read_text() == "precious"
     ours = tmp_path / "ours.parquet"
     r = invoke("amplitude", "--n", 4, "--set", "sim.horizon=0.1", "--out", ours)

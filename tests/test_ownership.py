@@ -1,0 +1,355 @@
+"""Ownership you can prove (docs/data-safety.md, quadsmc/owned.py): quadsmc
+deletes, replaces or writes into only what it can show it created; a copy a
+user made of a quadsmc file is the user's; one lock covers everything a run
+writes; a part that changed is never merged.
+
+Each test names the way a user's data was lost before, and holds the class:
+the user's files are byte-identical afterwards."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from quadsmc import owned, results
+from quadsmc.cli import app
+from quadsmc.outputs import lock_path
+from quadsmc.studies import amplitude
+from quadsmc.sweep import run_sweep, sweep
+
+runner = CliRunner()
+TINY = ["--set", "sim.horizon=0.05"]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def refused(r, fragment=""):
+    assert r.exit_code == 2, (r.exit_code, r.output)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert fragment in lines[0], (fragment, lines[0])
+
+
+def tree(root: Path) -> dict:
+    """Every path below ``root``: bytes of files, link targets, and 'dir'."""
+    out = {}
+    for dirpath, dirs, files in os.walk(root):
+        for n in dirs + files:
+            p = Path(dirpath) / n
+            rel = str(p.relative_to(root))
+            if p.is_symlink():
+                out[rel] = ("link", os.readlink(p))
+            elif p.is_dir():
+                out[rel] = "dir"
+            else:
+                out[rel] = p.read_bytes()
+    return out
+
+
+def stop_after(k):
+    def ex(todo, compute):
+        for i, (a, b) in enumerate(todo):
+            if i == k:
+                raise KeyboardInterrupt
+            yield a, b, compute(a, b)
+    return ex
+
+
+@pytest.fixture(scope="module")
+def small():
+    """A 12-sample study, its uninterrupted result in memory."""
+    d = amplitude(n=12, seed=3, base={"sim.horizon": 0.05})
+    return d, sweep(d, chunk_size=4)
+
+
+# ---------------------------------------------------------------------------
+# the write token: a copy is the user's, a moved file stays quadsmc's
+# ---------------------------------------------------------------------------
+def test_a_copy_of_a_result_is_the_users_and_a_moved_one_stays_ours(tmp_path):
+    r = tmp_path / "r.parquet"
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
+    assert owned.file_problem(r) is None
+    copies = {
+        "cp.parquet": lambda p: shutil.copyfile(r, p),
+        "cp-p.parquet": lambda p: shutil.copy2(r, p),            # keeps the mtime
+        "filtered.parquet": lambda p: pq.write_table(pq.read_table(r).slice(0, 3), p),
+        "rewritten.parquet": lambda p: pq.write_table(pq.read_table(r), p),
+    }
+    for name, make in copies.items():
+        p = tmp_path / name
+        make(p)
+        before = p.read_bytes()
+        refused(invoke("amplitude", "--n", 4, *TINY, "--out", p, "--overwrite", "-q"),
+                "is a copy of a quadsmc file, or was changed after quadsmc wrote it")
+        assert p.read_bytes() == before, name
+    # edited in place: its mtime moves, so it is no longer provably quadsmc's
+    with open(r, "r+b") as fh:
+        fh.seek(0, 2)
+        fh.write(b"")
+    os.utime(r)
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", r, "--overwrite", "-q"), "changed after")
+    # moved with mv (rename): the same file, still quadsmc's
+    r2 = tmp_path / "r2.parquet"
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", r2, "-q").exit_code == 0
+    moved = tmp_path / "sub" / "moved.parquet"
+    moved.parent.mkdir()
+    os.rename(r2, moved)
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", moved, "--overwrite", "-q").exit_code == 0
+
+
+def test_every_format_quadsmc_writes_carries_a_token_a_copy_does_not_match(tmp_path):
+    r = tmp_path / "c.parquet"
+    assert invoke("compare", "--n", 4, "--controllers", "do_ntsmc,pid", *TINY, "--out", r,
+                  "--plot", "--svg", "-q").exit_code == 0
+    assert invoke("report", r).exit_code == 0
+    assert invoke("simulate", "--out", tmp_path / "sim", *TINY, "--plot", "-q").exit_code == 0
+    written = [p for p in tmp_path.iterdir() if p.is_file()]
+    written += [p for p in (tmp_path / "sim").iterdir()]
+    exts = {p.suffix for p in written}
+    assert {".parquet", ".png", ".svg", ".html", ".json"} <= exts, exts
+    for p in written:
+        if p.suffix == ".csv":
+            continue                      # no token: the table is checked against its result
+        assert owned.file_problem(p) is None, p
+        c = p.with_name("copy-" + p.name)
+        shutil.copy2(p, c)
+        assert "is a copy" in owned.file_problem(c), p
+        c.unlink()
+
+
+# ---------------------------------------------------------------------------
+# the seven ways data was lost
+# ---------------------------------------------------------------------------
+def test_tune_out_never_writes_into_a_directory_quadsmc_did_not_make(tmp_path):
+    tune_file = tmp_path / "t.toml"
+    tune_file.write_text((ROOT / "sweeps" / "tune.toml").read_text())
+    users = tmp_path / "mine"
+    users.mkdir()
+    for n in ("best.toml", "history.png", "trials.parquet", "scenarios.toml", "study.db"):
+        (users / n).write_bytes(f"user's {n}".encode())
+    outside = tmp_path / "precious.txt"
+    outside.write_text("outside")
+    (users / "validation.csv").symlink_to(outside)
+    before = tree(tmp_path)
+    refused(invoke("tune", tune_file, "--trials", 1, "--out", users, "--no-validate", "-q"),
+            "quadsmc writes only into a directory it made")
+    assert tree(tmp_path) == before
+    # an empty directory is a user's too; a symbolic link as --out is refused
+    (tmp_path / "empty").mkdir()
+    refused(invoke("tune", tune_file, "--trials", 1, "--out", tmp_path / "empty", "-q"),
+            "has no quadsmc manifest")
+    (tmp_path / "link").symlink_to(users)
+    refused(invoke("tune", tune_file, "--trials", 1, "--out", tmp_path / "link", "-q"),
+            "symbolic link")
+    assert tree(tmp_path) == {**before, "empty": "dir", "link": ("link", str(users))}
+    assert not list(tmp_path.glob(".*quadsmc-lock"))
+
+
+def test_the_lock_file_name_of_a_users_file_is_refused_never_truncated(tmp_path):
+    out = tmp_path / "r.parquet"
+    lock = lock_path(out)
+    assert lock.name == ".r.parquet.quadsmc-lock"
+    lock.write_text("my notes")
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"),
+            "exists and is not a quadsmc lock file")
+    assert lock.read_text() == "my notes" and not out.exists()
+    # the lock file names of earlier versions are users' files like any other
+    lock.unlink()
+    old = tmp_path / ".r.parquet.lock"
+    old.write_text("mine too")
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q").exit_code == 0
+    assert old.read_text() == "mine too" and not lock.exists()
+
+
+def test_only_temporary_files_a_lock_record_names_are_removed(tmp_path):
+    out = tmp_path / "r.parquet"
+    lookalikes = [tmp_path / ".r.parquet.tmp-123", tmp_path / ".r.parquet.quadsmc-tmp-9-abcdefabcdef",
+                  tmp_path / ".r.parquet.tmp-old-77"]
+    for p in lookalikes:
+        p.write_text("user's")
+    # what a writer killed with SIGKILL leaves: its record, and the temporary file it names
+    stale = tmp_path / ".r.parquet.quadsmc-tmp-4242-0123456789ab"
+    stale.write_bytes(b"half a file")
+    stale_dir = tmp_path / ".r.parquet.quadsmc-tmp-4242-ba9876543210"
+    stale_dir.mkdir()
+    (stale_dir / "x").write_bytes(b"half")
+    lock_path(out).write_text(json.dumps({"quadsmc_lock": 1, "pid": 4242, "host": "h",
+                                          "since": "then", "command": "quadsweep amplitude",
+                                          "temps": [str(stale), str(stale_dir),
+                                                    str(lookalikes[0])]}))
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q").exit_code == 0
+    assert not stale.exists() and not stale_dir.exists()
+    # named in the record, but not a name quadsmc gives its temporary files: kept
+    assert all(p.read_text() == "user's" for p in lookalikes)
+    assert not lock_path(out).exists()
+
+
+def test_a_killed_writers_temporary_files_are_removed_by_the_next_one(tmp_path):
+    """A real SIGKILL mid-part-write: the next run removes what the record names."""
+    out = tmp_path / "k.parquet"
+    code = (
+        "import sys, time, pathlib\n"
+        "from quadsmc.outputs import OutputLock\n"
+        "from quadsmc.owned import OwnedWrite\n"
+        "out = pathlib.Path(sys.argv[1])\n"
+        "with OutputLock(out):\n"
+        "    w = OwnedWrite(out.with_name('fig.png')).__enter__()\n"
+        "    w.fh.write(b'half'); w.fh.flush()\n"
+        "    print(w.tmp, flush=True)\n"
+        "    time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE,
+                            text=True)
+    tmp = Path(proc.stdout.readline().strip())
+    assert tmp.exists() and owned.TEMP_PATTERN.fullmatch(tmp.name)
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"),
+            "another quadsmc process is writing it")
+    proc.kill()
+    proc.wait(10)
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q").exit_code == 0
+    assert not tmp.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["k.parquet"]
+
+
+def test_a_completed_resume_removes_only_quadsmcs_parts(tmp_path, small):
+    d, ref = small
+    out = tmp_path / "r.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=4, executor=stop_after(1))
+    parts = tmp_path / "r.parquet.parts"
+    (parts / "notes.txt").write_text("mine")
+    (parts / "sub").mkdir()
+    (parts / "sub" / "deep.txt").write_text("mine too")
+    with pytest.warns(UserWarning, match="kept, because it holds 2 file"):
+        res = run_sweep(d, out, chunk_size=4, resume=True)
+    assert res.complete
+    pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
+    assert tree(parts) == {"notes.txt": b"mine", "sub": "dir", "sub/deep.txt": b"mine too"}
+
+
+def test_one_lock_covers_the_result_its_parts_and_its_figures(tmp_path):
+    out = tmp_path / "r.parquet"
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q").exit_code == 0
+    code = ("import sys, time, pathlib\nfrom quadsmc.outputs import OutputLock\n"
+            "with OutputLock(pathlib.Path(sys.argv[1])):\n"
+            "    print('held', flush=True)\n    time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "held"
+        before = tree(tmp_path)
+        for args in (["simulate", "--out", tmp_path / "r.parquet.parts", "--overwrite", *TINY],
+                     ["amplitude", "--n", 4, *TINY, "--out", out, "--overwrite"],
+                     ["plot", out], ["report", out]):
+            refused(invoke(*args, "-q") if args[0] != "report" else invoke(*args),
+                    "another quadsmc process is writing it")
+        assert tree(tmp_path) == before
+    finally:
+        proc.kill()
+        proc.wait(10)
+
+
+def test_a_part_with_flipped_bytes_is_never_merged(tmp_path, small):
+    d, ref = small
+    out = tmp_path / "r.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
+    part = tmp_path / "r.parquet.parts" / "part-000000000-000000004.parquet"
+    st = os.stat(part)
+    data = bytearray(part.read_bytes())
+    col = pq.read_table(part).column_names.index("final_abs_e_roll")
+    meta = pq.ParquetFile(part).metadata.row_group(0).column(col)
+    data[meta.data_page_offset + 40] ^= 0x5A        # inside that column's values
+    part.write_bytes(bytes(data))
+    os.utime(part, ns=(st.st_atime_ns, st.st_mtime_ns))    # even with its old mtime
+    r = invoke("summarize", part.parent)        # counted as missing, and said
+    assert r.exit_code == 0 and "INCOMPLETE: 4 of 12; missing samples 0..3, 8..11" in r.stdout
+    assert f"{part}: changed since quadsmc wrote it" in r.stderr
+    with pytest.warns(UserWarning, match="part-000000000-000000004.parquet.damaged"):
+        res = run_sweep(d, out, chunk_size=4, resume=True)
+    assert res.complete
+    got = results.read_results(out)[0]
+    np.testing.assert_array_equal(got["final_abs_e_roll"].to_numpy(), ref["final_abs_e_roll"].to_numpy())
+    assert (tmp_path / "r.parquet.parts" / (part.name + ".damaged")).read_bytes() == bytes(data)
+
+
+# ---------------------------------------------------------------------------
+# completeness is what the rows prove
+# ---------------------------------------------------------------------------
+def test_summarize_of_a_parts_directory_counts_what_is_there(tmp_path, small):
+    d, _ = small
+    out = tmp_path / "r.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
+    parts = tmp_path / "r.parquet.parts"
+    # a duplicate of a part under another range's name, and a part copied in from elsewhere
+    shutil.copy2(parts / "part-000000000-000000004.parquet", parts / "part-000000008-000000012.parquet")
+    r = invoke("summarize", parts)
+    assert r.exit_code == 0, r.output
+    assert "8 samples (INCOMPLETE: 8 of 12; missing samples 8..11)" in r.stdout
+    assert "part-000000008-000000012.parquet: in no record" in r.stderr
+    j = json.loads(invoke("summarize", parts, "--json").stdout)
+    assert (j["complete"], j["n_done"], j["n_total"], j["missing"]) == (False, 8, 12, [[8, 12]])
+    jf = json.loads(invoke("summarize", out, "--json").stdout)       # the merged file
+    assert (jf["complete"], jf["n_done"], jf["missing"]) == (False, 8, [[8, 12]])
+
+
+def test_forged_complete_metadata_is_not_trusted(tmp_path, small):
+    d, _ = small
+    out = tmp_path / "r.parquet"
+    run_sweep(d, out, chunk_size=4)
+    t = pq.read_table(out)
+    meta = json.loads(t.schema.metadata[b"quadsmc"])
+    assert meta["complete"] is True
+    forged = tmp_path / "forged.parquet"
+    pq.write_table(t.slice(2, 5), forged)          # keeps "complete": true
+    j = json.loads(invoke("summarize", forged, "--json").stdout)
+    assert (j["complete"], j["n_done"], j["missing"]) == (False, 5, [[0, 2], [7, 12]])
+    dup = tmp_path / "dup.parquet"                 # twelve rows, but sample 0 twice
+    import pyarrow as pa
+    pq.write_table(pa.concat_tables([t.slice(0, 1), t.slice(0, 11)]), dup)
+    j = json.loads(invoke("summarize", dup, "--json").stdout)
+    assert (j["complete"], j["n_done"], j["missing"]) == (False, 11, [[11, 12]])
+
+
+# ---------------------------------------------------------------------------
+# no write goes through a link
+# ---------------------------------------------------------------------------
+def test_no_write_goes_through_a_symbolic_link(tmp_path):
+    r = tmp_path / "c.parquet"
+    assert invoke("compare", "--n", 4, "--controllers", "do_ntsmc,pid", *TINY, "--out", r,
+                  "-q").exit_code == 0
+    target = tmp_path / "precious.txt"
+    target.write_text("precious")
+    for name in ("c-drivers.png", "c-compare.csv", "c-report.html"):
+        link = tmp_path / name
+        if os.path.lexists(link):
+            link.unlink()
+        link.symlink_to(target)
+        args = {"c-drivers.png": ["plot", r, "-q"],
+                "c-compare.csv": ["compare", "--n", 4, "--controllers", "do_ntsmc,pid", *TINY,
+                                  "--out", r, "--overwrite", "-q"],
+                "c-report.html": ["report", r]}[name]
+        refused(invoke(*args), name)
+        assert target.read_text() == "precious" and link.is_symlink()
+        link.unlink()
+
+
+def test_a_changed_compare_table_is_the_users(tmp_path):
+    r = tmp_path / "c.parquet"
+    args = ["compare", "--n", 4, "--controllers", "do_ntsmc,pid", *TINY, "--out", r, "-q"]
+    assert invoke(*args).exit_code == 0
+    csv = tmp_path / "c-compare.csv"
+    assert invoke(*args, "--overwrite").exit_code == 0       # its own table: replaced
+    csv.write_text(csv.read_text() + "my,extra,row\n")
+    before = tree(tmp_path)
+    refused(invoke(*args, "--overwrite"), "is not the comparison table quadsmc made")
+    assert tree(tmp_path) == before
