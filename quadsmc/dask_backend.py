@@ -130,7 +130,9 @@ class DaskExecutor:
             self.cluster = d.LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                           processes=True, dashboard_address=None,
                                           silence_logs=40)
-            self.client = d.Client(self.cluster)
+            # not the process's default client: a library call must not change
+            # what a user's own dask.compute() talks to
+            self.client = d.Client(self.cluster, set_as_default=False)
 
     _connect = start
 
@@ -189,7 +191,9 @@ class DaskExecutor:
                                           key=f"quadsmc-{digest}-{a}-{b}", retries=self.retries,
                                           pure=False)
                        for a, b in todo]
-            for fut in self.distributed.as_completed(futures):
+            # this client's loop: as_completed would otherwise look for the
+            # process's default client, and this one is not (see start)
+            for fut in self.distributed.as_completed(futures, loop=self.client.loop):
                 yield fut.result()
         finally:
             self.close()

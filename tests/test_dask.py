@@ -3,6 +3,7 @@ import os
 import signal
 import sys
 
+import distributed
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -56,6 +57,9 @@ def test_worker_killed_mid_sweep_costs_only_its_chunks(tmp_path):
     def killing(todo, compute):
         for k, item in enumerate(ex(todo, compute)):
             if k == 0:
+                # a library sweep does not make its client the process's default
+                with pytest.raises(ValueError, match="No clients found"):
+                    distributed.default_client()
                 pid = sorted(ex.worker_pids().values())[0]
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
