@@ -18,6 +18,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import time
 import warnings
 from pathlib import Path
 from typing import Annotated, Optional
@@ -45,6 +46,26 @@ def _one_line(text) -> str:
 def _warning_line(message, category, filename, lineno, file=None, line=None):
     """Any warning as one line on stderr."""
     sys.stderr.write(f"warning: {_one_line(message)}\n")
+
+
+#: ``time.monotonic()`` when the running command started: a time limit the
+#: user is promised (SCHEDULER_TIMEOUT) counts from here. The console script
+#: sets it to its process's start, so that the imports before ``main`` count too
+_command_started: float | None = None
+_console_started: float | None = None
+
+
+def _process_started() -> float:
+    """This process's start on the ``time.monotonic()`` clock (Linux's
+    /proc/self/stat and CLOCK_BOOTTIME, both counted from boot); now elsewhere."""
+    now = time.monotonic()
+    try:
+        with open("/proc/self/stat") as f:
+            ticks = int(f.read().rsplit(")", 1)[1].split()[19])  # field 22, starttime
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return now
+    return now - age if 0 <= age < 3600 else now
 
 
 class Terminated(KeyboardInterrupt):
@@ -107,6 +128,9 @@ class OneLineGroup(TyperGroup):
             raise typer.Exit(interrupt_code(exc)) from None
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        global _command_started, _console_started
+        _command_started = _console_started if _console_started is not None else time.monotonic()
+        _console_started = None     # one command per console start
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         import numpy as np
@@ -485,7 +509,7 @@ class Backend:
             return None
         from .dask_backend import DaskExecutor
         return DaskExecutor(defn, scheduler=self.scheduler, workers=self.workers,
-                            n_threads=threads or 1)
+                            n_threads=threads or 1, started=_command_started)
 
 
 def _warm(quiet: bool, paths=None):
@@ -1221,6 +1245,8 @@ def schema():
 
 
 def main():  # console-script entry point
+    global _console_started
+    _console_started = _process_started()
     try:
         app()
     except KeyboardInterrupt as exc:  # pragma: no cover - outside Click's own handling

@@ -16,6 +16,9 @@ import contextlib
 import logging
 import os
 import re
+import socket
+import struct
+import time
 from collections import OrderedDict
 
 from .budget import MAX_WORKERS, SCHEDULER_TIMEOUT, whole_number
@@ -83,6 +86,71 @@ def _quiet_logs():
             lg.setLevel(lv)
 
 
+#: seconds kept back from SCHEDULER_TIMEOUT for printing the refusal and the
+#: interpreter's exit (up to about a second on a busy machine)
+_REPORT_ALLOWANCE = 2.0
+#: bounds of a Dask handshake (58 bytes in one frame with distributed 2026.11)
+_HANDSHAKE_MAX_BYTES = 1 << 16
+_HANDSHAKE_MAX_FRAMES = 64
+
+
+class _NoScheduler(Exception):
+    """The address accepts connections but answers something else than a Dask
+    handshake (``silent``: nothing at all by the deadline)."""
+
+    def __init__(self, reason: str, silent: bool = False):
+        super().__init__(reason)
+        self.silent = silent
+
+
+def _recv_exactly(sock, n: int, deadline: float, host, port) -> bytes:
+    buf = bytearray()
+    while len(buf) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise _NoScheduler(f"{host}:{port} accepted the connection but sent "
+                               + ("nothing" if not buf else "only part of a Dask handshake"),
+                               silent=True)
+        sock.settimeout(left)
+        try:
+            got = sock.recv(n - len(buf))
+        except socket.timeout:
+            continue
+        if not got:
+            raise _NoScheduler(f"{host}:{port} accepted the connection and closed it "
+                               "without a Dask handshake")
+        buf += got
+    return bytes(buf)
+
+
+def _check_handshake(host, port: int, deadline: float, tcp: bool = True) -> None:
+    """Connect to ``host:port`` and, for plain TCP, read the handshake a Dask
+    server sends unasked, before ``deadline`` (``time.monotonic()``).
+
+    Dask's TCP framing (``distributed.comm.tcp``): an 8-byte length, then that
+    many bytes holding an 8-byte frame count and one 8-byte length per frame.
+    A handshake is a few small frames; what is not (an HTTP reply, random
+    bytes) is refused here, before Dask's reader would allocate whatever length
+    the garbage names. OSError: the connection itself failed."""
+    left = max(deadline - time.monotonic(), 0.1)
+    with socket.create_connection((host, port), timeout=left) as sock:
+        if not tcp:
+            return
+        garbage = _NoScheduler(f"{host}:{port} answered, but not in Dask's protocol")
+        (total,) = struct.unpack("Q", _recv_exactly(sock, 8, deadline, host, port))
+        if not 16 <= total <= _HANDSHAKE_MAX_BYTES:
+            raise garbage
+        body = _recv_exactly(sock, total, deadline, host, port)
+        (frames,) = struct.unpack_from("Q", body)
+        header = 8 * (1 + frames)
+        if not 1 <= frames <= _HANDSHAKE_MAX_FRAMES or header > total:
+            raise garbage
+        # a frame too large for the first read follows it on the wire (its length
+        # is listed, its bytes are not among these)
+        if sum(struct.unpack_from(f"{frames}Q", body, 8)) < total - header:
+            raise garbage
+
+
 def _worker_pid():
     return os.getpid()
 
@@ -99,10 +167,13 @@ class DaskExecutor:
     retries : reruns of a chunk whose task raised (a dead worker's tasks are
         rescheduled by Dask itself).
     n_threads : numba threads inside each task (default 1: one per worker).
+    started : ``time.monotonic()`` from which ``SCHEDULER_TIMEOUT`` counts
+        (default: when :meth:`start` connects); the CLI passes its own start,
+        so that a refused ``--scheduler`` takes at most that long in all.
     """
 
     def __init__(self, defn, scheduler: str | None = None, workers: int | None = None,
-                 retries: int = 3, n_threads: int | None = 1):
+                 retries: int = 3, n_threads: int | None = 1, started: float | None = None):
         self.distributed = require_distributed()
         if scheduler is not None and workers is not None:
             raise UserError("--scheduler and --workers: give one (an existing cluster, "
@@ -115,6 +186,7 @@ class DaskExecutor:
         self.workers = workers if workers is not None else (os.cpu_count() or 1)
         self.retries = retries
         self.n_threads = n_threads
+        self.started = started
         self.client = None
         self.cluster = None
 
@@ -137,38 +209,52 @@ class DaskExecutor:
     _connect = start
 
     def _client_within_timeout(self):
-        """A Client of ``self.scheduler``, or a one-line UserError within
-        ``SCHEDULER_TIMEOUT`` s: a closed port fails at once; a server that
-        accepts but does not speak Dask's protocol (an HTTP server, say) is
-        given up on when the time is out (Dask's own timeout does not cover it)."""
-        import socket
+        """A Client of ``self.scheduler``, or a one-line UserError at most
+        ``SCHEDULER_TIMEOUT`` s after ``self.started`` (less the time the caller
+        needs to print it and exit, ``_REPORT_ALLOWANCE``).
+
+        A plain socket checks first that a Dask server is there, before Dask's
+        client touches the address: Dask's connect timeout does not bound a
+        server that answers garbage, and a Client whose construction failed
+        prints a traceback from ``Client.__del__`` at interpreter exit. A Dask
+        server speaks first (its handshake, :func:`_check_handshake`): a
+        closed port, or a server that answers something else, is refused at
+        once, and one that says nothing (an HTTP server waits for a request)
+        at the deadline, in each case without a Client being made."""
         import threading
         m = _ADDRESS.fullmatch(self.scheduler)
-        host, port = m.group(2).strip("[]"), int(m.group(3))
+        scheme, host, port = m.group(1), m.group(2).strip("[]"), int(m.group(3))
         where = f"--scheduler {self.address}"
+        limit = f"{SCHEDULER_TIMEOUT:g} s"
+        t0 = self.started if self.started is not None else time.monotonic()
+        deadline = t0 + SCHEDULER_TIMEOUT - _REPORT_ALLOWANCE
         try:
-            socket.create_connection((host, port), timeout=SCHEDULER_TIMEOUT).close()
+            # a TLS server waits for the client's hello: only the port is checked
+            _check_handshake(host, port, deadline, tcp=scheme != "tls")
+        except _NoScheduler as exc:
+            what = f"no Dask scheduler answered within {limit}" if exc.silent else "not a Dask scheduler"
+            raise UserError(f"{where}: {what} ({exc})") from None
         except OSError as exc:
             raise UserError(f"{where}: cannot connect ({exc.strerror or exc})") from None
         box = {}
 
-        def connect():
+        def connect(timeout):
             try:
                 with _quiet_logs():
                     box["client"] = self.distributed.Client(
-                        self.scheduler, timeout=f"{SCHEDULER_TIMEOUT:g}s", set_as_default=False)
+                        self.scheduler, timeout=f"{timeout:.3f}s", set_as_default=False)
             except BaseException as exc:  # OSError, TimeoutError, CommClosedError, ...
                 box["error"] = exc
-        t = threading.Thread(target=connect, name="quadsmc-connect", daemon=True)
+        left = max(deadline - time.monotonic(), 0.1)
+        t = threading.Thread(target=connect, args=(left,), name="quadsmc-connect", daemon=True)
         t.start()
-        t.join(SCHEDULER_TIMEOUT + 1.0)
+        t.join(left)
         if "client" in box:
             return box["client"]
         exc = box.get("error")
         reason = (" ".join(str(exc).split())[:160] or type(exc).__name__) if exc is not None \
-            else f"{host}:{port} accepts connections but does not answer as a Dask scheduler"
-        raise UserError(f"{where}: no Dask scheduler answered within {SCHEDULER_TIMEOUT:g} s "
-                        f"({reason})")
+            else f"{host}:{port} accepted the connection but the Dask handshake did not finish"
+        raise UserError(f"{where}: no Dask scheduler answered within {limit} ({reason})")
 
     def worker_pids(self) -> dict:
         """Worker address -> process id (for tests and diagnostics)."""
