@@ -198,6 +198,11 @@ class DaskExecutor:
         d = self.distributed
         if self.scheduler is not None:
             self.client = self._client_within_timeout()
+            try:
+                self._check_workers()
+            except BaseException:
+                self.close()
+                raise
         else:
             self.cluster = d.LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                           processes=True, dashboard_address=None,
@@ -255,6 +260,28 @@ class DaskExecutor:
         reason = (" ".join(str(exc).split())[:160] or type(exc).__name__) if exc is not None \
             else f"{host}:{port} accepted the connection but the Dask handshake did not finish"
         raise UserError(f"{where}: no Dask scheduler answered within {limit} ({reason})")
+
+    def _check_workers(self):
+        """Every worker already connected imports this version of quadsmc, or a
+        one-line UserError. A worker that cannot unpickle a chunk's task dies
+        (the task arrives in the scheduler's stream), so without this a sweep
+        would wait for ever on a cluster of such workers; another version
+        could compute other numbers. Workers that join later are not checked."""
+        from . import __version__
+        # the function sent must unpickle without quadsmc, and what it returns
+        # must pickle: a builtin evaluating the import, not a function of ours
+        with _quiet_logs():
+            found = self.client.run(eval, "__import__('quadsmc').__version__", on_error="return")
+        for worker, got in sorted(found.items()):
+            if isinstance(got, BaseException):
+                why = " ".join(f"{type(got).__name__}: {got}".split())[:160]
+                raise UserError(f"--scheduler {self.address}: worker {worker} cannot import "
+                                f"quadsmc ({why}); every worker needs quadsmc {__version__} "
+                                "installed in its Python environment (docs/cluster.md)")
+            if got != __version__:
+                raise UserError(f"--scheduler {self.address}: worker {worker} runs quadsmc "
+                                f"{got}, this is {__version__}; every worker needs the same "
+                                "version (docs/cluster.md)")
 
     def worker_pids(self) -> dict:
         """Worker address -> process id (for tests and diagnostics)."""
