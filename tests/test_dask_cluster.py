@@ -157,9 +157,16 @@ def test_sweep_on_a_real_cluster_equals_the_local_run_bit_for_bit(cluster, tmp_p
 
 
 @pytest.mark.slow
-def test_a_worker_without_quadsmc_is_refused_before_anything_is_written(cluster, tmp_path):
-    blocker = tmp_path / "no_quadsmc.py"
-    blocker.write_text("import sys\nsys.modules['quadsmc'] = None   # import quadsmc fails\n")
+@pytest.mark.parametrize("preload, fragment", [
+    ("import sys\nsys.modules['quadsmc'] = None   # import quadsmc fails\n",
+     "cannot import quadsmc (ModuleNotFoundError: "),
+    ("import quadsmc\nquadsmc.__version__ = '0.0.0+other'\n",
+     "runs quadsmc 0.0.0+other, this is "),
+], ids=["no-quadsmc", "other-version"])
+def test_a_worker_without_this_quadsmc_is_refused_before_anything_is_written(
+        cluster, tmp_path, preload, fragment):
+    blocker = tmp_path / "preload_worker.py"
+    blocker.write_text(preload)
     bad = cluster.add_worker("--preload", blocker)
     try:
         n = len(cluster.workers)
@@ -170,8 +177,8 @@ def test_a_worker_without_quadsmc_is_refused_before_anything_is_written(cluster,
         lines = p.stderr.splitlines()
         assert p.returncode == 2 and len(lines) == 1, p.stderr
         assert lines[0].startswith(f"error: --scheduler {cluster.address}: worker tcp://")
-        assert "cannot import quadsmc" in lines[0] and "docs/cluster.md" in lines[0]
-        assert sorted(x.name for x in tmp_path.iterdir()) == ["no_quadsmc.py"]
+        assert fragment in lines[0] and "docs/cluster.md" in lines[0]
+        assert sorted(x.name for x in tmp_path.iterdir()) == ["preload_worker.py"]
     finally:
         kill_group(bad)
         cluster.workers.remove(bad)
