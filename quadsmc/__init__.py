@@ -13,9 +13,14 @@ __version__ = "0.1.0"
 
 import os as _os
 
-from ._cpu import prefer_wide_vectors as _prefer_wide_vectors
+from . import _env
+
+_env.check()            # QUADSMC_* and NUMBA_* values: one line, before numba reads them
+
+from ._cpu import prefer_wide_vectors as _prefer_wide_vectors  # noqa: E402
 
 _prefer_wide_vectors()  # before numba is imported: 512-bit vectors where the CPU has them
+_env.import_numba()     # a NUMBA_* value numba cannot parse: one line, not a warning
 
 from ._cache import drop_stale_kernel_cache as _drop_stale_kernel_cache  # noqa: E402
 

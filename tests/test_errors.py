@@ -1,0 +1,86 @@
+"""Issue 24: every traceback a user met becomes one line, and every refusal
+names the parameter (or option, or variable), its rule and the value; exit
+code 2, nothing left on disk, every check before any sample runs.
+
+One test per reported case and one per unlisted member of its class. In
+process (Typer's CliRunner, the library) wherever possible; the locale, the
+environment at import, signals and ``ulimit -v`` need real processes, kept short.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from quadsmc.cli import app
+
+runner = CliRunner()
+TINY = ["--set", "sim.horizon=0.05"]
+
+
+def invoke(*args, **kw):
+    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False, **kw)
+
+
+def refused(r, *fragments):
+    """Exit 2, one line on stderr holding every fragment, no traceback."""
+    assert r.exit_code == 2, (r.exit_code, r.output)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert "Traceback" not in r.output
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+    return lines[0]
+
+
+def cli(args, env=None, cwd=None, timeout=120, **kw):
+    """``python -m quadsmc.cli ARGS`` in a real process."""
+    e = dict(os.environ, MPLBACKEND="Agg", QUADSMC_COMPILE_HELPER="0")
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "quadsmc.cli", *map(str, args)], env=e, cwd=cwd,
+                          capture_output=True, timeout=timeout, **kw)
+
+
+def proc_refused(p, *fragments):
+    err = p.stderr.decode("utf-8", "replace") if isinstance(p.stderr, bytes) else p.stderr
+    assert p.returncode == 2, (p.returncode, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+    return lines[0]
+
+
+# ---------------------------------------------------------------------------
+# 6. environment variables
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("var, value, fragment", [
+    ("NUMBA_NUM_THREADS", "0", "a whole number in 1..1024"),        # the report
+    ("NUMBA_OPT", "x", "one of 0, 1, 2, 3"),                         # numba's own parse
+    ("QUADSMC_NO_JIT", "false", "0 or 1"),                           # ours: would turn it on
+])
+def test_a_bad_environment_variable_is_one_line_at_import(tmp_path, var, value, fragment):
+    p = cli(["params", "gain.roll.L"], env={var: value}, cwd=tmp_path)
+    proc_refused(p, var, fragment, repr(value))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_environment_rules_in_process():
+    from quadsmc import _env
+    assert _env.problem({}) is None
+    assert _env.problem({"NUMBA_NUM_THREADS": "4", "QUADSMC_OPTION_LOOPS": "all"}) is None
+    msg = _env.problem({"NUMBA_THREADING_LAYER_PRIORITY": "tbb omp"})
+    assert msg.startswith("NUMBA_THREADING_LAYER_PRIORITY: must be") and "'tbb omp'" in msg
+    assert "'-3'" in _env.problem({"NUMBA_NUM_THREADS": "-3"})
+    assert "QUADSMC_COMPILE_HELPER" in _env.problem({"QUADSMC_COMPILE_HELPER": "maybe"})
+
+
+def test_a_library_import_raises_a_user_error(tmp_path):
+    p = subprocess.run([sys.executable, "-c", "import quadsmc"], capture_output=True, text=True,
+                       env=dict(os.environ, NUMBA_NUM_THREADS="0"), cwd=tmp_path, timeout=60)
+    assert p.returncode == 1 and "quadsmc.errors.UserError: NUMBA_NUM_THREADS" in p.stderr
+    assert "parallel.py" not in p.stderr          # refused before numba saw it
