@@ -28,9 +28,11 @@ from typer.core import TyperArgument, TyperGroup
 try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones raised
     from typer._click import exceptions as _cx
     from typer._click import echo as _echo
+    from typer._click.globals import get_current_context as _context
 except ImportError:  # pragma: no cover - older Typer on the real Click
     from click import exceptions as _cx
     from click import echo as _echo
+    from click import get_current_context as _context
 
 from .errors import QuadsmcError, UserError
 
@@ -40,6 +42,17 @@ EXIT_OK, EXIT_BUG, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
 
 def _one_line(text) -> str:
     return " ".join(str(text).split())
+
+
+def _tolerant_streams() -> None:
+    """stdout and stderr never fail on a character their encoding lacks (a
+    path or a unit under LC_ALL=C, PYTHONIOENCODING=ascii): it is written as
+    a backslash escape instead of raising UnicodeEncodeError."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):   # not a TextIOWrapper: leave it
+            pass
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
@@ -109,6 +122,7 @@ class OneLineGroup(TyperGroup):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        _tolerant_streams()
         import numpy as np
         try:
             old_term = signal.signal(signal.SIGTERM, _on_sigterm)
@@ -263,12 +277,46 @@ def with_params(params_file: Optional[Path], set_: Optional[list[str]]) -> list[
     return with_params_file(params_file, set_)
 
 
+def _not_text(value: str) -> bool:
+    """A value holding bytes the locale could not decode (surrogate escapes)."""
+    try:
+        value.encode("utf-8")
+        return False
+    except UnicodeEncodeError:
+        return True
+
+
+def check_text_arguments(kwargs) -> None:
+    """Refuse a path or name argument that is not text in this locale: under
+    LC_ALL=C without UTF-8 mode a non-ASCII name arrives as surrogate escapes,
+    which Parquet, SQLite and the figures cannot name a file by. One line
+    naming the option and the bytes given, before anything runs."""
+    try:
+        params = {p.name: p for p in _context().command.params}
+    except RuntimeError:        # called outside a command
+        params = {}
+    for name, value in kwargs.items():
+        if isinstance(value, (str, Path)) and _not_text(str(value)):
+            p = params.get(name)
+            if p is None:
+                label = name
+            elif getattr(p, "param_type_name", "") == "option":
+                label = p.opts[0]
+            else:
+                label = p.metavar or p.name.upper()
+            given = os.fsencode(str(value)).decode("ascii", "backslashreplace")
+            raise UserError(f"{label} {given}: not valid text in this locale's encoding "
+                            f"({sys.getfilesystemencoding()}); quadsmc names files in UTF-8: "
+                            "run under a UTF-8 locale (e.g. LC_ALL=C.UTF-8) or with PYTHONUTF8=1")
+
+
 def user_errors(func):
     """Turn a QuadsmcError, or an OSError from the disk (full, a file-size
     limit, ...), into one line on stderr and exit code 2."""
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
+            check_text_arguments(kwargs)
             return func(*args, **kwargs)
         except QuadsmcError as exc:
             typer.echo(f"error: {_one_line(exc)}", err=True)
@@ -875,7 +923,7 @@ def _compare_csv(result: Path) -> Path:
     csv_path = p.parent / f"{p.name.removesuffix('.parquet')}-compare.csv"
     if os.path.lexists(csv_path):
         try:
-            with open(csv_path) as fh:
+            with open(csv_path, encoding="utf-8") as fh:
                 ours = (os.path.isfile(csv_path) and not os.path.islink(csv_path)
                         and fh.readline().strip().startswith(",".join(COMPARE_COLUMNS[:3])))
         except (OSError, UnicodeDecodeError):

@@ -83,7 +83,7 @@ def read_toml(path, what: str = "") -> dict:
         raise UserError(f"{label}: {size} bytes; a definition file is at most "
                         f"{MAX_SWEEP_FILE_BYTES} bytes")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")    # whatever the locale says
     except OSError as exc:
         raise UserError(f"{label}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:

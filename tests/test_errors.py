@@ -84,3 +84,40 @@ def test_a_library_import_raises_a_user_error(tmp_path):
                        env=dict(os.environ, NUMBA_NUM_THREADS="0"), cwd=tmp_path, timeout=60)
     assert p.returncode == 1 and "quadsmc.errors.UserError: NUMBA_NUM_THREADS" in p.stderr
     assert "parallel.py" not in p.stderr          # refused before numba saw it
+
+
+# ---------------------------------------------------------------------------
+# 7. encodings
+# ---------------------------------------------------------------------------
+C_LOCALE = {"LC_ALL": "C", "PYTHONUTF8": "0", "PYTHONIOENCODING": ""}
+
+
+def test_a_non_ascii_out_under_the_c_locale_is_one_line(tmp_path):
+    p = cli(["amplitude", "--n", "2", *TINY, "--out", "résultat.parquet"], env=C_LOCALE,
+            cwd=tmp_path)
+    line = proc_refused(p, "--out r\\xc3\\xa9sultat.parquet", "locale", "LC_ALL=C.UTF-8")
+    assert line.isascii()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_ascii_stdout_prints_units_and_paths_as_escapes(tmp_path):
+    """Unlisted member: a UTF-8 file system but an ASCII stdout (the N·m of
+    the summary table, the path printed last) is not a UnicodeEncodeError."""
+    p = cli(["simulate", *TINY, "--out", "résultat"], env={"PYTHONIOENCODING": "ascii"},
+            cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert b"N\\xb7m" in p.stdout and b"Traceback" not in p.stderr
+    assert (tmp_path / "résultat" / "trajectory.parquet").exists()
+
+
+def test_a_utf8_definition_file_reads_under_the_c_locale(tmp_path):
+    """Unlisted member: a definition file is UTF-8 whatever the locale (its
+    comment's é is not 'not valid UTF-8' under LC_ALL=C)."""
+    (tmp_path / "s.toml").write_text('name = "s"  # café\nn = 1\n[base]\n"sim.horizon" = 0.05\n'
+                                     '[vary."dist.roll.amplitude"]\ndist = "uniform"\n'
+                                     'low = 0\nhigh = 1\n', encoding="utf-8")
+    p = cli(["run", "./s.toml", "--out", "s.parquet", "-q"], env=C_LOCALE, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    (tmp_path / "l.toml").write_bytes(b'name = "l"  # caf\xe9\n')
+    r = invoke("run", tmp_path / "l.toml")
+    refused(r, "l.toml", "not valid UTF-8")
