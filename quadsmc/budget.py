@@ -39,6 +39,9 @@ MAX_BINS = 1000
 MAX_WORKERS = 256
 #: size of a definition file read: sweep, tuning or --params file (TOML)
 MAX_SWEEP_FILE_BYTES = 2 ** 20
+#: levels of arrays and tables inside one another in a definition file or a
+#: file's JSON metadata (quadsmc's own need at most 6)
+MAX_NESTING = 32
 #: magnitude of any finite parameter value (SI units): far beyond any
 #: quadrotor, small enough that the kernel's sums of squares cannot overflow
 MAX_MAGNITUDE = 1e30

@@ -18,6 +18,17 @@ class UserError(QuadsmcError):
     """Bad input that is not a single parameter: a file, a path, an option."""
 
 
+def shown(value, width: int = 60) -> str:
+    """``repr(value)`` for a message: cut to about ``width`` characters and
+    a few levels deep (reprlib), so that neither a huge nor a deeply nested
+    value makes the one line long or raises RecursionError."""
+    import reprlib
+    r = reprlib.Repr()
+    r.maxlevel, r.maxstring, r.maxother, r.maxlist, r.maxdict = 3, width, width, 6, 4
+    text = r.repr(value)
+    return text if len(text) <= width + 10 else text[:width] + "..."
+
+
 def check_keys(where: str, table, allowed, context: str = "") -> None:
     """Refuse a table with keys outside ``allowed``: one line naming them and
     the keys that are allowed (``context`` goes after the names)."""

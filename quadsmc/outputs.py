@@ -26,6 +26,7 @@ import stat
 import sys
 from pathlib import Path
 
+from . import nesting
 from .errors import UserError
 
 MARKER = "_quadsmc.json"
@@ -89,9 +90,19 @@ def read_toml(path, what: str = "") -> dict:
     except UnicodeDecodeError:
         raise UserError(f"{label}: not a text file (not valid UTF-8)") from None
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{label}: not valid TOML ({exc})") from None
+    except RecursionError:           # tomllib reads arrays and inline tables recursively
+        data = None
+    _check_nesting(label, data)
+    return data
+
+
+def _check_nesting(label: str, data) -> None:
+    why = nesting.message() if data is None else nesting.problem(data)
+    if why:
+        raise UserError(f"{label}: {why}")
 
 
 def _protected(path: Path) -> bool:
@@ -112,14 +123,14 @@ def not_ours(path: Path) -> str | None:
         try:
             import pyarrow.parquet as pq
             raw = (pq.read_schema(path).metadata or {}).get(b"quadsmc")
-            if raw is not None and json.loads(raw).get("package") == "quadsmc":
+            if raw is not None and nesting.json_loads(raw).get("package") == "quadsmc":
                 return None
         except Exception:
             pass
         return "is not a quadsmc result (no quadsmc metadata in it)"
     if stat.S_ISDIR(st.st_mode):
         try:
-            info = json.loads((path / MARKER).read_text())
+            info = nesting.json_loads((path / MARKER).read_text())
             listed = set(info.get("files", [])) if isinstance(info, dict) else None
         except (OSError, ValueError):
             listed = None
@@ -228,7 +239,7 @@ class OutputLock:
 
     def holder(self) -> str:
         try:
-            info = json.loads(self.path.read_text())
+            info = nesting.json_loads(self.path.read_text())
             return (f"pid {info['pid']} on {info['host']}, since {info['since']}: "
                     f"{info['command']}")
         except (OSError, ValueError, KeyError, TypeError):

@@ -20,7 +20,7 @@ import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
-from .errors import UserError
+from .errors import UserError, shown
 from .params import SPECS, expand_name, format_value, parse_value
 
 __all__ = ["read_params_file", "params_assignments", "write_params_file", "with_params_file"]
@@ -32,7 +32,7 @@ def _flatten(prefix: str, table: Mapping, out: dict, where: str) -> None:
         if isinstance(value, Mapping):
             _flatten(name, value, out, where)
         elif isinstance(value, bool) or not isinstance(value, (int, float, str)):
-            raise UserError(f"{where}: {name}: expected a number or a mode label, got {value!r}")
+            raise UserError(f"{where}: {name}: expected a number or a mode label, got {shown(value)}")
         else:
             out[name] = value
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .core import layout as L
-from .errors import ParameterError
+from .errors import ParameterError, shown
 
 __all__ = [
     "ParameterError", "ParamSpec", "SPECS", "PARAM_NAMES", "N_PARAMS", "column",
@@ -344,17 +344,17 @@ def parse_value(name: str, text: str | float | int) -> float:
     spec = SPECS[name] if name in SPECS else None
     if spec is None:
         raise _unknown(name)
-    if isinstance(text, bool):
-        raise ParameterError(name, f"expected a number, got {text!r}")
+    if isinstance(text, (bool, list, tuple, dict, set)):
+        raise ParameterError(name, f"expected a number, got {shown(text)}")
     if spec.kind == MODE and isinstance(text, str):
         label = text.strip().lower()
         if label in spec.choices:
             return float(spec.choices.index(label))
     try:
         value = float(text)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         rule = spec.rule if spec.kind == MODE else "a number"
-        raise ParameterError(name, f"cannot read {text!r} as {rule}") from None
+        raise ParameterError(name, f"cannot read {shown(text)} as {rule}") from None
     if math.isnan(value):
         raise ParameterError(name, "NaN is not a value")
     return value

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import nesting
 from .core import layout as L
 from .errors import UserError
 from .params import MODE, OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT, format_value
@@ -188,7 +189,7 @@ def read_meta(path: Path) -> dict:
     info = path / "_quadsmc.json"
     if path.is_dir() and info.exists():   # a dataset or parts directory of a sweep
         try:
-            meta = json.loads(info.read_text())["meta"]
+            meta = nesting.json_loads(info.read_text())["meta"]
             if not isinstance(meta, dict):
                 raise ValueError
             return meta
@@ -210,9 +211,9 @@ def read_meta(path: Path) -> dict:
     if raw is None:
         raise UserError(f"{path}: not a quadsmc result (no 'quadsmc' metadata in the file)")
     try:
-        meta = json.loads(raw)
-    except ValueError:
-        meta = None
+        meta = nesting.json_loads(raw)
+    except ValueError as exc:
+        raise UserError(f"{path}: damaged quadsmc metadata ({str(exc)[:120]})") from None
     if not isinstance(meta, dict):
         raise UserError(f"{path}: damaged quadsmc metadata")
     return meta

@@ -17,7 +17,6 @@ process leaves the parts directory, which is itself a readable result and what
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
 import re
@@ -33,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import budget, outputs, results
+from . import budget, nesting, outputs, results
 from .console import SweepProgress as Progress  # Rich on a terminal, nothing otherwise
 from .core import layout as L
-from .errors import ParameterError, UserError, check_keys
+from .errors import ParameterError, UserError, check_keys, shown
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
                      Scenario, column, expand_name, parse_value, resolve, validate_table)
 
@@ -251,7 +250,7 @@ _DIST_KEYS = {"grid": {"values", "low", "high", "num"}, "uniform": {"low", "high
 
 def _num(where: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise UserError(f"{where}: expected a number, got {value!r}")
+        raise UserError(f"{where}: expected a number, got {shown(value)}")
     return float(value)
 
 
@@ -262,7 +261,7 @@ def parse_distribution(name: str, spec: Mapping) -> object:
         raise UserError(f"{where}: expected a table such as {{ dist = \"uniform\", low = 0, high = 1 }}")
     kind = spec.get("dist")
     if kind not in DISTRIBUTIONS:
-        raise UserError(f"{where}.dist: must be one of {', '.join(DISTRIBUTIONS)}; got {kind!r}")
+        raise UserError(f"{where}.dist: must be one of {', '.join(DISTRIBUTIONS)}; got {shown(kind)}")
     check_keys(where, set(spec) - {"dist"}, _DIST_KEYS[kind], f" for dist = {kind!r}")
     first = expand_name(name)[0]
     try:
@@ -282,7 +281,7 @@ def parse_distribution(name: str, spec: Mapping) -> object:
                 raise UserError(f"{where}: grid needs values, or low, high and num (missing {', '.join(sorted(missing))})")
             num = spec["num"]
             if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-                raise UserError(f"{where}.num: must be a positive whole number; got {num!r}")
+                raise UserError(f"{where}.num: must be a positive whole number; got {shown(num)}")
             if num > budget.MAX_SAMPLES:
                 raise UserError(f"{where}.num: {num} grid points; the budget is "
                                 f"{budget.MAX_SAMPLES:.0e} samples per sweep")
@@ -616,7 +615,7 @@ def _part_problem(path: Path, a: int, b: int, digest: str) -> str | None:
     try:
         f = pq.ParquetFile(path)
         raw = (f.schema_arrow.metadata or {}).get(results.META_KEY)
-        if raw is None or json.loads(raw).get("sweep_digest") != digest:
+        if raw is None or nesting.json_loads(raw).get("sweep_digest") != digest:
             return "belongs to another sweep"
         if f.metadata.num_rows != b - a:
             return f"holds {f.metadata.num_rows} rows, not {b - a}"
@@ -697,7 +696,7 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None) -> int:
             try:
                 t = pq.read_table(f)
                 raw = (t.schema.metadata or {}).get(results.META_KEY)
-                ok = raw is not None and json.loads(raw).get("sweep_digest") == digest
+                ok = raw is not None and nesting.json_loads(raw).get("sweep_digest") == digest
             except Exception as exc:
                 if isinstance(exc, OSError) and exc.errno:
                     raise        # the disk, not the part
@@ -736,7 +735,7 @@ def parts_dir(out: Path) -> Path:
 def _check_parts(parts: Path, defn: SweepDef) -> None:
     info = parts / INFO
     try:
-        stored = json.loads(info.read_text())
+        stored = nesting.json_loads(info.read_text())
     except (OSError, ValueError):
         raise UserError(f"{parts}: not a quadsmc sweep (no readable {INFO})") from None
     if not isinstance(stored, dict) or stored.get("sweep_digest") != defn.digest:
@@ -753,7 +752,7 @@ def find_resumable(defn: SweepDef, root: Path = Path("results"),
         if not parts.is_dir() or parts.name.endswith(".parts") != single_file:
             continue
         try:
-            stored = json.loads((parts / INFO).read_text())
+            stored = nesting.json_loads((parts / INFO).read_text())
         except (OSError, ValueError):
             continue
         if stored.get("sweep_digest") == defn.digest:

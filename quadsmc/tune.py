@@ -43,7 +43,7 @@ import numpy as np
 
 from . import results
 from .core import layout as L
-from .errors import ParameterError, UserError, check_keys
+from .errors import ParameterError, UserError, check_keys, shown
 from .params import (MODE, NATURAL, NONNEG, ODD, POS, POS_INF, POSINT, ANGLE, SPECS, column,
                      expand_name, format_value, parse_value, resolve, validate_table)
 from .sweep import SweepDef, _with_cli
@@ -138,7 +138,7 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
 
 def _parse_aggregate(where: str, how) -> str:
     if not isinstance(how, str):
-        raise UserError(f"{where}.aggregate: expected text such as \"p95\", got {how!r}")
+        raise UserError(f"{where}.aggregate: expected text such as \"p95\", got {shown(how)}")
     how = how.strip().lower()
     if how in ("mean", "median", "min", "max", "rate"):
         return how
@@ -146,7 +146,7 @@ def _parse_aggregate(where: str, how) -> str:
     if m and 0 <= float(m.group(1)) <= 100:
         return "p" + m.group(1)
     raise UserError(f"{where}.aggregate: must be mean, median, min, max, rate or pN "
-                    f"(N in 0..100, e.g. p95); got {how!r}")
+                    f"(N in 0..100, e.g. p95); got {shown(how)}")
 
 
 def _parse_metric(where: str, metric) -> tuple[str, ...]:
@@ -157,7 +157,7 @@ def _parse_metric(where: str, metric) -> tuple[str, ...]:
         names = list(metric)
     else:
         raise UserError(f"{where}.metric: expected a column name (e.g. \"rms_e_late_roll\", "
-                        f"\"tv_u_*\") or a list of them; got {metric!r}")
+                        f"\"tv_u_*\") or a list of them; got {shown(metric)}")
     for nm in names:
         if nm not in METRIC_COLUMNS:
             raise UserError(f"{where}.metric: {nm!r} is not a metric column{_closest(nm, METRIC_COLUMNS)}")
@@ -255,14 +255,14 @@ def _parse_goal(where: str, spec, kind: str):
     if kind == "objective":
         direction = spec.get("direction")
         if direction not in ("minimize", "maximize"):
-            raise UserError(f"{where}.direction: must be \"minimize\" or \"maximize\"; got {direction!r}")
+            raise UserError(f"{where}.direction: must be \"minimize\" or \"maximize\"; got {shown(direction)}")
         return Objective(metric, how, direction)
     if ("max" in spec) == ("min" in spec):
         raise UserError(f"{where}: give exactly one bound, max or min")
     sense = "max" if "max" in spec else "min"
     bound = spec[sense]
     if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound):
-        raise UserError(f"{where}.{sense}: expected a finite number; got {bound!r}")
+        raise UserError(f"{where}.{sense}: expected a finite number; got {shown(bound)}")
     return Constraint(metric, how, float(bound), sense)
 
 
@@ -386,10 +386,10 @@ def _parse_param(pattern: str, spec) -> TuneParam:
         out = []
         for c in ch:
             if isinstance(c, bool) or not isinstance(c, (int, float, str)):
-                raise UserError(f"{where}.choices: expected numbers or mode labels; got {c!r}")
+                raise UserError(f"{where}.choices: expected numbers or mode labels; got {shown(c)}")
             v = parse_value(first, c)
             if not _rule_ok(first, v):
-                raise ParameterError(first, f"choice {c!r} breaks the parameter's rule ({pspec.rule})")
+                raise ParameterError(first, f"choice {shown(c)} breaks the parameter's rule ({pspec.rule})")
             out.append(c if isinstance(c, str) else (int(c) if isinstance(c, int) else float(c)))
         return TuneParam(pattern, "choices", choices=tuple(out))
     if pspec.kind == MODE:
@@ -467,7 +467,7 @@ _VALIDATION_KEYS = {"n", "seed", "max_candidates"}
 
 def _whole(where, v, minimum):
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-        raise UserError(f"{where}: must be a whole number >= {minimum}; got {v!r}")
+        raise UserError(f"{where}: must be a whole number >= {minimum}; got {shown(v)}")
     return v
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -121,3 +120,44 @@ def test_a_utf8_definition_file_reads_under_the_c_locale(tmp_path):
     (tmp_path / "l.toml").write_bytes(b'name = "l"  # caf\xe9\n')
     r = invoke("run", tmp_path / "l.toml")
     refused(r, "l.toml", "not valid UTF-8")
+
+
+# ---------------------------------------------------------------------------
+# 1. recursion on input
+# ---------------------------------------------------------------------------
+DEEP = "[" * 5000 + "]" * 5000
+
+
+@pytest.mark.parametrize("command, text", [
+    (["run"], f'name = "deep"\nn = 1\nx = {DEEP}\n'),                 # the report: a sweep file
+    (["tune"], f'name = "deep"\nparams = {DEEP}\n'),                  # a tuning file
+    (["simulate", "--params"], '"gain.roll.L" = ' + "{a = " * 300 + "1" + "}" * 300 + "\n"),
+])
+def test_a_deeply_nested_definition_file_is_one_line(tmp_path, command, text):
+    f = tmp_path / "deep.toml"
+    f.write_text(text)
+    r = invoke(*command, f, "--out", tmp_path / "out")
+    refused(r, "deep.toml", "at most 32 levels deep")
+    assert [p.name for p in tmp_path.iterdir()] == ["deep.toml"]
+
+
+def test_deep_json_metadata_in_a_result_is_one_line(tmp_path):
+    """Unlisted member: JSON read from a file (a result's metadata)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    f = tmp_path / "r.parquet"
+    meta = '{"package": "quadsmc", "x": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    pq.write_table(pa.table({"success": [True]}).replace_schema_metadata({"quadsmc": meta}), f)
+    refused(invoke("summarize", f), "r.parquet", "damaged quadsmc metadata", "at most 32")
+    refused(invoke("plot", f), "r.parquet")
+
+
+def test_a_deeply_nested_library_value_is_one_parameter_error():
+    """Unlisted member: a value handed to the library (what --set feeds) is
+    named, never repr'd into a RecursionError."""
+    from quadsmc import ParameterError, Scenario
+    v = 1
+    for _ in range(100_000):
+        v = [v]
+    with pytest.raises(ParameterError, match=r"gain.roll.L: expected a number, got \[\[\["):
+        Scenario({"gain.roll.L": v})
