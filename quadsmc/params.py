@@ -38,8 +38,8 @@ _RULE_TEXT = {
     POSINT: "a positive whole number",
     NATURAL: "a whole number >= 0",
     REAL: "any finite number",
-    POS: "> 0",
-    NONNEG: ">= 0",
+    POS: "> 0 and finite",
+    NONNEG: ">= 0 and finite",
     ODD: "a positive odd integer",
     MODE: "one of {choices}",
     POS_INF: "> 0 (inf = no limit)",
@@ -210,7 +210,8 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
     a, r, acc = OUTPUT_UNIT[ch], RATE_UNIT[ch], _ACC_UNIT[ch]
     rows = [
         ("dist.{ch}.amplitude", 0.5, r, NONNEG, "amplitude tau of the mismatched disturbance d = tau sin(w t + phase)", "", ""),
-        ("dist.{ch}.frequency", 1.0, "rad/s", NONNEG, "true frequency w of d", "", ""),
+        ("dist.{ch}.frequency", 1.0, "rad/s", NONNEG, "true frequency w of d", "",
+         "> 0 unless dist.{ch}.observer_frequency is set"),
         ("dist.{ch}.phase", 0.0, "rad", REAL, "phase of d", "", ""),
         ("dist.{ch}.observer_frequency", math.nan, "rad/s", POS,
          "frequency the disturbance observer assumes (its A matrix)", "= dist.{ch}.frequency", ""),
@@ -266,7 +267,8 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
     for tmpl, default, unit, kind, text, derived, extra in rows:
         name = tmpl.format(ch=ch)
         out[name] = ParamSpec(name, default, unit, kind, text,
-                              derived=derived.format(ch=ch), extra_rule=extra, drivers=DRIVERS)
+                              derived=derived.format(ch=ch), extra_rule=extra.format(ch=ch),
+                              drivers=DRIVERS)
     name = f"ref.{ch}.kind"
     out[name] = ParamSpec(name, 0.0, "-", MODE,
                           f"shape of the {ch} reference r(t): constant (ref.{ch}, the paper's), a step "
@@ -277,7 +279,8 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
 
 
 #: rules beyond the kind, checked across columns in validate_table
-_EXTRA_RULES = {"sim.horizon": "a whole number of sim.dt"}
+_EXTRA_RULES = {"sim.horizon": "a whole number of sim.dt",
+                "control.every": "at most sim.horizon / sim.dt (the step count)"}
 
 
 def _build_specs() -> dict[str, ParamSpec]:
@@ -316,6 +319,12 @@ def column(name: str) -> int:
         raise _unknown(name) from None
 
 
+#: the names with * for the channel that expand to a parameter of every channel
+_PATTERNS = sorted({n.replace(f".{ch}.", ".*.") if f".{ch}." in n else n[: -len(ch)] + "*"
+                    for n in PARAM_NAMES for ch in L.CHANNELS
+                    if f".{ch}." in n or n.endswith("." + ch)})
+
+
 def _unknown(name: str) -> ParameterError:
     close = difflib.get_close_matches(name, PARAM_NAMES, n=3, cutoff=0.6)
     hint = f"; did you mean {', '.join(close)}?" if close else \
@@ -324,14 +333,24 @@ def _unknown(name: str) -> ParameterError:
 
 
 def expand_name(pattern: str) -> list[str]:
-    """A dotted name, or one with ``*`` for the channel (``gain.*.L``)."""
-    if "*" in pattern:
-        names = [pattern.replace("*", ch) for ch in L.CHANNELS]
-        for n in names:
-            column(n)
-        return names
-    column(pattern)
-    return [pattern]
+    """A dotted name, or one with ``*`` for the channel (``gain.*.L``): the
+    ``*`` is one whole part of the name, once, and every channel's name must
+    be a parameter; a refusal names the pattern as given."""
+    if "*" not in pattern:
+        column(pattern)
+        return [pattern]
+    if pattern.count("*") != 1 or "*" not in pattern.split(".") or "." not in pattern:
+        raise ParameterError(pattern, "unknown parameter pattern; * stands for the channel, "
+                                      "one whole part of a dotted name, e.g. gain.*.L")
+    names = [pattern.replace("*", ch) for ch in L.CHANNELS]
+    missing = [n for n in names if n not in _INDEX]
+    if missing:
+        close = difflib.get_close_matches(pattern, _PATTERNS, n=3, cutoff=0.6)
+        hint = f"; did you mean {', '.join(close)}?" if close else \
+            "; 'quadsweep params' lists the names"
+        raise ParameterError(pattern, f"unknown parameter pattern: {missing[0]} is not a "
+                                      f"parameter{hint}")
+    return names
 
 
 def default_row() -> np.ndarray:
@@ -357,15 +376,22 @@ def parse_value(name: str, text: str | float | int) -> float:
         raise ParameterError(name, f"cannot read {shown(text)} as {rule}") from None
     if math.isnan(value):
         raise ParameterError(name, "NaN is not a value")
+    if math.isinf(value) and isinstance(text, str) and \
+            text.strip().lstrip("+-").lower() not in ("inf", "infinity"):
+        raise ParameterError(name, f"must be a number float64 holds (at most about 1.8e308 in "
+                                   f"magnitude); got {shown(text)}")
     return value
 
 
 def parse_assignment(text: str) -> tuple[list[str], float]:
     """``"name=value"`` (name may use ``*`` for the channel) → (names, value)."""
     if "=" not in text:
-        raise ParameterError(text, "expected NAME=VALUE, e.g. gain.roll.L=3")
+        raise ParameterError("--set", f"expected NAME=VALUE, e.g. gain.roll.L=3; got {shown(text)}")
     name, _, value = text.partition("=")
     name = name.strip()
+    if not name:
+        raise ParameterError("--set", "expected NAME=VALUE with a parameter name before the =, "
+                                      f"e.g. gain.roll.L=3; got {shown(text)}")
     names = expand_name(name)
     return names, parse_value(names[0], value.strip())
 
@@ -402,6 +428,22 @@ def _fail(table_rows: int, name: str, bad: np.ndarray, values: np.ndarray, rule:
     raise ParameterError(name, f"must be {rule}; got {format_value(SPECS[name], values[idx])}{where}")
 
 
+def _fail_derived(table: np.ndarray, name: str, bad: np.ndarray, values: np.ndarray) -> None:
+    """A derived column (``= source``) that breaks its rule because it
+    followed its source: refused under the source's name, which the user set."""
+    spec = SPECS[name]
+    source = spec.derived[2:] if spec.derived.startswith("= ") else ""
+    if source not in SPECS:
+        return
+    same = bad & (values == table[:, column(source)])
+    if same.any():
+        idx = int(np.flatnonzero(same)[0])
+        where = f" in sample {idx}" if table.shape[0] > 1 else ""
+        got = format_value(SPECS[source], values[idx])
+        raise ParameterError(source, f"must be {spec.rule} while {name} follows it (set {name} "
+                                     f"to run it at {got}); got {got}{where}")
+
+
 def validate_table(table: np.ndarray) -> None:
     """Check every rule on a resolved table; raise the first break found."""
     if table.ndim != 2 or table.shape[1] != N_PARAMS:
@@ -432,6 +474,7 @@ def validate_table(table: np.ndarray) -> None:
             else:  # ANGLE
                 bad = ~(finite & (v > 0) & (v <= math.pi / 2))
         if bad.any():
+            _fail_derived(table, name, bad, v)
             _fail(n, name, bad, v, spec.rule)
         big = np.isfinite(v) & (np.abs(v) > MAX_MAGNITUDE)
         if big.any():
@@ -443,6 +486,14 @@ def validate_table(table: np.ndarray) -> None:
     bad = np.abs(steps - np.round(steps)) > 1e-9 * np.maximum(1.0, steps)
     if bad.any():
         _fail(n, "sim.horizon", bad, horizon, "a whole number of sim.dt steps")
+    every = table[:, column("control.every")]
+    bad = every > np.rint(steps)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        where = f" in sample {i}" if n > 1 else ""
+        raise ParameterError("control.every", f"must be at most sim.horizon / sim.dt = "
+                                              f"{int(np.rint(steps[i]))} steps (the control would "
+                                              f"never be updated); got {every[i]:g}{where}")
     wmin = table[:, column("rotor.omega_min")]
     wmax = table[:, column("rotor.omega_max")]
     if (wmin > wmax).any():

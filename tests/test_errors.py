@@ -161,3 +161,49 @@ def test_a_deeply_nested_library_value_is_one_parameter_error():
         v = [v]
     with pytest.raises(ParameterError, match=r"gain.roll.L: expected a number, got \[\[\["):
         Scenario({"gain.roll.L": v})
+
+
+# ---------------------------------------------------------------------------
+# 8. every refusal names the parameter, the rule and the value
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("assignment, fragments", [
+    ("sim.dt=inf", ["sim.dt: must be > 0 and finite; got inf"]),
+    ("*=1", ["error: *: unknown parameter pattern", "* stands for the channel", "gain.*.L"]),
+    ("=3", ["--set: expected NAME=VALUE with a parameter name", "got '=3'"]),
+    ("dist.roll.frequency=0", ["dist.roll.frequency: must be > 0", "observer_frequency", "got 0"]),
+    # unlisted members
+    ("vehicle.mass=-inf", ["vehicle.mass: must be > 0 and finite; got -inf"]),
+    ("gain.**.L=1", ["gain.**.L: unknown parameter pattern"]),
+    ("gain.*.bta=1", ["gain.*.bta: unknown parameter pattern", "did you mean gain.*.beta"]),
+    ("gain.roll.L", ["--set: expected NAME=VALUE", "got 'gain.roll.L'"]),
+    ("gain.roll.L=" + "9" * 400, ["gain.roll.L: must be a number float64 holds", "got '999"]),
+])
+def test_refusals_name_parameter_rule_and_value(tmp_path, assignment, fragments):
+    line = refused(invoke("simulate", "--out", tmp_path / "o", *TINY, "--set", assignment),
+                   *fragments)
+    assert len(line) < 300
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_frequency_of_zero_runs_once_the_observer_has_its_own(tmp_path):
+    r = invoke("simulate", "--out", tmp_path / "o", *TINY, "--set", "dist.roll.frequency=0",
+               "--set", "dist.roll.observer_frequency=1", "-q")
+    assert r.exit_code == 0, r.output
+
+
+def test_the_rule_table_says_finite_and_the_frequency_exception():
+    from quadsmc import SPECS
+    assert SPECS["sim.dt"].rule == "> 0 and finite"
+    assert "> 0 unless dist.yaw.observer_frequency is set" in SPECS["dist.yaw.frequency"].rule
+
+
+# ---------------------------------------------------------------------------
+# 9. nonsense accepted
+# ---------------------------------------------------------------------------
+def test_control_every_beyond_the_step_count_is_refused(tmp_path):
+    refused(invoke("simulate", "--out", tmp_path / "o", *TINY, "--set", "control.every=100"),
+            "control.every: must be at most sim.horizon / sim.dt = 50 steps", "got 100")
+    from quadsmc import ParameterError, make_table
+    with pytest.raises(ParameterError, match=r"control.every: .* = 10 steps.*got 11 in sample 1"):
+        make_table(2, {"sim.horizon": 0.01, "control.every": [10, 11]})
+    assert list(tmp_path.iterdir()) == []

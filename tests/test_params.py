@@ -77,7 +77,7 @@ def test_bad_values_name_the_parameter_and_rule(overrides, fragment):
 
 
 def test_bad_row_in_a_table_is_located():
-    with pytest.raises(ParameterError, match=r"gain.roll.L: must be > 0; got -1 in sample 2"):
+    with pytest.raises(ParameterError, match=r"gain.roll.L: must be > 0 and finite; got -1 in sample 2"):
         make_table(4, {"gain.roll.L": [1.0, 2.0, -1.0, 3.0]})
 
 
