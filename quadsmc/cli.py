@@ -324,8 +324,16 @@ def user_errors(func):
         except OSError as exc:
             if exc.errno == errno.EPIPE:
                 raise            # a closed pipe (| head): Click exits quietly
+            from .errors import disk_reason
             where = f"{exc.filename}: " if exc.filename else ""
-            typer.echo(f"error: {where}{_one_line(exc.strerror or exc)}", err=True)
+            typer.echo(f"error: {where}{_one_line(disk_reason(exc))}", err=True)
+            raise typer.Exit(2) from None
+        except MemoryError as exc:
+            # numpy, pandas or Arrow could not allocate (ulimit -v, a small machine)
+            what = _one_line(exc)[:160] or "an allocation failed"
+            typer.echo(f"error: out of memory: this run needs more memory than the process may "
+                       f"use ({what}); make it smaller (fewer samples or points, a larger "
+                       "--every) or raise the limit", err=True)
             raise typer.Exit(2) from None
     return wrapper
 
@@ -422,7 +430,12 @@ def simulate(
             meta = results.provenance(kind="trajectory", overrides=scenario.overrides,
                                       every=every, dt=scenario["sim.dt"],
                                       horizon=scenario["sim.horizon"], metrics=traj.metrics)
-            results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
+            try:
+                results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
+            except OSError as exc:           # Arrow's error names no file: say which
+                from .errors import disk_reason
+                raise UserError(f"--out {out}: cannot write the trajectory "
+                                f"({disk_reason(exc)})") from None
             if plot:
                 traj.plot(tmp, overwrite=True)     # the figures Trajectory.plot draws
             # the marker: what quadsmc wrote here, so --overwrite may replace it
@@ -705,6 +718,12 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     from .plots import histograms, metric_vs_param, ranking_figure, success_map
     from .budget import MAX_BINS, whole_number
     from .results import boundary_pair, is_numeric, rank_drivers, varied_columns
+    for option, value in (("--x", x), ("--y", y), ("--metric", metric)):
+        if value is not None and not value.strip():   # an empty name is not "the default"
+            raise UserError(f"{option}: must name a column of this result; got {value!r}")
+    if x is not None and x == y:
+        raise UserError(f"--y {y}: must differ from --x (the map's two axes); got --x {x} "
+                        "twice")
     varied = varied_columns(df, meta)
     xs = [x] if x else varied
     if not xs:

@@ -18,6 +18,27 @@ class UserError(QuadsmcError):
     """Bad input that is not a single parameter: a file, a path, an option."""
 
 
+def disk_reason(exc: BaseException) -> str:
+    """Why a write failed, in a few words: the errno's text (``No space left
+    on device``) when the error or its cause carries one (pyarrow writes it
+    into its message as ``[errno 28]``), else its first line."""
+    import os
+    import re
+    seen = set()
+    e = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        num = getattr(e, "errno", None)
+        if isinstance(num, int) and num > 0:
+            return os.strerror(num)
+        m = re.search(r"\[errno (\d+)\]", str(e), re.I)
+        if m:
+            return os.strerror(int(m.group(1)))
+        e = e.__cause__ or e.__context__
+    text = " ".join(str(exc).split())
+    return text[:160] or type(exc).__name__
+
+
 def shown(value, width: int = 60) -> str:
     """``repr(value)`` for a message: cut to about ``width`` characters and
     a few levels deep (reprlib), so that neither a huge nor a deeply nested

@@ -430,7 +430,8 @@ def _check_column(df, name: str, option: str) -> None:
         import difflib
         close = difflib.get_close_matches(name, [str(c) for c in df.columns], n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise UserError(f"{option} {name}: not a column of this result{hint}")
+        raise UserError(f"{option} {name if name.strip() else repr(name)}: not a column of this "
+                        f"result{hint}")
 
 
 def grouping(df, keys: list[str], bins: int):

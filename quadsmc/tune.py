@@ -566,6 +566,12 @@ class TuneDef:
         if not isinstance(params, Mapping) or not params:
             raise UserError(f"{source}: [params] must name at least one parameter to tune")
         parsed = _join_exponents([_parse_param(k, v) for k, v in params.items()])
+        from .params import parse_assignments
+        tuned = {n for p in parsed for n in p.names}
+        for nm, v in parse_assignments(overrides).items():
+            if nm in tuned:     # as a sweep refuses a parameter both fixed and varied
+                raise ParameterError(nm, "is tuned ([params]) and also set by --set or --params; "
+                                         f"tune it or set it, not both (got {format_value(SPECS[nm], v)})")
         sc = data["scenarios"]
         if not isinstance(sc, Mapping):
             raise UserError(f"{source}: [scenarios] must be a table (name, n, seed, [base], [vary])")
@@ -774,6 +780,7 @@ def open_storage(url: str):
     if url.startswith("sqlite") and path is not None and not path.parent.is_dir():
         raise UserError(f"--storage {_mask(url)}: cannot open (no directory {path.parent})")
     kw = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {}
+    before = _sqlite_files(url)
     for attempt in range(3):
         try:
             # under the SQLite lock: two processes creating the tables at once collide
@@ -787,7 +794,53 @@ def open_storage(url: str):
                 time.sleep(1.0)   # another host created the schema meanwhile: retry
                 continue
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            _remove_new_files(url, before)      # refused: its lock and database go too
             raise UserError(f"--storage {_mask(url)}: cannot open ({msg[:160]})") from None
+
+
+def _sqlite_files(url: str) -> set[Path]:
+    """The files of a SQLite storage (database, journals, claim lock) that exist now."""
+    path = sqlite_path(url)
+    if path is None:
+        return set()
+    return {p for p in (path, *(Path(f"{path}{s}") for s in ("-wal", "-shm", "-journal", ".lock")))
+            if os.path.lexists(p)}
+
+
+def _remove_new_files(url: str, before: set[Path]) -> None:
+    """Remove the SQLite files this run created (a refused run leaves none)."""
+    for p in _sqlite_files(url) - before:
+        with contextlib.suppress(OSError):
+            p.unlink()
+
+
+def storage_error(exc: BaseException, url: str) -> UserError:
+    """A storage failure (SQLite full or read-only, a database gone away) as one
+    line naming the database and the reason; the finished trials stay."""
+    from .errors import disk_reason
+    path = sqlite_path(url)
+    where = str(path) if path is not None else f"--storage {_mask(url)}"
+    cause = exc
+    while cause.__cause__ is not None or getattr(cause, "orig", None) is not None:
+        cause = getattr(cause, "orig", None) or cause.__cause__
+    reason = disk_reason(cause) if isinstance(cause, OSError) else \
+        " ".join(str(cause).split())[:160] or type(cause).__name__
+    return UserError(f"{where}: the study storage failed ({reason}); the finished trials are "
+                     "kept: fix that (free some space, make it writable) and run the same "
+                     "command again")
+
+
+@contextlib.contextmanager
+def _storage_errors(url: str):
+    """Optuna's and SQLAlchemy's errors as :func:`storage_error`."""
+    optuna = import_optuna()
+    import sqlite3
+
+    from sqlalchemy.exc import SQLAlchemyError
+    try:
+        yield
+    except (optuna.exceptions.StorageInternalError, SQLAlchemyError, sqlite3.Error) as exc:
+        raise storage_error(exc, url) from None
 
 
 def _sqlite_wal(storage) -> None:
@@ -1059,12 +1112,21 @@ def trials_frame(tdef: TuneDef, study, optuna):
         r["host"] = str(proc.get("host", ""))
         r["pid"] = int(proc.get("pid", -1))
         rows.append(r)
-    df = pd.DataFrame(rows)
+    df = pd.DataFrame(rows, columns=None if rows else _trial_columns(tdef))
     for p in tdef.params:   # modes as labels: one dtype per column
         for name in p.report(p.corners()[0]):
             if name in df.columns and df[name].map(lambda v: isinstance(v, str)).any():
                 df[name] = df[name].astype("string")
     return df
+
+
+def _trial_columns(tdef: TuneDef) -> list[str]:
+    """The columns of :func:`trials_frame`, for a study with no trial yet."""
+    cols = ["number", "state"]
+    for p in tdef.params:
+        cols += list(p.report(p.corners()[0]))
+    cols += [f"value:{o.label}" for o in tdef.objectives] + [o.label for o in tdef.objectives]
+    return cols + ["feasible", "invalid", "kernel_seconds", "trial_seconds", "host", "pid"]
 
 
 def _dominates(a, b, signs) -> bool:
@@ -1348,16 +1410,19 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"--out {out}: cannot create ({exc.strerror})") from None
+    before = _sqlite_files(url)
     try:
         if storage is None:
             storage_obj = open_storage(url)
-        with _claim_lock(url):
+        with _claim_lock(url), _storage_errors(url):
             study = load_study(tdef, storage_obj, optuna)
             stale = fail_stale_trials(study, optuna, locked=sqlite_path(url) is not None)
     except UserError:
         if created:                  # bad input: leave nothing behind
             import shutil
             shutil.rmtree(out, ignore_errors=True)
+        else:
+            _remove_new_files(url, before)
         raise
     if stale:
         echo(f"marked {stale} trial(s) of a killed run as FAIL")
@@ -1368,14 +1433,16 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
          f"{n_before} of {n_trials} trials already complete")
     timing = Timing()
     try:
-        optimize(tdef, study, scorer, url, n_trials, optuna, progress=progress, timing=timing)
+        with _storage_errors(url):
+            optimize(tdef, study, scorer, url, n_trials, optuna, progress=progress, timing=timing)
     except KeyboardInterrupt:
         with contextlib.suppress(Exception):
             df = trials_frame(tdef, study, optuna)
             _write_trials(tdef, df, out, url)
         raise
     t_io = time.perf_counter()
-    df = trials_frame(tdef, study, optuna)
+    with _storage_errors(url):
+        df = trials_frame(tdef, study, optuna)
     files = [_write_trials(tdef, df, out, url)]
     files.append(_scenario_toml(tdef.scenarios, out / "scenarios.toml"))
     timing.io += time.perf_counter() - t_io
@@ -1452,7 +1519,12 @@ def _write_trials(tdef: TuneDef, df, out: Path, url: str) -> Path:
     meta = results.provenance(kind="tune", tune=tdef.to_dict(), tune_digest=tdef.digest,
                               storage=_mask(url), study_name=tdef.name,
                               objectives=[o.label for o in tdef.objectives])
-    return results.write_parquet(df, out / "trials.parquet", meta)
+    try:
+        return results.write_parquet(df, out / "trials.parquet", meta)
+    except OSError as exc:                  # Arrow's error names no file: say which
+        from .errors import disk_reason
+        raise UserError(f"{out / 'trials.parquet'}: cannot write ({disk_reason(exc)}); the "
+                        "trials are kept in the study") from None
 
 
 def _pct(x) -> str:

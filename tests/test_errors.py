@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -42,6 +43,40 @@ def cli(args, env=None, cwd=None, timeout=120, **kw):
     e.update(env or {})
     return subprocess.run([sys.executable, "-m", "quadsmc.cli", *map(str, args)], env=e, cwd=cwd,
                           capture_output=True, timeout=timeout, **kw)
+
+
+TUNE = """name = "t"
+trials = 2
+[params."gain.*.L"]
+low = 0.3
+high = 10.0
+[scenarios]
+n = 2
+[scenarios.base]
+"sim.horizon" = 0.05
+[scenarios.vary."dist.roll.amplitude"]
+dist = "uniform"
+low = 0
+high = 1
+[[objectives]]
+metric = "rms_e_late_roll"
+aggregate = "mean"
+direction = "minimize"
+"""
+
+
+def tune_file(tmp_path) -> Path:
+    f = tmp_path / "t.toml"
+    f.write_text(TUNE)
+    return f
+
+
+def tiny_result(tmp_path, name="r.parquet", n=8) -> Path:
+    """A small amplitude sweep result (two varied amplitudes are enough)."""
+    out = tmp_path / name
+    r = invoke("amplitude", "--n", n, *TINY, "--out", out, "-q")
+    assert r.exit_code == 0, r.output
+    return out
 
 
 def proc_refused(p, *fragments):
@@ -207,3 +242,107 @@ def test_control_every_beyond_the_step_count_is_refused(tmp_path):
     with pytest.raises(ParameterError, match=r"control.every: .* = 10 steps.*got 11 in sample 1"):
         make_table(2, {"sim.horizon": 0.01, "control.every": [10, 11]})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_plot_refuses_the_same_axis_twice_and_empty_names(tmp_path):
+    f = tiny_result(tmp_path)
+    before = set(tmp_path.iterdir())
+    refused(invoke("plot", f, "--x", "dist.roll.amplitude", "--y", "dist.roll.amplitude"),
+            "--y dist.roll.amplitude: must differ from --x")
+    refused(invoke("plot", f, "--metric", ""), "--metric: must name a column", "''")  # unlisted
+    assert set(tmp_path.iterdir()) == before
+
+
+def test_tune_refuses_a_set_of_a_tuned_parameter(tmp_path):
+    t = tune_file(tmp_path)
+    refused(invoke("tune", t, "--out", tmp_path / "o", "--set", "gain.roll.L=2"),
+            "gain.roll.L: is tuned ([params]) and also set by --set or --params", "got 2")
+    (tmp_path / "p.toml").write_text('"gain.*.L" = 3\n')           # unlisted: --params
+    refused(invoke("tune", t, "--out", tmp_path / "o", "--params", tmp_path / "p.toml"),
+            "gain.roll.L: is tuned", "got 3")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml", "t.toml"]
+
+
+# ---------------------------------------------------------------------------
+# 2. empty requests
+# ---------------------------------------------------------------------------
+def test_tune_zero_trials_on_a_new_study_is_an_empty_result(tmp_path):
+    import pyarrow.parquet as pq
+    out = tmp_path / "o"
+    r = invoke("tune", tune_file(tmp_path), "--out", out, "--trials", "0", "--no-validate")
+    assert r.exit_code == 0, r.output
+    assert "0 complete trials (0 in all)" in r.stdout and "no complete trial yet" in r.stdout
+    t = pq.read_table(out / "trials.parquet")
+    assert t.num_rows == 0 and {"number", "state", "gain.*.L", "feasible"} <= set(t.column_names)
+
+
+def test_an_empty_by_or_x_is_named_not_taken_for_the_default(tmp_path):
+    """Unlisted members: --by '' and --x '' are refused, not read as 'not given'."""
+    f = tiny_result(tmp_path)
+    refused(invoke("summarize", f, "--by", ""), "--by '': not a column")
+    refused(invoke("plot", f, "--x", ""), "--x: must name a column", "''")
+
+
+# ---------------------------------------------------------------------------
+# 3. storage errors
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("error", ["storage", "sqlite"])
+def test_a_storage_failure_mid_study_is_one_line(tmp_path, monkeypatch, error):
+    import sqlite3
+
+    import optuna
+    out = tmp_path / "o"
+    assert invoke("tune", tune_file(tmp_path), "--out", out, "--trials", "1", "-q",
+                  "--no-validate").exit_code == 0
+
+    def full(*a, **k):
+        if error == "storage":      # the report: what Optuna raises when SQLite's disk is full
+            try:
+                raise sqlite3.OperationalError("database or disk is full")
+            except sqlite3.OperationalError as exc:
+                raise optuna.exceptions.StorageInternalError("An exception is raised during "
+                                                             "the commit.") from exc
+        raise sqlite3.OperationalError("attempt to write a readonly database")   # unlisted
+    monkeypatch.setattr(optuna.study.Study, "tell", full)
+    r = invoke("tune", tune_file(tmp_path), "--out", out, "--trials", "3", "-q", "--no-validate")
+    reason = "database or disk is full" if error == "storage" else "readonly database"
+    refused(r, f"{out / 'study.db'}: the study storage failed", reason)
+
+
+def test_a_full_disk_names_the_output_and_the_reason(tmp_path):
+    """A real full file system (a 64 kB tmpfs; needs root), under simulate's writer."""
+    full = tmp_path / "full"
+    full.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs",
+                                            str(full)], capture_output=True).returncode:
+        pytest.skip("needs root to mount a small tmpfs")
+    try:
+        r = invoke("simulate", "--out", full / "s", "--set", "sim.horizon=0.3")
+        refused(r, f"--out {full / 's'}: cannot write the trajectory (No space left on device)")
+        assert list(full.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(full)], check=True)
+
+
+# ---------------------------------------------------------------------------
+# 10. refusals after writing
+# ---------------------------------------------------------------------------
+def test_a_refused_storage_leaves_no_lock_file(tmp_path):
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "x.db").write_text("junk")
+    r = invoke("tune", tune_file(tmp_path), "--storage", f"sqlite:///{d / 'x.db'}",
+               "--out", tmp_path / "o")
+    refused(r, "--storage", "x.db: cannot open", "file is not a database")
+    assert sorted(p.name for p in d.iterdir()) == ["x.db"]
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_refused_tune_into_an_existing_directory_leaves_it_as_it_was(tmp_path):
+    """Unlisted member: a database this run created is removed with its lock."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "study.db").mkdir()            # not a database: SQLite cannot open it
+    r = invoke("tune", tune_file(tmp_path), "--out", out)
+    refused(r, "cannot open")
+    assert [p.name for p in out.iterdir()] == ["study.db"]

@@ -329,7 +329,7 @@ GOOD_VARY = '[vary."dist.roll.amplitude"]\ndist = "uniform"\nlow = 0\nhigh = 1\n
     ('name = "x"\nn = 5\n[vary."dist.rol.amplitude"]\ndist = "uniform"\nlow = 0\nhigh = 1\n',
      "did you mean dist.roll.amplitude"),
     ('name = "x"\nn = 5\n[vary."dist.roll.amplitude"]\ndist = "uniform"\nlow = -1\nhigh = 1\n',
-     "dist.roll.amplitude: low -1 breaks the parameter's rule (>= 0)"),
+     "dist.roll.amplitude: low -1 breaks the parameter's rule (>= 0 and finite)"),
     ('name = "x"\nn = 5\n[vary."gain.roll.L"]\ndist = "uniform"\nlow = 3\nhigh = 1\n',
      "uniform needs low <= high"),
     ('name = "x"\nn = 0\n' + GOOD_VARY, "n: must be a positive whole number"),

@@ -393,10 +393,10 @@ def _bad(d, path, value):
 
 P = ("params",)
 BAD = [
-    (_bad(L_PROBLEM, P, {"gain.*.Lx": {"low": 1, "high": 2}}), "did you mean gain.roll.L"),
+    (_bad(L_PROBLEM, P, {"gain.*.Lx": {"low": 1, "high": 2}}), "did you mean gain.*.L"),
     (_bad(L_PROBLEM, P, {"gain.*.L": {"low": 3.0, "high": 1.0}}), "needs low < high"),
     (_bad(L_PROBLEM, P, {"gain.*.L": {"low": -1.0, "high": 1.0}}),
-     "low -1 breaks the parameter's rule (> 0)"),
+     "low -1 breaks the parameter's rule (> 0 and finite)"),
     (_bad(L_PROBLEM, P, {"gain.*.L": {"low": 0.0, "high": 1.0, "log": True}}), "log range needs low > 0"),
     (_bad(L_PROBLEM, P, {"gain.*.p": {"odd": True, "low": 1, "high": 3}}), "1 < p/q < 2"),
     (_bad(L_PROBLEM, P, {"gain.*.p": {"odd": True, "low": 1, "high": 3},
