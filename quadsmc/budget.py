@@ -23,8 +23,13 @@ from .errors import ParameterError, UserError
 #: integration steps of one sample (sim.horizon / sim.dt): 1e8 is 100 000 s at
 #: the paper's 1 ms, about 4 s of compute per sample
 MAX_STEPS = 10 ** 8
-#: memory of one recorded trajectory (points x columns x 8 bytes)
+#: memory of one recorded trajectory at its peak: points x columns x 8 bytes
+#: times the copies alive at once (TRACE_COPIES for a written trajectory)
 MAX_TRACE_BYTES = 2 ** 30
+#: the peak of a trajectory on its way to disk, in copies of the recorded
+#: array: the array (the DataFrame is a view of it), Arrow's columns, and
+#: the Parquet writer's pages (measured: 2.2 x the array)
+TRACE_COPIES = 2.25
 #: samples of one sweep (n x grid points); part names have room for 1e9
 MAX_SAMPLES = 10 ** 7
 #: sample-steps of one sweep (about 5 days on one core at 40 ns each)
@@ -86,9 +91,10 @@ def steps(table: np.ndarray) -> np.ndarray:
     return ratio
 
 
-def check_run(table: np.ndarray, trace_rows: Iterable[int] = (), every=1) -> tuple:
-    """Before a kernel call: step counts within budget and recorded traces
-    within ``MAX_TRACE_BYTES`` (called first thing in ``run_table``).
+def check_run(table: np.ndarray, trace_rows: Iterable[int] = (), every=1, copies: float = 1) -> tuple:
+    """Before a kernel call: step counts within budget and recorded traces,
+    ``copies`` of each alive at once, within ``MAX_TRACE_BYTES`` (called first
+    thing in ``run_table``; ``simulate`` asks for TRACE_COPIES).
     Returns ``trace_rows`` as a tuple (an iterator is read once, here)."""
     trace_rows = tuple(trace_rows)
     try:
@@ -105,11 +111,12 @@ def check_run(table: np.ndarray, trace_rows: Iterable[int] = (), every=1) -> tup
         return trace_rows  # run_table reports the rows
     n_steps = int(np.rint(ratio[rows]).max())
     points = n_steps // int(every) + 1
-    need = float(points) * L.N_TRACE * 8 * len(rows)
+    need = float(points) * L.N_TRACE * 8 * len(rows) * copies
     if need > MAX_TRACE_BYTES:
         k = math.ceil(need / MAX_TRACE_BYTES * every)
+        held = "" if copies == 1 else f", {copies:g} times that at its peak on the way to disk"
         raise ParameterError("sim.horizon", f"the trajectory would need {_size(need)} "
-                             f"({points} points x {L.N_TRACE} columns); the budget is "
+                             f"({points} points x {L.N_TRACE} columns{held}); the budget is "
                              f"{_size(MAX_TRACE_BYTES)}: record fewer points (--every {k}) "
                              "or shorten sim.horizon")
     return trace_rows

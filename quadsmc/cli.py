@@ -415,7 +415,8 @@ def simulate(
 
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
     scenario = Scenario.from_assignments(with_params(params_file, set_))
-    budget.check_run(scenario.row[None, :], [0], every)   # the trace fits its budget
+    budget.check_run(scenario.row[None, :], [0], every,   # the trace, at its peak, fits
+                     copies=budget.TRACE_COPIES)
     plot = _plot_wanted(plot, plots)
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)

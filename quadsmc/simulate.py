@@ -360,10 +360,15 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
 
     from .results import unit_of
 
+    from .budget import TRACE_COPIES
+
     if not isinstance(scenario, Scenario):
         scenario = Scenario(dict(scenario or {}))
+    # the trace and the copy a Parquet write makes of it: the peak, counted first
+    check_run(scenario.row[None, :], [0], every, copies=TRACE_COPIES)
     res = run_table(scenario.row[None, :], trace_rows=[0], every=every)
-    frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES))
+    # a view of the recorded array, not a copy (pandas >= 3 copies by default)
+    frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES), copy=False)
     frame.attrs["units"] = {c: unit_of(c) for c in frame.columns}
     metrics = dict(zip(L.METRIC_NAMES, res.metrics[0].tolist()))
     return Trajectory(scenario, frame, metrics, res.status(0))

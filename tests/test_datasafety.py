@@ -251,9 +251,9 @@ def test_fixed_and_varied_in_one_sweep_file(tmp_path):
     (["simulate", "--set", "sim.dt=1e-300"], "step budget"),
     (["simulate", "--set", "sim.horizon=1e-300"], "step budget"),
     (["simulate", "--set", "sim.dt=1e-9"], "step budget"),
-    # 1e8 + 1 points of every trace signal, 8 bytes each
+    # 1e8 + 1 points of every trace signal, 8 bytes each, 2.25 times at the peak
     (["simulate", "--set", "sim.horizon=100000"],
-     f"the trajectory would need {(1e8 + 1) * __import__('quadsmc').core.layout.N_TRACE * 8 / 1e9:.3g} GB"),
+     f"the trajectory would need {(1e8 + 1) * __import__('quadsmc').core.layout.N_TRACE * 8 * 2.25 / 1e9:.3g} GB"),
     (["amplitude", "--n", 10 ** 10], "budget is 1e+07 samples"),
     (["amplitude", "--n", 2, "--set", "sim.horizon=1e308"], "sim.horizon"),
     (["amplitude", "--n", 2, "--set", "sim.horizon=1e29"], "step budget"),

@@ -346,3 +346,44 @@ def test_a_refused_tune_into_an_existing_directory_leaves_it_as_it_was(tmp_path)
     r = invoke("tune", tune_file(tmp_path), "--out", out)
     refused(r, "cannot open")
     assert [p.name for p in out.iterdir()] == ["study.db"]
+
+
+# ---------------------------------------------------------------------------
+# 4. memory: the trace budget counts the peak; MemoryError is one line
+# ---------------------------------------------------------------------------
+def test_the_trace_budget_counts_the_copies_on_the_way_to_disk(tmp_path):
+    """3e6 points x 35 columns is 840 MB recorded, within 1 GiB, but about
+    2.2 times that on its way to Parquet: refused before anything runs."""
+    from quadsmc import budget
+    r = invoke("simulate", "--out", tmp_path / "o", "--set", "sim.horizon=3000")
+    refused(r, "sim.horizon: the trajectory would need 1.89 GB", "2.25 times that at its peak",
+            "the budget is 1.07 GB", "--every 2")
+    assert list(tmp_path.iterdir()) == []
+    from quadsmc import ParameterError, Scenario, simulate
+    with pytest.raises(ParameterError, match="sim.horizon: the trajectory"):   # the library too
+        simulate(Scenario({"sim.horizon": 3000.0}))
+    budget.check_run(Scenario({"sim.horizon": 3000.0}).row[None, :], [0], 1)  # bare run_table: 1 copy
+
+
+_UNDER_A_LIMIT = """
+import resource, sys
+import quadsmc
+quadsmc.simulate({"sim.horizon": 0.05})            # kernels loaded before the limit
+with open("/proc/self/status") as fh:
+    vm = next(int(l.split()[1]) for l in fh if l.startswith("VmSize:")) * 1024
+resource.setrlimit(resource.RLIMIT_AS, (vm + 100 * 2**20, resource.RLIM_INFINITY))
+sys.argv = ["quadsweep", *sys.argv[1:]]
+from quadsmc.cli import main
+main()
+"""
+
+
+def test_a_memory_error_under_ulimit_is_one_line(tmp_path):
+    """ulimit -v (RLIMIT_AS) 100 MB above the process's size, and a 170 MB
+    trajectory within the trace budget: numpy's MemoryError is one line."""
+    p = subprocess.run([sys.executable, "-c", _UNDER_A_LIMIT, "simulate", "--out", "o",
+                        "--set", "sim.horizon=600", "-q"], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=120,
+                       env=dict(os.environ, QUADSMC_COMPILE_HELPER="0", MPLBACKEND="Agg"))
+    proc_refused(p, "out of memory", "Unable to allocate")
+    assert list(tmp_path.iterdir()) == []
