@@ -710,6 +710,27 @@ def _print_ranking(ranking):
                    f"spread {r.spread:5.2f}  {r.groups} {r.kind}{same}")
 
 
+def _default_metrics(p: str, metric) -> list[str]:
+    """The metric(s) drawn against parameter ``p``: --metric, else the late
+    RMS error of p's channel (of every channel for a parameter of none)."""
+    from .core import layout as L
+    if metric:
+        return [metric]
+    ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
+    return [f"rms_e_late_{ch}"] if ch else [f"rms_e_late_{c}" for c in L.CHANNELS]
+
+
+def _plot_columns(df, meta, file, x, metric) -> None:
+    """The columns the figures of ``file`` need, all there (before any is drawn)."""
+    from .results import require_columns, varied_columns
+    require_columns(df.columns, file, ["success"], "every figure needs it")
+    xs = [x] if x else varied_columns(df, meta)
+    if not metric:
+        require_columns(df.columns, file, [m for p in xs for m in _default_metrics(p, None)],
+                        "the metrics drawn against each parameter by default; name one with "
+                        "--metric")
+
+
 def _plots(df, meta, path, bins, svg, x, y, metric):
     """The robustness figures of a sweep (logic in plots.py and results.py):
     the ranking of the drivers of failure, each varied parameter against its
@@ -748,10 +769,7 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     if ranking is not None and len(ranking):
         written += ranking_figure(ranking, Path(f"{base}-drivers"), fmt)
     for p in xs:
-        ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
-        ms = [metric] if metric else ([f"rms_e_late_{ch}"] if ch else
-                                      [f"rms_e_late_{c}" for c in L.CHANNELS])
-        for m in ms:
+        for m in _default_metrics(p, metric):
             written += metric_vs_param(df, p, m, bins, Path(f"{base}-{m}-vs-{p}"), fmt)
     if x and y:
         pair, note = (x, y), "chosen by hand (--x/--y)"
@@ -1029,8 +1047,13 @@ def summarize(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    results.require_columns(df.columns, file, results.SUMMARY_COLUMNS,
+                            "a summary's rates need success and diverged")
     df = results.where(df, where or [])
     metrics = metric if (metric or not by) else [f"rms_e_late_{ch}" for ch in L.CHANNELS]
+    if not metric and by:
+        results.require_columns(df.columns, file, metrics,
+                                "the metrics --by summarises by default; name others with --metric")
     rates, quants = results.summarize(df, by=by, bins=bins, metrics=metrics)
     varied = results.varied_columns(df, meta)
     ranking = results.rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
@@ -1114,6 +1137,7 @@ def plot(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    _plot_columns(df, meta, file, x, metric)
     df = _filter(df, where or [])
     target = Path(file)
     if where:

@@ -133,6 +133,8 @@ def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
     df, meta = results.read_results(result)
     if "success" not in df.columns:
         raise UserError(f"{result}: not a quadsmc sweep result (no 'success' column)")
+    results.require_columns(df.columns, result, results.SUMMARY_COLUMNS, "the report's rates "
+                            "need success and diverged")
     varied = results.varied_columns(df, meta)
     ranking = results.rank_drivers(df, varied, bins=bins) if varied else None
     split = results.split_columns(df)

@@ -434,6 +434,20 @@ def _check_column(df, name: str, option: str) -> None:
                         f"result{hint}")
 
 
+#: the columns every summary of a sweep needs (rates: success and divergence)
+SUMMARY_COLUMNS = ("success", "diverged")
+
+
+def require_columns(columns, where, names, purpose: str) -> None:
+    """Refuse a file lacking any of ``names``: one line naming the file
+    (``where``), every missing column and what needs them."""
+    have = set(columns)
+    missing = [n for n in dict.fromkeys(names) if n not in have]
+    if missing:
+        raise UserError(f"{where}: missing column{'s' if len(missing) > 1 else ''} "
+                        f"{', '.join(missing)} ({purpose})")
+
+
 def grouping(df, keys: list[str], bins: int):
     """Rows grouped by every column of ``keys`` at once (the cartesian
     product of their levels, see :func:`levels_of`): ``(group index per row,
@@ -582,6 +596,7 @@ def summarize_file(path: Path, metrics: list[str]):
     path = Path(path)
     files = _parts_of(path) if path.is_dir() else [path]
     names = set(pq.read_schema(files[0]).names)
+    require_columns(names, path, SUMMARY_COLUMNS, "a summary's rates need success and diverged")
 
     def column(name):
         return np.concatenate([_read_table(f, columns=[name]).column(0).to_numpy(
@@ -788,6 +803,10 @@ def compare_table(df):
     the late RMS errors; median chattering and effort. The quantiles are over
     the samples that did not diverge."""
     import pandas as pd
+    require_columns(df.columns, "compare", ["success", "diverged", "controller",
+                                            *(f"{k}_{c}" for k in ("rms_e_late", "tv_u", "rms_u")
+                                              for c in L.CHANNELS)],
+                    "the comparison table needs them")
     d = comparison_columns(df)
     labels = np.asarray(category_labels(d, "controller").astype(object))
     feasible = d["feasible"].to_numpy(float) if "feasible" in d.columns else None

@@ -387,3 +387,38 @@ def test_a_memory_error_under_ulimit_is_one_line(tmp_path):
                        env=dict(os.environ, QUADSMC_COMPILE_HELPER="0", MPLBACKEND="Agg"))
     proc_refused(p, "out of memory", "Unable to allocate")
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------
+# 5. missing columns
+# ---------------------------------------------------------------------------
+def without(src: Path, dst: Path, *prefixes) -> Path:
+    """A copy of result ``src`` without the columns starting with ``prefixes``."""
+    import pyarrow.parquet as pq
+    t = pq.read_table(src)
+    keep = [c for c in t.column_names if not c.startswith(prefixes)]
+    pq.write_table(t.select(keep).replace_schema_metadata(t.schema.metadata), dst)
+    return dst
+
+
+@pytest.mark.parametrize("command, drop, fragments", [
+    (["plot"], ("rms_e_late",), ["missing columns rms_e_late_roll, rms_e_late_pitch", "--metric"]),
+    (["summarize", "--by", "dist.roll.amplitude"], ("rms_e_late",), ["rms_e_late_alt"]),
+    (["summarize"], ("diverged",), ["missing column diverged"]),
+    (["report"], ("diverged",), ["missing column diverged"]),
+    (["plot"], ("success",), ["no 'success' column"]),
+])
+def test_a_result_missing_columns_is_one_line_naming_them(tmp_path, command, drop, fragments):
+    src = tiny_result(tmp_path / "src")
+    f = without(src, tmp_path / "cut.parquet", *drop)
+    r = invoke(command[0], f, *command[1:])
+    refused(r, str(f), *fragments)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.parquet", "src"]
+
+
+def test_compare_table_names_what_it_lacks():
+    import pandas as pd
+
+    from quadsmc import UserError, results
+    with pytest.raises(UserError, match="compare: missing columns controller, rms_e_late_roll"):
+        results.compare_table(pd.DataFrame({"success": [True], "diverged": [False]}))
