@@ -8,6 +8,7 @@ command keeps (exit codes, -q, --json, --plot, metavars) are in docs/cli.md.
 """
 from __future__ import annotations
 
+import contextlib
 import enum
 import errno
 import functools
@@ -69,6 +70,21 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
+class _FirstSigint:
+    """SIGINT while a command runs: the first raises KeyboardInterrupt, as
+    Python's own handler does; later ones are ignored, so that a second or
+    third Ctrl-C cannot cut short the clean-up (keeping finished chunks) or
+    the line saying how to --resume. SIGTERM still ends a stuck clean-up."""
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count == 1:
+            raise KeyboardInterrupt()
+
+
 def interrupt_code(exc: BaseException) -> int:
     """143 for SIGTERM (ours, a sweep's or a tuning's), 130 for Ctrl-C."""
     from .sweep import SweepInterrupted
@@ -126,13 +142,15 @@ class OneLineGroup(TyperGroup):
         import numpy as np
         try:
             old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+            old_int = signal.signal(signal.SIGINT, _FirstSigint())
         except ValueError:  # pragma: no cover - not the main thread
-            old_term = None
+            old_term = old_int = None
         try:
             self._main(args, prog_name, complete_var, np, **extra)
         finally:      # in-process callers (tests, notebooks) get their handler back
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
+                signal.signal(signal.SIGINT, old_int)
 
     def _main(self, args, prog_name, complete_var, np, **extra):
         # floating-point overflow in checks of absurd input is refused by a rule,
@@ -497,7 +515,7 @@ NOpt = Annotated[int, typer.Option("--n", "-n", metavar="N",
                                    help="Number of samples (random draws), at least 1.", min=1)]
 SeedOpt = Annotated[int, typer.Option(metavar="SEED",
                                       help="Seed of the sampling plan (same seed, same samples).")]
-OutOpt = Annotated[Optional[Path], typer.Option(
+OutOpt = Annotated[Optional[str], typer.Option(   # text: a trailing / must be seen
     "--out", "-o", metavar="PATH",
     help="Parquet file to write (default: a fresh results/<study>-<time>.parquet).")]
 ChunkOpt = Annotated[int, typer.Option(
@@ -550,6 +568,17 @@ class Backend:
                             n_threads=threads or 1)
 
 
+def _sweep_out(text: str | None, single: bool, name: str) -> Path | None:
+    """--out of a sweep as a Path. A single-file result is a file: a name
+    ending in / (a directory) is refused, not written as a file of that name."""
+    if text is None:
+        return None
+    if single and text.endswith(("/", os.sep)):
+        raise UserError(f"--out {text}: must name a Parquet file (a directory ends in /), e.g. "
+                        f"--out {text}{name}.parquet; a dataset directory is --backend dask")
+    return Path(text)
+
+
 def _warm(quiet: bool, paths=None):
     """Compile or load the kernels now, with the notice on stderr if a compile
     is coming (quadsmc/warm.py), so that what follows is timed without it.
@@ -560,13 +589,26 @@ def _warm(quiet: bool, paths=None):
     return warm(notice(quiet), paths=paths)
 
 
+def _sweep_figures(defn, out: Path) -> list[Path]:
+    """Every figure ``_plots`` may draw for sweep ``defn`` written to ``out``
+    (the success map's pair is chosen from the results: every pair counts)."""
+    base = out.parent / out.name.removesuffix(".parquet")
+    varied = list(dict.fromkeys(defn.varied_names))
+    stems = [f"{base}-drivers", f"{base}-histograms"]
+    stems += [f"{base}-{m}-vs-{p}" for p in varied for m in _default_metrics(p, None)]
+    stems += [f"{base}-success-{a}-{b}" for a in varied for b in varied if a != b]
+    return [Path(f"{st}.png") for st in stems]
+
+
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
-               backend: Backend, report=None, as_json=False):
+               backend: Backend, report=None, as_json=False, figures=None):
     """Run a sweep and print its summary: a table (or ``--json``), or what
-    ``report(path, head)`` prints. ``head`` holds the run's fields."""
+    ``report(path, head)`` prints. ``head`` holds the run's fields.
+    ``figures(out)``: the figure files a report will write (checked first)."""
     from .console import is_tty
     from .sweep import find_resumable, run_sweep
     single = backend.single_file
+    out = _sweep_out(out, single, defn.name)
     executor = backend.executor(defn, threads)   # checks that Dask is installed
     if out is None:
         out = find_resumable(defn, single_file=single) if resume else None
@@ -574,6 +616,9 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
             raise UserError(f"--resume: no interrupted '{defn.name}' sweep with these arguments "
                             "under results/; pass --out FILE")
         out = out or fresh_path(defn.name, ".parquet" if single else "")
+    from .plots import check_figure_target
+    for f in (_sweep_figures(defn, out) if plot else []) + (figures(out) if figures else []):
+        check_figure_target(f)       # a figure quadsmc may not replace: before anything runs
     progress = is_tty(err=True) and not quiet
     # compile here, not in the timed run; a remote cluster's workers compile (or
     # load) on their own, a LocalCluster's load what this process compiled
@@ -584,11 +629,7 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                         single_file=single,
                         on_start=(lambda paths: _warm(quiet, paths)) if local_kernels else None)
     except KeyboardInterrupt as exc:
-        r = exc.args[0] if exc.args else None
-        if r is not None:
-            typer.echo(f"interrupted: {r.n_done} of {r.n_total} samples kept in {r.path} "
-                       f"(finished chunks in {r.parts}); rerun with --resume --out {r.path}",
-                       err=True)
+        _resume_hint(exc, defn, Path(out), single)
         raise typer.Exit(interrupt_code(exc)) from None
     from . import results
     rate = res.n_total / res.seconds if res.seconds > 0 and not resume else None
@@ -614,6 +655,30 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
         _print_summary(rates, quants)
         if written:
             typer.echo(f"figures: {', '.join(str(p) for p in written)}")
+
+
+def _resume_hint(exc: BaseException, defn, out: Path, single: bool) -> None:
+    """How to continue an interrupted sweep: from the SweepResult the
+    interrupt carries, else (an interrupt that came while the sweep was
+    keeping its chunks) from the parts on disk."""
+    from .sweep import SweepResult, done_ranges, parts_dir
+    r = exc.args[0] if exc.args and isinstance(exc.args[0], SweepResult) else None
+    if r is not None:
+        typer.echo(f"interrupted: {r.n_done} of {r.n_total} samples kept in {r.path} "
+                   f"(finished chunks in {r.parts}); rerun with --resume --out {r.path}",
+                   err=True)
+        return
+    parts = parts_dir(out) if single else out
+    try:
+        k = sum(b - a for a, b in done_ranges(parts)) if parts.is_dir() else 0
+    except (OSError, ValueError):
+        k = 0
+    if k:
+        typer.echo(f"interrupted: {k} of {defn.n_total} samples kept in {parts}; rerun with "
+                   f"--resume --out {out}", err=True)
+    else:
+        typer.echo(f"interrupted before any sample was kept; nothing to --resume in {out}",
+                   err=True)
 
 
 def _key_metrics():
@@ -948,9 +1013,14 @@ def compare(
 
     if out is not None:
         _compare_csv(out)                  # before anything runs
+    def figures(result: Path) -> list[Path]:
+        base = result.parent / result.name.removesuffix(".parquet")
+        return [Path(f"{base}-{k}-by-controller.{f}") for k in ("success", "errors")
+                for f in (("png", "svg") if svg else ("png",))] if plot else []
     _run_study(study(n=n, seed=seed, amax=max_, controllers=kinds, base=base), out, chunk_size,
                threads, quiet, False, resume, overwrite,
-               Backend(backend, scheduler, workers, single_file), report=report, as_json=as_json)
+               Backend(backend, scheduler, workers, single_file), report=report, as_json=as_json,
+               figures=figures)
 
 
 def _compare_csv(result: Path) -> Path:
@@ -1318,6 +1388,9 @@ def main():  # console-script entry point
     except KeyboardInterrupt as exc:  # pragma: no cover - outside Click's own handling
         typer.echo("interrupted", err=True)
         sys.exit(interrupt_code(exc))
+    finally:    # the command is done: a Ctrl-C while Python shuts down must not kill the
+        with contextlib.suppress(ValueError):   # process before its exit code is given
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 if __name__ == "__main__":  # python -m quadsmc.cli

@@ -349,7 +349,28 @@ class SweepDef:
         # sizes first: n x grid points in exact integers, within the budget
         budget.check_sweep(self.n, [len(d.values) for _, d in self.vary if isinstance(d, Grid)],
                            len(self.vary))
-        Scenario(base)  # the base scenario alone must be valid
+        scenario = Scenario(base)  # the base scenario alone must be valid
+        worst = self._known_worst_steps(scenario)
+        if worst is not None:       # the work budget before any sample is drawn or built
+            budget.check_work(self.n_total, worst)
+
+    def _known_worst_steps(self, scenario: Scenario) -> float | None:
+        """The largest step count of any sample when it is known without
+        drawing (sim.horizon and sim.dt fixed or gridded: every combination
+        occurs), else None (validate_all finds it)."""
+        varied = {nm: d for p, d in self.vary for nm in expand_name(p)}
+        ends = {}
+        for nm in ("sim.horizon", "sim.dt"):
+            d = varied.get(nm)
+            if d is None:
+                ends[nm] = (scenario[nm], scenario[nm])
+            elif isinstance(d, Grid):
+                ends[nm] = (min(d.values), max(d.values))
+            else:
+                return None
+        with np.errstate(all="ignore"):
+            worst = np.float64(ends["sim.horizon"][1]) / np.float64(ends["sim.dt"][0])
+        return float(worst) if np.isfinite(worst) and worst <= budget.MAX_STEPS else None
 
     # -- sizes and values --------------------------------------------------
     @property
@@ -961,6 +982,8 @@ def _run_locked(defn, out, parts, values, row, chunk_size, n_threads, resume, ov
         bar.close()
         try:
             k = finish(complete=False)
+        except KeyboardInterrupt:   # another Ctrl-C while merging: the parts stay for --resume
+            k = kept()
         except OSError as err:
             raise disk_error(err, "merging the finished chunks") from None
         res = SweepResult(out, k, defn.n_total, False, time.perf_counter() - t0, parts)

@@ -882,6 +882,10 @@ class _Deferred:
         for sig, handler in self.old.items():
             signal.signal(sig, handler)
         if self.got is not None and exc_type is None:
+            handler = self.old.get(self.got)
+            if callable(handler) and self.got == signal.SIGINT:
+                handler(self.got, None)     # the handler held back decides (the CLI's counts)
+                return False
             raise TuneInterrupted() if self.got != signal.SIGINT else KeyboardInterrupt()
         return False
 

@@ -422,3 +422,87 @@ def test_compare_table_names_what_it_lacks():
     from quadsmc import UserError, results
     with pytest.raises(UserError, match="compare: missing columns controller, rms_e_late_roll"):
         results.compare_table(pd.DataFrame({"success": [True], "diverged": [False]}))
+
+
+def test_a_sweep_out_ending_in_a_slash_is_refused_not_written_as_a_file(tmp_path):
+    refused(invoke("amplitude", "--n", 2, *TINY, "--out", f"{tmp_path}/newdir/"),
+            f"--out {tmp_path}/newdir/: must name a Parquet file", "newdir/amplitude.parquet")
+    refused(invoke("run", "paper", "--n", 2, *TINY, "--out", f"{tmp_path}/d/"),   # unlisted
+            "--out", "d/: must name a Parquet file")
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------
+# 10. every refusal before anything is written
+# ---------------------------------------------------------------------------
+def test_a_figure_name_conflict_is_refused_before_the_sweep_runs(tmp_path):
+    mine = tmp_path / "a-histograms.png"
+    mine.write_text("my own figure")
+    refused(invoke("amplitude", "--n", 2, *TINY, "--out", tmp_path / "a.parquet", "--plot"),
+            "a-histograms.png: exists and was not written by quadsmc")
+    (tmp_path / "c-errors-by-controller.png").write_text("mine too")         # unlisted: compare
+    refused(invoke("compare", "--n", 2, *TINY, "--out", tmp_path / "c.parquet", "--plot"),
+            "c-errors-by-controller.png: exists and was not written by quadsmc")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-histograms.png",
+                                                          "c-errors-by-controller.png"]
+
+
+def test_the_work_budget_is_checked_before_samples_are_drawn(tmp_path):
+    """n = 1e7 at 1e7 steps each: refused from the definition alone (it took
+    45 s and 740 MB of drawn and validated samples)."""
+    import time
+    t0 = time.perf_counter()
+    refused(invoke("amplitude", "--n", 10 ** 7, "--set", "sim.horizon=10000",
+                   "--out", tmp_path / "w.parquet"), "n: 10000000 samples x up to 1e+07 steps")
+    from quadsmc import ParameterError
+    from quadsmc.sweep import SweepDef
+    with pytest.raises(ParameterError, match="sample-steps"):              # unlisted: a grid
+        SweepDef.from_dict({"name": "g", "n": 10 ** 6, "vary": {
+            "sim.horizon": {"dist": "grid", "values": [1.0, 100_000.0]}}})
+    assert time.perf_counter() - t0 < 10
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------
+# 11. however many Ctrl-C, the --resume hint
+# ---------------------------------------------------------------------------
+def _spawn(args, cwd):
+    import signal
+    return subprocess.Popen([sys.executable, "-m", "quadsmc.cli", *map(str, args)], cwd=cwd,
+                            env=dict(os.environ, QUADSMC_COMPILE_HELPER="0", PYTHONUNBUFFERED="1"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+
+def _interrupt_thrice(proc, ready, timeout=120):
+    import signal
+    import time
+    t0 = time.time()
+    while not ready():
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() - t0 < timeout, "never got going"
+        time.sleep(0.02)
+    for _ in range(3):
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.005)
+    return proc.communicate(timeout=timeout)
+
+
+def test_three_ctrl_c_still_print_the_resume_hint(tmp_path):
+    out = tmp_path / "c.parquet"
+    parts = tmp_path / "c.parquet.parts"
+    proc = _spawn(["amplitude", "--n", 4000, "--chunk-size", 20, "--threads", 1, "--out", out,
+                   "--set", "sim.horizon=0.5"], tmp_path)
+    _, err = _interrupt_thrice(proc, lambda: parts.is_dir() and any(parts.glob("part-*")))
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "--resume --out" in err, err
+
+
+def test_three_ctrl_c_in_a_tuning_still_say_how_to_continue(tmp_path):
+    """Unlisted member: tune's interrupt line, however many SIGINT."""
+    t = tune_file(tmp_path)
+    t.write_text(TUNE.replace("trials = 2", "trials = 5000"))
+    proc = _spawn(["tune", t, "--out", tmp_path / "o", "--no-validate"], tmp_path)
+    _, err = _interrupt_thrice(proc, lambda: (tmp_path / "o" / "study.db").exists())
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "run the same command again to continue" in err, err
