@@ -8,6 +8,7 @@ command keeps (exit codes, -q, --json, --plot, metavars) are in docs/cli.md.
 """
 from __future__ import annotations
 
+import contextlib
 import enum
 import errno
 import functools
@@ -28,9 +29,11 @@ from typer.core import TyperArgument, TyperGroup
 try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones raised
     from typer._click import exceptions as _cx
     from typer._click import echo as _echo
+    from typer._click.globals import get_current_context as _context
 except ImportError:  # pragma: no cover - older Typer on the real Click
     from click import exceptions as _cx
     from click import echo as _echo
+    from click import get_current_context as _context
 
 from .errors import QuadsmcError, UserError
 
@@ -40,6 +43,17 @@ EXIT_OK, EXIT_BUG, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
 
 def _one_line(text) -> str:
     return " ".join(str(text).split())
+
+
+def _tolerant_streams() -> None:
+    """stdout and stderr never fail on a character their encoding lacks (a
+    path or a unit under LC_ALL=C, PYTHONIOENCODING=ascii): it is written as
+    a backslash escape instead of raising UnicodeEncodeError."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):   # not a TextIOWrapper: leave it
+            pass
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
@@ -74,6 +88,21 @@ class Terminated(KeyboardInterrupt):
 
 def _on_sigterm(signum, frame):
     raise Terminated()
+
+
+class _FirstSigint:
+    """SIGINT while a command runs: the first raises KeyboardInterrupt, as
+    Python's own handler does; later ones are ignored, so that a second or
+    third Ctrl-C cannot cut short the clean-up (keeping finished chunks) or
+    the line saying how to --resume. SIGTERM still ends a stuck clean-up."""
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count == 1:
+            raise KeyboardInterrupt()
 
 
 def interrupt_code(exc: BaseException) -> int:
@@ -132,16 +161,19 @@ class OneLineGroup(TyperGroup):
         _console_started = None     # one command per console start
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        _tolerant_streams()
         import numpy as np
         try:
             old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+            old_int = signal.signal(signal.SIGINT, _FirstSigint())
         except ValueError:  # pragma: no cover - not the main thread
-            old_term = None
+            old_term = old_int = None
         try:
             self._main(args, prog_name, complete_var, np, **extra)
         finally:      # in-process callers (tests, notebooks) get their handler back
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
+                signal.signal(signal.SIGINT, old_int)
 
     def _main(self, args, prog_name, complete_var, np, **extra):
         # floating-point overflow in checks of absurd input is refused by a rule,
@@ -286,12 +318,46 @@ def with_params(params_file: Optional[Path], set_: Optional[list[str]]) -> list[
     return with_params_file(params_file, set_)
 
 
+def _not_text(value: str) -> bool:
+    """A value holding bytes the locale could not decode (surrogate escapes)."""
+    try:
+        value.encode("utf-8")
+        return False
+    except UnicodeEncodeError:
+        return True
+
+
+def check_text_arguments(kwargs) -> None:
+    """Refuse a path or name argument that is not text in this locale: under
+    LC_ALL=C without UTF-8 mode a non-ASCII name arrives as surrogate escapes,
+    which Parquet, SQLite and the figures cannot name a file by. One line
+    naming the option and the bytes given, before anything runs."""
+    try:
+        params = {p.name: p for p in _context().command.params}
+    except RuntimeError:        # called outside a command
+        params = {}
+    for name, value in kwargs.items():
+        if isinstance(value, (str, Path)) and _not_text(str(value)):
+            p = params.get(name)
+            if p is None:
+                label = name
+            elif getattr(p, "param_type_name", "") == "option":
+                label = p.opts[0]
+            else:
+                label = p.metavar or p.name.upper()
+            given = os.fsencode(str(value)).decode("ascii", "backslashreplace")
+            raise UserError(f"{label} {given}: not valid text in this locale's encoding "
+                            f"({sys.getfilesystemencoding()}); quadsmc names files in UTF-8: "
+                            "run under a UTF-8 locale (e.g. LC_ALL=C.UTF-8) or with PYTHONUTF8=1")
+
+
 def user_errors(func):
     """Turn a QuadsmcError, or an OSError from the disk (full, a file-size
     limit, ...), into one line on stderr and exit code 2."""
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
+            check_text_arguments(kwargs)
             return func(*args, **kwargs)
         except QuadsmcError as exc:
             typer.echo(f"error: {_one_line(exc)}", err=True)
@@ -299,8 +365,16 @@ def user_errors(func):
         except OSError as exc:
             if exc.errno == errno.EPIPE:
                 raise            # a closed pipe (| head): Click exits quietly
+            from .errors import disk_reason
             where = f"{exc.filename}: " if exc.filename else ""
-            typer.echo(f"error: {where}{_one_line(exc.strerror or exc)}", err=True)
+            typer.echo(f"error: {where}{_one_line(disk_reason(exc))}", err=True)
+            raise typer.Exit(2) from None
+        except MemoryError as exc:
+            # numpy, pandas or Arrow could not allocate (ulimit -v, a small machine)
+            what = _one_line(exc)[:160] or "an allocation failed"
+            typer.echo(f"error: out of memory: this run needs more memory than the process may "
+                       f"use ({what}); make it smaller (fewer samples or points, a larger "
+                       "--every) or raise the limit", err=True)
             raise typer.Exit(2) from None
     return wrapper
 
@@ -382,7 +456,8 @@ def simulate(
 
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
     scenario = Scenario.from_assignments(with_params(params_file, set_))
-    budget.check_run(scenario.row[None, :], [0], every)   # the trace fits its budget
+    budget.check_run(scenario.row[None, :], [0], every,   # the trace, at its peak, fits
+                     copies=budget.TRACE_COPIES)
     plot = _plot_wanted(plot, plots)
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
@@ -397,7 +472,12 @@ def simulate(
             meta = results.provenance(kind="trajectory", overrides=scenario.overrides,
                                       every=every, dt=scenario["sim.dt"],
                                       horizon=scenario["sim.horizon"], metrics=traj.metrics)
-            results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
+            try:
+                results.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
+            except OSError as exc:           # Arrow's error names no file: say which
+                from .errors import disk_reason
+                raise UserError(f"--out {out}: cannot write the trajectory "
+                                f"({disk_reason(exc)})") from None
             if plot:
                 traj.draw_figures(tmp)     # the figures Trajectory.plot draws
             # the manifest: what quadsmc wrote here, so that --overwrite may replace it
@@ -449,7 +529,7 @@ NOpt = Annotated[int, typer.Option("--n", "-n", metavar="N",
                                    help="Number of samples (random draws), at least 1.", min=1)]
 SeedOpt = Annotated[int, typer.Option(metavar="SEED",
                                       help="Seed of the sampling plan (same seed, same samples).")]
-OutOpt = Annotated[Optional[Path], typer.Option(
+OutOpt = Annotated[Optional[str], typer.Option(   # text: a trailing / must be seen
     "--out", "-o", metavar="PATH",
     help="Parquet file to write (default: a fresh results/<study>-<time>.parquet).")]
 ChunkOpt = Annotated[int, typer.Option(
@@ -502,6 +582,17 @@ class Backend:
                             n_threads=threads or 1, started=_command_started)
 
 
+def _sweep_out(text: str | None, single: bool, name: str) -> Path | None:
+    """--out of a sweep as a Path. A single-file result is a file: a name
+    ending in / (a directory) is refused, not written as a file of that name."""
+    if text is None:
+        return None
+    if single and text.endswith(("/", os.sep)):
+        raise UserError(f"--out {text}: must name a Parquet file (a directory ends in /), e.g. "
+                        f"--out {text}{name}.parquet; a dataset directory is --backend dask")
+    return Path(text)
+
+
 def _warm(quiet: bool, paths=None):
     """Compile or load the kernels now, with the notice on stderr if a compile
     is coming (quadsmc/warm.py), so that what follows is timed without it.
@@ -512,13 +603,26 @@ def _warm(quiet: bool, paths=None):
     return warm(notice(quiet), paths=paths)
 
 
+def _sweep_figures(defn, out: Path) -> list[Path]:
+    """Every figure ``_plots`` may draw for sweep ``defn`` written to ``out``
+    (the success map's pair is chosen from the results: every pair counts)."""
+    base = out.parent / out.name.removesuffix(".parquet")
+    varied = list(dict.fromkeys(defn.varied_names))
+    stems = [f"{base}-drivers", f"{base}-histograms"]
+    stems += [f"{base}-{m}-vs-{p}" for p in varied for m in _default_metrics(p, None)]
+    stems += [f"{base}-success-{a}-{b}" for a in varied for b in varied if a != b]
+    return [Path(f"{st}.png") for st in stems]
+
+
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
-               backend: Backend, report=None, as_json=False):
+               backend: Backend, report=None, as_json=False, figures=None):
     """Run a sweep and print its summary: a table (or ``--json``), or what
-    ``report(path, head)`` prints. ``head`` holds the run's fields."""
+    ``report(path, head)`` prints. ``head`` holds the run's fields.
+    ``figures(out)``: the figure files a report will write (checked first)."""
     from .console import is_tty
     from .sweep import find_resumable, run_sweep
     single = backend.single_file
+    out = _sweep_out(out, single, defn.name)
     executor = backend.executor(defn, threads)   # checks that Dask is installed
     if out is None:
         out = find_resumable(defn, single_file=single) if resume else None
@@ -526,6 +630,9 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
             raise UserError(f"--resume: no interrupted '{defn.name}' sweep with these arguments "
                             "under results/; pass --out FILE")
         out = out or fresh_path(defn.name, ".parquet" if single else "")
+    from .plots import check_figure_target
+    for f in (_sweep_figures(defn, out) if plot else []) + (figures(out) if figures else []):
+        check_figure_target(f)       # a figure quadsmc may not replace: before anything runs
     progress = is_tty(err=True) and not quiet
     # compile here, not in the timed run; a remote cluster's workers compile (or
     # load) on their own, a LocalCluster's load what this process compiled
@@ -536,11 +643,7 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                         single_file=single,
                         on_start=(lambda paths: _warm(quiet, paths)) if local_kernels else None)
     except KeyboardInterrupt as exc:
-        r = exc.args[0] if exc.args else None
-        if r is not None:
-            typer.echo(f"interrupted: {r.n_done} of {r.n_total} samples kept in {r.path} "
-                       f"(finished chunks in {r.parts}); rerun with --resume --out {r.path}",
-                       err=True)
+        _resume_hint(exc, defn, Path(out), single)
         raise typer.Exit(interrupt_code(exc)) from None
     from . import results
     rate = res.n_total / res.seconds if res.seconds > 0 and not resume else None
@@ -569,6 +672,30 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
         _print_summary(rates, quants)
         if written:
             typer.echo(f"figures: {', '.join(str(p) for p in written)}")
+
+
+def _resume_hint(exc: BaseException, defn, out: Path, single: bool) -> None:
+    """How to continue an interrupted sweep: from the SweepResult the
+    interrupt carries, else (an interrupt that came while the sweep was
+    keeping its chunks) from the parts on disk."""
+    from .sweep import SweepResult, done_ranges, parts_dir
+    r = exc.args[0] if exc.args and isinstance(exc.args[0], SweepResult) else None
+    if r is not None:
+        typer.echo(f"interrupted: {r.n_done} of {r.n_total} samples kept in {r.path} "
+                   f"(finished chunks in {r.parts}); rerun with --resume --out {r.path}",
+                   err=True)
+        return
+    parts = parts_dir(out) if single else out
+    try:
+        k = sum(b - a for a, b in done_ranges(parts)) if parts.is_dir() else 0
+    except (OSError, ValueError):
+        k = 0
+    if k:
+        typer.echo(f"interrupted: {k} of {defn.n_total} samples kept in {parts}; rerun with "
+                   f"--resume --out {out}", err=True)
+    else:
+        typer.echo(f"interrupted before any sample was kept; nothing to --resume in {out}",
+                   err=True)
 
 
 def _key_metrics():
@@ -665,6 +792,27 @@ def _print_ranking(ranking):
                    f"spread {r.spread:5.2f}  {r.groups} {r.kind}{same}")
 
 
+def _default_metrics(p: str, metric) -> list[str]:
+    """The metric(s) drawn against parameter ``p``: --metric, else the late
+    RMS error of p's channel (of every channel for a parameter of none)."""
+    from .core import layout as L
+    if metric:
+        return [metric]
+    ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
+    return [f"rms_e_late_{ch}"] if ch else [f"rms_e_late_{c}" for c in L.CHANNELS]
+
+
+def _plot_columns(df, meta, file, x, metric) -> None:
+    """The columns the figures of ``file`` need, all there (before any is drawn)."""
+    from .results import require_columns, varied_columns
+    require_columns(df.columns, file, ["success"], "every figure needs it")
+    xs = [x] if x else varied_columns(df, meta)
+    if not metric:
+        require_columns(df.columns, file, [m for p in xs for m in _default_metrics(p, None)],
+                        "the metrics drawn against each parameter by default; name one with "
+                        "--metric")
+
+
 def _plots(df, meta, path, bins, svg, x, y, metric):
     """The robustness figures of a sweep (logic in plots.py and results.py):
     the ranking of the drivers of failure, each varied parameter against its
@@ -674,6 +822,12 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     from .plots import histograms, metric_vs_param, ranking_figure, success_map
     from .budget import MAX_BINS, whole_number
     from .results import boundary_pair, is_numeric, rank_drivers, varied_columns
+    for option, value in (("--x", x), ("--y", y), ("--metric", metric)):
+        if value is not None and not value.strip():   # an empty name is not "the default"
+            raise UserError(f"{option}: must name a column of this result; got {value!r}")
+    if x is not None and x == y:
+        raise UserError(f"--y {y}: must differ from --x (the map's two axes); got --x {x} "
+                        "twice")
     varied = varied_columns(df, meta)
     xs = [x] if x else varied
     if not xs:
@@ -697,10 +851,7 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     if ranking is not None and len(ranking):
         written += ranking_figure(ranking, Path(f"{base}-drivers"), fmt)
     for p in xs:
-        ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
-        ms = [metric] if metric else ([f"rms_e_late_{ch}"] if ch else
-                                      [f"rms_e_late_{c}" for c in L.CHANNELS])
-        for m in ms:
+        for m in _default_metrics(p, metric):
             written += metric_vs_param(df, p, m, bins, Path(f"{base}-{m}-vs-{p}"), fmt)
     if x and y:
         pair, note = (x, y), "chosen by hand (--x/--y)"
@@ -881,9 +1032,15 @@ def compare(
 
     if out is not None:
         seen[str(Path(out))] = _compare_csv(out)     # before anything runs
+
+    def figures(result: Path) -> list[Path]:
+        base = result.parent / result.name.removesuffix(".parquet")
+        return [Path(f"{base}-{k}-by-controller.{f}") for k in ("success", "errors")
+                for f in (("png", "svg") if svg else ("png",))] if plot else []
     _run_study(study(n=n, seed=seed, amax=max_, controllers=kinds, base=base), out, chunk_size,
                threads, quiet, False, resume, overwrite,
-               Backend(backend, scheduler, workers, single_file), report=report, as_json=as_json)
+               Backend(backend, scheduler, workers, single_file), report=report, as_json=as_json,
+               figures=figures)
 
 
 def _compare_csv(result: Path) -> tuple[Path, tuple | None]:
@@ -998,8 +1155,13 @@ def summarize(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    results.require_columns(df.columns, file, results.SUMMARY_COLUMNS,
+                            "a summary's rates need success and diverged")
     df = results.where(df, where or [])
     metrics = metric if (metric or not by) else [f"rms_e_late_{ch}" for ch in L.CHANNELS]
+    if not metric and by:
+        results.require_columns(df.columns, file, metrics,
+                                "the metrics --by summarises by default; name others with --metric")
     rates, quants = results.summarize(df, by=by, bins=bins, metrics=metrics)
     varied = results.varied_columns(df, meta)
     ranking = results.rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
@@ -1103,6 +1265,7 @@ def plot(
     df, meta = results.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    _plot_columns(df, meta, file, x, metric)
     df = _filter(df, where or [])
     target = Path(file)
     if where:
@@ -1287,6 +1450,9 @@ def main():  # console-script entry point
     except KeyboardInterrupt as exc:  # pragma: no cover - outside Click's own handling
         typer.echo("interrupted", err=True)
         sys.exit(interrupt_code(exc))
+    finally:    # the command is done: a Ctrl-C while Python shuts down must not kill the
+        with contextlib.suppress(ValueError):   # process before its exit code is given
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 if __name__ == "__main__":  # python -m quadsmc.cli

@@ -29,7 +29,7 @@ import stat
 import sys
 from pathlib import Path
 
-from . import owned
+from . import nesting, owned
 from .errors import UserError
 
 MARKER = owned.MANIFEST
@@ -84,15 +84,25 @@ def read_toml(path, what: str = "") -> dict:
         raise UserError(f"{label}: {size} bytes; a definition file is at most "
                         f"{MAX_SWEEP_FILE_BYTES} bytes")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")    # whatever the locale says
     except OSError as exc:
         raise UserError(f"{label}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise UserError(f"{label}: not a text file (not valid UTF-8)") from None
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{label}: not valid TOML ({exc})") from None
+    except RecursionError:           # tomllib reads arrays and inline tables recursively
+        data = None
+    _check_nesting(label, data)
+    return data
+
+
+def _check_nesting(label: str, data) -> None:
+    why = nesting.message() if data is None else nesting.problem(data)
+    if why:
+        raise UserError(f"{label}: {why}")
 
 
 def _protected(path: Path) -> bool:
@@ -213,7 +223,7 @@ def lock_record(path: Path) -> dict | None:
             return {}
         if st.st_size > 1 << 20:
             return None
-        rec = json.loads(Path(path).read_bytes())
+        rec = nesting.json_loads(Path(path).read_bytes())
     except (OSError, ValueError):
         return None
     return rec if isinstance(rec, dict) and rec.get("quadsmc_lock") == 1 else None

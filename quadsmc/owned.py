@@ -47,6 +47,8 @@ import stat
 import time
 from pathlib import Path
 
+from . import nesting
+
 META_KEY = b"quadsmc"               # Parquet key-value metadata: what the file holds
 TOKEN_KEY = b"quadsmc_written"      # Parquet key-value metadata: the write token
 MANIFEST = "_quadsmc.json"
@@ -279,7 +281,7 @@ def load_records(directory) -> tuple[dict | None, str | None]:
             return None, f"its {MANIFEST} is not a regular file"
         if st.st_size > 64 << 20:
             return None, f"its {MANIFEST} is too large to be a quadsmc manifest"
-        rec = json.loads(mpath.read_text(encoding="utf-8"))
+        rec = nesting.json_loads(mpath.read_text(encoding="utf-8"))
     except FileNotFoundError:
         return None, f"has no quadsmc manifest ({MANIFEST})"
     except (OSError, ValueError, RecursionError) as exc:
@@ -335,7 +337,7 @@ def journal_entries(directory) -> dict[str, dict]:
         return out
     for raw in data.splitlines():
         try:
-            rec = json.loads(raw)
+            rec = nesting.json_loads(raw)
         except ValueError:
             continue
         if isinstance(rec, dict) and isinstance(rec.get("file"), str):

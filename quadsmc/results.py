@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import nesting
 from .core import layout as L
 from .errors import UserError
 from . import owned, store
@@ -240,11 +241,11 @@ def read_meta(path: Path) -> dict:
     if raw is None:
         raise UserError(f"{path}: not a quadsmc result (no 'quadsmc' metadata in the file)")
     try:
-        meta = json.loads(raw)
-    except (ValueError, RecursionError):
-        meta = None
+        meta = nesting.json_loads(raw)
+    except ValueError as exc:
+        raise UserError(f"{path}: damaged quadsmc metadata ({str(exc)[:120]})") from None
     if not isinstance(meta, dict):
-        raise UserError(f"{path}: damaged quadsmc metadata")
+        raise UserError(f"{path}: damaged quadsmc metadata (not a JSON object)")
     if meta.get("kind") == "sweep" and "sample_id" in schema.names:
         if not isinstance(meta.get("n_total"), int):
             raise UserError(f"{path}: damaged quadsmc metadata (no whole n_total)")
@@ -465,7 +466,22 @@ def _check_column(df, name: str, option: str) -> None:
         import difflib
         close = difflib.get_close_matches(name, [str(c) for c in df.columns], n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise UserError(f"{option} {name}: not a column of this result{hint}")
+        raise UserError(f"{option} {name if name.strip() else repr(name)}: not a column of this "
+                        f"result{hint}")
+
+
+#: the columns every summary of a sweep needs (rates: success and divergence)
+SUMMARY_COLUMNS = ("success", "diverged")
+
+
+def require_columns(columns, where, names, purpose: str) -> None:
+    """Refuse a file lacking any of ``names``: one line naming the file
+    (``where``), every missing column and what needs them."""
+    have = set(columns)
+    missing = [n for n in dict.fromkeys(names) if n not in have]
+    if missing:
+        raise UserError(f"{where}: missing column{'s' if len(missing) > 1 else ''} "
+                        f"{', '.join(missing)} ({purpose})")
 
 
 def grouping(df, keys: list[str], bins: int):
@@ -616,6 +632,7 @@ def summarize_file(path: Path, metrics: list[str]):
     path = Path(path)
     files = _parts_of(path) if path.is_dir() else [path]
     names = set(pq.read_schema(files[0]).names)
+    require_columns(names, path, SUMMARY_COLUMNS, "a summary's rates need success and diverged")
 
     def column(name):
         return np.concatenate([_read_table(f, columns=[name]).column(0).to_numpy(
@@ -822,6 +839,10 @@ def compare_table(df):
     the late RMS errors; median chattering and effort. The quantiles are over
     the samples that did not diverge."""
     import pandas as pd
+    require_columns(df.columns, "compare", ["success", "diverged", "controller",
+                                            *(f"{k}_{c}" for k in ("rms_e_late", "tv_u", "rms_u")
+                                              for c in L.CHANNELS)],
+                    "the comparison table needs them")
     d = comparison_columns(df)
     labels = np.asarray(category_labels(d, "controller").astype(object))
     feasible = d["feasible"].to_numpy(float) if "feasible" in d.columns else None

@@ -10,7 +10,6 @@ holds exactly its samples, and no earlier part covers them.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import re
 from dataclasses import dataclass, field
@@ -18,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import owned
+from . import nesting, owned
 
 _PART = re.compile(r"part-(\d{9})-(\d{9})\.parquet")
 DAMAGED = ".damaged"      # a recorded part that no longer matches its hash, set aside
@@ -72,7 +71,7 @@ def part_problem(path: Path, a: int, b: int, digest: str) -> str | None:
     try:
         f = pq.ParquetFile(path, page_checksum_verification=True)
         raw = (f.schema_arrow.metadata or {}).get(owned.META_KEY)
-        if raw is None or json.loads(raw).get("sweep_digest") != digest:
+        if raw is None or nesting.json_loads(raw).get("sweep_digest") != digest:
             return "belongs to another sweep"
         if f.metadata.num_rows != b - a:
             return f"holds {f.metadata.num_rows} rows, not {b - a}"

@@ -17,7 +17,6 @@ process leaves the parts directory, which is itself a readable result and what
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
 import re
@@ -32,12 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import budget, outputs, owned, results
+from . import budget, nesting, outputs, owned, results
 from .store import (DAMAGED, PartsState, done_ranges, missing_ranges, part_name,  # noqa: F401
                     part_problem, parts_state, pending_chunks)
 from .console import SweepProgress as Progress  # Rich on a terminal, nothing otherwise
 from .core import layout as L
-from .errors import ParameterError, UserError, check_keys
+from .errors import ParameterError, UserError, check_keys, shown
 from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
                      Scenario, column, expand_name, parse_value, resolve, validate_table)
 
@@ -252,7 +251,7 @@ _DIST_KEYS = {"grid": {"values", "low", "high", "num"}, "uniform": {"low", "high
 
 def _num(where: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise UserError(f"{where}: expected a number, got {value!r}")
+        raise UserError(f"{where}: expected a number, got {shown(value)}")
     return float(value)
 
 
@@ -263,7 +262,7 @@ def parse_distribution(name: str, spec: Mapping) -> object:
         raise UserError(f"{where}: expected a table such as {{ dist = \"uniform\", low = 0, high = 1 }}")
     kind = spec.get("dist")
     if kind not in DISTRIBUTIONS:
-        raise UserError(f"{where}.dist: must be one of {', '.join(DISTRIBUTIONS)}; got {kind!r}")
+        raise UserError(f"{where}.dist: must be one of {', '.join(DISTRIBUTIONS)}; got {shown(kind)}")
     check_keys(where, set(spec) - {"dist"}, _DIST_KEYS[kind], f" for dist = {kind!r}")
     first = expand_name(name)[0]
     try:
@@ -283,7 +282,7 @@ def parse_distribution(name: str, spec: Mapping) -> object:
                 raise UserError(f"{where}: grid needs values, or low, high and num (missing {', '.join(sorted(missing))})")
             num = spec["num"]
             if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-                raise UserError(f"{where}.num: must be a positive whole number; got {num!r}")
+                raise UserError(f"{where}.num: must be a positive whole number; got {shown(num)}")
             if num > budget.MAX_SAMPLES:
                 raise UserError(f"{where}.num: {num} grid points; the budget is "
                                 f"{budget.MAX_SAMPLES:.0e} samples per sweep")
@@ -351,7 +350,28 @@ class SweepDef:
         # sizes first: n x grid points in exact integers, within the budget
         budget.check_sweep(self.n, [len(d.values) for _, d in self.vary if isinstance(d, Grid)],
                            len(self.vary))
-        Scenario(base)  # the base scenario alone must be valid
+        scenario = Scenario(base)  # the base scenario alone must be valid
+        worst = self._known_worst_steps(scenario)
+        if worst is not None:       # the work budget before any sample is drawn or built
+            budget.check_work(self.n_total, worst)
+
+    def _known_worst_steps(self, scenario: Scenario) -> float | None:
+        """The largest step count of any sample when it is known without
+        drawing (sim.horizon and sim.dt fixed or gridded: every combination
+        occurs), else None (validate_all finds it)."""
+        varied = {nm: d for p, d in self.vary for nm in expand_name(p)}
+        ends = {}
+        for nm in ("sim.horizon", "sim.dt"):
+            d = varied.get(nm)
+            if d is None:
+                ends[nm] = (scenario[nm], scenario[nm])
+            elif isinstance(d, Grid):
+                ends[nm] = (min(d.values), max(d.values))
+            else:
+                return None
+        with np.errstate(all="ignore"):
+            worst = np.float64(ends["sim.horizon"][1]) / np.float64(ends["sim.dt"][0])
+        return float(worst) if np.isfinite(worst) and worst <= budget.MAX_STEPS else None
 
     # -- sizes and values --------------------------------------------------
     @property
@@ -665,7 +685,7 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None, register=None) 
                 try:
                     t = pq.read_table(f, page_checksum_verification=True)
                     raw = (t.schema.metadata or {}).get(results.META_KEY)
-                    ok = raw is not None and json.loads(raw).get("sweep_digest") == digest
+                    ok = raw is not None and nesting.json_loads(raw).get("sweep_digest") == digest
                 except Exception as exc:
                     if isinstance(exc, OSError) and exc.errno:
                         raise        # the disk, not the part
@@ -956,6 +976,8 @@ class _Locked:
             bar.close()
             try:
                 k, _ = self._finish(complete=False)
+            except KeyboardInterrupt:   # another Ctrl-C while merging: the parts stay for --resume
+                k = sum(b - a for a, b in done_ranges(parts))
             except OSError as err:
                 raise disk_error(err, "merging the finished chunks") from None
             res = SweepResult(out, k, defn.n_total, False, time.perf_counter() - t0, parts)

@@ -43,7 +43,7 @@ import numpy as np
 
 from . import outputs, owned, results
 from .core import layout as L
-from .errors import ParameterError, UserError, check_keys
+from .errors import ParameterError, UserError, check_keys, shown
 from .params import (MODE, NATURAL, NONNEG, ODD, POS, POS_INF, POSINT, ANGLE, SPECS, column,
                      expand_name, format_value, parse_value, resolve, validate_table)
 from .sweep import SweepDef, _with_cli
@@ -138,7 +138,7 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
 
 def _parse_aggregate(where: str, how) -> str:
     if not isinstance(how, str):
-        raise UserError(f"{where}.aggregate: expected text such as \"p95\", got {how!r}")
+        raise UserError(f"{where}.aggregate: expected text such as \"p95\", got {shown(how)}")
     how = how.strip().lower()
     if how in ("mean", "median", "min", "max", "rate"):
         return how
@@ -146,7 +146,7 @@ def _parse_aggregate(where: str, how) -> str:
     if m and 0 <= float(m.group(1)) <= 100:
         return "p" + m.group(1)
     raise UserError(f"{where}.aggregate: must be mean, median, min, max, rate or pN "
-                    f"(N in 0..100, e.g. p95); got {how!r}")
+                    f"(N in 0..100, e.g. p95); got {shown(how)}")
 
 
 def _parse_metric(where: str, metric) -> tuple[str, ...]:
@@ -157,7 +157,7 @@ def _parse_metric(where: str, metric) -> tuple[str, ...]:
         names = list(metric)
     else:
         raise UserError(f"{where}.metric: expected a column name (e.g. \"rms_e_late_roll\", "
-                        f"\"tv_u_*\") or a list of them; got {metric!r}")
+                        f"\"tv_u_*\") or a list of them; got {shown(metric)}")
     for nm in names:
         if nm not in METRIC_COLUMNS:
             raise UserError(f"{where}.metric: {nm!r} is not a metric column{_closest(nm, METRIC_COLUMNS)}")
@@ -255,14 +255,14 @@ def _parse_goal(where: str, spec, kind: str):
     if kind == "objective":
         direction = spec.get("direction")
         if direction not in ("minimize", "maximize"):
-            raise UserError(f"{where}.direction: must be \"minimize\" or \"maximize\"; got {direction!r}")
+            raise UserError(f"{where}.direction: must be \"minimize\" or \"maximize\"; got {shown(direction)}")
         return Objective(metric, how, direction)
     if ("max" in spec) == ("min" in spec):
         raise UserError(f"{where}: give exactly one bound, max or min")
     sense = "max" if "max" in spec else "min"
     bound = spec[sense]
     if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound):
-        raise UserError(f"{where}.{sense}: expected a finite number; got {bound!r}")
+        raise UserError(f"{where}.{sense}: expected a finite number; got {shown(bound)}")
     return Constraint(metric, how, float(bound), sense)
 
 
@@ -386,10 +386,10 @@ def _parse_param(pattern: str, spec) -> TuneParam:
         out = []
         for c in ch:
             if isinstance(c, bool) or not isinstance(c, (int, float, str)):
-                raise UserError(f"{where}.choices: expected numbers or mode labels; got {c!r}")
+                raise UserError(f"{where}.choices: expected numbers or mode labels; got {shown(c)}")
             v = parse_value(first, c)
             if not _rule_ok(first, v):
-                raise ParameterError(first, f"choice {c!r} breaks the parameter's rule ({pspec.rule})")
+                raise ParameterError(first, f"choice {shown(c)} breaks the parameter's rule ({pspec.rule})")
             out.append(c if isinstance(c, str) else (int(c) if isinstance(c, int) else float(c)))
         return TuneParam(pattern, "choices", choices=tuple(out))
     if pspec.kind == MODE:
@@ -467,7 +467,7 @@ _VALIDATION_KEYS = {"n", "seed", "max_candidates"}
 
 def _whole(where, v, minimum):
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-        raise UserError(f"{where}: must be a whole number >= {minimum}; got {v!r}")
+        raise UserError(f"{where}: must be a whole number >= {minimum}; got {shown(v)}")
     return v
 
 
@@ -566,6 +566,12 @@ class TuneDef:
         if not isinstance(params, Mapping) or not params:
             raise UserError(f"{source}: [params] must name at least one parameter to tune")
         parsed = _join_exponents([_parse_param(k, v) for k, v in params.items()])
+        from .params import parse_assignments
+        tuned = {n for p in parsed for n in p.names}
+        for nm, v in parse_assignments(overrides).items():
+            if nm in tuned:     # as a sweep refuses a parameter both fixed and varied
+                raise ParameterError(nm, "is tuned ([params]) and also set by --set or --params; "
+                                         f"tune it or set it, not both (got {format_value(SPECS[nm], v)})")
         sc = data["scenarios"]
         if not isinstance(sc, Mapping):
             raise UserError(f"{source}: [scenarios] must be a table (name, n, seed, [base], [vary])")
@@ -774,6 +780,7 @@ def open_storage(url: str):
     if url.startswith("sqlite") and path is not None and not path.parent.is_dir():
         raise UserError(f"--storage {_mask(url)}: cannot open (no directory {path.parent})")
     kw = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {}
+    before = _sqlite_files(url)
     for attempt in range(3):
         try:
             # under the SQLite lock: two processes creating the tables at once collide
@@ -787,7 +794,53 @@ def open_storage(url: str):
                 time.sleep(1.0)   # another host created the schema meanwhile: retry
                 continue
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            _remove_new_files(url, before)      # refused: its lock and database go too
             raise UserError(f"--storage {_mask(url)}: cannot open ({msg[:160]})") from None
+
+
+def _sqlite_files(url: str) -> set[Path]:
+    """The files of a SQLite storage (database, journals, claim lock) that exist now."""
+    path = sqlite_path(url)
+    if path is None:
+        return set()
+    return {p for p in (path, *(Path(f"{path}{s}") for s in ("-wal", "-shm", "-journal", ".lock")))
+            if os.path.lexists(p)}
+
+
+def _remove_new_files(url: str, before: set[Path]) -> None:
+    """Remove the SQLite files this run created (a refused run leaves none)."""
+    for p in _sqlite_files(url) - before:
+        with contextlib.suppress(OSError):
+            p.unlink()
+
+
+def storage_error(exc: BaseException, url: str) -> UserError:
+    """A storage failure (SQLite full or read-only, a database gone away) as one
+    line naming the database and the reason; the finished trials stay."""
+    from .errors import disk_reason
+    path = sqlite_path(url)
+    where = str(path) if path is not None else f"--storage {_mask(url)}"
+    cause = exc
+    while cause.__cause__ is not None or getattr(cause, "orig", None) is not None:
+        cause = getattr(cause, "orig", None) or cause.__cause__
+    reason = disk_reason(cause) if isinstance(cause, OSError) else \
+        " ".join(str(cause).split())[:160] or type(cause).__name__
+    return UserError(f"{where}: the study storage failed ({reason}); the finished trials are "
+                     "kept: fix that (free some space, make it writable) and run the same "
+                     "command again")
+
+
+@contextlib.contextmanager
+def _storage_errors(url: str):
+    """Optuna's and SQLAlchemy's errors as :func:`storage_error`."""
+    optuna = import_optuna()
+    import sqlite3
+
+    from sqlalchemy.exc import SQLAlchemyError
+    try:
+        yield
+    except (optuna.exceptions.StorageInternalError, SQLAlchemyError, sqlite3.Error) as exc:
+        raise storage_error(exc, url) from None
 
 
 def _sqlite_wal(storage) -> None:
@@ -829,6 +882,10 @@ class _Deferred:
         for sig, handler in self.old.items():
             signal.signal(sig, handler)
         if self.got is not None and exc_type is None:
+            handler = self.old.get(self.got)
+            if callable(handler) and self.got == signal.SIGINT:
+                handler(self.got, None)     # the handler held back decides (the CLI's counts)
+                return False
             raise TuneInterrupted() if self.got != signal.SIGINT else KeyboardInterrupt()
         return False
 
@@ -1059,12 +1116,21 @@ def trials_frame(tdef: TuneDef, study, optuna):
         r["host"] = str(proc.get("host", ""))
         r["pid"] = int(proc.get("pid", -1))
         rows.append(r)
-    df = pd.DataFrame(rows)
+    df = pd.DataFrame(rows, columns=None if rows else _trial_columns(tdef))
     for p in tdef.params:   # modes as labels: one dtype per column
         for name in p.report(p.corners()[0]):
             if name in df.columns and df[name].map(lambda v: isinstance(v, str)).any():
                 df[name] = df[name].astype("string")
     return df
+
+
+def _trial_columns(tdef: TuneDef) -> list[str]:
+    """The columns of :func:`trials_frame`, for a study with no trial yet."""
+    cols = ["number", "state"]
+    for p in tdef.params:
+        cols += list(p.report(p.corners()[0]))
+    cols += [f"value:{o.label}" for o in tdef.objectives] + [o.label for o in tdef.objectives]
+    return cols + ["feasible", "invalid", "kernel_seconds", "trial_seconds", "host", "pid"]
 
 
 def _dominates(a, b, signs) -> bool:
@@ -1335,6 +1401,7 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
     with outputs.OutputLock(out) as lock:
         prior = _tune_dir_records(out)           # again, under the lock
         tdir = _TuneDir(out, prior, tdef)
+        before = _sqlite_files(url)
         try:
             if prior is None:
                 try:
@@ -1345,13 +1412,14 @@ def run_tune(tdef: TuneDef, out: Path, *, storage: str | None = None, trials: in
             if storage is None:
                 storage_obj = open_storage(url)
                 tdir.record()                    # the database is recorded by its inode
-            with _claim_lock(url):
+            with _claim_lock(url), _storage_errors(url):
                 study = load_study(tdef, storage_obj, optuna)
                 stale = fail_stale_trials(study, optuna, locked=sqlite_path(url) is not None)
-        except UserError:
-            if prior is None and out.is_dir():   # bad input: leave nothing behind
-                with contextlib.suppress(OSError):
-                    _close_storage(locals().get("storage_obj"))
+        except UserError:                        # bad input: leave nothing behind
+            with contextlib.suppress(OSError):
+                _close_storage(locals().get("storage_obj"))
+            _remove_new_files(url, before)
+            if prior is None and out.is_dir():
                 owned.remove_owned_dir(out)
             raise
         try:
@@ -1449,14 +1517,16 @@ def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n
          f"{n_before} of {n_trials} trials already complete")
     timing = Timing()
     try:
-        optimize(tdef, study, scorer, url, n_trials, optuna, progress=progress, timing=timing)
+        with _storage_errors(url):
+            optimize(tdef, study, scorer, url, n_trials, optuna, progress=progress, timing=timing)
     except KeyboardInterrupt:
         with contextlib.suppress(Exception):
             df = trials_frame(tdef, study, optuna)
             tdir.wrote(_write_trials(tdef, df, out, url))
         raise
     t_io = time.perf_counter()
-    df = trials_frame(tdef, study, optuna)
+    with _storage_errors(url):
+        df = trials_frame(tdef, study, optuna)
     files = [_write_trials(tdef, df, out, url)]
     files.append(_scenario_toml(tdef.scenarios, out / "scenarios.toml"))
     tdir.wrote(*files)
@@ -1548,7 +1618,12 @@ def _write_trials(tdef: TuneDef, df, out: Path, url: str) -> Path:
     meta = results.provenance(kind="tune", tune=tdef.to_dict(), tune_digest=tdef.digest,
                               storage=_mask(url), study_name=tdef.name,
                               objectives=[o.label for o in tdef.objectives])
-    return results.write_parquet(df, out / "trials.parquet", meta)
+    try:
+        return results.write_parquet(df, out / "trials.parquet", meta)
+    except OSError as exc:                  # Arrow's error names no file: say which
+        from .errors import disk_reason
+        raise UserError(f"{out / 'trials.parquet'}: cannot write ({disk_reason(exc)}); the "
+                        "trials are kept in the study") from None
 
 
 def _pct(x) -> str:
