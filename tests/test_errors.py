@@ -338,14 +338,18 @@ def test_a_refused_storage_leaves_no_lock_file(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_a_refused_tune_into_an_existing_directory_leaves_it_as_it_was(tmp_path):
-    """Unlisted member: a database this run created is removed with its lock."""
+def test_a_refused_storage_leaves_the_new_directory_and_the_database_folder_as_they_were(tmp_path):
+    """Unlisted member: what this run created (its --out, the database's journal
+    and lock beside a storage it could not open) is removed; the rest stays."""
+    elsewhere = tmp_path / "dbs"
+    elsewhere.mkdir()
+    (elsewhere / "study.db").mkdir()      # not a database: SQLite cannot open it
     out = tmp_path / "o"
-    out.mkdir()
-    (out / "study.db").mkdir()            # not a database: SQLite cannot open it
-    r = invoke("tune", tune_file(tmp_path), "--out", out)
+    r = invoke("tune", tune_file(tmp_path), "--out", out,
+               "--storage", f"sqlite:///{elsewhere / 'study.db'}")
     refused(r, "cannot open")
-    assert [p.name for p in out.iterdir()] == ["study.db"]
+    assert [p.name for p in elsewhere.iterdir()] == ["study.db"]
+    assert not out.exists() and not list(tmp_path.glob(".*quadsmc-lock"))
 
 
 # ---------------------------------------------------------------------------
