@@ -21,6 +21,7 @@ from importlib import resources
 from pathlib import Path
 
 from .errors import UserError
+from .owned import temp_name
 
 __all__ = ["names", "sweep_names", "text", "read", "describe", "kind_of", "is_path_like",
            "resolve", "copy_template"]
@@ -128,10 +129,13 @@ def copy_template(name: str, dest: str | os.PathLike | None = None) -> Path:
     if not target.parent.is_dir():
         raise UserError(f"{target}: the folder {target.parent} does not exist")
     body = text(name)
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    tmp = temp_name(target)            # created exclusively, never through a link
     try:
         try:
-            tmp.write_text(body, encoding="utf-8")
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0),
+                         0o666)
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(body)
             os.link(tmp, target)
         except FileExistsError:
             raise UserError(f"{target}: exists; refusing to overwrite it (choose another PATH)") \

@@ -483,6 +483,7 @@ def simulate(
             # the manifest: what quadsmc wrote here, so that --overwrite may replace it
             owned.write_manifest(tmp, {"kind": "trajectory", "meta": meta},
                                  files={n: owned.file_entry(tmp / n) for n in sorted(os.listdir(tmp))})
+            outputs.check_target(out, overwrite=overwrite)   # nothing of a user's appeared
             outputs.install_dir(tmp, out, lock)
         finally:
             if tmp.exists():
@@ -680,6 +681,9 @@ def _resume_hint(exc: BaseException, defn, out: Path, single: bool) -> None:
     keeping its chunks) from the parts on disk."""
     from .sweep import SweepResult, done_ranges, parts_dir
     r = exc.args[0] if exc.args and isinstance(exc.args[0], SweepResult) else None
+    if r is not None and r.n_done == 0 and r.parts is None:
+        typer.echo("interrupted before any chunk finished: nothing was written", err=True)
+        return
     if r is not None:
         typer.echo(f"interrupted: {r.n_done} of {r.n_total} samples kept in {r.path} "
                    f"(finished chunks in {r.parts}); rerun with --resume --out {r.path}",
@@ -814,6 +818,24 @@ def _plot_columns(df, meta, file, x, metric) -> None:
 
 
 def _plots(df, meta, path, bins, svg, x, y, metric):
+    """:func:`_draw_plots` into a temporary directory, then every figure put
+    beside ``path`` once all of their targets are checked (a refusal writes
+    nothing). Runs under the result's output lock."""
+    from .outputs import publish, temp_dir
+    path = Path(path)
+    tmp = temp_dir(path)
+    try:
+        drawn = _draw_plots(df, meta, tmp / path.name, bins, svg, x, y, metric)
+        return publish(drawn, path.parent)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        from .owned import current_register
+        reg = current_register.get()
+        if reg is not None:
+            reg(tmp, False)
+
+
+def _draw_plots(df, meta, path, bins, svg, x, y, metric):
     """The robustness figures of a sweep (logic in plots.py and results.py):
     the ranking of the drivers of failure, each varied parameter against its
     metric, the success map over --x/--y or the two top-ranked parameters,
@@ -1072,12 +1094,12 @@ def _write_compare_csv(csv_path: Path, seen: tuple | None, table) -> None:
     """Write the table where :func:`_compare_csv` allowed it, if the file there
     is still the one it saw."""
     from .owned import write_bytes
-    if os.path.lexists(csv_path):
-        st = os.lstat(csv_path)
-        if seen is None or (st.st_ino, st.st_mtime_ns, st.st_size) != seen:
-            raise UserError(f"{csv_path}: appeared or changed while the study ran; refusing to "
-                            "replace it (move it away and run 'quadsweep compare' again)")
-    write_bytes(csv_path, table.to_csv(index=False).encode())
+
+    def unchanged(p):                  # the file _compare_csv allowed, as it saw it
+        st = os.lstat(p)
+        return None if seen is not None and (st.st_ino, st.st_mtime_ns, st.st_size) == seen \
+            else "it is not the table quadsmc checked before the study ran"
+    write_bytes(csv_path, table.to_csv(index=False).encode(), may_replace=unchanged)
 
 
 #: The columns of compare's printed table: (column of results.compare_table,

@@ -33,6 +33,9 @@ from . import nesting, owned
 from .errors import UserError
 
 MARKER = owned.MANIFEST
+#: the longest output name: a file system's 255 bytes less what quadsmc adds
+#: for its lock, its parts directory and its temporary files
+MAX_NAME_BYTES = 200
 
 
 def _kind(mode: int) -> str | None:
@@ -179,6 +182,11 @@ def check_target(out: Path, *, overwrite: bool, resume: bool = False,
             if kind is not None:
                 raise UserError(f"{option} {out}: {p} is a {kind}, not a regular file or directory; "
                                 "quadsmc writes only files and directories")
+    for p in paths:
+        if len(p.name.encode(errors="surrogateescape")) > MAX_NAME_BYTES:
+            raise UserError(f"{option} {out}: the name {p.name[:40]}... is "
+                            f"{len(p.name.encode(errors='surrogateescape'))} bytes; at most "
+                            f"{MAX_NAME_BYTES} (room for the names quadsmc derives from it)")
     lock = lock_path(out)
     if os.path.lexists(lock) and lock_record(lock) is None:
         raise UserError(f"{option} {out}: {lock} exists and is not a quadsmc lock file; quadsmc "
@@ -212,21 +220,45 @@ def glob_escape(name: str) -> str:
     return re.sub(r"([*?\[])", r"[\1]", name)
 
 
+#: what :func:`lock_record` returns for an empty file at a lock's path
+EMPTY = {"empty": True}
+
+
 def lock_record(path: Path) -> dict | None:
-    """The record in a quadsmc lock file (an empty dict for one being made),
-    or None if ``path`` is not a quadsmc lock file."""
+    """The record in a quadsmc lock file (:data:`EMPTY` for an empty file,
+    which may be one another process is just making), or None if ``path`` is
+    not a quadsmc lock file: not a regular file, more than one link to it, or
+    a record that names another file (a copy of a lock file is not a lock)."""
     try:
         st = os.lstat(path)
-        if not stat.S_ISREG(st.st_mode):
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1:
             return None
         if st.st_size == 0:
-            return {}
+            return EMPTY
         if st.st_size > 1 << 20:
             return None
         rec = nesting.json_loads(Path(path).read_bytes())
     except (OSError, ValueError):
         return None
-    return rec if isinstance(rec, dict) and rec.get("quadsmc_lock") == 1 else None
+    if not isinstance(rec, dict) or rec.get("quadsmc_lock") != 1 or rec.get("ino") != st.st_ino:
+        return None
+    return rec
+
+
+def _held_by_someone(path: Path) -> bool:
+    """Does another process hold an OS lock on the (empty) file at ``path``?"""
+    import fcntl
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
 
 
 def _holder_record() -> dict:
@@ -236,9 +268,18 @@ def _holder_record() -> dict:
             "command": argv[:300], "temps": []}
 
 
-def _remove_temp(p: Path) -> None:
-    """A temporary file or directory a lock record names (a killed writer's)."""
-    if not owned.TEMP_PATTERN.fullmatch(p.name):
+def _remove_temp(lock: Path, rel) -> None:
+    """A temporary file or directory a killed writer's lock record names:
+    only one of quadsmc's temporary names, beside the lock or in the output's
+    own directory (``X`` or ``X.parts``), never anywhere else."""
+    if not isinstance(rel, str) or os.path.isabs(rel):
+        return
+    parts = Path(rel).parts
+    key = lock.name[1:-len(".quadsmc-lock")]
+    if not (len(parts) == 1 or (len(parts) == 2 and parts[0] in (key, key + ".parts"))):
+        return
+    p = lock.parent.joinpath(*parts)
+    if not owned.TEMP_PATTERN.fullmatch(p.name) or os.path.islink(p.parent):
         return
     try:
         st = os.lstat(p)
@@ -251,12 +292,35 @@ def _remove_temp(p: Path) -> None:
             os.unlink(p)
 
 
-def temp_dir(out: Path, lock: "OutputLock") -> Path:
-    """A new, empty temporary directory beside ``out``, recorded in ``lock``."""
+def temp_dir(out: Path, lock: "OutputLock | None" = None) -> Path:
+    """A new, empty temporary directory beside ``out``, recorded in ``lock``
+    (default: the innermost output lock)."""
     tmp = owned.temp_name(Path(out))
-    lock.register(tmp, True)
+    register = lock.register if lock is not None else owned.current_register.get()
+    if register is not None:
+        register(tmp, True)
     os.mkdir(tmp)
     return tmp
+
+
+def publish(drawn: list[Path], dest: Path) -> list[Path]:
+    """Move files drawn in a temporary directory to ``dest``, each under its
+    own name: every target is checked first (a file there must be one quadsmc
+    can prove it wrote, never a link or a user's), so that a refusal writes
+    nothing; then each is put in place. Returns the new paths."""
+    targets = [Path(dest) / Path(p).name for p in drawn]
+    for t in targets:
+        if os.path.islink(t):
+            raise UserError(f"{t}: is a symbolic link; quadsmc neither writes through nor "
+                            "replaces links (move it away)")
+        if os.path.lexists(t):
+            why = owned.file_problem(t)
+            if why:
+                raise UserError(f"{t}: exists and {why}; quadsmc replaces only what it can "
+                                "prove it wrote (move it away)")
+    for p, t in zip(drawn, targets):
+        owned.install(Path(p), t)
+    return targets
 
 
 def install_dir(tmp: Path, out: Path, lock: "OutputLock") -> None:
@@ -276,8 +340,13 @@ def install_dir(tmp: Path, out: Path, lock: "OutputLock") -> None:
     lock.register(tmp, False)
     if os.path.isdir(old) and not os.path.islink(old):
         left = owned.remove_owned_dir(old)
-        if left:                      # pragma: no cover - checked under the lock just before
-            os.rename(old, Path(out).with_name(Path(out).name + ".previous"))
+        if left:      # a file put there since the check, just before: kept, under a new name
+            keep = Path(out).with_name(f"{Path(out).name}.kept-{os.getpid()}")
+            if not os.path.lexists(keep):
+                os.rename(old, keep)
+                import warnings
+                warnings.warn(f"{keep}: the previous {out}, kept because it holds "
+                              f"{', '.join(left[:3])}, which quadsmc did not write", stacklevel=2)
     elif os.path.lexists(old):        # a result file of quadsmc's, replaced by a directory
         os.unlink(old)
     lock.register(old, False)
@@ -314,16 +383,15 @@ class OutputLock:
     def _stamp(self, fd: int) -> None:
         self._fd = fd
         try:
-            self._moved = os.fstat(fd).st_ino != os.lstat(self.path).st_ino
+            fst = os.fstat(fd)
+            self._moved = fst.st_ino != os.lstat(self.path).st_ino or fst.st_nlink != 1
         except OSError:
             self._moved = True
         if self._moved:
             return
-        with contextlib.suppress(OSError, ValueError):
-            size = os.fstat(fd).st_size
-            if size:
-                old = json.loads(os.pread(fd, min(size, 1 << 20), 0))
-                self._stale = old if isinstance(old, dict) else {}
+        self.record["ino"] = fst.st_ino
+        old = lock_record(self.path)      # a killed holder's, if any
+        self._stale = old if old is not None and old is not EMPTY else {}
         self._write_record()
 
     def _write_record(self) -> None:
@@ -333,8 +401,9 @@ class OutputLock:
             os.ftruncate(self._fd, len(data))
 
     def register(self, path: Path, add: bool) -> None:
-        """Record (or forget) a temporary file of this writer's."""
-        p = str(Path(path).absolute())
+        """Record (or forget) a temporary file of this writer's (by its path
+        from the lock's directory)."""
+        p = os.path.relpath(Path(path).absolute(), self.path.parent.absolute())
         temps = self.record["temps"]
         if add:
             temps.append(p)
@@ -358,9 +427,14 @@ class OutputLock:
 
     def __enter__(self):
         import filelock
-        if os.path.lexists(self.path) and lock_record(self.path) is None:
-            raise UserError(f"{self.option} {self.out}: {self.path} exists and is not a quadsmc "
-                            "lock file; quadsmc neither uses nor removes it (move it away)")
+        if os.path.lexists(self.path):
+            rec = lock_record(self.path)
+            if rec is EMPTY and _held_by_someone(self.path):
+                raise self._busy()
+            if rec is None or rec is EMPTY:
+                raise UserError(f"{self.option} {self.out}: {self.path} exists and is not a "
+                                "quadsmc lock file; quadsmc neither uses nor removes it "
+                                "(move it away)")
         parent = self.out.parent
         todo = []
         p = parent
@@ -387,9 +461,9 @@ class OutputLock:
         if self._moved:      # the file was unlinked by its last holder as we took it
             self._release()
             raise self._busy()
-        for t in self._stale.get("temps", []) if isinstance(self._stale.get("temps"), list) else ():
-            if isinstance(t, str):
-                _remove_temp(Path(t))
+        temps = self._stale.get("temps")
+        for t in temps if isinstance(temps, list) else ():
+            _remove_temp(self.path, t)
         self._token = owned.current_register.set(self.register)
         return self
 
@@ -410,8 +484,10 @@ class OutputLock:
         if getattr(self, "_token", None) is not None:
             owned.current_register.reset(self._token)
             self._token = None
-        if not self._moved:
+        if not self._moved and self._fd is not None:
             with contextlib.suppress(OSError):
-                os.unlink(self.path)   # written last; a peer that opened it sees it unlinked
+                # only the file this process locked, never one put at its name since
+                if os.lstat(self.path).st_ino == os.fstat(self._fd).st_ino:
+                    os.unlink(self.path)   # a peer that opened it sees it unlinked
         self._release()
         return False

@@ -70,10 +70,18 @@ def token_text(ino: int, mtime_ns: int) -> str:
 
 
 def _finish_time() -> int:
-    """The mtime quadsmc gives a file it finished: whole even seconds (in ns),
-    which FAT's 2 s clock and every finer one store exactly."""
-    s = int(time.time())
-    return (s - s % 2) * 1_000_000_000
+    """The mtime quadsmc gives a file it writes: now, to the microsecond (so
+    that a file system that keeps microseconds keeps it exactly)."""
+    return time.time_ns() // 1000 * 1000
+
+
+#: how long after its recorded mtime a file quadsmc wrote may have had its
+#: status changed (``st_ctime``: the rename that put it in place). ``cp -p``
+#: keeps a file's mtime, and after ``rm`` a restored copy may even get the
+#: same inode, but its ctime is when the copy was made; ``mv``, ``ln`` and
+#: ``chmod`` move ctime too, so a file they touched is no longer provably
+#: quadsmc's (a refusal, never a loss).
+CTIME_SLACK_NS = 300_000_000_000
 
 
 def temp_name(target: Path) -> Path:
@@ -84,30 +92,66 @@ def temp_name(target: Path) -> Path:
 TEMP_PATTERN = re.compile(r"\..+\.quadsmc-tmp-\d+-[0-9a-f]{12}")
 
 
+def _no_replace(target: Path, why) -> None:
+    from .errors import UserError
+    raise UserError(f"{target}: {why} while quadsmc was writing it; it was left as it is and "
+                    "the new file not written (move it away and run again)")
+
+
+def install(tmp: Path, target: Path, may_replace=None) -> None:
+    """Give the finished file ``tmp`` the name ``target``: without replacing
+    anything if ``target`` is absent (a hard link, then ``tmp`` is unlinked
+    by the caller), else only if ``may_replace(target)`` (default: its write
+    record still matches) says nothing against it. A link at ``target`` is
+    replaced, never followed."""
+    may_replace = may_replace if may_replace is not None else file_problem
+    if not os.path.lexists(target):
+        try:
+            os.link(tmp, target)          # fails if a file appeared meanwhile
+            os.unlink(tmp)
+            return
+        except FileExistsError:
+            _no_replace(target, "appeared")
+        except OSError:                   # no hard links here: rename
+            pass
+    elif not os.path.islink(target):
+        why = may_replace(target)
+        if why:
+            _no_replace(target, f"changed ({why})")
+    os.replace(tmp, target)
+
+
 class OwnedWrite:
     """Write one file atomically with its write token.
 
-    ``with OwnedWrite(target, register=lock.register) as w:`` creates a
-    temporary file beside ``target`` exclusively (never through a link), and
-    gives ``w.fh`` (binary, open for writing) and ``w.token`` (the text to
-    embed). On a clean exit the file gets its finishing mtime and is renamed
-    over ``target`` (a link at ``target`` is replaced, never followed); on an
-    exception it is removed. ``register(path, add)`` records the temporary
-    name while it exists (the output lock's record, so that a killed writer's
-    leftovers can be removed by the next one); by default, the innermost
-    output lock's.
+    ``with OwnedWrite(target) as w:`` creates a temporary file beside
+    ``target`` exclusively (never through a link), and gives ``w.fh``
+    (binary, open for writing) and ``w.token`` (the text to embed;
+    ``w.retoken()`` gives a fresh one for a token written last, as a Parquet
+    footer is). On a clean exit the file gets the mtime its token names and
+    takes its name: without replacing anything if ``target`` is absent (a
+    hard link, so a file that appeared meanwhile is never replaced), else
+    only if ``may_replace(target)`` (default: its own write record still
+    matches) says nothing against it; a link at ``target`` is replaced, never
+    followed. On an exception it is removed. ``on_finished(tmp)`` runs on the
+    finished temporary file before it takes its name. ``register(path, add)``
+    records the temporary name while it exists (the output lock's record, so
+    that a killed writer's leftovers can be removed by the next one); by
+    default, the innermost output lock's.
     """
 
-    def __init__(self, target, register=None, on_finished=None):
+    def __init__(self, target, register=None, on_finished=None, may_replace=None):
         self.target = Path(target)
         self.register = register if register is not None else current_register.get()
         self.on_finished = on_finished
+        self.may_replace = may_replace if may_replace is not None else file_problem
         self.tmp = temp_name(self.target)
         self.fh = None
 
     def __enter__(self):
         if self.register is not None:
             self.register(self.tmp, True)
+
         def opener(path, flags):          # "x": O_CREAT | O_EXCL; never through a link
             return os.open(path, flags | getattr(os, "O_NOFOLLOW", 0), 0o666)
         try:
@@ -116,9 +160,18 @@ class OwnedWrite:
             if self.register is not None:
                 self.register(self.tmp, False)
             raise
-        self.mtime_ns = _finish_time()
-        self.token = token_text(os.fstat(self.fh.fileno()).st_ino, self.mtime_ns)
+        self.ino = os.fstat(self.fh.fileno()).st_ino
+        self.retoken()
         return self
+
+    def retoken(self) -> str:
+        """A token naming now as the file's mtime (for a token written last)."""
+        self.mtime_ns = _finish_time()
+        self.token = token_text(self.ino, self.mtime_ns)
+        return self.token
+
+    def _install(self) -> None:
+        install(self.tmp, self.target, self.may_replace)
 
     def __exit__(self, exc_type, exc, tb):
         try:
@@ -128,7 +181,7 @@ class OwnedWrite:
                 self.fh.close()
                 if self.on_finished is not None:
                     self.on_finished(self.tmp)
-                os.replace(self.tmp, self.target)
+                self._install()
         finally:
             if not self.fh.closed:
                 with contextlib.suppress(OSError):
@@ -140,25 +193,28 @@ class OwnedWrite:
         return False
 
 
-def write_bytes(target, data: bytes, register=None) -> Path:
-    """``data`` (which carries no token) written atomically to ``target``; for
-    files inside an owned directory, whose manifest records them."""
-    with OwnedWrite(target, register) as w:
+def write_bytes(target, data: bytes, register=None, may_replace=None) -> Path:
+    """``data`` (which carries no token) written atomically to ``target``: a
+    file inside an owned directory, whose manifest records it, or one whose
+    caller proves it otherwise (``may_replace``, see :class:`OwnedWrite`)."""
+    with OwnedWrite(target, register, may_replace=may_replace) as w:
         w.fh.write(data)
     return Path(target)
 
 
-def write_text_with_token(target, make_text, register=None) -> Path:
+def write_text_with_token(target, make_text, register=None, may_replace=None) -> Path:
     """``make_text(token)`` written atomically to ``target`` as UTF-8."""
-    with OwnedWrite(target, register) as w:
+    with OwnedWrite(target, register, may_replace=may_replace) as w:
         w.fh.write(make_text(w.token).encode("utf-8"))
     return Path(target)
 
 
 def _parquet_token(path: Path) -> bytes | None:
+    """The token in a Parquet file's key-value metadata (the footer's, which
+    also holds what was added after the schema, as a merge's token is)."""
     import pyarrow.parquet as pq
     try:
-        return (pq.read_schema(path).metadata or {}).get(TOKEN_KEY)
+        return (pq.ParquetFile(path).metadata.metadata or {}).get(TOKEN_KEY)
     except Exception:  # pyarrow raises several types for a file that is not Parquet
         return None
 
@@ -186,12 +242,17 @@ def file_problem(path) -> str | None:
         return f"cannot be read ({exc.strerror})"
     if not stat.S_ISREG(st.st_mode):
         return "is not a regular file"
+    if st.st_nlink != 1:
+        return "has another hard link to it (a file quadsmc wrote has one name)"
     tok = read_token(path)
     if tok is None:
         return "carries no quadsmc write record"
     if tok != (st.st_ino, st.st_mtime_ns):
         return ("is a copy of a quadsmc file, or was changed after quadsmc wrote it "
                 "(its write record no longer matches)")
+    if not -2_000_000_000 <= st.st_ctime_ns - tok[1] <= CTIME_SLACK_NS:
+        return ("was moved, linked, restored from a copy or changed after quadsmc wrote it "
+                "(its status changed after its write record)")
     return None
 
 
@@ -321,7 +382,9 @@ def journal_append(directory, record: dict) -> None:
     line = (json.dumps(record, separators=(",", ":"), default=_json_default) + "\n").encode()
     fd = os.open(Path(directory) / JOURNAL, os.O_WRONLY | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0))
     try:
-        os.write(fd, line)
+        view = memoryview(line)
+        while view:                    # a short write (a full disk) must not tear the line
+            view = view[os.write(fd, view):]
         os.fsync(fd)
     finally:
         os.close(fd)
@@ -331,8 +394,12 @@ def journal_entries(directory) -> dict[str, dict]:
     """{file name: its newest record} from the journal ("file" lines); a torn
     last line (a writer killed mid-append) is ignored."""
     out = {}
+    path = Path(directory) / JOURNAL
     try:
-        data = (Path(directory) / JOURNAL).read_bytes()
+        st = os.lstat(path)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > 256 << 20:
+            return out                 # not a journal quadsmc could have written
+        data = path.read_bytes()
     except OSError:
         return out
     for raw in data.splitlines():
@@ -348,12 +415,22 @@ def journal_entries(directory) -> dict[str, dict]:
     return out
 
 
+def _plain_name(name) -> bool:
+    """A file name inside the directory itself: no path, no '.' or '..'."""
+    return isinstance(name, str) and name not in ("", ".", "..") and "/" not in name \
+        and "\0" not in name and (os.altsep is None or os.altsep not in name)
+
+
 def recorded_files(directory, rec: dict) -> dict[str, dict]:
-    """Every file the directory's records name: the manifest's and the journal's."""
+    """Every file the directory's records name: the manifest's and the
+    journal's (parts only there). A record is honoured only for a plain name
+    inside the directory, and one by inode alone only for a study database."""
     files = dict(rec.get("files", {}))
     if "journal_ino" in rec:
-        files.update(journal_entries(directory))
-    return files
+        from .store import is_part_name
+        files.update({n: e for n, e in journal_entries(directory).items() if is_part_name(n)})
+    return {n: e for n, e in files.items() if _plain_name(n) and isinstance(e, dict)
+            and ("ino" not in e or n.endswith(".db"))}
 
 
 def foreign_entries(directory, rec: dict, allow=None) -> list[str]:

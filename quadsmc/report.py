@@ -99,10 +99,17 @@ def _img(path: Path, alt: str) -> str:
 
 
 def check_report_target(p: Path) -> None:
-    """Refuse to replace a file that quadsmc cannot prove it wrote."""
+    """Refuse to replace a file that is not a report quadsmc can prove it wrote."""
     from .owned import file_problem
     if os.path.lexists(p):
         why = file_problem(p)
+        if why is None:
+            try:
+                with open(p, "rb") as fh:
+                    if REPORT_MARK.encode() not in fh.read(4096):
+                        why = "is a quadsmc file but not a report"
+            except OSError as exc:
+                why = f"cannot be read ({exc.strerror})"
         if why:
             raise UserError(f"{p}: exists and {why}; quadsmc replaces only what it can prove "
                             "it wrote (move it away)")
@@ -121,14 +128,16 @@ def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
     out = Path(out) if out is not None else report_path(result)
     if out.suffix.lower() not in (".html", ".htm"):
         raise UserError(f"--out {out}: a report is an .html file")
+    if os.path.lexists(out) and os.path.lexists(result) and os.path.samefile(out, result):
+        raise UserError(f"--out {out}: is the result itself; name another file")
     check_report_target(out)
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: the directory {out.parent} does not exist")
     from .outputs import OutputLock
     from .owned import write_text_with_token
-    with OutputLock(result, option="report") as lock, OutputLock(out) as out_lock:
+    with OutputLock(result, option="report"), OutputLock(out) as out_lock:
         check_report_target(out)          # again, under the lock
-        page = _page(result, out, bins, lock)
+        page = _page(result, out, bins, out_lock)
         write_text_with_token(out, lambda token: page.replace("{token}", token, 1),
                               out_lock.register)
     return out

@@ -249,9 +249,16 @@ def read_meta(path: Path) -> dict:
     if meta.get("kind") == "sweep" and "sample_id" in schema.names:
         if not isinstance(meta.get("n_total"), int):
             raise UserError(f"{path}: damaged quadsmc metadata (no whole n_total)")
-        ids = np.unique(_read_table(path, columns=["sample_id"]).column(0).to_numpy())
+        raw_ids = _read_table(path, columns=["sample_id"]).column(0).to_numpy()
+        ids = np.unique(raw_ids)
         ids = ids[(ids >= 0) & (ids < meta["n_total"])]
-        return _proven(meta, _ranges_of(ids.astype(np.int64)), [])
+        problems = [] if len(ids) == len(raw_ids) else [
+            f"{path}: holds {len(raw_ids)} rows for {len(ids)} distinct samples of this sweep "
+            "(repeated or foreign sample ids); not a complete result"]
+        proven = _proven(meta, _ranges_of(ids.astype(np.int64)), problems)
+        if problems:
+            proven["complete"] = False
+        return proven
     return meta
 
 

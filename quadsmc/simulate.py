@@ -306,7 +306,12 @@ class Trajectory:
         from .errors import UserError
         from .outputs import OutputLock, temp_dir
         from .owned import file_problem
-        out_dir = Path(out_dir)
+        out_dir = Path(out_dir).resolve()      # ".", or a link to a directory: the real one
+        if os.path.lexists(out_dir) and not os.path.isdir(out_dir):
+            raise UserError(f"plot: {out_dir} exists and is not a directory")
+        if out_dir == out_dir.parent:
+            raise UserError(f"plot: {out_dir} is the root directory; name a directory for the "
+                            "figures")
         with OutputLock(out_dir, option="plot") as lock:
             tmp = temp_dir(out_dir, lock)
             try:

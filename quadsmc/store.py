@@ -23,6 +23,10 @@ _PART = re.compile(r"part-(\d{9})-(\d{9})\.parquet")
 DAMAGED = ".damaged"      # a recorded part that no longer matches its hash, set aside
 
 
+def is_part_name(name: str) -> bool:
+    return _PART.fullmatch(name) is not None
+
+
 def part_name(a: int, b: int) -> str:
     return f"part-{a:09d}-{b:09d}.parquet"
 

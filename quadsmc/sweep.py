@@ -620,8 +620,13 @@ def sound_parts(parts: Path, defn: SweepDef, repair: bool) -> list[tuple[int, in
             raise UserError(st.problems[0] + "; run with --resume to recompute it")
         return st.ranges
     for name in st.damaged:
+        aside = parts / (name + DAMAGED)
+        k = 1
+        while os.path.lexists(aside):      # never over a file already there
+            k += 1
+            aside = parts / f"{name}{DAMAGED}-{k}"
         with contextlib.suppress(FileNotFoundError):
-            os.rename(parts / name, parts / (name + DAMAGED))
+            os.rename(parts / name, aside)
             owned.journal_append(parts, {"file": name, "removed": True})
     return st.ranges
 
@@ -701,8 +706,7 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None, register=None) 
                 t = label_modes_arrow(t)   # a part written before mode labels reads as a new one
                 if writer is None:
                     schema = t.schema.with_metadata({
-                        results.META_KEY: results.dumps(meta).encode(),
-                        owned.TOKEN_KEY: w.token.encode()})
+                        results.META_KEY: results.dumps(meta).encode()})
                     writer = pq.ParquetWriter(w.fh, schema, write_page_checksum=True)
                 writer.write_table(t.cast(schema))
                 n += t.num_rows
@@ -713,6 +717,8 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None, register=None) 
                         writer.close()
             raise
         with _signals_deferred():
+            # the token goes in last, naming the time the merge ended
+            writer.add_key_value_metadata({owned.TOKEN_KEY.decode(): w.retoken()})
             writer.close()
     return n
 
@@ -974,6 +980,10 @@ class _Locked:
                     bar.update(b - a)
         except KeyboardInterrupt as exc:
             bar.close()
+            if self.fresh and not done_ranges(parts):   # nothing finished: nothing is kept
+                owned.remove_owned_dir(parts)
+                raise type(exc)(SweepResult(out, 0, defn.n_total, False,
+                                            time.perf_counter() - t0, None)) from None
             try:
                 k, _ = self._finish(complete=False)
             except KeyboardInterrupt:   # another Ctrl-C while merging: the parts stay for --resume

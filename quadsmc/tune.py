@@ -33,6 +33,7 @@ import os
 import re
 import signal
 import socket
+import stat
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -899,7 +900,17 @@ def _claim_lock(url: str):
         yield
         return
     import fcntl
-    with open(f"{path}.lock", "a") as fh:
+    lock = f"{path}.lock"
+    try:       # never through a link, never blocking on a FIFO put at its name
+        fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0)
+                     | getattr(os, "O_NONBLOCK", 0), 0o666)
+    except OSError as exc:
+        raise UserError(f"{lock}: cannot open the study's claim lock ({exc.strerror})") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise UserError(f"{lock}: is not a regular file; quadsmc uses it as the study's claim "
+                        "lock (move it away)")
+    with os.fdopen(fd, "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield
@@ -1448,6 +1459,9 @@ def _tune_dir_records(out: Path) -> dict | None:
     if str(out) in ("", ".") or outputs._protected(out):
         raise UserError(f"--out {out}: is the current directory or a parent of it; quadsmc "
                         "never writes into those (name a new directory)")
+    if len(out.name.encode(errors="surrogateescape")) > outputs.MAX_NAME_BYTES:
+        raise UserError(f"--out {out}: the name is longer than {outputs.MAX_NAME_BYTES} bytes "
+                        "(room for the names quadsmc derives from it)")
     if not os.path.lexists(out):
         return None
     if os.path.islink(out):
@@ -1489,6 +1503,12 @@ class _TuneDir:
             p = Path(p)
             if p.parent == self.out:
                 self.written.add(p.name)
+
+    def unchanged(self, path) -> str | None:
+        """None if ``path`` is the file this directory's records name, unchanged."""
+        entry = self.files.get(Path(path).name)
+        return None if entry is not None and owned.entry_matches(path, entry) else \
+            "it is not the file quadsmc recorded there"
 
     def record(self) -> None:
         """(Re)write the manifest: the files this run wrote, the study
@@ -1577,7 +1597,8 @@ def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n
             tuning_scores[label] = _stored_score(tdef, byn.loc[k], scorer)
         vt = validate_candidates(tdef, listing, tuning_scores, vdef, n_threads=n_threads)
         t_io = time.perf_counter()
-        vpath = owned.write_bytes(out / "validation.csv", vt.to_csv(index=False).encode())
+        vpath = owned.write_bytes(out / "validation.csv", vt.to_csv(index=False).encode(),
+                                  may_replace=tdir.unchanged)
         files.append(vpath)
         tdir.wrote(vpath)
         timing.io += time.perf_counter() - t_io

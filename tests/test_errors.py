@@ -443,10 +443,10 @@ def test_a_figure_name_conflict_is_refused_before_the_sweep_runs(tmp_path):
     mine = tmp_path / "a-histograms.png"
     mine.write_text("my own figure")
     refused(invoke("amplitude", "--n", 2, *TINY, "--out", tmp_path / "a.parquet", "--plot"),
-            "a-histograms.png: exists and was not written by quadsmc")
+            "a-histograms.png: exists and carries no quadsmc write record")
     (tmp_path / "c-errors-by-controller.png").write_text("mine too")         # unlisted: compare
     refused(invoke("compare", "--n", 2, *TINY, "--out", tmp_path / "c.parquet", "--plot"),
-            "c-errors-by-controller.png: exists and was not written by quadsmc")
+            "c-errors-by-controller.png: exists and carries no quadsmc write record")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-histograms.png",
                                                           "c-errors-by-controller.png"]
 

@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from quadsmc import owned, results
+from quadsmc import UserError, owned, results
 from quadsmc.cli import app
 from quadsmc.outputs import lock_path
 from quadsmc.studies import amplitude
@@ -75,7 +76,7 @@ def small():
 # ---------------------------------------------------------------------------
 # the write token: a copy is the user's, a moved file stays quadsmc's
 # ---------------------------------------------------------------------------
-def test_a_copy_of_a_result_is_the_users_and_a_moved_one_stays_ours(tmp_path):
+def test_a_copy_of_a_result_is_the_users(tmp_path):
     r = tmp_path / "r.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
     assert owned.file_problem(r) is None
@@ -90,7 +91,7 @@ def test_a_copy_of_a_result_is_the_users_and_a_moved_one_stays_ours(tmp_path):
         make(p)
         before = p.read_bytes()
         refused(invoke("amplitude", "--n", 4, *TINY, "--out", p, "--overwrite", "-q"),
-                "is a copy of a quadsmc file, or was changed after quadsmc wrote it")
+                "quadsmc replaces only what it can prove it wrote")
         assert p.read_bytes() == before, name
     # edited in place: its mtime moves, so it is no longer provably quadsmc's
     with open(r, "r+b") as fh:
@@ -98,13 +99,35 @@ def test_a_copy_of_a_result_is_the_users_and_a_moved_one_stays_ours(tmp_path):
         fh.write(b"")
     os.utime(r)
     refused(invoke("amplitude", "--n", 4, *TINY, "--out", r, "--overwrite", "-q"), "changed after")
-    # moved with mv (rename): the same file, still quadsmc's
+    # moved, hard-linked: its status changed after its record, so it is no longer
+    # provably quadsmc's (quadsmc cannot tell a move from a restored copy)
     r2 = tmp_path / "r2.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", r2, "-q").exit_code == 0
-    moved = tmp_path / "sub" / "moved.parquet"
-    moved.parent.mkdir()
-    os.rename(r2, moved)
-    assert invoke("amplitude", "--n", 4, *TINY, "--out", moved, "--overwrite", "-q").exit_code == 0
+    r3 = tmp_path / "r3.parquet"
+    os.link(r2, r3)
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", r3, "--overwrite", "-q"), "hard link")
+    assert os.stat(r3).st_nlink == 2 and r2.exists()
+
+
+def test_a_copy_restored_into_the_same_inode_is_the_users(tmp_path, monkeypatch):
+    """rm, then cp -p back: ext4 may give the copy the freed inode, and -p its
+    mtime; its ctime is when it was copied back."""
+    monkeypatch.setattr(owned, "CTIME_SLACK_NS", 500_000_000)
+    r = tmp_path / "r.parquet"
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
+    assert owned.file_problem(r) is None
+    backup = tmp_path / "backup.parquet"
+    shutil.copy2(r, backup)
+    ino = os.stat(r).st_ino
+    time.sleep(0.7)
+    r.unlink()
+    shutil.copy2(backup, r)
+    st = os.stat(r)
+    assert st.st_mtime_ns == os.stat(backup).st_mtime_ns
+    assert "restored" in owned.file_problem(r) or st.st_ino != ino
+    before = r.read_bytes()
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", r, "--overwrite", "-q"))
+    assert r.read_bytes() == before
 
 
 def test_every_format_quadsmc_writes_carries_a_token_a_copy_does_not_match(tmp_path):
@@ -183,10 +206,12 @@ def test_only_temporary_files_a_lock_record_names_are_removed(tmp_path):
     stale_dir = tmp_path / ".r.parquet.quadsmc-tmp-4242-ba9876543210"
     stale_dir.mkdir()
     (stale_dir / "x").write_bytes(b"half")
-    lock_path(out).write_text(json.dumps({"quadsmc_lock": 1, "pid": 4242, "host": "h",
+    lock_path(out).write_text("{}")
+    ino = os.stat(lock_path(out)).st_ino
+    lock_path(out).write_text(json.dumps({"quadsmc_lock": 1, "ino": ino, "pid": 4242, "host": "h",
                                           "since": "then", "command": "quadsweep amplitude",
-                                          "temps": [str(stale), str(stale_dir),
-                                                    str(lookalikes[0])]}))
+                                          "temps": [stale.name, stale_dir.name,
+                                                    lookalikes[0].name]}))
     assert invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q").exit_code == 0
     assert not stale.exists() and not stale_dir.exists()
     # named in the record, but not a name quadsmc gives its temporary files: kept
@@ -353,3 +378,157 @@ def test_a_changed_compare_table_is_the_users(tmp_path):
     before = tree(tmp_path)
     refused(invoke(*args, "--overwrite"), "is not the comparison table quadsmc made")
     assert tree(tmp_path) == before
+
+
+# ---------------------------------------------------------------------------
+# found in review: each a way the records could be fooled
+# ---------------------------------------------------------------------------
+def test_a_copied_lock_record_removes_nothing(tmp_path):
+    """A lock file copied with its directory names temporary files by paths
+    relative to it and its own inode: the copy is not a lock, and no record
+    can name a file outside the output's directory."""
+    a, b = tmp_path / "A", tmp_path / "B"
+    a.mkdir()
+    live = a / ".r.parquet.quadsmc-tmp-1-0123456789ab"
+    live.write_bytes(b"a live writer's")
+    outside = tmp_path / ".x.quadsmc-tmp-1-0123456789ab"
+    outside.write_bytes(b"elsewhere")
+    st_ino = None
+    lock = lock_path(a / "r.parquet")
+    lock.write_text("{}")
+    st_ino = os.stat(lock).st_ino
+    lock.write_text(json.dumps({"quadsmc_lock": 1, "ino": st_ino, "pid": 1, "host": "h",
+                                "since": "s", "command": "c",
+                                "temps": [live.name, "../" + outside.name, str(outside)]}))
+    subprocess.run(["cp", "-a", str(a), str(b)], check=True)
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", b / "r.parquet", "-q"),
+            "is not a quadsmc lock file")
+    assert (b / live.name).exists() and outside.exists()
+    # the original record is the killed writer's own: it removes its temp, and nothing outside
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", a / "r.parquet", "-q").exit_code == 0
+    assert not live.exists() and outside.read_bytes() == b"elsewhere"
+
+
+def test_an_empty_or_linked_file_at_the_locks_name_is_refused(tmp_path):
+    out = tmp_path / "b.parquet"
+    lock_path(out).touch()
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"), "not a quadsmc lock file")
+    assert lock_path(out).exists()
+    lock_path(out).unlink()
+    victim = tmp_path / "victim"
+    victim.write_text("")
+    os.link(victim, lock_path(out))
+    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"), "not a quadsmc lock file")
+    assert victim.read_text() == "" and not out.exists()
+
+
+def test_a_file_that_appears_at_the_output_during_a_run_is_not_replaced(tmp_path, small):
+    d, _ = small
+    out = tmp_path / "r.parquet"
+
+    def appear(todo, compute):
+        for i, (a, b) in enumerate(todo):
+            if i == 1:
+                out.write_text("my thesis data")
+            yield a, b, compute(a, b)
+    with pytest.raises(UserError, match="while quadsmc was writing it; it was left as it is"):
+        run_sweep(d, out, chunk_size=4, executor=appear)
+    assert out.read_text() == "my thesis data"
+    # the finished parts are kept for a resume into another name
+    assert sorted(p.name for p in (tmp_path / "r.parquet.parts").glob("part-*")) == [
+        "part-000000000-000000004.parquet", "part-000000004-000000008.parquet",
+        "part-000000008-000000012.parquet"]
+
+
+def test_a_damaged_part_is_set_aside_without_replacing_a_file(tmp_path, small):
+    d, ref = small
+    out = tmp_path / "r.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
+    parts = tmp_path / "r.parquet.parts"
+    (parts / "part-000000000-000000004.parquet.damaged").write_text("my notes")
+    part = parts / "part-000000000-000000004.parquet"
+    data = bytearray(part.read_bytes())
+    data[200] ^= 1
+    part.write_bytes(bytes(data))
+    with pytest.warns(UserWarning):
+        assert run_sweep(d, out, chunk_size=4, resume=True).complete
+    assert (parts / "part-000000000-000000004.parquet.damaged").read_text() == "my notes"
+    assert (parts / "part-000000000-000000004.parquet.damaged-2").read_bytes() == bytes(data)
+
+
+def test_a_journal_names_nothing_outside_its_directory(tmp_path, small):
+    d, _ = small
+    out = tmp_path / "r.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
+    victim = tmp_path / "victim.txt"
+    victim.write_text("mine")
+    parts = tmp_path / "r.parquet.parts"
+    with open(parts / "_quadsmc.log", "a") as fh:
+        fh.write(json.dumps({"file": "../victim.txt", "ino": os.stat(victim).st_ino}) + "\n")
+        fh.write(json.dumps({"file": "notes.db", "ino": 1}) + "\n")
+    (parts / "notes.db").write_text("mine too")
+    with pytest.warns(UserWarning, match="notes.db"):
+        assert run_sweep(d, out, chunk_size=4, resume=True).complete
+    assert victim.read_text() == "mine" and (parts / "notes.db").read_text() == "mine too"
+
+
+def test_a_fifo_journal_or_claim_lock_does_not_hang(tmp_path, small):
+    d, _ = small
+    out = tmp_path / "r.parquet"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
+    parts = tmp_path / "r.parquet.parts"
+    (parts / "_quadsmc.log").unlink()
+    os.mkfifo(parts / "_quadsmc.log")
+    r = invoke("summarize", parts)
+    assert r.exit_code == 2 and "no sound part" in r.stderr
+
+
+def test_ctrl_c_before_any_chunk_leaves_nothing(tmp_path, small):
+    d, _ = small
+    out = tmp_path / "r.parquet"
+    with pytest.raises(KeyboardInterrupt) as e:
+        run_sweep(d, out, chunk_size=4, executor=stop_after(0))
+    assert e.value.args[0].n_done == 0
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_plot_checks_every_figure_before_writing_any(tmp_path):
+    r = tmp_path / "a.parquet"
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
+    (tmp_path / "a-histograms.png").write_text("mine")
+    before = tree(tmp_path)
+    refused(invoke("plot", r, "-q"), "a-histograms.png: exists and carries no quadsmc write record")
+    assert tree(tmp_path) == before
+
+
+def test_names_too_long_for_what_quadsmc_derives_are_refused_first(tmp_path):
+    r = invoke("amplitude", "--n", 4, *TINY, "--out", tmp_path / ("x" * 230 + ".parquet"), "-q")
+    refused(r, "bytes; at most 200")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_trajectory_plot_into_the_current_directory_and_not_into_a_file(tmp_path, monkeypatch):
+    import quadsmc
+    traj = quadsmc.simulate({"sim.horizon": 0.05})
+    monkeypatch.chdir(tmp_path)
+    written = traj.plot(".")
+    assert written and all(p.parent == tmp_path for p in written)
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(UserError, match="exists and is not a directory"):
+        traj.plot("afile")
+
+
+def test_report_out_replaces_only_a_report(tmp_path):
+    r = tmp_path / "r.parquet"
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
+    other = tmp_path / "other.html"
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", tmp_path / "o.parquet", "-q").exit_code == 0
+    os.rename(tmp_path / "o.parquet", other)      # a quadsmc result under a report's name
+    before = other.read_bytes()
+    refused(invoke("report", r, "--out", other))
+    assert other.read_bytes() == before
+    assert invoke("report", r, "--out", tmp_path / "rep.html").exit_code == 0
+    assert invoke("report", r, "--out", tmp_path / "rep.html").exit_code == 0   # its own report
