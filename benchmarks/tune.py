@@ -1,4 +1,4 @@
-"""Cost of a robust tuning (issue 12): where the time of ``quadsweep tune`` goes.
+"""Cost of a robust tuning: where the time of ``quadsweep tune`` goes.
 
     python -m benchmarks.tune [--trials 100] [--n 500] [--horizon 20] [--json PATH]
 

@@ -1,4 +1,4 @@
-"""Data safety (issue 11, docs/data-safety.md): no input, interruption or
+"""Data safety (docs/data-safety.md): no input, interruption or
 second process destroys a user's files, mixes two studies into one result, or
 passes garbage metrics off as a result.
 

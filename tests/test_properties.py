@@ -1,7 +1,7 @@
 """Property-based (Hypothesis): whatever --set values and small sweep files a
 user gives, a run either exits 0 with a result whose metrics are finite where
 defined and whose metadata equals what ran, or exits 2 with exactly one line on
-stderr and nothing written (issue 11).
+stderr and nothing written.
 
 Bounded for CI: few examples, tiny n, a 0.05 s horizon, and the step budget
 lowered for the test so no drawn value can make a run long."""

@@ -16,7 +16,7 @@ that takes with numba:
 * every lane loop is ``for l in range(L.LANES)``, a trip count known at
   compile time: LLVM then vectorises the whole loop, with no scalar remainder
   and no run-time checks that rows of ``w`` do not overlap (a lane count
-  passed at run time, as until 2026-12-21, left both in every loop);
+  passed at run time leaves both in every loop);
 * one flat array with constant row offsets, so that LLVM can prove that rows
   do not overlap (a loop that also reads a second array gets run-time
   overlap checks instead, so :func:`_loop_stage` copies its slice of ``dd``
@@ -25,7 +25,7 @@ that takes with numba:
   is stored through :func:`fmath.update`, not :func:`fmath.where`: LLVM's
   code generator turns the store of ``select(c, x, load p)`` to ``p`` into a
   masked store, ``vmaskmovpd``, which costs several cycles each on AMD Zen
-  (the metrics loop took 3.5× as long with them until 2026-12-22).
+  (the metrics loop takes 3.5× as long with them).
 
 **Every parameter runs here.** All four controller kinds, ``control.every``
 and ``control.delay`` (a per-lane countdown and selects), the motor lag,
@@ -963,9 +963,9 @@ def _loop_stage(w, ds):
 
     ``ds`` is first copied into rows L.R_DS, so that the lane loop reads and
     writes ``w`` alone, at constant offsets: LLVM then proves at compile time
-    that no load meets a store. Reading ``ds`` itself (a second array) made it
-    check that at run time, one comparison per pair of rows, about 100
-    instructions per call (until 2026-12-22)."""
+    that no load meets a store. Reading ``ds`` itself (a second array) makes
+    it check that at run time, one comparison per pair of rows, about 100
+    instructions per call."""
     for i in range(2 * N_CH * L.LANES):
         w[L.R_DS * L.LANES + i] = ds[i]
     for l in range(L.LANES):
@@ -1378,9 +1378,9 @@ def _zeros_aligned(n, m):
     lines, and with 512-bit vectors every load and store of the lane loops
     straddles a line boundary. m · 8 is a multiple of 64 (LANES = 16), so every
     block's work array is aligned too. Jitted, so that the trace driver and
-    :func:`_phase` align theirs as well (until 2026-12-22 they took numpy's,
-    and a traced run's speed moved by a third from one process to the next
-    with where its array happened to start)."""
+    :func:`_phase` align theirs as well (with numpy's alignment a traced
+    run's speed moves by a third from one process to the next, with where its
+    array happens to start)."""
     buf = np.zeros(n * m + 8)
     k = (-buf.ctypes.data % 64) // 8
     return buf[k:k + n * m].reshape(n, m)
