@@ -279,7 +279,7 @@ def run_scipy(table: np.ndarray, rtol: float = 1e-10, atol: float = 1e-12) -> di
                 w_cmd, _ = reference.allocate(u_cmd, model)
                 u, omega_r = reference.apply_rotors(w_cmd, np.sqrt(w_cmd), model)
 
-                def rhs(tt, yy, u=u, omega_r=omega_r):
+                def rhs(tt, yy, u=u, omega_r=omega_r, model=model, noise=noise):
                     return reference.augmented_rhs(tt, yy[:, None], model, u, omega_r,
                                                    noise)[:, 0]
 

@@ -78,7 +78,7 @@ def measure(n: int, horizon: float, threads: int, repeats: int, names=None) -> d
     options = [o for o in OPTIONS if o[0] == "paper" or not names or o[0] in names]
     tables = {name: table_of(n, horizon, over) for name, over in options}
     t0 = time.perf_counter()
-    for name, over in options:                       # compile / load, and touch every path
+    for _name, over in options:                      # compile / load, and touch every path
         run_batch_blocked(table_of(16, 0.01, over), np.zeros((16, L.N_METRICS)))
     warm_s = time.perf_counter() - t0
     n_steps = int(round(horizon / 1e-3))

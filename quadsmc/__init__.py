@@ -32,11 +32,11 @@ from ._threads import install as _install_threads  # noqa: E402
 _install_threads()   # the sweep driver's worker threads (the core imports no threading)
 
 from .errors import ParameterError, QuadsmcError, UserError
+from .frames import run
 from .params import PARAM_NAMES, SPECS, Scenario, make_table
+from .results import units
 from .simulate import RunResult, Status, Trajectory, run_table, simulate
 from .sweep import sweep  # the function; the module stays importable as quadsmc.sweep
-from .frames import run
-from .results import units
 
 __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",

@@ -107,7 +107,7 @@ def check_run(table: np.ndarray, trace_rows: Iterable[int] = (), every=1, copies
     ratio = steps(table)
     if not rows or not (isinstance(every, (int, np.integer)) and every >= 1):
         return trace_rows
-    if not (0 <= rows[0] and rows[-1] < len(table)):
+    if not (rows[0] >= 0 and rows[-1] < len(table)):
         return trace_rows  # run_table reports the rows
     n_steps = int(np.rint(ratio[rows]).max())
     points = n_steps // int(every) + 1

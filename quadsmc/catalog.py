@@ -13,6 +13,7 @@ both a shipped name and an existing file here is refused as ambiguous.
 """
 from __future__ import annotations
 
+import contextlib
 import difflib
 import errno
 import os
@@ -145,10 +146,8 @@ def copy_template(name: str, dest: str | os.PathLike | None = None) -> Path:
                 raise UserError(f"{target}: cannot write there ({exc.strerror or exc})") from None
             _write_exclusive(target, body)     # no hard links here: exclusive create
     finally:
-        try:
+        with contextlib.suppress(OSError):
             tmp.unlink()
-        except OSError:
-            pass
     return target
 
 

@@ -21,18 +21,18 @@ import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from typer.core import TyperArgument, TyperGroup
 
 try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones raised
-    from typer._click import exceptions as _cx
     from typer._click import echo as _echo
+    from typer._click import exceptions as _cx
     from typer._click.globals import get_current_context as _context
 except ImportError:  # pragma: no cover - older Typer on the real Click
-    from click import exceptions as _cx
     from click import echo as _echo
+    from click import exceptions as _cx
     from click import get_current_context as _context
 
 from .errors import QuadsmcError, UserError
@@ -50,10 +50,9 @@ def _tolerant_streams() -> None:
     path or a unit under LC_ALL=C, PYTHONIOENCODING=ascii): it is written as
     a backslash escape instead of raising UnicodeEncodeError."""
     for stream in (sys.stdout, sys.stderr):
-        try:
+        # not a TextIOWrapper (AttributeError, ValueError): leave it
+        with contextlib.suppress(AttributeError, ValueError, OSError):
             stream.reconfigure(errors="backslashreplace")
-        except (AttributeError, ValueError, OSError):   # not a TextIOWrapper: leave it
-            pass
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
@@ -108,7 +107,7 @@ class _FirstSigint:
 def interrupt_code(exc: BaseException) -> int:
     """143 for SIGTERM (ours, a sweep's or a tuning's), 130 for Ctrl-C."""
     from .sweep import SweepInterrupted
-    from .tune import TuneInterrupted     # no Optuna import: that happens on use
+    from .tune import TuneInterrupted  # no Optuna import: that happens on use
     if isinstance(exc, (Terminated, SweepInterrupted, TuneInterrupted)):
         return EXIT_SIGTERM
     return EXIT_SIGINT
@@ -272,17 +271,17 @@ def command(name: str, **kw):
 # ---------------------------------------------------------------------------
 # options shared by several commands: one definition, one spelling, one metavar
 # ---------------------------------------------------------------------------
-SetOpt = Annotated[Optional[list[str]], typer.Option(
+SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", "-s", metavar="NAME=VALUE",
     help="Override one parameter of the paper scenario (repeatable); NAME may use * for "
          "the channel, e.g. gain.*.L=3. Modes take labels: control.switching=tanh.")]
-RunSetOpt = Annotated[Optional[list[str]], typer.Option(
+RunSetOpt = Annotated[list[str] | None, typer.Option(
     "--set", "-s", metavar="NAME=VALUE",
     help="Override one parameter of the file's [base] (repeatable; the base is the paper "
          "scenario plus the file's [base] entries, --params, then --set). A varied "
          "parameter cannot be set. NAME may use * for the channel, e.g. gain.*.L=3.")]
 
-ParamsOpt = Annotated[Optional[Path], typer.Option(
+ParamsOpt = Annotated[Path | None, typer.Option(
     "--params", metavar="FILE",
     help="A parameter file of NAME = VALUE lines (e.g. the best.toml of 'quadsweep tune'), "
          "applied before --set, which still overrides it.")]
@@ -304,15 +303,15 @@ JsonOpt = Annotated[bool, typer.Option(
 PlotOpt = Annotated[bool, typer.Option(
     "--plot/--no-plot", help="Also write the figures beside the result (off by default, "
                              "on every command that draws).")]
-PlotsAliasOpt = Annotated[Optional[bool], typer.Option(
+PlotsAliasOpt = Annotated[bool | None, typer.Option(
     "--plots/--no-plots", hidden=True, help="Old spelling of --plot/--no-plot.")]
 
 
-def _plot_wanted(plot: bool, alias: Optional[bool]) -> bool:
+def _plot_wanted(plot: bool, alias: bool | None) -> bool:
     return plot if alias is None else alias
 
 
-def with_params(params_file: Optional[Path], set_: Optional[list[str]]) -> list[str]:
+def with_params(params_file: Path | None, set_: list[str] | None) -> list[str]:
     """--params FILE then --set, as one list of NAME=VALUE (a later entry wins)."""
     from .paramfile import with_params_file
     return with_params_file(params_file, set_)
@@ -402,7 +401,7 @@ def _fmt(x: float, unit: str = "") -> str:
 @command("params")
 @user_errors
 def params(
-    pattern: Annotated[Optional[str], typer.Argument(
+    pattern: Annotated[str | None, typer.Argument(
         help="Show only names containing this text (e.g. 'gain.roll' or 'dist').")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for machines.")] = False,
 ):
@@ -429,7 +428,7 @@ def params(
 @user_errors
 def simulate(
     set_: SetOpt = None,
-    out: Annotated[Optional[Path], typer.Option(
+    out: Annotated[Path | None, typer.Option(
         "--out", "-o", metavar="PATH",
         help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
     every: Annotated[int, typer.Option(
@@ -444,15 +443,13 @@ def simulate(
     d_<ch>, dhat_<ch>, s_<ch>), with --plot the paper's figures 4-15 and
     overview.png, and prints a per-channel summary.
     """
-    from . import results
+    import numpy as np
+
+    from . import budget, outputs, owned, results
     from .core import layout as L
     from .params import Scenario
     from .simulate import option_paths
     from .simulate import simulate as run_one
-
-    import numpy as np
-
-    from . import budget, outputs, owned
 
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
     scenario = Scenario.from_assignments(with_params(params_file, set_))
@@ -530,19 +527,19 @@ NOpt = Annotated[int, typer.Option("--n", "-n", metavar="N",
                                    help="Number of samples (random draws), at least 1.", min=1)]
 SeedOpt = Annotated[int, typer.Option(metavar="SEED",
                                       help="Seed of the sampling plan (same seed, same samples).")]
-OutOpt = Annotated[Optional[str], typer.Option(   # text: a trailing / must be seen
+OutOpt = Annotated[str | None, typer.Option(   # text: a trailing / must be seen
     "--out", "-o", metavar="PATH",
     help="Parquet file to write (default: a fresh results/<study>-<time>.parquet).")]
 ChunkOpt = Annotated[int, typer.Option(
     metavar="N", help="Samples per chunk: the unit of streaming, of resuming and of a Dask task.")]
-ThreadsOpt = Annotated[Optional[int], typer.Option(
+ThreadsOpt = Annotated[int | None, typer.Option(
     metavar="N", help="Threads the kernels run on (default: every core).")]
 ResumeOpt = Annotated[bool, typer.Option(
     help="Continue an interrupted sweep (same arguments) from its finished chunks.")]
 OverwriteOpt = Annotated[bool, typer.Option(help="Replace an existing --out.")]
 
 
-class BackendName(str, enum.Enum):
+class BackendName(str, enum.Enum):  # noqa: UP042 - str(member) is its name for Typer
     """Where a sweep's chunks run."""
 
     local = "local"
@@ -552,10 +549,10 @@ class BackendName(str, enum.Enum):
 BackendOpt = Annotated[BackendName, typer.Option(
     metavar="{" + "|".join(b.value for b in BackendName) + "}", case_sensitive=False,
     help="local (this process) or dask (chunks as Dask tasks; needs pip install 'quadsmc[dask]').")]
-SchedulerOpt = Annotated[Optional[str], typer.Option(
+SchedulerOpt = Annotated[str | None, typer.Option(
     metavar="ADDRESS",
     help="With --backend dask: address of a running scheduler, e.g. tcp://10.0.0.5:8786.")]
-WorkersOpt = Annotated[Optional[int], typer.Option(
+WorkersOpt = Annotated[int | None, typer.Option(
     metavar="N", help="With --backend dask and no --scheduler: worker processes of a LocalCluster "
                       "(default: one per core).")]
 SingleFileOpt = Annotated[bool, typer.Option(
@@ -783,8 +780,9 @@ def _print_groups(rates, quants, keys, p50=True):
 
 
 def _print_ranking(ranking):
-    from .results import RANK_METHOD
     import textwrap
+
+    from .results import RANK_METHOD
     typer.echo("what explains success: " + "\n  ".join(textwrap.wrap(f"({RANK_METHOD})", 96)))
     if ranking["spread"].max() == 0.0:
         typer.echo("  nothing to rank: every group has the same success rate")
@@ -840,9 +838,9 @@ def _draw_plots(df, meta, path, bins, svg, x, y, metric):
     the ranking of the drivers of failure, each varied parameter against its
     metric, the success map over --x/--y or the two top-ranked parameters,
     histograms; all split by the categorical parameters that vary."""
+    from .budget import MAX_BINS, whole_number
     from .core import layout as L
     from .plots import histograms, metric_vs_param, ranking_figure, success_map
-    from .budget import MAX_BINS, whole_number
     from .results import boundary_pair, is_numeric, rank_drivers, varied_columns
     for option, value in (("--x", x), ("--y", y), ("--metric", metric)):
         if value is not None and not value.strip():   # an empty name is not "the default"
@@ -955,9 +953,9 @@ def run(
     file: Annotated[str, typer.Argument(
         metavar="NAME|PATH", help="A shipped sweep ('quadsweep sweeps' lists them) or a sweep "
                                   "file (TOML; a path holds a / or ends in .toml).")],
-    n: Annotated[Optional[int], typer.Option("--n", "-n", metavar="N",
+    n: Annotated[int | None, typer.Option("--n", "-n", metavar="N",
                                              help="Replace the file's n.", min=1)] = None,
-    seed: Annotated[Optional[int], typer.Option(metavar="SEED",
+    seed: Annotated[int | None, typer.Option(metavar="SEED",
                                                 help="Replace the file's seed.")] = None,
     set_: RunSetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
@@ -1137,17 +1135,17 @@ def _print_compare(table):
 @user_errors
 def summarize(
     file: ResultArg,
-    by: Annotated[Optional[list[str]], typer.Option(
+    by: Annotated[list[str] | None, typer.Option(
         metavar="NAME",
         help="Group by this parameter or metric; repeat to group by every combination "
              "(--by A --by B). A mode groups by label, a grid by value, anything else by "
              "--bins equal-width bins.")] = None,
     bins: Annotated[int, typer.Option(metavar="N", help="Number of equal-width bins for --by "
                                            "(a gridded parameter, with few repeated values, is grouped by value).")] = 10,
-    metric: Annotated[Optional[list[str]], typer.Option(
+    metric: Annotated[list[str] | None, typer.Option(
         "--metric", "-m", metavar="NAME",
         help="Only these metrics (repeatable; default all, or rms_e_late_* with --by).")] = None,
-    where: Annotated[Optional[list[str]], typer.Option(
+    where: Annotated[list[str] | None, typer.Option(
         "--where", "-w", metavar="NAME=VALUE",
         help="Only the samples whose column NAME equals VALUE (repeatable; modes by label, "
              "e.g. control.kind=pid).")] = None,
@@ -1256,17 +1254,17 @@ def _fmt_pct(x):
 @user_errors
 def plot(
     file: ResultArg,
-    x: Annotated[Optional[str], typer.Option(
+    x: Annotated[str | None, typer.Option(
         metavar="NAME", help="Parameter on the x axis (default: each varied one).")] = None,
-    y: Annotated[Optional[str], typer.Option(
+    y: Annotated[str | None, typer.Option(
         metavar="NAME", help="Second parameter, with --x, for a success map over (x, y) (default: "
                              "the map over the two parameters that explain success best).")] = None,
-    metric: Annotated[Optional[str], typer.Option(
+    metric: Annotated[str | None, typer.Option(
         "--metric", "-m", metavar="NAME",
         help="Metric against x (default: rms_e_late of x's channel).")] = None,
     bins: Annotated[int, typer.Option(metavar="N", help="Bins per axis.", min=1)] = 10,
     svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
-    where: Annotated[Optional[list[str]], typer.Option(
+    where: Annotated[list[str] | None, typer.Option(
         "--where", "-w", metavar="NAME=VALUE",
         help="Only the samples whose column NAME equals VALUE (repeatable); the figure "
              "names get a suffix.")] = None,
@@ -1305,7 +1303,7 @@ def plot(
 @user_errors
 def report(
     file: ResultArg,
-    out: Annotated[Optional[Path], typer.Option(
+    out: Annotated[Path | None, typer.Option(
         "--out", "-o", metavar="PATH",
         help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
     bins: Annotated[int, typer.Option(metavar="N", help="Bins per axis of the figures (grids by value).")] = 10,
@@ -1330,21 +1328,21 @@ def tune(
     file: Annotated[str, typer.Argument(
         metavar="NAME|PATH", help="A shipped tuning definition (tune) or a file (TOML; a path "
                                   "holds a / or ends in .toml); 'quadsweep init tune' copies it.")],
-    trials: Annotated[Optional[int], typer.Option(
+    trials: Annotated[int | None, typer.Option(
         metavar="N", help="Complete trials the study should hold (default: the file's 'trials'); "
              "a rerun continues up to this number.", min=0)] = None,
-    out: Annotated[Optional[Path], typer.Option(
+    out: Annotated[Path | None, typer.Option(
         "--out", "-o", metavar="PATH", help="Directory of the outputs and of the default SQLite study "
                             "(default: results/<name>; the same command continues it).")] = None,
-    storage: Annotated[Optional[str], typer.Option(
+    storage: Annotated[str | None, typer.Option(
         metavar="URL", help="Optuna storage URL (default: sqlite:///OUT/study.db), e.g. "
              "postgresql://user:pw@host/db to share one study between hosts.")] = None,
-    seed: Annotated[Optional[int], typer.Option(metavar="SEED",
+    seed: Annotated[int | None, typer.Option(metavar="SEED",
                                                 help="Replace the file's sampler seed.")] = None,
-    sampler: Annotated[Optional[str], typer.Option(
+    sampler: Annotated[str | None, typer.Option(
         metavar="NAME", help="Replace the file's sampler: auto (TPE for one objective, NSGA-II for several), "
              "tpe, nsga2, cmaes or random.")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option(
+    set_: Annotated[list[str] | None, typer.Option(
         "--set", "-s", metavar="NAME=VALUE",
         help="Override one parameter of the file's [scenarios.base] (repeatable); NAME may "
              "use * for the channel, e.g. gain.*.L=3.")] = None,
@@ -1387,7 +1385,7 @@ def tune(
 @command("warmup")
 @user_errors
 def warmup(
-    sweeps: Annotated[Optional[list[str]], typer.Argument(
+    sweeps: Annotated[list[str] | None, typer.Argument(
         metavar="[NAME|PATH]...", help="Sweeps to compile for: shipped names ('quadsweep sweeps') "
                                        "or sweep files. Default: the paper scenario (what "
                                        "'quadsweep simulate' and the amplitude study run).",
@@ -1445,7 +1443,7 @@ def sweeps_():
 @user_errors
 def init(
     name: Annotated[str, typer.Argument(metavar="NAME", help="A shipped sweep ('quadsweep sweeps').")],
-    path: Annotated[Optional[Path], typer.Argument(
+    path: Annotated[Path | None, typer.Argument(
         metavar="PATH", help="File or folder to write (default: ./NAME.toml); never replaced.")] = None,
 ):
     """Copy a shipped sweep file, comments and all, to edit and run

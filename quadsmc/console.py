@@ -84,8 +84,7 @@ class SweepProgress:
         self.start, self.first = time.perf_counter(), already
         self._bar = None
         if enabled:
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                       TimeRemainingColumn)
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
             self._bar = Progress(BarColumn(), MofNCompleteColumn(), TextColumn("samples"),
                                  TextColumn("{task.fields[rate]} samples/s"),
                                  TextColumn("ETA"), TimeRemainingColumn(),

@@ -27,7 +27,7 @@ from .errors import UserError
 __all__ = ["DaskExecutor", "require_distributed"]
 
 #: worker-side cache: sweep digest -> (definition, varied values, base row)
-_WORKER_CACHE: "OrderedDict[str, tuple]" = OrderedDict()
+_WORKER_CACHE: OrderedDict[str, tuple] = OrderedDict()
 _WORKER_CACHE_SIZE = 4
 
 
@@ -114,7 +114,7 @@ def _recv_exactly(sock, n: int, deadline: float, host, port) -> bytes:
         sock.settimeout(left)
         try:
             got = sock.recv(n - len(buf))
-        except socket.timeout:
+        except TimeoutError:
             continue
         if not got:
             raise _NoScheduler(f"{host}:{port} accepted the connection and closed it "

@@ -107,6 +107,7 @@ def table_from_frame(df) -> np.ndarray:
     keep their defaults). Modes may be labels, categoricals or codes. An
     unknown column is one :class:`ParameterError` naming it."""
     import pandas as pd
+
     from .params import expand_name
     if not isinstance(df, pd.DataFrame):
         raise TypeError(f"expected a pandas DataFrame, got {type(df).__name__}")

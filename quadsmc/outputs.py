@@ -262,7 +262,7 @@ def _held_by_someone(path: Path) -> bool:
 
 
 def _holder_record() -> dict:
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
     argv = " ".join(["quadsweep", *sys.argv[1:]]) if sys.argv else "python"
     return {"quadsmc_lock": 1, "pid": os.getpid(), "host": socket.gethostname(), "since": now,
             "command": argv[:300], "temps": []}
@@ -292,7 +292,7 @@ def _remove_temp(lock: Path, rel) -> None:
             os.unlink(p)
 
 
-def temp_dir(out: Path, lock: "OutputLock | None" = None) -> Path:
+def temp_dir(out: Path, lock: OutputLock | None = None) -> Path:
     """A new, empty temporary directory beside ``out``, recorded in ``lock``
     (default: the innermost output lock)."""
     tmp = owned.temp_name(Path(out))
@@ -323,7 +323,7 @@ def publish(drawn: list[Path], dest: Path) -> list[Path]:
     return targets
 
 
-def install_dir(tmp: Path, out: Path, lock: "OutputLock") -> None:
+def install_dir(tmp: Path, out: Path, lock: OutputLock) -> None:
     """Put the finished directory ``tmp`` at ``out``: an existing ``out``
     (which the caller proved quadsmc's, under ``lock``) is set aside, the new
     one renamed into place, the old one's recorded entries removed."""

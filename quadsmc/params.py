@@ -360,7 +360,7 @@ def default_row() -> np.ndarray:
 
 def parse_value(name: str, text: str | float | int) -> float:
     """Turn a user value (text or number; a mode may be given by its label)."""
-    spec = SPECS[name] if name in SPECS else None
+    spec = SPECS.get(name)
     if spec is None:
         raise _unknown(name)
     if isinstance(text, (bool, list, tuple, dict, set)):
@@ -444,6 +444,26 @@ def _fail_derived(table: np.ndarray, name: str, bad: np.ndarray, values: np.ndar
                                      f"to run it at {got}); got {got}{where}")
 
 
+def _breaks_kind(spec, v: np.ndarray) -> np.ndarray:
+    """Where the column ``v`` breaks the rule of its parameter's kind."""
+    if spec.kind == POS_INF:
+        return ~(v > 0)
+    finite = np.isfinite(v)
+
+    def whole():
+        with np.errstate(invalid="ignore"):       # inf and NaN are refused as not finite
+            return np.mod(v, 1.0) == 0
+    ok = {REAL: lambda: finite,
+          POS: lambda: finite & (v > 0),
+          NONNEG: lambda: finite & (v >= 0),
+          ODD: lambda: finite & (v > 0) & (np.mod(np.where(finite, v, 1.0), 2.0) == 1.0),
+          POSINT: lambda: finite & (v >= 1) & whole(),
+          NATURAL: lambda: finite & (v >= 0) & whole() & (v < 2.0 ** 53),
+          MODE: lambda: finite & (v >= 0) & (v < len(spec.choices or ())) & whole(),
+          }.get(spec.kind, lambda: finite & (v > 0) & (v <= math.pi / 2))     # ANGLE
+    return ~ok()
+
+
 def validate_table(table: np.ndarray) -> None:
     """Check every rule on a resolved table; raise the first break found."""
     if table.ndim != 2 or table.shape[1] != N_PARAMS:
@@ -453,26 +473,7 @@ def validate_table(table: np.ndarray) -> None:
     for i, name in enumerate(PARAM_NAMES):
         spec = SPECS[name]
         v = table[:, i]
-        if spec.kind == POS_INF:
-            bad = ~(v > 0)
-        else:
-            finite = np.isfinite(v)
-            if spec.kind == REAL:
-                bad = ~finite
-            elif spec.kind == POS:
-                bad = ~(finite & (v > 0))
-            elif spec.kind == NONNEG:
-                bad = ~(finite & (v >= 0))
-            elif spec.kind == ODD:
-                bad = ~(finite & (v > 0) & (np.mod(v, 2.0) == 1.0))
-            elif spec.kind == POSINT:
-                bad = ~(finite & (v >= 1) & (np.mod(v, 1.0) == 0))
-            elif spec.kind == NATURAL:
-                bad = ~(finite & (v >= 0) & (np.mod(v, 1.0) == 0) & (v < 2.0 ** 53))
-            elif spec.kind == MODE:
-                bad = ~(finite & (v >= 0) & (v < len(spec.choices)) & (np.mod(v, 1.0) == 0))
-            else:  # ANGLE
-                bad = ~(finite & (v > 0) & (v <= math.pi / 2))
+        bad = _breaks_kind(spec, v)
         if bad.any():
             _fail_derived(table, name, bad, v)
             _fail(n, name, bad, v, spec.rule)
@@ -638,9 +639,7 @@ def make_table(n: int, overrides: Mapping[str, float | Iterable[float]] | None =
                 arr = np.asarray(value, dtype=np.float64)
             except (TypeError, ValueError):
                 raise ParameterError(name, "values must be numbers") from None
-            if arr.ndim == 0:
-                table[:, column(name)] = arr
-            elif arr.shape == (n,):
+            if arr.ndim == 0 or arr.shape == (n,):
                 table[:, column(name)] = arr
             else:
                 raise ParameterError(name, f"needs a scalar or {n} values; got shape {arr.shape}")
@@ -674,7 +673,7 @@ class Scenario:
         object.__setattr__(self, "_row", make_table(1, parsed)[0])
 
     @classmethod
-    def from_assignments(cls, assignments: Iterable[str]) -> "Scenario":
+    def from_assignments(cls, assignments: Iterable[str]) -> Scenario:
         """From ``--set``-style strings ``"name=value"``."""
         return cls(parse_assignments(assignments))
 

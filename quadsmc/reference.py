@@ -169,7 +169,7 @@ class Vehicle:
     b: np.ndarray
 
     @classmethod
-    def from_constants(cls, g, m, ixx, iyy, izz, jr, arm, k, b) -> "Vehicle":
+    def from_constants(cls, g, m, ixx, iyy, izz, jr, arm, k, b) -> Vehicle:
         """From mass (kg), inertias (kg·m²), rotor inertia Jr (kg·m²), arm
         length l (m) and the rotor coefficients k, b."""
         return cls(g=g, m=m, a1=(iyy - izz) / ixx, a2=jr / ixx, a3=(izz - ixx) / iyy,
@@ -343,7 +343,7 @@ class Model:
     position: Position
 
     @classmethod
-    def from_table(cls, table: np.ndarray, read: set[str] | None = None) -> "Model":
+    def from_table(cls, table: np.ndarray, read: set[str] | None = None) -> Model:
         """Read a resolved parameter table of shape ``(N, P)`` (see
         :func:`quadsmc.params.make_table`).
 

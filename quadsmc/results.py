@@ -15,14 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import nesting
+from . import nesting, owned, store
 from .core import layout as L
 from .errors import UserError
-from . import owned, store
 from .owned import META_KEY
 from .params import MODE, OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT, format_value
-
-
 
 # ---------------------------------------------------------------------------
 # units
@@ -106,7 +103,7 @@ def provenance(**extra) -> dict:
     meta = {
         "package": "quadsmc", "version": __version__,
         "numba": numba.__version__, "numpy": np.__version__,
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
     meta.update(extra)
     return meta
@@ -227,6 +224,7 @@ def read_meta(path: Path) -> dict:
     are what the rows prove, whatever the stored metadata says; ``unread``
     lists the parts that were not counted, one line each."""
     import pyarrow.parquet as pq
+
     from .outputs import check_input
     path = check_input(Path(path))
     if path.is_dir():                    # a dataset or parts directory of a sweep
@@ -270,6 +268,7 @@ def units(path: Path) -> dict[str, str]:
     ``pyarrow.parquet.read_schema(path).field("dist.roll.amplitude").metadata[b"unit"]``.
     """
     import pyarrow.parquet as pq
+
     from .outputs import check_input
     path = check_input(Path(path))
     read_meta(path)            # one line if it is not a quadsmc result
@@ -722,6 +721,7 @@ def rank_drivers(df, params: list[str], bins: int = 10):
     mutual_information, spread, categorical``.
     """
     import pandas as pd
+
     from .budget import MAX_BINS, whole_number
     whole_number("--bins", bins, 2, MAX_BINS)
     classes: list[list[str]] = []
@@ -860,7 +860,7 @@ def compare_table(df):
         ok = g[~g["diverged"].to_numpy(bool)]
         succ = g["success"].to_numpy(bool)
 
-        def q(col, p):
+        def q(col, p, ok=ok):
             v = ok[col].to_numpy(float)
             v = v[np.isfinite(v)]
             return float(np.quantile(v, p)) if v.size else np.nan

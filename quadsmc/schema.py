@@ -12,7 +12,7 @@ The schema is a help for editing, not a second validator.
 from __future__ import annotations
 
 from .core import layout as L
-from .params import MODE, NATURAL, NONNEG, ODD, POS, POS_INF, POSINT, PARAM_NAMES, SPECS
+from .params import MODE, NATURAL, NONNEG, ODD, PARAM_NAMES, POS, POS_INF, POSINT, SPECS
 
 __all__ = ["sweep_schema", "patterns"]
 

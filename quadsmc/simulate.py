@@ -5,11 +5,10 @@ in the compiled kernel.
 """
 from __future__ import annotations
 
-import os
-
 import contextlib
 import enum
 import functools
+import os
 import threading
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -19,8 +18,7 @@ import numpy as np
 
 from .budget import check_run
 from .core import layout as L
-from .core.blocked import (_as_mask, _check_mask, _table_paths, run_batch_blocked,
-                           run_traced, table_paths)
+from .core.blocked import _as_mask, _check_mask, _table_paths, run_batch_blocked, run_traced, table_paths
 from .params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads",
@@ -190,10 +188,10 @@ def _try_warm(paths) -> None:
     """:func:`quadsmc.warm.warm` for ``paths`` (a mask, or a function that
     finds it); a failure costs only time: the run compiles what is missing."""
     from . import warm
-    try:            # warm() runs its own tiny table within warming()
+    # warm() runs its own tiny table within warming(); a failure costs only time:
+    # the run after it compiles what is missing
+    with contextlib.suppress(Exception):
         warm.warm(paths=paths)
-    except Exception:   # noqa: BLE001 - the run after it compiles what is missing
-        pass
 
 
 def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,
@@ -232,7 +230,7 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         raise ParameterError("every", f"must be a positive whole number; got {every!r}")
     n = table.shape[0]
     rows = sorted(set(int(r) for r in trace_rows))
-    if rows and not (0 <= rows[0] and rows[-1] < n):
+    if rows and not (rows[0] >= 0 and rows[-1] < n):
         raise ParameterError("trace_rows", f"must be row indices in 0..{n - 1}")
     if rows:
         check_driver(table[rows], "trace")
@@ -281,7 +279,7 @@ class Trajectory:
     """
 
     scenario: Scenario
-    frame: "object"          # pandas.DataFrame, columns layout.TRACE_NAMES
+    frame: object          # pandas.DataFrame, columns layout.TRACE_NAMES
     metrics: Mapping[str, float]
     status: Status
 
@@ -378,9 +376,8 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
     """
     import pandas as pd
 
-    from .results import unit_of
-
     from .budget import TRACE_COPIES
+    from .results import unit_of
 
     if not isinstance(scenario, Scenario):
         scenario = Scenario(dict(scenario or {}))

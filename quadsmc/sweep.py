@@ -16,13 +16,13 @@ process leaves the parts directory, which is itself a readable result and what
 """
 from __future__ import annotations
 
+import contextlib
+import functools
 import hashlib
 import math
 import os
 import re
 import signal
-import contextlib
-import functools
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping
@@ -32,13 +32,35 @@ from pathlib import Path
 import numpy as np
 
 from . import budget, nesting, outputs, owned, results
-from .store import (DAMAGED, PartsState, done_ranges, missing_ranges, part_name,  # noqa: F401
-                    part_problem, parts_state, pending_chunks)
 from .console import SweepProgress as Progress  # Rich on a terminal, nothing otherwise
 from .core import layout as L
 from .errors import ParameterError, UserError, check_keys, shown
-from .params import (MODE, NONNEG, ODD, POS, POS_INF, ANGLE, PARAM_NAMES, SPECS,
-                     Scenario, column, expand_name, parse_value, resolve, validate_table)
+from .params import (
+    ANGLE,
+    MODE,
+    NONNEG,
+    ODD,
+    PARAM_NAMES,
+    POS,
+    POS_INF,
+    SPECS,
+    Scenario,
+    column,
+    expand_name,
+    parse_value,
+    resolve,
+    validate_table,
+)
+from .store import (  # noqa: F401
+    DAMAGED,
+    PartsState,
+    done_ranges,
+    missing_ranges,
+    part_name,
+    part_problem,
+    parts_state,
+    pending_chunks,
+)
 
 __all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "Sobol", "Halton",
            "SweepDef", "plan_points",
@@ -62,7 +84,7 @@ def _check_bound(name: str, what: str, value: float) -> None:
 
 def _check_interval(name: str, kind: str, low: float, high: float, positive: bool = False):
     """low <= high (and 0 < low for a log scale), both within the parameter's rule."""
-    if not (0 < low if positive else True) or not low <= high:
+    if not (low > 0 if positive else True) or not low <= high:
         need = "0 < low <= high" if positive else "low <= high"
         raise ParameterError(name, f"{kind} needs {need}; got low {low:g}, high {high:g}")
     if not math.isfinite(high - low):   # also catches inf bounds and an overflowing range
@@ -493,7 +515,7 @@ class SweepDef:
         return hashlib.sha256(results.dumps(d).encode()).hexdigest()[:16]
 
     @classmethod
-    def from_dict(cls, data: Mapping, source: str = "sweep") -> "SweepDef":
+    def from_dict(cls, data: Mapping, source: str = "sweep") -> SweepDef:
         if not isinstance(data, Mapping):
             raise UserError(f"{source}: expected a table of keys")
         check_keys(source, data, _TOP_KEYS)
@@ -517,7 +539,7 @@ class SweepDef:
 
     @classmethod
     def from_toml(cls, path: Path, n: int | None = None, seed: int | None = None,
-                  overrides: Iterable[str] = ()) -> "SweepDef":
+                  overrides: Iterable[str] = ()) -> SweepDef:
         """Read a sweep file; ``n``, ``seed`` and ``--set`` overrides replace its own."""
         data = outputs.read_toml(path)
         data = _with_cli(data, n, seed, overrides)
@@ -525,7 +547,7 @@ class SweepDef:
 
     @classmethod
     def load(cls, source: str | Path, n: int | None = None, seed: int | None = None,
-             overrides: Iterable[str] = ()) -> "SweepDef":
+             overrides: Iterable[str] = ()) -> SweepDef:
         """A shipped sweep by name (``"amplitude"``; ``quadsweep sweeps`` lists
         them) or a sweep file: a ``Path``, or text that holds a ``/`` or ends in
         ``.toml`` (:func:`quadsmc.catalog.resolve`)."""
@@ -745,9 +767,9 @@ def find_resumable(defn: SweepDef, root: Path = Path("results"),
         if not parts.is_dir() or parts.is_symlink() or parts.name.endswith(".parts") != single_file:
             continue
         rec, _ = owned.read_manifest(parts)
-        if rec is not None and rec.get("sweep_digest") == defn.digest:
-            if best is None or parts.stat().st_mtime > best.stat().st_mtime:
-                best = parts
+        if rec is not None and rec.get("sweep_digest") == defn.digest and (
+                best is None or parts.stat().st_mtime > best.stat().st_mtime):
+            best = parts
     if best is None:
         return None
     return best.with_name(best.name[: -len(".parts")]) if best.name.endswith(".parts") else best

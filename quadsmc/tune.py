@@ -45,8 +45,23 @@ import numpy as np
 from . import outputs, owned, results
 from .core import layout as L
 from .errors import ParameterError, UserError, check_keys, shown
-from .params import (MODE, NATURAL, NONNEG, ODD, POS, POS_INF, POSINT, ANGLE, SPECS, column,
-                     expand_name, format_value, parse_value, resolve, validate_table)
+from .params import (
+    ANGLE,
+    MODE,
+    NATURAL,
+    NONNEG,
+    ODD,
+    POS,
+    POS_INF,
+    POSINT,
+    SPECS,
+    column,
+    expand_name,
+    format_value,
+    parse_value,
+    resolve,
+    validate_table,
+)
 from .sweep import SweepDef, _with_cli
 
 __all__ = ["TuneDef", "TuneParam", "Objective", "Constraint", "Scorer", "aggregate",
@@ -365,6 +380,37 @@ def _rule_ok(name: str, v: float) -> bool:
     return math.isfinite(v)
 
 
+def _parse_choices(pattern: str, where: str, first: str, spec) -> TuneParam:
+    """A tuned parameter given as ``choices = [...]``."""
+    pspec = SPECS[first]
+    if set(spec) - {"choices"}:
+        raise UserError(f"{where}: give either choices or low/high, not both")
+    ch = spec["choices"]
+    if not isinstance(ch, list) or not ch:
+        raise UserError(f"{where}.choices: expected a non-empty list")
+    if len(set(map(str, ch))) != len(ch):
+        raise UserError(f"{where}.choices: a value is listed twice")
+    out = []
+    for c in ch:
+        if isinstance(c, bool) or not isinstance(c, (int, float, str)):
+            raise UserError(f"{where}.choices: expected numbers or mode labels; got {shown(c)}")
+        v = parse_value(first, c)
+        if not _rule_ok(first, v):
+            raise ParameterError(first, f"choice {shown(c)} breaks the parameter's rule ({pspec.rule})")
+        out.append(c if isinstance(c, str) else (int(c) if isinstance(c, int) else float(c)))
+    return TuneParam(pattern, "choices", choices=tuple(out))
+
+
+def _check_bound_value(where: str, first: str, what: str, v: float, odd: bool, whole: bool):
+    """One end of a tuned range: whole or odd as asked, and within the rule."""
+    if (odd or whole) and not v.is_integer():
+        raise UserError(f"{where}.{what}: expected a whole number; got {v:g}")
+    if odd and v % 2 != 1:
+        raise UserError(f"{where}.{what}: expected an odd number; got {v:g}")
+    if not _rule_ok(first, v):
+        raise ParameterError(first, f"{what} {v:g} breaks the parameter's rule ({SPECS[first].rule})")
+
+
 def _parse_param(pattern: str, spec) -> TuneParam:
     where = f"params.{pattern!r}"
     names = expand_name(pattern)          # unknown name: closest valid ones
@@ -377,22 +423,7 @@ def _parse_param(pattern: str, spec) -> TuneParam:
         if flag in spec and not isinstance(spec[flag], bool):
             raise UserError(f"{where}.{flag}: expected true or false")
     if "choices" in spec:
-        if set(spec) - {"choices"}:
-            raise UserError(f"{where}: give either choices or low/high, not both")
-        ch = spec["choices"]
-        if not isinstance(ch, list) or not ch:
-            raise UserError(f"{where}.choices: expected a non-empty list")
-        if len(set(map(str, ch))) != len(ch):
-            raise UserError(f"{where}.choices: a value is listed twice")
-        out = []
-        for c in ch:
-            if isinstance(c, bool) or not isinstance(c, (int, float, str)):
-                raise UserError(f"{where}.choices: expected numbers or mode labels; got {shown(c)}")
-            v = parse_value(first, c)
-            if not _rule_ok(first, v):
-                raise ParameterError(first, f"choice {shown(c)} breaks the parameter's rule ({pspec.rule})")
-            out.append(c if isinstance(c, str) else (int(c) if isinstance(c, int) else float(c)))
-        return TuneParam(pattern, "choices", choices=tuple(out))
+        return _parse_choices(pattern, where, first, spec)
     if pspec.kind == MODE:
         raise UserError(f"{where}: a mode is tuned over choices, e.g. choices = "
                         f"{json.dumps(list(pspec.choices))}")
@@ -416,12 +447,7 @@ def _parse_param(pattern: str, spec) -> TuneParam:
     if odd and whole:
         raise UserError(f"{where}: give int = true or odd = true, not both")
     for what, v in (("low", low), ("high", high)):
-        if (odd or whole) and not v.is_integer():
-            raise UserError(f"{where}.{what}: expected a whole number; got {v:g}")
-        if odd and v % 2 != 1:
-            raise UserError(f"{where}.{what}: expected an odd number; got {v:g}")
-        if not _rule_ok(first, v):
-            raise ParameterError(first, f"{what} {v:g} breaks the parameter's rule ({pspec.rule})")
+        _check_bound_value(where, first, what, v, odd, whole)
     if odd and log:
         raise UserError(f"{where}: odd = true takes no log scale")
     kind = "odd" if odd else ("int" if whole else "float")
@@ -553,7 +579,7 @@ class TuneDef:
 
     @classmethod
     def from_dict(cls, data: Mapping, source: str = "tune", overrides: Sequence[str] = (),
-                  seed: int | None = None, sampler: str | None = None) -> "TuneDef":
+                  seed: int | None = None, sampler: str | None = None) -> TuneDef:
         if not isinstance(data, Mapping):
             raise UserError(f"{source}: expected a table of keys")
         check_keys(source, data, _TOP_KEYS)
@@ -608,14 +634,14 @@ class TuneDef:
 
     @classmethod
     def from_toml(cls, path: Path, overrides: Sequence[str] = (), seed: int | None = None,
-                  sampler: str | None = None) -> "TuneDef":
+                  sampler: str | None = None) -> TuneDef:
         from . import outputs
         data = outputs.read_toml(path)
         return cls.from_dict(data, source=str(path), overrides=overrides, seed=seed, sampler=sampler)
 
     @classmethod
     def load(cls, source: str | Path, overrides: Sequence[str] = (), seed: int | None = None,
-             sampler: str | None = None) -> "TuneDef":
+             sampler: str | None = None) -> TuneDef:
         """A shipped tuning definition by name (``"tune"``) or a file: a ``Path``,
         or text holding a ``/`` or ending in ``.toml`` (:func:`quadsmc.catalog.resolve`)."""
         from . import catalog
@@ -870,10 +896,8 @@ class _Deferred:
         for sig in (signal.SIGINT, getattr(signal, "SIGTERM", None)):
             if sig is None:
                 continue
-            try:
+            with contextlib.suppress(ValueError):    # not the main thread: nothing to defer
                 self.old[sig] = signal.signal(sig, self._hold)
-            except ValueError:  # not the main thread: nothing to defer
-                pass
         return self
 
     def _hold(self, signum, frame):
@@ -1593,7 +1617,7 @@ def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n
             ("best" if len(best) == 1 else f"pareto-{k}", k, candidate_columns(tdef, byn.loc[k]))
             for k in cands]
         tuning_scores = {"defaults": base_score}
-        for label, k, cols in listing[1:]:
+        for label, k, _cols in listing[1:]:
             tuning_scores[label] = _stored_score(tdef, byn.loc[k], scorer)
         vt = validate_candidates(tdef, listing, tuning_scores, vdef, n_threads=n_threads)
         t_io = time.perf_counter()

@@ -23,6 +23,7 @@ hit/miss counters.
 """
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,10 +46,8 @@ def notice_text() -> str:
     """``compiling the simulation kernels, first run only, about N s ...``."""
     from ._cache import kernel_cache_dir
     seconds = COMPILE_SECONDS
-    try:
+    with contextlib.suppress(OSError, ValueError):
         seconds = max(10, int(round(float((kernel_cache_dir() / SECONDS_FILE).read_text()), -1)))
-    except (OSError, ValueError):
-        pass
     return (f"compiling the simulation kernels, first run only, about {seconds} s "
             "(quadsweep warmup does it ahead)")
 
@@ -209,10 +208,8 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     after = _hits_and_misses(kernels)
     compiled = after[1] > before[1] or (helper is not None and helper.compiled > 0)
     if compiled:
-        try:   # what the next notice quotes (after a change of the core, say)
+        with contextlib.suppress(OSError):   # what the next notice quotes
             (kernel_cache_dir() / SECONDS_FILE).write_text(f"{seconds:.1f}\n")
-        except OSError:
-            pass
     from .core.blocked import path_names
     return Warmup(compiled, seconds, tuple(sorted(kernels)), str(kernel_cache_dir()),
                   path_names(mask))
