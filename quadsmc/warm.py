@@ -188,26 +188,22 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     with held if hasattr(held, "__enter__") else contextlib.nullcontext():
         # a second core compiles lane loops meanwhile (quadsmc/_precompile.py)
         helper = _precompile.start() if coming else None
+        shared = False
         try:
             if helper is not None:
                 _precompile.compile_setup(_tiny_table())
             if mask is None:
                 mask = tuple(paths())
             if helper is not None and needs_compile(mask):
-                _precompile.send_mask(helper, mask)
-                _precompile.compile_share(helper, mask)
-                _precompile.compile_traced(helper, mask)
-                _precompile.finish(helper)
-            else:       # no helper, or only the set-up kernels were missing
-                _precompile.finish(helper, wait=False)
-        except BaseException:               # Ctrl-C, say: stop the helper too
-            _precompile.finish(helper, wait=False)
-            raise
+                _precompile.share(helper, mask)
+                shared = True
+        finally:        # no helper left running, Ctrl-C included
+            _precompile.stop(helper)
         with warming():     # this run loads what was just compiled: no second warm-up
             run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
     seconds = time.perf_counter() - t0
     after = _hits_and_misses(kernels)
-    compiled = after[1] > before[1] or (helper is not None and helper.compiled > 0)
+    compiled = after[1] > before[1] or shared     # shared: something was not cached
     if compiled:
         try:   # what the next notice quotes (after a change of the core, say)
             (kernel_cache_dir() / SECONDS_FILE).write_text(f"{seconds:.1f}\n")

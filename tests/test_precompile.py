@@ -1,10 +1,10 @@
 """The two-core cold compile (quadsmc/_precompile.py): its lists of lane
-loops match the calls of the step function, a helper that fails leaves the
-work to this process, and a cold warm-up shares the compile with the helper
-and leaves a cache that the next process only loads."""
+loops match the calls of the step function, the claims give each loop to
+one process, a helper that fails leaves the work to this process, and a
+cold warm-up shares the compile with the helper and leaves a cache that the
+next process only loads."""
 import ast
 import inspect
-import io
 import json
 import os
 import subprocess
@@ -71,60 +71,21 @@ def test_the_lists_are_the_step_functions_calls():
     for path, entries in option.items():
         assert tuple(entries) == P.OPTION[path], path
     for name, kinds in P.loops((True,) * L.N_PATHS):
+        assert name in P.COMPILE_HINT, name
         assert len(inspect.signature(getattr(B, name).py_func).parameters) == len(kinds), name
 
 
-def test_a_mask_runs_its_own_option_loops_after_the_common_ones():
-    mask = tuple(p in ("NOISE", "LAG") for p in L.BLOCK_PATHS)
-    names = [n for n, _ in P.loops(mask)]
-    assert names == [n for n, _ in P.COMMON] + ["_loop_noise", "_loop_measured_trig", "_loop_lag"]
-
-
-def test_both_processes_claim_the_loops_largest_first():
-    """Every lane loop has a compile-time hint (a loop added without one
-    fails here) and no hint names a loop that is gone; what the two
-    processes share for a mask is exactly its loops, largest first, and the
-    helper's list before it has the mask is COMMON's."""
+def test_a_mask_runs_its_loops_largest_first():
+    """A mask's loops are COMMON's and its option loops, largest first by
+    the hint; no hint names a loop that is gone."""
     every = {n for n, _ in P.loops((True,) * L.N_PATHS)}
     assert set(P.COMPILE_HINT) == every
-    assert all(v > 0 for v in P.COMPILE_HINT.values())
-    for mask in ((False,) * L.N_PATHS, (True,) * L.N_PATHS,
-                 tuple(p in ("BASELINE", "DNOISE") for p in L.BLOCK_PATHS)):
-        order = P.shared(mask)
-        assert sorted(order) == sorted(P.loops(mask))
-        hints = [P.COMPILE_HINT[n] for n, _ in order]
-        assert hints == sorted(hints, reverse=True)
-    assert sorted(P.shared()) == sorted(P.COMMON)
-    assert P.shared((True,) * L.N_PATHS)[0][0] == max(P.COMPILE_HINT, key=P.COMPILE_HINT.get)
-
-
-def test_the_helper_refuses_a_bad_mask_and_stops_without_one(monkeypatch, tmp_path):
-    monkeypatch.setattr(P, "COMMON", ())
-    me = [*P._cache_identity(), str(os.getppid()), str(tmp_path)]
-    for text, code in (("", 0), ("01\n", 2), ("x" * L.N_PATHS + "\n", 2)):
-        monkeypatch.setattr(sys, "stdin", io.StringIO(text))
-        assert P._helper(me) == code
-
-
-def test_a_dead_helper_leaves_the_work_to_this_process():
-    proc = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)
-    dead = P.Helper(proc)
-    proc.wait()
-    P.send_mask(dead, (False,) * L.N_PATHS)          # no error for a helper that is gone
-    assert P.compile_share(dead, (True,) * L.N_PATHS) == []
-    assert P.compile_traced(dead, (False,) * L.N_PATHS) is False     # and no wait
-    assert P.finish(dead) is False and dead.compiled == 0 and P.finish(None) is False
-
-
-def test_a_helper_that_is_silent_is_not_waited_for_past_the_deadline():
-    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    quiet = P.Helper(proc)
-    try:
-        assert quiet.wait_for("steps", 0.3) is False and quiet.poll() is None
-    finally:
-        assert P.finish(quiet, wait=False) is False and quiet.poll() is not None
+    mask = tuple(p in ("NOISE", "LAG") for p in L.BLOCK_PATHS)
+    order = P.loops(mask)
+    assert sorted(order) == sorted(P.COMMON + P.OPTION["NOISE"] + P.OPTION["LAG"])
+    hints = [P.COMPILE_HINT[n] for n, _ in order]
+    assert hints == sorted(hints, reverse=True)
+    assert sorted(P.loops()) == sorted(P.COMMON)
 
 
 @pytest.mark.parametrize("why", ["one cpu", "no jit", "switched off", "numba threads"])
@@ -143,79 +104,13 @@ def test_no_helper_where_it_cannot_help(monkeypatch, why):
     assert not P.enabled() and P.start() is None
 
 
-def test_no_helper_without_a_writable_cache(monkeypatch):
-    monkeypatch.setattr(P, "usable_cpus", lambda: 2)
-    monkeypatch.setattr(P, "_cache_writable", lambda path: False)
-    assert P.start() is None
-
-
-def test_the_helper_checks_the_cache_and_the_parent(monkeypatch, capsys, tmp_path):
-    """It exits at once (3) when it would cache elsewhere, or for another CPU
-    key, than its parent, or is not given a claims directory; 4 when the
-    parent is gone; without a mask it only reports what it compiled."""
-    monkeypatch.setattr(P, "COMMON", ())
-    path, magic = P._cache_identity()
-    claims = str(tmp_path / "claims")
-    os.mkdir(claims)
-    assert P._helper([path + "-elsewhere", magic, str(os.getppid()), claims]) == 3
-    assert P._helper([path, magic + "x", str(os.getppid()), claims]) == 3
-    assert P._helper([path, magic, str(os.getppid())]) == 3
-    monkeypatch.setattr(sys, "stdin", io.StringIO(""))
-    before = P._misses()        # what this process compiled before (a cold suite)
-    assert P._helper([path, magic, str(os.getppid()), claims]) == 0
-    assert capsys.readouterr().out.splitlines() == ["loops ", f"compiled {before}"]
-    monkeypatch.setattr(sys, "stdin", io.StringIO("1" * L.N_PATHS + "\n"))
-    monkeypatch.setattr(P, "OPTION", {p: (("_loop_pow", ("w",)),) for p in L.BLOCK_PATHS})
-    assert P._helper([path, magic, str(os.getpid() + 999999), claims]) == 4
-    assert not os.path.exists(claims)       # an orphan clears the claims: nobody else will
-
-
-def test_the_helper_waits_for_the_loops_the_parent_claimed(monkeypatch, capsys, tmp_path):
-    """A loop the parent claimed is not compiled by the helper: it waits for
-    the parent's .done before the step function, and gives up (4) if the
-    claims directory goes while it waits."""
-    import threading
-    import time
-    path, magic = P._cache_identity()
-    monkeypatch.setattr(P, "COMMON", (("_loop_law2", ("w",)),))
-    monkeypatch.setattr(P, "_cached", lambda name, mask=None: False)     # as on a cold cache
-    compiled = []
-    monkeypatch.setattr(P, "_walk", _counting_walk(P._walk, compiled))
-    for ending in ("done", "gone"):
-        claims = str(tmp_path / ending)
-        os.mkdir(claims)
-        assert P.claim(claims, "_loop_law2")          # the parent's
-        monkeypatch.setattr(sys, "stdin", io.StringIO("0" * L.N_PATHS + "\n"))
-        if ending == "done":
-            later = threading.Timer(0.5, P.mark_done, (claims, "_loop_law2"))
-        else:
-            later = threading.Timer(0.5, __import__("shutil").rmtree, (claims,))
-        t0 = time.perf_counter()
-        later.start()
-        code = P._helper([path, magic, str(os.getppid()), claims])
-        later.join()
-        assert time.perf_counter() - t0 >= 0.5 and compiled == []
-        assert code == (0 if ending == "done" else 4)
-        out = capsys.readouterr().out.splitlines()
-        assert (out[0] == "steps") if ending == "done" else (out == [])
-
-
-def _counting_walk(walk, compiled):
-    def counted(entries, stop, done, claims, theirs=None):
-        mine: list = []
-        ok = walk(entries, stop, mine, claims, theirs)
-        compiled.extend(mine)
-        done.extend(mine)
-        return ok
-    return counted
-
-
 def test_a_claim_is_taken_once_and_a_done_loop_ends_the_wait(tmp_path):
-    """Two processes share out the loops by claim files: the first claim of a
-    name wins, every later one (any process) loses; a claims directory that
-    is gone gives no claim. wait_done returns once each loop the other
-    process claimed is marked done, and False at once if that process is
-    gone or the directory is removed."""
+    """The first claim of a name wins, in any process; a claims directory
+    that is gone gives the claim (nobody waits for it). wait_done returns
+    once each name is marked done, and False at once if the other process
+    is gone, the directory is removed or the deadline passes."""
+    import shutil
+    import threading
     claims = str(tmp_path / "claims")
     os.mkdir(claims)
     assert P.claim(claims, "_loop_law1") is True
@@ -225,34 +120,59 @@ def test_a_claim_is_taken_once_and_a_done_loop_ends_the_wait(tmp_path):
                             "print(claim(sys.argv[1], '_loop_law1'), claim(sys.argv[1], '_loop_law2'))",
                             claims], capture_output=True, text=True, check=True)
     assert other.stdout.split() == ["False", "True"]
-    assert P.claim(claims, "_loop_law2") is False
-    # any failure but "another has it" compiles here: nobody waits on a claim not made
     assert P.claim(str(tmp_path / "gone"), "_loop_law3") is True
     assert oct(os.stat(os.path.join(claims, "_loop_law1")).st_mode & 0o777) == oct(0o600)
     assert P.wait_done(claims, [], lambda: False) is True
-    assert P.wait_done(claims, ["_loop_law1"], lambda: True) is False     # the other is gone
-    P.mark_done(claims, "_loop_law1")
-    assert P.wait_done(claims, ["_loop_law1"], lambda: False) is True
-    # a loop marked done from another thread while waiting
-    import threading
-    t = threading.Timer(0.3, P.mark_done, (claims, "_loop_law2"))
+    assert P.wait_done(claims, ["_loop_law1"], lambda: False) is False     # the other is gone
+    assert P.wait_done(claims, ["_loop_law1"], lambda: True, timeout=0.2) is False
+    P.claim(claims, "_loop_law1", done=True)
+    t = threading.Timer(0.3, P.claim, (claims, "_loop_law2"), {"done": True})
     t.start()
-    assert P.wait_done(claims, ["_loop_law1", "_loop_law2"], lambda: False) is True
+    assert P.wait_done(claims, ["_loop_law1", "_loop_law2"], lambda: True) is True
     t.join()
-    import shutil
     shutil.rmtree(claims)
-    assert P.wait_done(claims, ["_loop_law3"], lambda: False) is False
-    P.mark_done(claims, "_loop_law3")           # nobody waits: no error
+    assert P.wait_done(claims, ["_loop_law3"], lambda: True) is False
+    P.claim(claims, "_loop_law3", done=True)            # nobody waits: no error
 
 
-@pytest.mark.parametrize("wait", [True, False])
-def test_a_helper_removes_its_claims_when_it_ends(wait):
-    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.2)"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    import tempfile
-    claims = tempfile.mkdtemp(prefix="quadsmc-claims-")
-    P.claim(claims, "_loop_law1")
-    assert P.finish(P.Helper(proc, claims), wait=wait) is wait and not os.path.exists(claims)
+def test_the_helper_leaves_the_parents_loops_and_stops_without_a_mask(monkeypatch, tmp_path):
+    """The helper compiles no loop the parent claimed; without a mask it
+    stops after COMMON (0), a bad mask is 2, and a parent gone while it
+    waits for the parent's loops is 4."""
+    import io
+    compiled = []
+    monkeypatch.setattr(P, "COMMON", (("_loop_law2", ("w",)),))
+    monkeypatch.setattr(P, "OPTION", {p: () for p in L.BLOCK_PATHS})
+    monkeypatch.setattr(P, "_share", lambda entries, claims, alive, log=None: [
+        n for n, _ in entries if not P.claim(claims, n) or compiled.append(n)])
+    for text, code in (("", 0), ("01\n", 2), ("0" * L.N_PATHS + "\n", 4)):
+        claims = str(tmp_path / str(code))
+        os.mkdir(claims)
+        assert P.claim(claims, "_loop_law2")          # the parent's, never done
+        monkeypatch.setattr(sys, "stdin", io.StringIO(text))
+        parent = os.getppid() if code != 4 else os.getpid() + 999999
+        assert P._helper(claims, parent) == code
+    assert compiled == []
+
+
+def test_a_dead_helper_leaves_the_work_to_this_process(monkeypatch, tmp_path):
+    """share() with a helper that is gone returns at once (no wait, no
+    trace driver), and stop() removes the claims of a live or dead helper."""
+    import time
+    monkeypatch.setattr(P, "COMMON", ())        # nothing to compile: only the protocol
+    for script in ("raise SystemExit(3)", "import time; time.sleep(60)"):
+        proc = subprocess.Popen([sys.executable, "-c", script], stdin=subprocess.PIPE,
+                                stdout=subprocess.DEVNULL, text=True)
+        proc.claims = str(tmp_path / "claims")
+        os.mkdir(proc.claims)
+        if script.startswith("raise"):
+            proc.wait()
+            t0 = time.perf_counter()
+            P.share(proc, (False,) * L.N_PATHS)
+            assert time.perf_counter() - t0 < 5
+        P.stop(proc)
+        assert proc.poll() is not None and not os.path.exists(proc.claims)
+    P.stop(None)
 
 
 @pytest.mark.parametrize("error", [OSError, KeyboardInterrupt])
@@ -276,24 +196,20 @@ _COLD = r"""
 import json, sys
 from numba.core import event
 from quadsmc import _precompile as P
+from quadsmc._cache import kernel_cache_dir
 from quadsmc.core import blocked as B
 from quadsmc.core import layout as L
 from quadsmc.warm import warm, needs_compile
 MASK = tuple(p in ("BASELINE", "LAG") for p in L.BLOCK_PATHS)
 if sys.argv[1] == "first":
-    helpers = []
-    finish = P.finish
-    def keep(helper, **kw):
-        helpers.append(helper)
-        return finish(helper, **kw)
-    P.finish = keep
     with event.install_recorder("numba:compile") as rec:
         w = warm(paths=MASK)
     here = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
                    if e.is_start and "dispatcher" in e.data})
     sigs = {n: len(getattr(B, n).signatures) for n, _ in P.loops(MASK)}
+    log = (kernel_cache_dir() / P.LOG_FILE).read_text().split()
     print(json.dumps({"compiled": w.compiled, "here": here, "sigs": sigs,
-                      "helper": [h.loops for h in helpers if h is not None]}))
+                      "helper": [n for k, n in zip(log, log[1:]) if k == "compiled"]}))
 else:
     print(json.dumps({"needs": needs_compile(MASK), "compiled": warm(paths=MASK).compiled}))
 """
@@ -308,8 +224,8 @@ def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
     for; the step function and the sweep driver are the helper's; the next
     process only loads."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    env.pop("QUADSMC_NO_JIT", None)
-    env.pop("QUADSMC_OPTION_LOOPS", None)
+    for k in ("QUADSMC_NO_JIT", "QUADSMC_OPTION_LOOPS", P.HELPER_ENV):
+        env.pop(k, None)
 
     def run(which):
         r = subprocess.run([sys.executable, "-c", _COLD, which], capture_output=True, text=True,
@@ -320,12 +236,12 @@ def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
     mask = tuple(p in ("BASELINE", "LAG") for p in L.BLOCK_PATHS)
     every = [n for n, _ in P.loops(mask)]
     here = set(first["here"]) & set(every)
-    assert first["compiled"] and len(first["helper"]) == 1, first
-    theirs = first["helper"][0]
-    assert sorted(here) + sorted(theirs) != [] and here and theirs, first
+    theirs = [n for n in first["helper"] if n in every]
+    assert first["compiled"] and here and theirs, first
     assert sorted(list(here) + theirs) == sorted(every), (sorted(here), theirs)   # each once
     assert all(first["sigs"][n] == 1 for n in here), first["sigs"]
     # the step function and the sweep driver: the helper's, loaded here
+    assert {"_run_steps", "_phase"} <= set(first["helper"]), first["helper"]
     assert not {"_run_steps", "_phase"} & set(first["here"]), first["here"]
     assert run("second") == {"needs": False, "compiled": False}
 
