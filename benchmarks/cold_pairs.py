@@ -17,7 +17,7 @@ takes 15-30 s on the 2-CPU machine we measure on and moves by several
 seconds with the machine's load, so the two set-ups alternate: pair k runs
 this then other, pair k+1 other then this, each job in turn. The table gives
 each one's median, min and max, and the median of the per-pair differences,
-of the wall and of the CPU time (user + system, a helper process included:
+of the wall and of the CPU time (user + system, of the process and its children:
 what the machine's load does not move much).
 The JSON records each interpreter's checkout (``git describe --always
 --dirty`` of the directory its ``quadsmc`` comes from), the settings and
@@ -60,8 +60,8 @@ def _cpu() -> float:
 
 
 def cold_run(python: str, job: str, extra_env: dict) -> tuple[float, float]:
-    """Wall and CPU seconds (the process and its children, a helper
-    included) of one fresh process running ``job`` with an empty cache."""
+    """Wall and CPU seconds (the process and its children) of one fresh
+    process running ``job`` with an empty cache."""
     args, out = JOBS[job]
     with tempfile.TemporaryDirectory(prefix="numba-cold-") as tmp:
         cache = Path(tmp) / "cache"

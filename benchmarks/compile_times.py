@@ -1,16 +1,14 @@
-"""What each kernel costs to compile: one process, an empty cache, no helper.
+"""What each kernel costs to compile: one process, an empty cache.
 
     python -m benchmarks.compile_times [--paths all | BASELINE,LAG | ""]
         [--json PATH]
 
-A fresh process with an empty ``NUMBA_CACHE_DIR`` and
-``QUADSMC_COMPILE_HELPER=0`` runs ``quadsmc.warm.warm`` for the option-path
+A fresh process with an empty ``NUMBA_CACHE_DIR`` runs ``quadsmc.warm.warm`` for the option-path
 mask (``--paths``: ``all``, a comma-separated list of ``layout.BLOCK_PATHS``
 names, or ``""`` for the paper scenario's) while a listener on numba's
 ``numba:compile`` events times each compile, inclusive and exclusive of the
 compiles it triggers (a caller's compile types its callees). The exclusive
-times add up to the whole; they are what ``quadsmc._precompile.COMPILE_HINT``
-records for the lane loops. ~45 s for ``BASELINE``, ~90 s for ``all`` on the
+times add up to the whole. ~45 s for ``BASELINE``, ~90 s for ``all`` on the
 2-CPU machine we measure on.
 """
 from __future__ import annotations
@@ -56,7 +54,7 @@ print(json.dumps({"seconds": time.perf_counter() - t0, "exclusive": excl, "inclu
 
 def measure(paths: str, python: str = sys.executable) -> dict:
     with tempfile.TemporaryDirectory(prefix="numba-cold-") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache, QUADSMC_COMPILE_HELPER="0")
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for k in ("QUADSMC_OPTION_LOOPS", "QUADSMC_NO_JIT"):
             env.pop(k, None)
         r = subprocess.run([python, "-c", _SNIPPET, paths], capture_output=True, text=True,

@@ -20,10 +20,7 @@
   (every option loop), each a fresh process with an empty
   ``NUMBA_CACHE_DIR``, whole process wall: the compile of everything that
   command needs (since the drivers are compiled per set of option loops, only
-  the loops the study uses), plus start-up and a tiny run. The CLI compiles
-  on two cores where it has them (``quadsmc/_precompile.py``), and so, since
-  2026-12-21, does the ``run_table`` row above (which then compiles the
-  trace driver too, so the ``simulate`` after it only loads).
+  the loops the study uses), plus start-up and a tiny run.
 
 ``--python`` and ``--repo`` run all of it with another checkout and its venv
 (e.g. the kernel before the rewrite: ``git worktree add /tmp/oldk cc6fbb0``,
@@ -153,8 +150,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only-cold-commands", action="store_true",
                     help="only the cold commands (each study's first run with an empty cache)")
     ap.add_argument("--only-library-cold", action="store_true",
-                    help="only the library's cold compiles (first run_table, first simulate); "
-                         "QUADSMC_COMPILE_HELPER=0 in the environment times them on one core")
+                    help="only the library's cold compiles (first run_table, first simulate)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     repo = args.repo.resolve()
@@ -165,8 +161,6 @@ def main(argv=None) -> int:
     print(f"end to end: {repo} at {head}, {args.python}", flush=True)
     env = dict(os.environ, MPLBACKEND="Agg")
     cli = _cli(args.python)
-    if args.only_library_cold:
-        res["helper"] = os.environ.get("QUADSMC_COMPILE_HELPER", "")
     with tempfile.TemporaryDirectory(prefix="e2e-") as tmp:
         tmp = Path(tmp)
         if not (args.no_cold or args.only_library_cold):

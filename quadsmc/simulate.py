@@ -9,8 +9,6 @@ import os
 
 import contextlib
 import enum
-import functools
-import threading
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
@@ -19,8 +17,7 @@ import numpy as np
 
 from .budget import check_run
 from .core import layout as L
-from .core.blocked import (_as_mask, _check_mask, _table_paths, run_batch_blocked,
-                           run_traced, table_paths)
+from .core.blocked import run_batch_blocked, run_traced, table_paths
 from .params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads",
@@ -107,95 +104,6 @@ def n_steps_of(table: np.ndarray) -> np.ndarray:
     return np.rint(table[:, column("sim.horizon")] / table[:, column("sim.dt")]).astype(np.int64)
 
 
-_COMPILING = threading.RLock()
-_STATE = threading.local()
-_WARM_MASKS: set = set()        # masks found compiled or cached, or warmed, in this process
-
-
-def _new_lock_in_child() -> None:
-    global _COMPILING
-    _COMPILING = threading.RLock()      # a fork while another thread held it
-
-
-os.register_at_fork(after_in_child=_new_lock_in_child)
-
-
-@contextlib.contextmanager
-def warming():
-    """Within: :func:`run_table` does not warm first (what
-    :func:`quadsmc.warm.warm` runs itself, after its compile)."""
-    before = getattr(_STATE, "warming", False)
-    _STATE.warming = True
-    try:
-        yield
-    finally:
-        _STATE.warming = before
-
-
-def _compile_first(table: np.ndarray, paths):
-    """Before a call that would compile the drivers: compile them as the CLI
-    does (:func:`quadsmc.warm.warm`, silently), so that a library call too
-    compiles in two processes where it may use two threads
-    (``quadsmc/_precompile.py``; benchmarks/README.md has the times). A look
-    at numba's cache index the first time a mask runs in this process, then a
-    set lookup.
-
-    ``paths`` None: the table's own mask (:func:`option_paths`). Finding it
-    compiles the set-up kernels the first time; then the warm-up is given the
-    finding to do (as the CLI does), so that the helper compiles lane loops
-    meanwhile instead of starting only after them.
-
-    Nothing happens on one thread (``n_threads=1``, as the Dask workers run,
-    or numba's limit), without a second CPU, under ``QUADSMC_NO_JIT``, with
-    ``QUADSMC_COMPILE_HELPER=0``, for an empty table, or inside
-    :func:`warming`; a mask that leaves out a loop the table needs is refused
-    here, as the driver would, before anything compiles. It can only save
-    time: if the warm-up fails, the run compiles what is missing itself.
-    Threads of one process take turns, so one compiles and the others then
-    load. Returns the mask where it found or checked one (the caller need not
-    find it again), else None."""
-    if getattr(_STATE, "warming", False) or table.shape[0] == 0:
-        return None
-    if paths is None and _setup_here():
-        paths = option_paths(table)     # the set-up kernels are here: microseconds
-    mask = None if paths is None else _as_mask(paths)
-    if mask in _WARM_MASKS:
-        return mask
-    from . import _precompile, warm
-    if numba.get_num_threads() < 2 or not _precompile.enabled():
-        return mask
-    with _COMPILING:
-        cold = mask is None and not warm.setup_ready()
-        if cold:    # the set-up kernels compile beside the helper's loops
-            find = functools.cache(lambda: option_paths(table))    # by warm() or here, once
-            _try_warm(find)
-            mask = find()
-        elif mask is None:
-            mask = option_paths(table)
-        else:
-            _check_mask(table_paths(table), mask)
-        if not cold and mask not in _WARM_MASKS and warm.needs_compile(mask):
-            _try_warm(mask)
-        _WARM_MASKS.add(mask)
-    return mask
-
-
-def _setup_here() -> bool:
-    """Whether this process has the set-up kernels (compiled or loaded):
-    then finding a table's mask costs microseconds."""
-    return bool(getattr(_table_paths, "signatures", True))
-
-
-def _try_warm(paths) -> None:
-    """:func:`quadsmc.warm.warm` for ``paths`` (a mask, or a function that
-    finds it); a failure costs only time: the run compiles what is missing."""
-    from . import warm
-    try:            # warm() runs its own tiny table within warming()
-        warm.warm(paths=paths)
-    except Exception:   # noqa: BLE001 - the run after it compiles what is missing
-        pass
-
-
 def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,
               n_threads: int | None = None, validate: bool = True, paths=None) -> RunResult:
     """Simulate every row of a resolved parameter table.
@@ -218,9 +126,8 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         the whole study's to each chunk, so that one compiled specialisation
         runs all of them.
 
-    A first call that would compile the drivers for its ``paths`` compiles
-    them as the CLI does, with a helper process on a second CPU (silently;
-    ``QUADSMC_COMPILE_HELPER=0`` turns it off, and one thread never starts it).
+    A first call compiles the drivers for its ``paths`` (numba caches them
+    on disk; ``quadsweep warmup`` compiles them ahead of time).
     """
     trace_rows = check_run(table, trace_rows, every)   # step and trace budgets first
     table = np.ascontiguousarray(table, dtype=np.float64)
@@ -241,9 +148,8 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
     metrics = np.full((n, L.N_METRICS), np.nan)
     out = {}
     with threads(n_threads):
-        found = _compile_first(table, paths)    # with a second CPU, a first compile uses it
         if paths is None:   # one specialisation for the traced rows and the rest
-            paths = option_paths(table) if found is None else found
+            paths = option_paths(table)
         if rows:
             sub = np.asarray(rows, dtype=np.int64)
             steps = n_steps_of(table[sub])

@@ -1,13 +1,13 @@
 """Compile (or load from numba's cache) the kernels before a run, and say so.
 
 The first run after an install, or after a change to ``quadsmc/core``,
-compiles the kernels: about 15 s on two cores (half a minute on one) for
-the paper scenario, more for a study with options, during which nothing
-else happens. With a second CPU, a helper process compiles part of it
-(``quadsmc/_precompile.py``). :func:`warm` makes that visible (a line or a spinner on stderr)
+compiles the kernels: about 25 s for the paper scenario on the 2-CPU
+machine we measure on, more for a study with options, during which nothing
+else happens. :func:`warm` makes that visible (a line or a spinner on stderr)
 and keeps it out of the timed run: the CLI calls it before a sweep or a
 simulation, so the printed samples/s is the kernel's speed, not the compiler's.
-``quadsweep warmup`` calls it alone, for Docker images, CI and Dask workers.
+``quadsweep warmup`` calls it alone, to compile ahead of time (Docker
+images, CI, Dask workers, or before a first run on a busy machine).
 
 The drivers are compiled per *option-path mask* (``core/blocked.py``,
 :func:`~quadsmc.core.blocked.table_paths`): a study compiles only the option
@@ -33,10 +33,10 @@ __all__ = ["COMPILE_SECONDS", "Warmup", "entry_kernels", "needs_compile", "notic
            "setup_ready", "warm"]
 
 #: What the notice promises before any compile was measured here: a cold
-#: compile of what a study needs took 15-28 s on the 2-CPU machine we measure
-#: on (two processes, quadsmc/_precompile.py), about twice that on one core,
-#: several times that on a loaded machine. After a compile its time is kept
-#: beside the cache (:data:`SECONDS_FILE`) and the next notice quotes that.
+#: first run of a study took 23-36 s on the 2-CPU machine we measure on
+#: (benchmarks/README.md), twice that on a loaded machine. After a compile
+#: its time is kept beside the cache (:data:`SECONDS_FILE`) and the next
+#: notice quotes that.
 COMPILE_SECONDS = 30
 SECONDS_FILE = "quadsmc-compile-seconds"
 
@@ -172,9 +172,8 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     """
     import contextlib
 
-    from . import _precompile
     from ._cache import kernel_cache_dir
-    from .simulate import run_table, warming
+    from .simulate import run_table
     kernels = entry_kernels()
     mask = None
     if not callable(paths):
@@ -186,24 +185,12 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     held = notice(notice_text()) if notice is not None and (coming or always_notice) else None
     t0 = time.perf_counter()
     with held if hasattr(held, "__enter__") else contextlib.nullcontext():
-        # a second core compiles lane loops meanwhile (quadsmc/_precompile.py)
-        helper = _precompile.start() if coming else None
-        shared = False
-        try:
-            if helper is not None:
-                _precompile.compile_setup(_tiny_table())
-            if mask is None:
-                mask = tuple(paths())
-            if helper is not None and needs_compile(mask):
-                _precompile.share(helper, mask)
-                shared = True
-        finally:        # no helper left running, Ctrl-C included
-            _precompile.stop(helper)
-        with warming():     # this run loads what was just compiled: no second warm-up
-            run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
+        if mask is None:
+            mask = tuple(paths())
+        run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
     seconds = time.perf_counter() - t0
     after = _hits_and_misses(kernels)
-    compiled = after[1] > before[1] or shared     # shared: something was not cached
+    compiled = after[1] > before[1]
     if compiled:
         try:   # what the next notice quotes (after a change of the core, say)
             (kernel_cache_dir() / SECONDS_FILE).write_text(f"{seconds:.1f}\n")

@@ -144,11 +144,7 @@ with event.install_recorder("numba:compile") as rec:
     run_table(make_table(2, {"sim.horizon": 0.05}), trace_rows=[0])
 names = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
                 if e.is_start and "dispatcher" in e.data})
-from quadsmc import _precompile as P
-from quadsmc.core import blocked as B
-sigs = {n: [str(s) for s in getattr(B, n).signatures] for n, _ in P.COMMON}
-want = {n: [str(P.signature(k))] for n, k in P.COMMON}
-print(json.dumps([names, sigs == want]))
+print(json.dumps(names))
 """
 
 
@@ -160,15 +156,10 @@ def test_a_paper_run_compiles_no_option_loop(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("QUADSMC_NO_JIT", None)
     env.pop("QUADSMC_OPTION_LOOPS", None)
-    env["QUADSMC_COMPILE_HELPER"] = "0"      # all of it here, so that it can be seen
     r = subprocess.run([sys.executable, "-c", _FRESH], capture_output=True, text=True,
                        timeout=900, env=env)
     assert r.returncode == 0, r.stderr
-    names, signatures_match = json.loads(r.stdout.strip().splitlines()[-1])
-    compiled = set(names)
-    # the two-core compile (quadsmc/_precompile.py, off here) compiles these
-    # loops for the signatures the step function asks for
-    assert signatures_match
+    compiled = set(json.loads(r.stdout.strip().splitlines()[-1]))
     option = {"_loop_pow", "_loop_tanh", "_loop_noise", "_loop_measured_trig", "_loop_matched",
               "_loop_harmonic2", "_loop_disturbance_noise", "_loop_steps", "_loop_baselines",
               "_loop_lag", "_loop_ref", "_loop_position"}
