@@ -17,6 +17,14 @@ import pytest  # noqa: E402
 from quadsmc.core import layout as L
 
 
+#: The option-loop mask of that one specialisation. Tests that call the
+#: drivers directly (core.blocked.run_traced, run_batch_blocked) pass it, so
+#: that they run on the code run_table compiled instead of compiling a
+#: specialisation per table (each is 20-60 s on a cold cache). That the mask
+#: never changes a row's numbers is tested in test_paths.py (and, row by row
+#: on each row's own mask, in the slow tier of test_blocked.py).
+SESSION_PATHS = (True,) * L.N_PATHS
+
 TIERS = ("fast", "slow", "all")
 
 

@@ -9,8 +9,11 @@ grouping, divergence and the libm fix-ups.
 
 The agreement of the equations with SPEC is tested against the independent
 reference in test_reference.py and test_reference_options.py. Horizons are
-short; the drivers compile (or load from numba's cache) once per module
-through the ``kernels`` fixture.
+short; every run here is on the session's one specialisation
+(conftest.SESSION_PATHS: every option loop compiled in, the per-block flags
+deciding which run), which the ``kernels`` fixture compiles or loads once.
+The same comparison with each row on its own specialisation (22 of them for
+the 64-row table, each a compile on a cold cache) is in the slow tier.
 """
 import numba
 import numpy as np
@@ -22,28 +25,33 @@ from quadsmc.core.blocked import LANES, N_PATHS, run_batch_blocked, run_traced
 from quadsmc.core.fmath import TRIG_LIMIT
 from quadsmc.params import make_table
 
+from conftest import SESSION_PATHS
+
 SMOOTH = {"control.switching": "tanh", "control.derivative": "model"}
 
 
-def traced_metrics(table, every=1):
+def traced_metrics(table, every=1, paths=SESSION_PATHS):
     """Metrics of every row through the trace driver (and the traces)."""
     n = len(table)
     steps = np.rint(table[:, L.P_HORIZON] / table[:, L.P_DT]).astype(int)
     traces = np.zeros((n, int(steps.max()) // every + 1, L.N_TRACE))
     n_rec = np.zeros(n, dtype=np.int64)
     m = np.empty((n, L.N_METRICS))
-    run_traced(table, every, traces, n_rec, m)
+    run_traced(table, every, traces, n_rec, m, paths=paths)
     return m, [traces[i, :n_rec[i]] for i in range(n)]
 
 
-def blocked_metrics(table):
+def blocked_metrics(table, paths=SESSION_PATHS):
+    """Metrics of every row through the sweep driver; ``paths=None`` is the
+    driver's default, the table's own option loops only."""
     m = np.empty((len(table), L.N_METRICS))
-    return run_batch_blocked(table, m)
+    return run_batch_blocked(table, m, paths=paths)
 
 
 @pytest.fixture(scope="module")
 def kernels():
-    """Compile (or load) both drivers once, on a table that takes every path."""
+    """Compile (or load) both drivers once on the session's mask, on a table
+    that takes several paths."""
     table = make_table(2, {"sim.horizon": 0.002, "control.switching": [0, 2],
                            "gain.roll.p": [5.0, 7.0], "gain.roll.q": [3.0, 5.0],
                            "dist.roll.matched_amplitude": [0.0, 1.0]})
@@ -123,6 +131,23 @@ def test_batch_of_64_equals_each_row_alone_bit_for_bit(kernels, rng, threads):
     np.testing.assert_array_equal(blocked_metrics(table[perm]), batch[perm])
     # and the trace driver, the same step function on one lane, gives the same bits
     np.testing.assert_array_equal(traced_metrics(table)[0], batch)
+
+
+@pytest.mark.slow
+def test_each_row_on_its_own_specialisation_equals_the_batch(kernels, rng):
+    """The 64-row table of the test above with the drivers' default masks: each
+    row alone on the option loops it uses (22 specialisations, each compiled on
+    a cold cache), the batch on their union, the trace driver on each row's
+    own: the same bits as on the session's all-loop specialisation."""
+    table = mixed_table(rng, 64)
+    numba.set_num_threads(1)
+    alone = np.array([blocked_metrics(table[i:i + 1], paths=None)[0] for i in range(len(table))])
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    batch = blocked_metrics(table, paths=None)
+    np.testing.assert_array_equal(batch, alone)
+    np.testing.assert_array_equal(blocked_metrics(table), batch)
+    own = np.array([traced_metrics(table[i:i + 1], paths=None)[0][0] for i in range(len(table))])
+    np.testing.assert_array_equal(own, batch)
 
 
 def test_padding_and_grouping(kernels):
