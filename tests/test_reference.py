@@ -33,6 +33,8 @@ from quadsmc import reference
 from quadsmc.core import layout as L
 from quadsmc.params import column, make_table
 
+from conftest import SESSION_PATHS
+
 SMOOTH = {"control.switching": L.SW_TANH, "control.derivative": L.DER_MODEL}
 #: A state away from hover and every channel excited, so that one step
 #: exercises every term (gyroscopic Ωr terms need nonzero rates).
@@ -52,9 +54,10 @@ RTOL = 1e-12
 # --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def run_kernel():
-    """``run(table, every) -> traces (N, R, N_TRACE)``, every row traced.
+    """``run(table, every) -> traces (N, R, N_TRACE)``, every row traced, on
+    the session's one specialisation (conftest.SESSION_PATHS).
 
-    The first call compiles (or loads from numba's cache) once per module.
+    The first call compiles (or loads from numba's cache) once per session.
     """
     from quadsmc.core.blocked import run_traced
 
@@ -65,7 +68,7 @@ def run_kernel():
         traces = np.zeros((n, n_rec, L.N_TRACE))
         n_records = np.zeros(n, dtype=np.int64)
         metrics = np.zeros((n, L.N_METRICS))
-        run_traced(table, every, traces, n_records, metrics)
+        run_traced(table, every, traces, n_records, metrics, paths=SESSION_PATHS)
         assert (n_records == n_rec).all(), n_records
         assert (metrics[:, L.M_DIVERGED] == 0).all(), "a test scenario diverged"
         return traces
@@ -143,10 +146,39 @@ def test_one_step(run_kernel, config):
     assert_traces_close(kernel, reference_traces(out)[0], RTOL, f"one step, {config}")
 
 
+#: the 2 s scenarios of the tests below, by name: their tables
+TWO_SECONDS = {
+    "smooth": make_table(1, {**SMOOTH, "sim.horizon": 2.0}),
+    "sign-model": make_table(1, {"sim.horizon": 2.0, "control.derivative": "model"}),
+    # the paper defaults from z(0) = 15 m and 32 neighbours at most 16 ulp away
+    "paper-ulps": make_table(33, {"sim.horizon": 2.0, "init.z": 15.0 + np.array(
+        [0] + [k for k in range(-16, 17) if k]) * np.spacing(15.0)}),
+}
+
+
 @pytest.fixture(scope="module")
-def smooth_2000(run_kernel):
-    table = make_table(1, {**SMOOTH, "sim.horizon": 2.0})
-    return run_kernel(table)[0], reference.simulate(table)
+def two_seconds(run_kernel):
+    """name -> (kernel traces (N, 2001, N_TRACE), reference output) of each
+    :data:`TWO_SECONDS` table. Each implementation runs the 35 rows as one
+    table: the reference's cost is per step (2000 of them), nearly whatever
+    the row count, and a row's numbers do not depend on the rows beside it
+    (test_batch.py for the kernel, test_per_row_options_in_one_batch for the
+    reference)."""
+    table = np.concatenate(list(TWO_SECONDS.values()))
+    kernel = run_kernel(table)
+    out = reference.simulate(table)
+    got, a = {}, 0
+    for name, t in TWO_SECONDS.items():
+        rows = slice(a, a + len(t))
+        got[name] = kernel[rows], {k: (v if k == "t" else v[rows]) for k, v in out.items()}
+        a += len(t)
+    return got
+
+
+@pytest.fixture(scope="module")
+def smooth_2000(two_seconds):
+    kernel, out = two_seconds["smooth"]
+    return kernel[0], out
 
 
 def test_smooth_2000_steps(smooth_2000):
@@ -195,7 +227,7 @@ def test_paper_defaults_before_chattering(run_kernel):
     assert_traces_close(kernel, reference_traces(out)[0], 1e-10, "paper defaults, 150 steps")
 
 
-def test_sign_switching_at_2s_agrees_to_1e5(run_kernel):
+def test_sign_switching_at_2s_agrees_to_1e5(two_seconds):
     """The paper's sign switching (with the model derivative of d̂): every
     plant state at t = 2 s agrees to 1e-5.
 
@@ -206,15 +238,14 @@ def test_sign_switching_at_2s_agrees_to_1e5(run_kernel):
     own rounding envelope below. Sign switching itself is not the amplifier:
     with the model derivative the same one-ulp change moves nothing above 1e-13.
     """
-    table = make_table(1, {"sim.horizon": 2.0, "control.derivative": "model"})
-    kernel = run_kernel(table)[0]
-    ref = reference_traces(reference.simulate(table))[0]
+    kernel, out = two_seconds["sign-model"]
+    kernel, ref = kernel[0], reference_traces(out)[0]
     cols = [L.T_STATE + k for k in range(L.N_PLANT)]
     np.testing.assert_allclose(kernel[-1, cols], ref[-1, cols], rtol=0, atol=1e-5,
                                err_msg="plant state at t = 2 s")
 
 
-def test_paper_defaults_at_2s_within_rounding_envelope(run_kernel):
+def test_paper_defaults_at_2s_within_rounding_envelope(two_seconds):
     """At t = 2 s every plant state agrees within the kernel's own rounding
     envelope: 33 runs whose z(0) differ by at most 16 ulp (2.8e-14 m).
 
@@ -224,12 +255,10 @@ def test_paper_defaults_at_2s_within_rounding_envelope(run_kernel):
     (5·L·dt, the chattering amplitude of a rate). An absolute 1e-5 is out of
     reach: the envelope itself is ~4e-3 rad/s on the rates and ~1e-3 m on z.
     """
-    z0 = 15.0
-    ulps = np.array([0] + [k for k in range(-16, 17) if k])
-    table = make_table(len(ulps), {"sim.horizon": 2.0, "init.z": z0 + ulps * np.spacing(z0)})
-    kernel = run_kernel(table, every=2000)[:, -1, L.T_STATE:L.T_STATE + L.N_PLANT]
-    out = reference.simulate(table, record_every=2000)
-    np.testing.assert_array_equal(out["t"], [0.0, 2.0])
+    kernel, out = two_seconds["paper-ulps"]
+    assert len(kernel) == 33 and len(np.unique(TWO_SECONDS["paper-ulps"][:, column("init.z")])) == 33
+    kernel = kernel[:, -1, L.T_STATE:L.T_STATE + L.N_PLANT]
+    assert out["t"][0] == 0.0 and out["t"][-1] == 2.0
     ref = out["final_state"][:, :L.N_PLANT]
     envelope = kernel.max(axis=0) - kernel.min(axis=0)
     dev = np.abs(ref - kernel).max(axis=0)

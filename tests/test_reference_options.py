@@ -130,7 +130,7 @@ CASES = {
 
 
 # --------------------------------------------------------------------------
-# fixtures: every scenario runs once per session, kernel and reference
+# fixtures: every scenario runs once per module, kernel and reference
 # --------------------------------------------------------------------------
 def kernel_traces(table):
     """The kernel's traces of every row, (N, R, N_TRACE), via the public API."""
@@ -139,19 +139,41 @@ def kernel_traces(table):
     return np.stack([result.traces[i] for i in range(len(table))])
 
 
+def _key(config, option, horizon):
+    return repr((sorted(config.items()), sorted(option.items()), horizon))
+
+
+def _table(config, option, horizon):
+    return make_table(1, {**BUSY_START, **config, "sim.horizon": horizon, **option})
+
+
 @pytest.fixture(scope="module")
 def run():
-    """``run(config, option, horizon) -> (kernel (R, T), reference (R, T))``,
-    memoised: the baseline of the change test is run once, not per option.
-    The first call compiles (or loads from numba's cache) the kernel."""
+    """``run(config, option, horizon) -> (kernel (R, T), reference (R, T))``
+    for every case of :data:`CASES` and its baseline (the same configuration
+    without the option, for the change test).
+
+    All of them run up front, one table per horizon for each implementation:
+    the reference's cost is per step (a few ms of NumPy calls), nearly
+    whatever the row count, and a row's numbers do not depend on the rows
+    beside it (test_per_row_options_in_one_batch for the reference,
+    test_batch.py for the kernel). The kernel's first run compiles (or loads
+    from numba's cache)."""
+    scenarios = {}
+    for config, option, horizon in CASES.values():
+        for o in (option, {}):
+            scenarios.setdefault(_key(config, o, horizon), (config, o, horizon))
     cache = {}
+    for h in sorted({h for _, _, h in scenarios.values()}):
+        keys = [k for k, (_, _, horizon) in scenarios.items() if horizon == h]
+        table = np.concatenate([_table(*scenarios[k]) for k in keys])
+        kernel = kernel_traces(table)
+        ref = reference_traces(reference.simulate(table))
+        for i, k in enumerate(keys):
+            cache[k] = (kernel[i], ref[i])
 
     def go(config, option, horizon):
-        key = repr((sorted(config.items()), sorted(option.items()), horizon))
-        if key not in cache:
-            table = make_table(1, {**BUSY_START, **config, "sim.horizon": horizon, **option})
-            cache[key] = (kernel_traces(table)[0], reference_traces(reference.simulate(table))[0])
-        return cache[key]
+        return cache[_key(config, option, horizon)]
 
     return go
 
@@ -192,7 +214,7 @@ def test_pid_anti_windup_is_exercised(run, monkeypatch):
         return w, np.zeros_like(clipped)
 
     monkeypatch.setattr(reference, "allocate", never_clipped)
-    table = make_table(1, {**BUSY_START, **config, "sim.horizon": horizon, **option})
+    table = _table(config, option, horizon)
     ignoring = reference_traces(reference.simulate(table))[0]
     assert 0.05 < np.mean(clips) < 0.5, np.mean(clips)   # measured 0.15
     assert signal_errors(kernel, ignoring).max() > 1e-3     # measured 0.28
