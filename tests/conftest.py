@@ -10,6 +10,11 @@ it; a row's numbers are the same either way (test_paths)."""
 import os
 
 os.environ.setdefault("QUADSMC_OPTION_LOOPS", "all")
+# OpenBLAS's own threads (before numpy loads it): with numba's worker threads
+# on the same two cores, a 2x2 solve in scipy.linalg.expm took 2-8 ms instead
+# of microseconds (test_observer's closed form: 3-10 s instead of 0.7 s). The
+# tests' matrices are tiny; one BLAS thread is what they need.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -62,3 +67,49 @@ def trace_col(name):
 @pytest.fixture(scope="session")
 def rng():
     return np.random.default_rng(20181031)
+
+
+class FigureLog:
+    """The sweep figures (quadsmc.plots._save) a test made, in either tier."""
+
+    def __init__(self, rendered):
+        self.rendered = rendered
+        self.paths = []
+
+    def made(self, folder, pattern="*"):
+        """The figure files made in ``folder`` whose names match ``pattern``;
+        when rendered, each is checked to be on disk."""
+        from fnmatch import fnmatch
+        got = sorted(p for p in self.paths if p.parent == folder and fnmatch(p.name, pattern))
+        if self.rendered:
+            assert all(p.is_file() and p.stat().st_size > 1000 for p in got), got
+        return got
+
+
+@pytest.fixture(params=[pytest.param(False, id="built"),
+                        pytest.param(True, id="rendered", marks=pytest.mark.slow)])
+def figures(request, monkeypatch):
+    """Run a test twice: in the fast tier with each sweep figure built (its
+    data, axes, labels and legends made by the code under test) but not
+    rendered (the PNG/SVG drawing, about 3/4 of a figure's cost, skipped: no
+    file is written), and in the slow tier rendered as usual. The log holds
+    the paths either way. The fast tier still renders figures for real in the
+    tests that do not take this fixture (test_sweep, test_results, test_cli)."""
+    from pathlib import Path
+
+    from quadsmc import plots
+    log = FigureLog(request.param)
+    real = plots._save
+
+    def save(fig, path, fmt):
+        if log.rendered:
+            out = real(fig, path, fmt)
+        else:
+            for f in fmt:
+                plots.check_figure_target(Path(f"{path}.{f}"))
+            plots._plt().close(fig)
+            out = [Path(f"{path}.{f}") for f in fmt]
+        log.paths.extend(out)
+        return out
+    monkeypatch.setattr(plots, "_save", save)
+    return log

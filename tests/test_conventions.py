@@ -121,7 +121,7 @@ def test_backend_is_a_fixed_choice():
 # --------------------------------------------------------------------------
 # -q and --json
 # --------------------------------------------------------------------------
-def test_quiet_prints_nothing_on_success(tmp_path):
+def test_quiet_prints_nothing_on_success(tmp_path, figures):
     cases = [["amplitude", "--n", 3, *TINY, "--out", tmp_path / "a.parquet"],
              ["simulate", *TINY, "--out", tmp_path / "sim"],
              ["compare", "--n", 1, *TINY, "--out", tmp_path / "c.parquet"],
@@ -132,7 +132,7 @@ def test_quiet_prints_nothing_on_success(tmp_path):
         assert r.output == "", (args, r.output)
     r = invoke("plot", tmp_path / "a.parquet", "-q")
     assert r.exit_code == 0 and r.output == ""
-    assert list(tmp_path.glob("a-*.png"))
+    assert figures.made(tmp_path, "a-*.png")
 
 
 def test_quiet_still_reports_errors(tmp_path):
@@ -206,6 +206,17 @@ def test_compare_json_matches_the_table_and_the_csv(tmp_path):
 # --------------------------------------------------------------------------
 # plain text unless a terminal; NO_COLOR
 # --------------------------------------------------------------------------
+def test_output_not_on_a_terminal_has_no_escape_codes_in_process(tmp_path):
+    """The fast tier's form of the next test: the command in this process,
+    its output captured (not a terminal), TERM saying the terminal has colour."""
+    r = invoke("amplitude", "--n", 3, *TINY, "--out", tmp_path / "a.parquet",
+               env={"TERM": "xterm-256color", "NO_COLOR": None, "FORCE_COLOR": None})
+    assert r.exit_code == 0, r.output
+    assert "rms_e_late_roll" in r.stdout
+    assert not ANSI.search(r.stdout) and not ANSI.search(r.stderr)
+
+
+@pytest.mark.slow
 def test_output_in_a_pipe_has_no_escape_codes(tmp_path):
     r = subprocess.run([sys.executable, "-m", "quadsmc.cli", "amplitude", "--n", "3", *TINY,
                         "--out", str(tmp_path / "a.parquet")], capture_output=True, text=True,
@@ -263,6 +274,61 @@ def test_usage_and_input_errors_exit_2_with_one_line(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def _interrupt_run_table(monkeypatch, after, exc):
+    """Every run_table call after the first ``after`` raises ``exc``: the
+    KeyboardInterrupt that Ctrl-C raises in the main thread (or the CLI's
+    SIGTERM handler's Terminated) arriving while a chunk or a run computes."""
+    simulate = sys.modules["quadsmc.simulate"]     # the module (quadsmc.simulate is a function)
+    real, calls = simulate.run_table, [0]
+
+    def run_table(*a, **kw):
+        calls[0] += 1
+        if calls[0] > after:
+            raise exc()
+        return real(*a, **kw)
+    monkeypatch.setattr(simulate, "run_table", run_table)
+
+
+def test_interrupts_in_process_exit_130_or_143_and_leave_a_sound_partial_result(
+        tmp_path, monkeypatch):
+    """The fast tier's form of the three real-signal tests below: Ctrl-C's
+    KeyboardInterrupt and SIGTERM's Terminated raised mid-sweep and mid-run,
+    through the whole command in this process. (That the signals become these
+    exceptions is what the slow tier's real processes add.)"""
+    from quadsmc.cli import Terminated
+    n = 400
+    out = tmp_path / "c.parquet"
+    _interrupt_run_table(monkeypatch, 3, KeyboardInterrupt)
+    r = invoke("amplitude", "--n", n, "--chunk-size", 50, "--threads", 1, *TINY, "--out", out)
+    assert r.exit_code == 130, r.output
+    assert "Traceback" not in r.output and "rerun with --resume" in r.stderr
+    df, meta = results.read_results(out)
+    assert meta["complete"] is False and 0 < len(df) == meta["n_done"] < n
+    parts = tmp_path / "c.parquet.parts"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.parquet", "c.parquet.parts"]
+    assert not [p for p in parts.iterdir() if p.name.startswith(".")]
+    import pyarrow.parquet as pq
+    assert sum(pq.read_metadata(p).num_rows for p in parts.glob("part-*.parquet")) == len(df)
+
+    monkeypatch.undo()
+    term = tmp_path / "t" / "t.parquet"
+    term.parent.mkdir()
+    _interrupt_run_table(monkeypatch, 3, Terminated)
+    r = invoke("amplitude", "--n", n, "--chunk-size", 50, "--threads", 1, "-q", *TINY,
+               "--out", term)
+    assert r.exit_code == 143, r.output
+    assert results.read_meta(term)["complete"] is False
+
+    monkeypatch.undo()
+    sim = tmp_path / "s"
+    sim.mkdir()
+    _interrupt_run_table(monkeypatch, 0, Terminated)
+    r = invoke("simulate", *TINY, "--out", sim / "long")
+    assert r.exit_code == 143, r.output
+    assert r.stderr.strip() == "interrupted"
+    assert list(sim.iterdir()) == []
+
+
 def _spawn(args, cwd):
     return subprocess.Popen([sys.executable, "-m", "quadsmc.cli", *map(str, args)], cwd=cwd,
                             env=dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg"),
@@ -271,6 +337,7 @@ def _spawn(args, cwd):
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_and_leaves_a_sound_partial_result(tmp_path):
     out = tmp_path / "c.parquet"
     n = 4000
@@ -296,6 +363,7 @@ def test_ctrl_c_exits_130_and_leaves_a_sound_partial_result(tmp_path):
     assert sum(pq.read_metadata(p).num_rows for p in parts.glob("part-*.parquet")) == len(df)
 
 
+@pytest.mark.slow
 def test_sigterm_exits_143(tmp_path):
     out = tmp_path / "t.parquet"
     proc = _spawn(["amplitude", "--n", 4000, "--chunk-size", 50, "--threads", 1, "-q",
@@ -312,6 +380,7 @@ def test_sigterm_exits_143(tmp_path):
     assert results.read_meta(out)["complete"] is False
 
 
+@pytest.mark.slow
 def test_sigterm_outside_a_sweep_exits_143_and_leaves_nothing(tmp_path):
     """simulate has no handler of its own: the group's SIGTERM handling gives 143
     (Typer alone would exit 130 without a word) and the temporary directory and

@@ -1,4 +1,5 @@
-"""The Dask backend on a real LocalCluster of worker processes (no mocks)."""
+"""The Dask backend on a real LocalCluster of worker processes (no mocks;
+the slow tier), and on a cluster of threads in this process (the fast tier)."""
 import os
 import signal
 import sys
@@ -25,6 +26,41 @@ def local_result():
     return sweep(defn(), chunk_size=50)
 
 
+def test_a_cluster_in_this_process_equals_the_local_backend_bit_for_bit(tmp_path):
+    """The fast tier's form of the next test: a scheduler and a worker of
+    threads in this process, reached through --scheduler as any cluster is,
+    with a shorter horizon; the same checks."""
+    distributed = pytest.importorskip("distributed")
+    d = amplitude(n=40, seed=5, base={"sim.horizon": 0.3})
+    local = sweep(d, chunk_size=20)
+    out, one = tmp_path / "ds", tmp_path / "one.parquet"
+    common = ["amplitude", "--n", "40", "--seed", "5", "--set", "sim.horizon=0.3",
+              "--backend", "dask", "--quiet"]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster):
+        # the client above is this thread's default client: the executor's
+        # as_completed takes its event loop from it, and the executor's own
+        # client, made in a helper thread, is not one (without it --scheduler
+        # fails with "No clients found")
+        at = ["--scheduler", cluster.scheduler_address]
+        r = runner.invoke(app, [*common, *at, "--chunk-size", "10", "--out", str(out)],
+                          catch_exceptions=False)
+        assert r.exit_code == 0, r.output
+        r1 = runner.invoke(app, [*common, *at, "--chunk-size", "20", "--single-file",
+                                 "--out", str(one)], catch_exceptions=False)
+        assert r1.exit_code == 0 and one.is_file(), r1.output
+    assert out.is_dir() and len(list(out.glob("part-*.parquet"))) == 4
+    df, meta = results.read_results(out)
+    assert meta["complete"] is True
+    pd.testing.assert_frame_equal(df, local)
+    r = runner.invoke(app, ["summarize", str(out), "--json"], catch_exceptions=False)
+    assert r.exit_code == 0 and '"n": 40' in r.output
+    pd.testing.assert_frame_equal(results.read_results(one)[0], local)
+
+
+@pytest.mark.slow
 def test_local_cluster_equals_local_backend_bit_for_bit(tmp_path, local_result):
     out = tmp_path / "ds"
     r = runner.invoke(app, ["amplitude", "--n", "120", "--seed", "5", "--set", "sim.horizon=3",
@@ -48,6 +84,7 @@ def test_local_cluster_equals_local_backend_bit_for_bit(tmp_path, local_result):
     pd.testing.assert_frame_equal(results.read_results(one)[0], local_result)
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_sweep_costs_only_its_chunks(tmp_path):
     d = amplitude(n=160, seed=9, base={"sim.horizon": 20.0})
     ex = DaskExecutor(d, workers=2)
@@ -70,6 +107,7 @@ def test_worker_killed_mid_sweep_costs_only_its_chunks(tmp_path):
     pd.testing.assert_frame_equal(df, ref)
 
 
+@pytest.mark.slow
 def test_resume_after_the_client_stopped_part_way(tmp_path, local_result):
     d = defn()
     out = tmp_path / "ds"

@@ -173,6 +173,24 @@ def _targets(base: Path) -> dict:
     return {k: (cases[k], outs[k]) for k in cases}
 
 
+def test_overwrite_refuses_every_target_quadsmc_did_not_write_in_process(tmp_path, monkeypatch):
+    """The fast tier's form of the next test: the same sweep command and
+    targets, each from its own working directory, in this process."""
+    cases = _targets(tmp_path)
+    before = snapshot(tmp_path)
+    null_rdev = os.stat("/dev/null").st_rdev
+    for k, (cwd, out) in cases.items():
+        monkeypatch.chdir(cwd)
+        r = invoke("amplitude", "--n", 3, *TINY, "--out", out, "--overwrite", "-q")
+        assert r.exit_code == 2, (k, r.output)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), (k, r.stderr)
+    assert snapshot(tmp_path) == before
+    st = os.stat("/dev/null")
+    assert stat.S_ISCHR(st.st_mode) and st.st_rdev == null_rdev
+
+
+@pytest.mark.slow
 def test_overwrite_refuses_every_target_quadsmc_did_not_write(tmp_path):
     cases = _targets(tmp_path)
     before = snapshot(tmp_path)
@@ -309,7 +327,7 @@ def result(tmp_path_factory):
     return out
 
 
-def test_string_columns_in_summarize_and_plot(result):
+def test_string_columns_in_summarize_and_plot(result, figures):
     r = invoke("summarize", result, "--by", "controller", "--json")
     assert r.exit_code == 0, r.output
     rates = json.loads(r.output)["rates"]
@@ -321,6 +339,7 @@ def test_string_columns_in_summarize_and_plot(result):
     r = invoke("plot", result, "--x", "controller")              # one cell per label
     assert r.exit_code == 0, r.output
     assert any("vs-controller" in line for line in r.output.split())
+    assert figures.made(result.parent, "*vs-controller*")
     r = invoke("plot", result, "--x", "dist.roll.amplitude", "--y", "controller", "--bins", 3)
     assert r.exit_code == 0, r.output
     one_line_refusal(invoke("plot", result, "--x", "dist.roll.amplitude", "-m", "controller"),
@@ -329,11 +348,11 @@ def test_string_columns_in_summarize_and_plot(result):
 
 @pytest.mark.parametrize("sweep_file", sorted(p.name for p in SWEEPS.glob("*.toml")
                                                if p.name != "tune.toml"))   # a tuning file
-def test_every_shipped_sweep_runs_with_plot(tmp_path, sweep_file):
+def test_every_shipped_sweep_runs_with_plot(tmp_path, sweep_file, figures):
     out = tmp_path / "s.parquet"
     r = invoke("run", SWEEPS / sweep_file, "--n", 1, *TINY, "--out", out, "--plot", "-q")
     assert r.exit_code == 0, (sweep_file, r.output)
-    assert len(list(tmp_path.glob("s-*.png"))) >= 2
+    assert len(figures.made(tmp_path, "s-*.png")) >= 2
 
 
 def test_click_usage_errors_are_one_line():
@@ -424,6 +443,7 @@ def test_scheduler_errors_fail_fast_and_leave_nothing(tmp_path, monkeypatch):
 # --------------------------------------------------------------------------
 # a full disk (a file-size limit) mid-sweep
 # --------------------------------------------------------------------------
+@pytest.mark.slow
 def test_file_size_limit_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
     out = tmp_path / "e.parquet"
     args = ["amplitude", "--n", 80, "--chunk-size", 10, "--threads", 1, *TINY, "--out", out, "-q"]
@@ -447,6 +467,7 @@ def test_file_size_limit_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
                                             chunk_size=40))
 
 
+@pytest.mark.slow
 def test_full_disk_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
     """A real ENOSPC: a 1 MB tmpfs (we run as root in CI; skipped elsewhere)."""
     disk = tmp_path / "disk"
@@ -478,10 +499,13 @@ def test_full_disk_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
         subprocess.run(["umount", str(disk)], capture_output=True)
 
 
-def test_figures_and_tables_beside_a_result_replace_only_our_own(tmp_path):
+def test_figures_and_tables_beside_a_result_replace_only_our_own(tmp_path, figures):
+    """(Built, not rendered, no figure file exists for --overwrite to replace:
+    the rendered run, in the slow tier, checks that our own are replaced.)"""
     out = tmp_path / "amp.parquet"
     args = ["amplitude", "--n", 3, *TINY, "--out", out, "--plot", "-q"]
     assert invoke(*args).exit_code == 0
+    assert figures.made(tmp_path, "amp-histograms.png")
     r = invoke(*args, "--overwrite")               # our own figures: replaced
     assert r.exit_code == 0, r.output
     (tmp_path / "amp-histograms.png").write_bytes(b"the user's picture")

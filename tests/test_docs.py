@@ -14,11 +14,12 @@ cache directory ``quadsweep warmup`` prints (docs/cluster.md): it is masked
 fresh directory, so it really compiles and the "about 30 s" notice (the default
 before any compile was measured there) is machine-independent.
 
-Docs whose commands take minutes (:data:`SLOW`: the tuning run of
-robustness.md, the cold compile of cluster.md) are not run by the test suite
-but by ``.ci/check-docs`` (this file as a script, ``--slow``), which ``.ci/run``
-calls after it; :func:`test_every_transcript_is_checked_somewhere` keeps that
-split complete.
+The other docs' transcripts are real processes through bash: they run in the
+slow tier (``--tier slow``). Docs whose commands take minutes (:data:`SLOW`:
+the tuning run of robustness.md, the cold compile of cluster.md) are not run
+by the test suite but by ``.ci/check-docs`` (this file as a script,
+``--slow``), which ``.ci/run`` calls after it;
+:func:`test_every_transcript_is_checked_somewhere` keeps that split complete.
 """
 from __future__ import annotations
 
@@ -149,6 +150,7 @@ def workdirs(tmp_path_factory):
     return {name: tmp_path_factory.mktemp(name.removesuffix(".md")) for name in FAST}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("doc, k, cmd, shown", _cases(FAST),
                          ids=[f"{d}:{k}" for d, k, _, _ in _cases(FAST)])
 def test_shown_output_is_what_the_command_prints(doc, k, cmd, shown, workdirs):

@@ -121,7 +121,7 @@ def _old_style(path, out):
     return out
 
 
-def test_sweep_files_store_labels_and_old_files_with_codes_read_as_labels(tmp_path):
+def test_sweep_files_store_labels_and_old_files_with_codes_read_as_labels(tmp_path, figures):
     out = tmp_path / "s.parquet"
     r = invoke("run", "switching", "--n", 2, "--set", "sim.horizon=0.3", "--out", out, "-q")
     assert r.exit_code == 0, r.output
@@ -141,6 +141,7 @@ def test_sweep_files_store_labels_and_old_files_with_codes_read_as_labels(tmp_pa
         assert r.exit_code == 0 and all(lab in r.output for lab in ("sign", "sat", "tanh"))
         r = invoke("plot", f, "--x", "control.switching", "--y", "dist.roll.amplitude")
         assert r.exit_code == 0, r.output
+        assert figures.made(f.parent, f.stem + "-success-*")
 
 
 def test_a_resume_merges_old_float_parts_with_new_label_parts(tmp_path):

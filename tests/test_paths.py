@@ -152,6 +152,7 @@ print(json.dumps([names, sigs == want]))
 """
 
 
+@pytest.mark.slow
 def test_a_paper_run_compiles_no_option_loop(tmp_path):
     """In a fresh process with an empty cache, a paper-scenario run, traced
     and swept, compiles the paper path's loops only: the option loops are

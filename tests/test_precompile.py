@@ -299,6 +299,7 @@ else:
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(P.usable_cpus() < 2, reason="the helper needs a second CPU")
 def test_a_cold_warmup_shares_the_compile_with_the_helper(tmp_path):
     """A fresh process with an empty cache: warm() for a mask with two option
@@ -429,6 +430,7 @@ print(json.dumps({"here": here, "metrics": np.asarray(m).tolist(),
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(P.usable_cpus() < 2, reason="the helper needs a second CPU")
 def test_a_cold_library_call_compiles_with_the_helper(tmp_path):
     """A fresh process with an empty cache and no CLI: run_table's first call

@@ -23,7 +23,9 @@ from quadsmc.core import layout as L
 from quadsmc.params import Scenario, parse_assignments
 
 runner = CliRunner()
+#: examples the slow tier draws; the fast tier draws FAST_EXAMPLES of the same property
 EXAMPLES = int(os.environ.get("QUADSMC_HYPOTHESIS_EXAMPLES", "80"))
+FAST_EXAMPLES = min(EXAMPLES, 15)
 
 NAMES = ["sim.horizon", "sim.dt", "dist.roll.amplitude", "gain.roll.L", "vehicle.mass",
          "control.kind", "gain.roll.p", "noise.seed", "rotor.omega_max", "init.phi",
@@ -238,12 +240,12 @@ def check_amplitude(tmp: Path, args):
     return None, "ran"
 
 
-@settings(max_examples=EXAMPLES, deadline=None, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-@given(case=st.one_of(st.tuples(st.just("simulate"), sets),
-                      st.tuples(st.just("run"), sweep_file()),
-                      st.tuples(st.just("amplitude"), amplitude_args())))
-def test_every_run_is_a_sound_result_or_one_line(tmp_path, case):
+CASES = st.one_of(st.tuples(st.just("simulate"), sets),
+                  st.tuples(st.just("run"), sweep_file()),
+                  st.tuples(st.just("amplitude"), amplitude_args()))
+
+
+def _check_case(tmp_path, case):
     from hypothesis import event
     kind, data = case
     with pytest.MonkeyPatch.context() as mp:
@@ -252,3 +254,19 @@ def test_every_run_is_a_sound_result_or_one_line(tmp_path, case):
         check = {"simulate": check_simulate, "run": check_run, "amplitude": check_amplitude}
         _, outcome = check[kind](tmp, data)
     event(f"{kind}: {outcome}")
+
+
+@settings(max_examples=FAST_EXAMPLES, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=CASES)
+def test_every_run_is_a_sound_result_or_one_line_in_a_few_examples(tmp_path, case):
+    """The fast tier's run of the next test: the same property, fewer draws."""
+    _check_case(tmp_path, case)
+
+
+@pytest.mark.slow
+@settings(max_examples=EXAMPLES, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(case=CASES)
+def test_every_run_is_a_sound_result_or_one_line(tmp_path, case):
+    _check_case(tmp_path, case)

@@ -2,7 +2,11 @@
 parameter count it states, the output it shows (every ``$ quadsweep ...``
 block is run, in order, in one empty directory, and each line it shows must
 appear in the command's output, in order, with times and file stamps masked),
-and the speed table, against the benchmark result file it names."""
+and the speed table, against the benchmark result file it names.
+
+The shown commands run as real processes in the slow tier (the studies among
+them take a minute); the fast tier runs the ones that need no study's result
+(``params``, ``simulate``) and the Python example in this process."""
 import json
 import os
 import re
@@ -87,6 +91,29 @@ def workdir(tmp_path_factory):
     return tmp_path_factory.mktemp("readme")
 
 
+#: the shown commands that need no earlier command's output and run no study
+_ON_THEIR_OWN = ("params", "simulate")
+_QUICK = [(c, shown) for c, shown in _shown_commands() if shlex.split(c)[1] in _ON_THEIR_OWN]
+
+
+@pytest.mark.parametrize("cmd, shown", _QUICK, ids=[c for c, _ in _QUICK])
+def test_shown_output_is_what_the_command_prints_in_process(cmd, shown, tmp_path, monkeypatch):
+    """The fast tier's form of the next test, for the commands that stand alone."""
+    from typer.testing import CliRunner
+
+    from quadsmc.cli import app
+    assert len(_QUICK) >= 2
+    monkeypatch.chdir(tmp_path)
+    for k, v in {"MPLBACKEND": "Agg", "NO_COLOR": "1", "COLUMNS": "200"}.items():
+        monkeypatch.setenv(k, v)
+    r = CliRunner().invoke(app, shlex.split(cmd)[1:], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    miss = first_missing(shown, r.stdout)
+    assert miss is None, f"{cmd}: README shows\n  {miss}\nwhich is not in its output:\n" + \
+        r.stdout
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("cmd, shown", _shown_commands(), ids=[c for c, _ in _shown_commands()])
 def test_shown_output_is_what_the_command_prints(cmd, shown, workdir):
     argv = shlex.split(cmd)
@@ -114,6 +141,30 @@ def test_speed_table_is_the_benchmark_file_it_names():
     assert checked >= 3
 
 
+def _python_example():
+    m = re.search(r"```python\n(.*?)```\s*```text\n(.*?)```", README, re.S)
+    assert m, "a Python example followed by its output"
+    return m.group(1), m.group(2)
+
+
+def test_python_example_prints_what_is_shown_in_process(tmp_path, monkeypatch, capsys):
+    """The fast tier's form of the next test: the same block run in this
+    process (a fresh namespace, an empty working directory)."""
+    import runpy
+    code, shown = _python_example()
+    script = tmp_path / "example.py"
+    script.write_text(code)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    capsys.readouterr()
+    runpy.run_path(str(script), run_name="__main__")
+    printed = capsys.readouterr().out
+    got = [_norm(x) for x in printed.splitlines()]
+    for line in shown.strip().splitlines():
+        assert _norm(line) in got, f"README shows {line!r}; the example printed:\n{printed}"
+
+
+@pytest.mark.slow
 def test_python_example_prints_what_is_shown(tmp_path):
     """The README's Python block, run as it stands; the text block after it
     holds lines of what it prints."""

@@ -124,6 +124,21 @@ def test_references_the_vehicle_cannot_follow_are_refused(over, name, rule):
     assert str(err.value).startswith(name + ":") and rule in str(err.value)
 
 
+def test_cli_refuses_in_one_line_in_process(tmp_path, monkeypatch):
+    """The fast tier's form of the next test, in this process."""
+    from typer.testing import CliRunner
+
+    from quadsmc.cli import app
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["simulate", "--set", "ref.roll.kind=step",
+                                 "--set", "ref.roll.amplitude=2"], catch_exceptions=False)
+    assert r.exit_code == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "ref.roll" in lines[0] and "sim.max_angle" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
 def test_cli_refuses_in_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "quadsmc.cli", "simulate",
                            "--set", "ref.roll.kind=step", "--set", "ref.roll.amplitude=2"],

@@ -160,7 +160,7 @@ def test_ranking_counts_identical_columns_once_and_keeps_controllers_apart():
     assert ranking["parameter"].iloc[0] == "control.kind"      # the only thing that matters here
 
 
-def test_summarize_prints_the_ranking_and_plot_maps_the_top_two(amp_file):
+def test_summarize_prints_the_ranking_and_plot_maps_the_top_two(amp_file, figures):
     r = invoke("summarize", amp_file)
     assert r.exit_code == 0, r.output
     lines = r.output.splitlines()
@@ -172,6 +172,7 @@ def test_summarize_prints_the_ranking_and_plot_maps_the_top_two(amp_file):
     assert r.exit_code == 0, r.output
     maps = [p for p in r.output.split() if "-success-" in p]
     assert len(maps) == 1 and "dist.yaw.amplitude" in maps[0] and "dist.alt.amplitude" in maps[0]
+    assert [str(p) for p in figures.made(amp_file.parent, "*-success-*")] == maps
     assert any(p.endswith("-drivers.png") for p in r.output.split())
     r = invoke("plot", amp_file, "--x", "dist.roll.amplitude", "--y", "dist.pitch.amplitude")
     assert r.exit_code == 0 and "success-dist.roll.amplitude-dist.pitch.amplitude" in r.output
@@ -354,7 +355,12 @@ def test_input_envelope_holds_the_extremes_of_a_chattering_signal():
     np.testing.assert_allclose(mean, np.sin(tm), atol=0.01)
 
 
-def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkeypatch, tmp_path):
+@pytest.mark.parametrize("rendered", [pytest.param(False, id="built"),
+                                      pytest.param(True, id="rendered", marks=pytest.mark.slow)])
+def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkeypatch, tmp_path,
+                                                                          rendered):
+    """What the figures hold, read off their axes at savefig; the fast tier
+    skips the drawing itself (test_cli's simulate --plot renders the set)."""
     t = np.arange(2000) * 1e-3
     frame = pd.DataFrame({name: np.zeros_like(t) for name in L.TRACE_NAMES})
     frame["t"] = t
@@ -368,7 +374,7 @@ def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkey
 
     def keep(self, path, *a, **k):
         seen.append((str(path), self.axes))
-        return real(self, path, *a, **k)
+        return real(self, path, *a, **k) if rendered else None
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
     written = plots.trajectory_figures(frame, dict.fromkeys(L.CHANNELS, 0.0), tmp_path)
     names = {p.name for p in written}
@@ -406,13 +412,13 @@ def test_plot_refuses_y_without_x(amp_file):
     assert sorted(p.name for p in amp_file.parent.iterdir()) == before
 
 
-def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path):
+def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path, figures):
     """One small real run: the boundary the issue found by hand (yaw ×
     altitude, not roll × pitch) is the one the figures choose."""
     out = tmp_path / "amp.parquet"
     r = invoke("amplitude", "--n", 200, "--out", out, "--plot", "-q")
     assert r.exit_code == 0, r.output
-    maps = [p.name for p in tmp_path.glob("amp-success-*.png")]
+    maps = [p.name for p in figures.made(tmp_path, "amp-success-*.png")]
     assert maps in (["amp-success-dist.alt.amplitude-dist.yaw.amplitude.png"],
                     ["amp-success-dist.yaw.amplitude-dist.alt.amplitude.png"]), maps
     data = json.loads(invoke("summarize", out, "--json").output)

@@ -157,6 +157,7 @@ def _wait_for_parts(parts: Path, k: int, proc, timeout=60.0):
     raise AssertionError("no parts appeared")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
 def test_real_process_stopped_by_signal_then_resumed(tmp_path, sig):
     out = tmp_path / "amp.parquet"
@@ -435,7 +436,7 @@ def test_python_api_definition_errors_are_user_errors():
         SweepDef.from_dict({"name": "x", "n": 2})
 
 
-def test_where_filters_summaries_and_figures(tmp_path):
+def test_where_filters_summaries_and_figures(tmp_path, figures):
     out = tmp_path / "sw.parquet"
     r = invoke("run", SWEEPS / "switching.toml", "--n", 3, "--set", "sim.horizon=0.3", "--out", out)
     assert r.exit_code == 0, r.output
@@ -448,6 +449,7 @@ def test_where_filters_summaries_and_figures(tmp_path):
     assert all(lab in r.output for lab in ("sign", "sat", "tanh"))
     r = invoke("plot", out, "--x", "dist.roll.amplitude", "--where", "control.switching=tanh")
     assert r.exit_code == 0 and "where-control.switching_tanh" in r.output
+    assert figures.made(tmp_path, "*where-control.switching_tanh*")
     for bad, frag in ((["--where", "control.switching=bang"], "cannot read 'bang'"),
                       (["--where", "nosuch=1"], "not a column"),
                       (["--where", "control.switching"], "expected NAME=VALUE")):

@@ -32,6 +32,43 @@ def test_units_in_frame_attrs(traj):
     assert units["d_roll"] == "rad/s" and units["d_alt"] == "m/s"
 
 
+def test_plot_never_replaces_figures_unless_told(traj, tmp_path, monkeypatch):
+    """The fast tier's form of the next test: Trajectory.plot's own rules
+    (write into a new directory, refuse to replace a figure there, replace
+    with overwrite=True) with the figure functions stood in for by ones that
+    write a small PNG per name. Drawing the real 16 figures is checked by the
+    next test (slow tier) and by test_cli's ``simulate --plot`` (fast tier),
+    which goes through this method."""
+    from quadsmc import path_plots, plots
+    png = b"\x89PNG" + bytes(2000)
+
+    def stand_in(*names):
+        def draw(frame, *a):
+            out = []
+            for n in names:
+                (a[-1] / n).write_bytes(png)
+                out.append(a[-1] / n)
+            return out
+        return draw
+    monkeypatch.setattr(plots, "trajectory_figures", stand_in("fig04_roll_output.png",
+                                                              "overview.png", "sliding.png"))
+    monkeypatch.setattr(path_plots, "tracking_figures", stand_in("path3d.png",
+                                                                 "tracking_error.png"))
+    out = tmp_path / "figs"
+    written = traj.plot(out)
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(p.name for p in written) and len(names) == 5
+    before = {p: p.stat().st_mtime_ns for p in written}
+    with pytest.raises(UserError, match="exists; pass overwrite=True"):
+        traj.plot(out)
+    assert {p: p.stat().st_mtime_ns for p in written} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]     # no temporary left
+    (out / "overview.png").write_bytes(b"old")
+    assert len(traj.plot(out, overwrite=True)) == len(written)
+    assert (out / "overview.png").read_bytes() == png
+
+
+@pytest.mark.slow
 def test_plot_writes_the_standard_figures_and_never_replaces_them(traj, tmp_path):
     out = tmp_path / "figs"
     written = traj.plot(out)

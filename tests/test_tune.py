@@ -182,6 +182,7 @@ def _tune_cmd(*args):
     return [sys.executable, "-m", "quadsmc.cli", "tune", *map(str, args)]
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_trials_and_the_same_command_continues(tmp_path):
     f = write_toml(tmp_path / "t.toml", {**L_PROBLEM, "trials": 400})
     out = tmp_path / "o"
@@ -219,6 +220,7 @@ def test_ctrl_c_keeps_finished_trials_and_the_same_command_continues(tmp_path):
     assert sum(t.state.name == "RUNNING" for t in after) == 0
 
 
+@pytest.mark.slow
 def test_two_processes_on_one_sqlite_complete_the_trials_exactly(tmp_path):
     d = {**L_PROBLEM, "trials": 40, "scenarios": {**L_PROBLEM["scenarios"], "n": 64}}
     f = write_toml(tmp_path / "t.toml", d)
@@ -491,6 +493,7 @@ def test_a_binding_constraint_keeps_the_best_feasible_and_tune_takes_params(tmp_
         assert any(k.startswith("constraints") for k in trial.system_attrs)
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_no_trial_running_after_the_rerun(tmp_path):
     f = write_toml(tmp_path / "t.toml", {**L_PROBLEM, "trials": 400})
     out = tmp_path / "o"

@@ -80,6 +80,7 @@ def _warmup(env):
                           capture_output=True, text=True, timeout=900)
 
 
+@pytest.mark.slow
 def test_warmup_compiles_into_an_empty_cache_then_loads_it(tmp_path):
     """The one cold compile of the suite (about a minute): an empty
     NUMBA_CACHE_DIR, as on a fresh worker image."""
@@ -121,6 +122,27 @@ def test_warmup_compiles_into_an_empty_cache_then_loads_it(tmp_path):
     assert "option loops: BASELINE" in again.stdout and "compiling" not in again.stderr
 
 
+def test_warmup_refuses_an_unknown_sweep_before_compiling_in_process(monkeypatch):
+    """The fast tier's form of the next test: the command in this process, with
+    every compile or load it would start recorded."""
+    from typer.testing import CliRunner
+
+    from quadsmc import warm as W
+    from quadsmc.cli import app
+    started = []
+    real = W.warm
+
+    def spy(*a, **kw):
+        started.append(a)
+        return real(*a, **kw)
+    monkeypatch.setattr(W, "warm", spy)
+    r = CliRunner().invoke(app, ["warmup", "no_such_sweep"], catch_exceptions=False)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert "no_such_sweep" in r.stderr and "compiling" not in r.stderr
+    assert started == []
+
+
+@pytest.mark.slow
 def test_warmup_refuses_an_unknown_sweep_before_compiling():
     r = subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup", "no_such_sweep"],
                        capture_output=True, text=True, timeout=120)
