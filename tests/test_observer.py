@@ -98,5 +98,5 @@ def test_paper_scenario_settles_as_spec_says(paper_run):
     assert np.abs(f["z"][t >= 5.0] - 10.0).max() < 1e-5
     for ch in L.CHANNELS:
         assert np.abs((f[f"d_{ch}"] - f[f"dhat_{ch}"])[t >= 5.0]).max() < 1e-6, ch
-    assert 3.3 <= f["U1"].min() and f["U1"].max() <= 6.5
+    assert f["U1"].min() >= 3.3 and f["U1"].max() <= 6.5
     assert paper_run.status.name == "FINISHED"

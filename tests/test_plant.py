@@ -5,7 +5,11 @@ import pytest
 from quadsmc.core import layout as L
 from quadsmc.core.derive import derive
 from quadsmc.core.model import (
-    allocate, attitude_rhs, omega_r, rotor_inputs, translational_rhs,
+    allocate,
+    attitude_rhs,
+    omega_r,
+    rotor_inputs,
+    translational_rhs,
 )
 from quadsmc.params import make_table
 

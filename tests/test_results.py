@@ -4,7 +4,6 @@ frames written with results.write_parquet keep these tests fast."""
 import json
 import math
 import re
-
 from pathlib import Path
 
 import numpy as np
@@ -163,7 +162,7 @@ def test_ranking_counts_identical_columns_once_and_keeps_controllers_apart():
     assert ranking["parameter"].iloc[0] == "control.kind"      # the only thing that matters here
 
 
-def test_summarize_prints_the_ranking_and_plot_maps_the_top_two(amp_file):
+def test_summarize_prints_the_ranking_and_plot_maps_the_top_two(amp_file, figures):
     r = invoke("summarize", amp_file)
     assert r.exit_code == 0, r.output
     lines = r.output.splitlines()
@@ -175,6 +174,7 @@ def test_summarize_prints_the_ranking_and_plot_maps_the_top_two(amp_file):
     assert r.exit_code == 0, r.output
     maps = [p for p in r.output.split() if "-success-" in p]
     assert len(maps) == 1 and "dist.yaw.amplitude" in maps[0] and "dist.alt.amplitude" in maps[0]
+    assert [str(p) for p in figures.made(amp_file.parent, "*-success-*")] == maps
     assert any(p.endswith("-drivers.png") for p in r.output.split())
     r = invoke("plot", amp_file, "--x", "dist.roll.amplitude", "--y", "dist.pitch.amplitude")
     assert r.exit_code == 0 and "success-dist.roll.amplitude-dist.pitch.amplitude" in r.output
@@ -357,7 +357,12 @@ def test_input_envelope_holds_the_extremes_of_a_chattering_signal():
     np.testing.assert_allclose(mean, np.sin(tm), atol=0.01)
 
 
-def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkeypatch, tmp_path):
+@pytest.mark.parametrize("rendered", [pytest.param(False, id="built"),
+                                      pytest.param(True, id="rendered", marks=pytest.mark.slow)])
+def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkeypatch, tmp_path,
+                                                                          rendered):
+    """What the figures hold, read off their axes at savefig; the fast tier
+    skips the drawing itself (test_cli's simulate --plot renders the set)."""
     t = np.arange(2000) * 1e-3
     frame = pd.DataFrame({name: np.zeros_like(t) for name in L.TRACE_NAMES})
     frame["t"] = t
@@ -374,7 +379,7 @@ def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkey
         tmp = Path(getattr(path, "name", path))
         name = re.sub(r"^\.(.*)\.quadsmc-tmp-\d+-[0-9a-f]+$", r"\1", tmp.name)
         seen.append((str(tmp.with_name(name)), self.axes))
-        return real(self, path, *a, **k)
+        return real(self, path, *a, **k) if rendered else None
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
     written = plots.trajectory_figures(frame, dict.fromkeys(L.CHANNELS, 0.0), tmp_path)
     names = {p.name for p in written}
@@ -412,13 +417,13 @@ def test_plot_refuses_y_without_x(amp_file):
     assert sorted(p.name for p in amp_file.parent.iterdir()) == before
 
 
-def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path):
+def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path, figures):
     """One small real run: the boundary the issue found by hand (yaw ×
     altitude, not roll × pitch) is the one the figures choose."""
     out = tmp_path / "amp.parquet"
     r = invoke("amplitude", "--n", 200, "--out", out, "--plot", "-q")
     assert r.exit_code == 0, r.output
-    maps = [p.name for p in tmp_path.glob("amp-success-*.png")]
+    maps = [p.name for p in figures.made(tmp_path, "amp-success-*.png")]
     assert maps in (["amp-success-dist.alt.amplitude-dist.yaw.amplitude.png"],
                     ["amp-success-dist.yaw.amplitude-dist.alt.amplitude.png"]), maps
     data = json.loads(invoke("summarize", out, "--json").output)
@@ -432,8 +437,9 @@ def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path):
 # --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def report_file(tmp_path_factory):
-    from quadsmc.sweep import SweepDef
     from pathlib import Path
+
+    from quadsmc.sweep import SweepDef
     df, meta = mismatch_frame()
     sweep = SweepDef.from_toml(Path(__file__).parents[1] / "sweeps" / "frequency_mismatch.toml")
     meta["sweep"] = sweep.to_dict()
@@ -459,6 +465,7 @@ def _images(page: str):
 def test_report_is_one_page_with_every_figure_embedded(report_file):
     import base64
     import io
+
     import matplotlib.image
     page = report_file[0].read_text()
     srcs = _images(page)
@@ -477,6 +484,7 @@ def test_report_definition_reproduces_the_sweep(report_file):
     import html as html_lib
     import re
     import tomllib
+
     from quadsmc.sweep import SweepDef
     page, sweep = report_file[0].read_text(), report_file[1]
     text = html_lib.unescape(re.search(r"<pre>(.*?)</pre>", page, re.S).group(1))

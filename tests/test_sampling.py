@@ -107,6 +107,7 @@ def test_the_amplitude_study_keeps_its_uniform_draws():
 
 def test_plan_changes_the_digest_so_old_lhs_parts_are_not_resumed():
     import hashlib
+
     from quadsmc import results
     d = planned(LatinHypercube, 8)
     old = d.to_dict()

@@ -23,8 +23,7 @@ from quadsmc import UserError  # noqa: E402
 from quadsmc.cli import app  # noqa: E402
 from quadsmc.params import column, resolve  # noqa: E402
 from quadsmc.sweep import result_frame  # noqa: E402
-from quadsmc.tune import (PENALTY, Scorer, TuneDef, aggregate, metric_arrays,  # noqa: E402
-                          run_tune, wilson_interval)
+from quadsmc.tune import PENALTY, Scorer, TuneDef, aggregate, metric_arrays, run_tune, wilson_interval  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
@@ -157,7 +156,7 @@ def test_same_seed_repeats_the_trials_and_another_seed_does_not(tmp_path):
     cols = ["gain.*.L", "gain.*.p", "gain.*.q", "control.switching",
             "value:rms_e_late_*.p90", "value:tv_u_*.median"]
     pd.testing.assert_frame_equal(m1[cols], m2[cols])
-    assert (1 < m1["gain.*.p"] / m1["gain.*.q"]).all() and (m1["gain.*.p"] / m1["gain.*.q"] < 2).all()
+    assert (m1["gain.*.p"] / m1["gain.*.q"] > 1).all() and (m1["gain.*.p"] / m1["gain.*.q"] < 2).all()
 
 
 def test_resume_continues_the_study_instead_of_restarting(tmp_path):
@@ -182,6 +181,7 @@ def _tune_cmd(*args):
     return [sys.executable, "-m", "quadsmc.cli", "tune", *map(str, args)]
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_trials_and_the_same_command_continues(tmp_path):
     f = write_toml(tmp_path / "t.toml", {**L_PROBLEM, "trials": 400})
     out = tmp_path / "o"
@@ -219,6 +219,7 @@ def test_ctrl_c_keeps_finished_trials_and_the_same_command_continues(tmp_path):
     assert sum(t.state.name == "RUNNING" for t in after) == 0
 
 
+@pytest.mark.slow
 def test_two_processes_on_one_sqlite_complete_the_trials_exactly(tmp_path):
     d = {**L_PROBLEM, "trials": 40, "scenarios": {**L_PROBLEM["scenarios"], "n": 64}}
     f = write_toml(tmp_path / "t.toml", d)
@@ -491,6 +492,7 @@ def test_a_binding_constraint_keeps_the_best_feasible_and_tune_takes_params(tmp_
         assert any(k.startswith("constraints") for k in trial.system_attrs)
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_no_trial_running_after_the_rerun(tmp_path):
     f = write_toml(tmp_path / "t.toml", {**L_PROBLEM, "trials": 400})
     out = tmp_path / "o"

@@ -27,6 +27,7 @@ def test_stale_guard_finds_numbas_directory_under_NUMBA_CACHE_DIR(tmp_path, monk
     assert root.parent == tmp_path and root.name.startswith("core_")
     # numba's own locator for a core kernel names the same directory
     from numba.core.caching import UserProvidedCacheLocator
+
     from quadsmc.core import blocked
     loc = UserProvidedCacheLocator.from_function(blocked._phase.py_func, blocked.__file__)
     assert loc.get_cache_path() == str(root)
@@ -80,6 +81,7 @@ def _warmup(env):
                           capture_output=True, text=True, timeout=900)
 
 
+@pytest.mark.slow
 def test_warmup_compiles_into_an_empty_cache_then_loads_it(tmp_path):
     """The one cold compile of the suite (about a minute): an empty
     NUMBA_CACHE_DIR, as on a fresh worker image."""
@@ -121,6 +123,27 @@ def test_warmup_compiles_into_an_empty_cache_then_loads_it(tmp_path):
     assert "option loops: BASELINE" in again.stdout and "compiling" not in again.stderr
 
 
+def test_warmup_refuses_an_unknown_sweep_before_compiling_in_process(monkeypatch):
+    """The fast tier's form of the next test: the command in this process, with
+    every compile or load it would start recorded."""
+    from typer.testing import CliRunner
+
+    from quadsmc import warm as W
+    from quadsmc.cli import app
+    started = []
+    real = W.warm
+
+    def spy(*a, **kw):
+        started.append(a)
+        return real(*a, **kw)
+    monkeypatch.setattr(W, "warm", spy)
+    r = CliRunner().invoke(app, ["warmup", "no_such_sweep"], catch_exceptions=False)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert "no_such_sweep" in r.stderr and "compiling" not in r.stderr
+    assert started == []
+
+
+@pytest.mark.slow
 def test_warmup_refuses_an_unknown_sweep_before_compiling():
     r = subprocess.run([sys.executable, "-m", "quadsmc.cli", "warmup", "no_such_sweep"],
                        capture_output=True, text=True, timeout=120)
