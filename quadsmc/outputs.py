@@ -188,6 +188,8 @@ def check_target(out: Path, *, overwrite: bool, resume: bool = False,
                             f"{len(p.name.encode(errors='surrogateescape'))} bytes; at most "
                             f"{MAX_NAME_BYTES} (room for the names quadsmc derives from it)")
     lock = lock_path(out)
+    if os.path.lexists(lock) and _held_by_someone(lock):
+        raise OutputLock(out, option)._busy()      # say who, before what their run holds
     if os.path.lexists(lock) and lock_record(lock) is None:
         raise UserError(f"{option} {out}: {lock} exists and is not a quadsmc lock file; quadsmc "
                         "neither uses nor removes it (move it away)")
@@ -197,8 +199,8 @@ def check_target(out: Path, *, overwrite: bool, resume: bool = False,
         # both must still be quadsmc's; what a user put inside is left alone
         if resume and p != out and os.path.isdir(p):
             _, why = owned.read_manifest(p)
-        else:
-            why = not_ours(p)
+        else:      # a killed writer's temporary files go under the lock, by its record
+            why = not_ours(p, allow=owned.TEMP_PATTERN.fullmatch)
         if why:
             which = "" if p == out else f" {p}"
             raise UserError(f"{option} {out}:{which} exists and {why}; quadsmc replaces only "
@@ -245,9 +247,15 @@ def lock_record(path: Path) -> dict | None:
     return rec
 
 
+#: the lock files this process holds (its own lock is no other writer's)
+_HELD: set = set()
+
+
 def _held_by_someone(path: Path) -> bool:
-    """Does another process hold an OS lock on the (empty) file at ``path``?"""
+    """Does another process hold an OS lock on the regular file at ``path``?"""
     import fcntl
+    if os.path.abspath(path) in _HELD or not os.path.isfile(path) or os.path.islink(path):
+        return False
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
     except OSError:
@@ -465,6 +473,7 @@ class OutputLock:
         for t in temps if isinstance(temps, list) else ():
             _remove_temp(self.path, t)
         self._token = owned.current_register.set(self.register)
+        _HELD.add(os.path.abspath(self.path))
         return self
 
     def _undo_dirs(self):
@@ -481,6 +490,7 @@ class OutputLock:
         self._undo_dirs()          # only directories that stayed empty go
 
     def __exit__(self, *exc):
+        _HELD.discard(os.path.abspath(self.path))
         if getattr(self, "_token", None) is not None:
             owned.current_register.reset(self._token)
             self._token = None

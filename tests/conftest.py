@@ -59,6 +59,45 @@ def paper_run():
     return simulate(every=1)
 
 
+def one_line_refusal(r, fragment=""):
+    """A CliRunner result that is a refusal: exit 2, exactly one line on
+    stderr (``error: ...``, holding ``fragment``), no traceback."""
+    assert r.exit_code == 2, (r.exit_code, r.output)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert "Traceback" not in r.output
+    assert fragment in lines[0], (fragment, lines[0])
+
+
+def snapshot(root) -> dict:
+    """Every path under ``root`` (links not followed): a file's bytes, a
+    link's target, anything else its file type (stat.S_IFDIR for a directory)."""
+    import stat
+    from pathlib import Path
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            st = os.lstat(p)
+            if stat.S_ISREG(st.st_mode):
+                out[str(p.relative_to(root))] = p.read_bytes()
+            elif stat.S_ISLNK(st.st_mode):
+                out[str(p.relative_to(root))] = ("link", os.readlink(p))
+            else:
+                out[str(p.relative_to(root))] = stat.S_IFMT(st.st_mode)
+    return out
+
+
+def stop_after(k):
+    """A sweep executor that is interrupted (KeyboardInterrupt) before chunk ``k``."""
+    def ex(todo, compute):
+        for i, (a, b) in enumerate(todo):
+            if i == k:
+                raise KeyboardInterrupt
+            yield a, b, compute(a, b)
+    return ex
+
+
 def trace_col(name):
     return L.TRACE_NAMES.index(name)
 
@@ -96,19 +135,25 @@ def figures(request, monkeypatch):
     tests that do not take this fixture (test_sweep, test_results, test_cli)."""
     from pathlib import Path
 
-    from quadsmc import plots
+    from quadsmc import owned, plots
     log = FigureLog(request.param)
     real = plots._save
+
+    def where_it_lands(p):
+        # figures are drawn in a temporary directory, then moved beside the result
+        return p.parent.parent / p.name if owned.TEMP_PATTERN.fullmatch(p.parent.name) else p
 
     def save(fig, path, fmt):
         if log.rendered:
             out = real(fig, path, fmt)
-        else:
+        else:       # a stand-in file with quadsmc's write token, so that it is moved as a figure
+            out = []
             for f in fmt:
-                plots.check_figure_target(Path(f"{path}.{f}"))
+                p = Path(f"{path}.{f}")
+                plots.check_figure_target(p)
+                out.append(owned.write_text_with_token(p, lambda token: token))
             plots._plt().close(fig)
-            out = [Path(f"{path}.{f}") for f in fmt]
-        log.paths.extend(out)
+        log.paths.extend(where_it_lands(p) for p in out)
         return out
     monkeypatch.setattr(plots, "_save", save)
     return log

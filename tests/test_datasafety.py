@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import one_line_refusal, snapshot, stop_after
 from typer.testing import CliRunner
 
 from quadsmc import UserError, results
@@ -35,31 +36,6 @@ TINY = ["--set", "sim.horizon=0.05"]
 
 def invoke(*args):
     return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
-
-
-def one_line_refusal(r, fragment=""):
-    """Exit 2, exactly one line on stderr, no traceback, nothing on stdout."""
-    assert r.exit_code == 2, (r.exit_code, r.output)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-    assert "Traceback" not in r.output
-    assert fragment in lines[0], (fragment, lines[0])
-
-
-def snapshot(root: Path) -> dict:
-    """Every path under root (links not followed) with its kind and bytes."""
-    out = {}
-    for dirpath, dirnames, filenames in os.walk(root):
-        for name in dirnames + filenames:
-            p = Path(dirpath) / name
-            st = os.lstat(p)
-            if stat.S_ISREG(st.st_mode):
-                out[str(p.relative_to(root))] = p.read_bytes()
-            elif stat.S_ISLNK(st.st_mode):
-                out[str(p.relative_to(root))] = ("link", os.readlink(p))
-            else:
-                out[str(p.relative_to(root))] = stat.S_IFMT(st.st_mode)
-    return out
 
 
 def _env():
@@ -119,13 +95,6 @@ def test_merge_takes_only_this_studys_parts_one_per_chunk(tmp_path):
     other = amplitude(n=20, seed=1, base={"sim.horizon": 0.05})
     ref = sweep(d, chunk_size=5)
 
-    def stop_after(k):
-        def ex(todo, compute):
-            for i, (a, b) in enumerate(todo):
-                if i == k:
-                    raise KeyboardInterrupt
-                yield a, b, compute(a, b)
-        return ex
     out, alien = tmp_path / "a.parquet", tmp_path / "b.parquet"
     with pytest.raises(KeyboardInterrupt):
         run_sweep(d, out, chunk_size=5, executor=stop_after(2))

@@ -8,6 +8,7 @@ the user's files are byte-identical afterwards."""
 import json
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import time
@@ -17,6 +18,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from conftest import one_line_refusal, snapshot, stop_after
 from typer.testing import CliRunner
 
 from quadsmc import UserError, owned, results
@@ -32,38 +34,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def invoke(*args):
     return runner.invoke(app, [str(a) for a in args])
-
-
-def refused(r, fragment=""):
-    assert r.exit_code == 2, (r.exit_code, r.output)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-    assert fragment in lines[0], (fragment, lines[0])
-
-
-def tree(root: Path) -> dict:
-    """Every path below ``root``: bytes of files, link targets, and 'dir'."""
-    out = {}
-    for dirpath, dirs, files in os.walk(root):
-        for n in dirs + files:
-            p = Path(dirpath) / n
-            rel = str(p.relative_to(root))
-            if p.is_symlink():
-                out[rel] = ("link", os.readlink(p))
-            elif p.is_dir():
-                out[rel] = "dir"
-            else:
-                out[rel] = p.read_bytes()
-    return out
-
-
-def stop_after(k):
-    def ex(todo, compute):
-        for i, (a, b) in enumerate(todo):
-            if i == k:
-                raise KeyboardInterrupt
-            yield a, b, compute(a, b)
-    return ex
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +60,7 @@ def test_a_copy_of_a_result_is_the_users(tmp_path):
         p = tmp_path / name
         make(p)
         before = p.read_bytes()
-        refused(invoke("amplitude", "--n", 4, *TINY, "--out", p, "--overwrite", "-q"),
+        one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", p, "--overwrite", "-q"),
                 "quadsmc replaces only what it can prove it wrote")
         assert p.read_bytes() == before, name
     # edited in place: its mtime moves, so it is no longer provably quadsmc's
@@ -98,14 +68,14 @@ def test_a_copy_of_a_result_is_the_users(tmp_path):
         fh.seek(0, 2)
         fh.write(b"")
     os.utime(r)
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", r, "--overwrite", "-q"), "changed after")
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", r, "--overwrite", "-q"), "changed after")
     # moved, hard-linked: its status changed after its record, so it is no longer
     # provably quadsmc's (quadsmc cannot tell a move from a restored copy)
     r2 = tmp_path / "r2.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", r2, "-q").exit_code == 0
     r3 = tmp_path / "r3.parquet"
     os.link(r2, r3)
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", r3, "--overwrite", "-q"), "hard link")
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", r3, "--overwrite", "-q"), "hard link")
     assert os.stat(r3).st_nlink == 2 and r2.exists()
 
 
@@ -126,7 +96,7 @@ def test_a_copy_restored_into_the_same_inode_is_the_users(tmp_path, monkeypatch)
     assert st.st_mtime_ns == os.stat(backup).st_mtime_ns
     assert "restored" in owned.file_problem(r) or st.st_ino != ino
     before = r.read_bytes()
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", r, "--overwrite", "-q"))
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", r, "--overwrite", "-q"))
     assert r.read_bytes() == before
 
 
@@ -163,18 +133,18 @@ def test_tune_out_never_writes_into_a_directory_quadsmc_did_not_make(tmp_path):
     outside = tmp_path / "precious.txt"
     outside.write_text("outside")
     (users / "validation.csv").symlink_to(outside)
-    before = tree(tmp_path)
-    refused(invoke("tune", tune_file, "--trials", 1, "--out", users, "--no-validate", "-q"),
+    before = snapshot(tmp_path)
+    one_line_refusal(invoke("tune", tune_file, "--trials", 1, "--out", users, "--no-validate", "-q"),
             "quadsmc writes only into a directory it made")
-    assert tree(tmp_path) == before
+    assert snapshot(tmp_path) == before
     # an empty directory is a user's too; a symbolic link as --out is refused
     (tmp_path / "empty").mkdir()
-    refused(invoke("tune", tune_file, "--trials", 1, "--out", tmp_path / "empty", "-q"),
+    one_line_refusal(invoke("tune", tune_file, "--trials", 1, "--out", tmp_path / "empty", "-q"),
             "has no quadsmc manifest")
     (tmp_path / "link").symlink_to(users)
-    refused(invoke("tune", tune_file, "--trials", 1, "--out", tmp_path / "link", "-q"),
+    one_line_refusal(invoke("tune", tune_file, "--trials", 1, "--out", tmp_path / "link", "-q"),
             "symbolic link")
-    assert tree(tmp_path) == {**before, "empty": "dir", "link": ("link", str(users))}
+    assert snapshot(tmp_path) == {**before, "empty": stat.S_IFDIR, "link": ("link", str(users))}
     assert not list(tmp_path.glob(".*quadsmc-lock"))
 
 
@@ -183,7 +153,7 @@ def test_the_lock_file_name_of_a_users_file_is_refused_never_truncated(tmp_path)
     lock = lock_path(out)
     assert lock.name == ".r.parquet.quadsmc-lock"
     lock.write_text("my notes")
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"),
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"),
             "exists and is not a quadsmc lock file")
     assert lock.read_text() == "my notes" and not out.exists()
     # the lock file names of earlier versions are users' files like any other
@@ -236,7 +206,7 @@ def test_a_killed_writers_temporary_files_are_removed_by_the_next_one(tmp_path):
                             text=True)
     tmp = Path(proc.stdout.readline().strip())
     assert tmp.exists() and owned.TEMP_PATTERN.fullmatch(tmp.name)
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"),
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"),
             "another quadsmc process is writing it")
     proc.kill()
     proc.wait(10)
@@ -258,7 +228,7 @@ def test_a_completed_resume_removes_only_quadsmcs_parts(tmp_path, small):
         res = run_sweep(d, out, chunk_size=4, resume=True)
     assert res.complete
     pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
-    assert tree(parts) == {"notes.txt": b"mine", "sub": "dir", "sub/deep.txt": b"mine too"}
+    assert snapshot(parts) == {"notes.txt": b"mine", "sub": stat.S_IFDIR, "sub/deep.txt": b"mine too"}
 
 
 def test_one_lock_covers_the_result_its_parts_and_its_figures(tmp_path):
@@ -270,13 +240,13 @@ def test_one_lock_covers_the_result_its_parts_and_its_figures(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "held"
-        before = tree(tmp_path)
+        before = snapshot(tmp_path)
         for args in (["simulate", "--out", tmp_path / "r.parquet.parts", "--overwrite", *TINY],
                      ["amplitude", "--n", 4, *TINY, "--out", out, "--overwrite"],
                      ["plot", out], ["report", out]):
-            refused(invoke(*args, "-q") if args[0] != "report" else invoke(*args),
+            one_line_refusal(invoke(*args, "-q") if args[0] != "report" else invoke(*args),
                     "another quadsmc process is writing it")
-        assert tree(tmp_path) == before
+        assert snapshot(tmp_path) == before
     finally:
         proc.kill()
         proc.wait(10)
@@ -363,7 +333,7 @@ def test_no_write_goes_through_a_symbolic_link(tmp_path):
                 "c-compare.csv": ["compare", "--n", 4, "--controllers", "do_ntsmc,pid", *TINY,
                                   "--out", r, "--overwrite", "-q"],
                 "c-report.html": ["report", r]}[name]
-        refused(invoke(*args), name)
+        one_line_refusal(invoke(*args), name)
         assert target.read_text() == "precious" and link.is_symlink()
         link.unlink()
 
@@ -375,9 +345,9 @@ def test_a_changed_compare_table_is_the_users(tmp_path):
     csv = tmp_path / "c-compare.csv"
     assert invoke(*args, "--overwrite").exit_code == 0       # its own table: replaced
     csv.write_text(csv.read_text() + "my,extra,row\n")
-    before = tree(tmp_path)
-    refused(invoke(*args, "--overwrite"), "is not the comparison table quadsmc made")
-    assert tree(tmp_path) == before
+    before = snapshot(tmp_path)
+    one_line_refusal(invoke(*args, "--overwrite"), "is not the comparison table quadsmc made")
+    assert snapshot(tmp_path) == before
 
 
 # ---------------------------------------------------------------------------
@@ -401,7 +371,7 @@ def test_a_copied_lock_record_removes_nothing(tmp_path):
                                 "since": "s", "command": "c",
                                 "temps": [live.name, "../" + outside.name, str(outside)]}))
     subprocess.run(["cp", "-a", str(a), str(b)], check=True)
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", b / "r.parquet", "-q"),
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", b / "r.parquet", "-q"),
             "is not a quadsmc lock file")
     assert (b / live.name).exists() and outside.exists()
     # the original record is the killed writer's own: it removes its temp, and nothing outside
@@ -409,16 +379,16 @@ def test_a_copied_lock_record_removes_nothing(tmp_path):
     assert not live.exists() and outside.read_bytes() == b"elsewhere"
 
 
-def test_an_empty_or_linked_file_at_the_locks_name_is_refused(tmp_path):
+def test_an_empty_or_linked_file_at_the_locks_name_is_one_line_refusal(tmp_path):
     out = tmp_path / "b.parquet"
     lock_path(out).touch()
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"), "not a quadsmc lock file")
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"), "not a quadsmc lock file")
     assert lock_path(out).exists()
     lock_path(out).unlink()
     victim = tmp_path / "victim"
     victim.write_text("")
     os.link(victim, lock_path(out))
-    refused(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"), "not a quadsmc lock file")
+    one_line_refusal(invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q"), "not a quadsmc lock file")
     assert victim.read_text() == "" and not out.exists()
 
 
@@ -499,14 +469,14 @@ def test_plot_checks_every_figure_before_writing_any(tmp_path):
     r = tmp_path / "a.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
     (tmp_path / "a-histograms.png").write_text("mine")
-    before = tree(tmp_path)
-    refused(invoke("plot", r, "-q"), "a-histograms.png: exists and carries no quadsmc write record")
-    assert tree(tmp_path) == before
+    before = snapshot(tmp_path)
+    one_line_refusal(invoke("plot", r, "-q"), "a-histograms.png: exists and carries no quadsmc write record")
+    assert snapshot(tmp_path) == before
 
 
 def test_names_too_long_for_what_quadsmc_derives_are_refused_first(tmp_path):
     r = invoke("amplitude", "--n", 4, *TINY, "--out", tmp_path / ("x" * 230 + ".parquet"), "-q")
-    refused(r, "bytes; at most 200")
+    one_line_refusal(r, "bytes; at most 200")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -528,7 +498,7 @@ def test_report_out_replaces_only_a_report(tmp_path):
     assert invoke("amplitude", "--n", 4, *TINY, "--out", tmp_path / "o.parquet", "-q").exit_code == 0
     os.rename(tmp_path / "o.parquet", other)      # a quadsmc result under a report's name
     before = other.read_bytes()
-    refused(invoke("report", r, "--out", other))
+    one_line_refusal(invoke("report", r, "--out", other))
     assert other.read_bytes() == before
     assert invoke("report", r, "--out", tmp_path / "rep.html").exit_code == 0
     assert invoke("report", r, "--out", tmp_path / "rep.html").exit_code == 0   # its own report

@@ -5,13 +5,13 @@ of those byte-identical, and ends with exit 0 or a one-line refusal (2).
 
 The fast tier draws a few dozen file-system states; ``--tier slow`` draws
 many more (the same test, a larger budget)."""
-import os
 import shutil
 import subprocess
 import tempfile
 from pathlib import Path
 
 import pytest
+from conftest import snapshot
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -97,21 +97,6 @@ def _make(path: Path, kind: str, art: dict, outside: Path) -> None:
             (path / "mine.txt").write_text("mine")
     elif kind == "copy-sim-dir":
         subprocess.run(["cp", "-a", str(art["sim"]), str(path)], check=True)
-
-
-def snapshot(root: Path) -> dict:
-    out = {}
-    for dirpath, dirs, files in os.walk(root):
-        for n in dirs + files:
-            p = Path(dirpath) / n
-            rel = str(p.relative_to(root))
-            if p.is_symlink():
-                out[rel] = ("link", os.readlink(p))
-            elif p.is_dir():
-                out[rel] = "dir"
-            else:
-                out[rel] = p.read_bytes()
-    return out
 
 
 state = st.dictionaries(st.sampled_from(NAMES), st.sampled_from(KINDS), max_size=5)

@@ -39,14 +39,15 @@ def test_plot_never_replaces_figures_unless_told(traj, tmp_path, monkeypatch):
     write a small PNG per name. Drawing the real 16 figures is checked by the
     next test (slow tier) and by test_cli's ``simulate --plot`` (fast tier),
     which goes through this method."""
-    from quadsmc import path_plots, plots
+    from quadsmc import owned, path_plots, plots
     png = b"\x89PNG" + bytes(2000)
 
     def stand_in(*names):
         def draw(frame, *a):
             out = []
-            for n in names:
-                (a[-1] / n).write_bytes(png)
+            for n in names:      # as save_figure writes: atomically, with a write token
+                with owned.OwnedWrite(a[-1] / n) as w:
+                    w.fh.write(png + w.token.encode())
                 out.append(a[-1] / n)
             return out
         return draw
@@ -63,9 +64,11 @@ def test_plot_never_replaces_figures_unless_told(traj, tmp_path, monkeypatch):
         traj.plot(out)
     assert {p: p.stat().st_mtime_ns for p in written} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]     # no temporary left
-    (out / "overview.png").write_bytes(b"old")
-    assert len(traj.plot(out, overwrite=True)) == len(written)
-    assert (out / "overview.png").read_bytes() == png
+    assert len(traj.plot(out, overwrite=True)) == len(written)       # its own: replaced
+    (out / "overview.png").write_bytes(b"old")     # now the user's: never replaced
+    with pytest.raises(UserError, match="overview.png: exists and carries no quadsmc write record"):
+        traj.plot(out, overwrite=True)
+    assert (out / "overview.png").read_bytes() == b"old"
 
 
 @pytest.mark.slow
