@@ -101,18 +101,25 @@ def test_a_copy_restored_into_the_same_inode_is_the_users(tmp_path, monkeypatch)
 
 
 def test_every_format_quadsmc_writes_carries_a_token_a_copy_does_not_match(tmp_path):
+    """Parquet (a merged result, a part, a trajectory), PNG and SVG (through
+    the one figure saver), HTML (test_report_out_replaces_only_a_report), the
+    manifests' JSON and TOML parameter files."""
+    import matplotlib.figure
+
+    from quadsmc import plots
+    from quadsmc.paramfile import write_params_file
     r = tmp_path / "c.parquet"
-    assert invoke("compare", "--n", 4, "--controllers", "do_ntsmc,pid", *TINY, "--out", r,
-                  "--plot", "--svg", "-q").exit_code == 0
-    assert invoke("report", r).exit_code == 0
-    assert invoke("simulate", "--out", tmp_path / "sim", *TINY, "--plot", "-q").exit_code == 0
+    assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
+    assert invoke("simulate", "--out", tmp_path / "sim", *TINY, "-q").exit_code == 0
+    fig = matplotlib.figure.Figure(figsize=(1, 1))
+    fig.add_subplot().plot([0, 1])
+    plots.save_figure(fig, tmp_path / "f", ("png", "svg"))
+    write_params_file(tmp_path / "best.toml", {"gain.*.L": 2.0})
     written = [p for p in tmp_path.iterdir() if p.is_file()]
     written += [p for p in (tmp_path / "sim").iterdir()]
     exts = {p.suffix for p in written}
-    assert {".parquet", ".png", ".svg", ".html", ".json"} <= exts, exts
+    assert {".parquet", ".png", ".svg", ".json", ".toml"} <= exts, exts
     for p in written:
-        if p.suffix == ".csv":
-            continue                      # no token: the table is checked against its result
         assert owned.file_problem(p) is None, p
         c = p.with_name("copy-" + p.name)
         shutil.copy2(p, c)
@@ -481,11 +488,20 @@ def test_names_too_long_for_what_quadsmc_derives_are_refused_first(tmp_path):
 
 
 def test_trajectory_plot_into_the_current_directory_and_not_into_a_file(tmp_path, monkeypatch):
+    import matplotlib.figure
+
     import quadsmc
+    from quadsmc import path_plots, plots
+
+    def one_figure(frame, *a):            # the drawing is another test's; the place is this one's
+        fig = matplotlib.figure.Figure(figsize=(1, 1))
+        return plots.save_figure(fig, a[-1] / "overview")
+    monkeypatch.setattr(plots, "trajectory_figures", one_figure)
+    monkeypatch.setattr(path_plots, "tracking_figures", lambda frame, out: [])
     traj = quadsmc.simulate({"sim.horizon": 0.05})
     monkeypatch.chdir(tmp_path)
     written = traj.plot(".")
-    assert written and all(p.parent == tmp_path for p in written)
+    assert [p.name for p in written] == ["overview.png"] and written[0].parent == tmp_path
     (tmp_path / "afile").write_text("x")
     with pytest.raises(UserError, match="exists and is not a directory"):
         traj.plot("afile")

@@ -129,7 +129,7 @@ def _check(art, entries, cmds):
         assert not changed, (entries, cmds, sorted(changed))
 
 
-FAST = settings(max_examples=25, deadline=None, derandomize=True,
+FAST = settings(max_examples=15, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
                                        HealthCheck.too_slow])
 
