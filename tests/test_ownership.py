@@ -36,6 +36,27 @@ def invoke(*args):
     return runner.invoke(app, [str(a) for a in args])
 
 
+@pytest.fixture
+def quick_figures(monkeypatch):
+    """Sweep figures stood in for by a tiny PNG each, written as quadsmc's
+    figure saver writes (atomically, with a write token): these tests are
+    about where figures go and what they may replace; drawing them is
+    test_results' and test_sweep's."""
+    from quadsmc import plots
+
+    def save(fig, path, fmt=("png",)):
+        plots._plt().close(fig)
+        out = []
+        for f in fmt:
+            p = Path(f"{path}.{f}")
+            plots.check_figure_target(p)
+            with owned.OwnedWrite(p) as w:
+                w.fh.write(b"\x89PNG\r\n\x1a\n" + w.token.encode())
+            out.append(p)
+        return out
+    monkeypatch.setattr(plots, "_save", save)
+
+
 @pytest.fixture(scope="module")
 def small():
     """A 12-sample study, its uninterrupted result in memory."""
@@ -325,7 +346,7 @@ def test_forged_complete_metadata_is_not_trusted(tmp_path, small):
 # ---------------------------------------------------------------------------
 # no write goes through a link
 # ---------------------------------------------------------------------------
-def test_no_write_goes_through_a_symbolic_link(tmp_path):
+def test_no_write_goes_through_a_symbolic_link(tmp_path, quick_figures):
     r = tmp_path / "c.parquet"
     assert invoke("compare", "--n", 4, "--controllers", "do_ntsmc,pid", *TINY, "--out", r,
                   "-q").exit_code == 0
@@ -472,7 +493,7 @@ def test_ctrl_c_before_any_chunk_leaves_nothing(tmp_path, small):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_plot_checks_every_figure_before_writing_any(tmp_path):
+def test_plot_checks_every_figure_before_writing_any(tmp_path, quick_figures):
     r = tmp_path / "a.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
     (tmp_path / "a-histograms.png").write_text("mine")
@@ -507,7 +528,7 @@ def test_trajectory_plot_into_the_current_directory_and_not_into_a_file(tmp_path
         traj.plot("afile")
 
 
-def test_report_out_replaces_only_a_report(tmp_path):
+def test_report_out_replaces_only_a_report(tmp_path, quick_figures):
     r = tmp_path / "r.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
     other = tmp_path / "other.html"

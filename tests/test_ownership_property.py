@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
+from quadsmc import owned, plots
 from quadsmc.cli import app
 from quadsmc.studies import amplitude
 from quadsmc.sweep import run_sweep
@@ -56,8 +57,10 @@ def artifacts(tmp_path_factory):
     """Genuine quadsmc files and directories, to be copied (as a user would)."""
     root = tmp_path_factory.mktemp("art")
     res = root / "q.parquet"
-    assert runner.invoke(app, ["amplitude", "--n", "4", *TINY, "--out", str(res), "--plot",
+    assert runner.invoke(app, ["amplitude", "--n", "4", *TINY, "--out", str(res),
                                "-q"]).exit_code == 0
+    import matplotlib.figure
+    plots.save_figure(matplotlib.figure.Figure(figsize=(1, 1)), root / "q-drivers")
     d = amplitude(n=8, seed=1, base={"sim.horizon": 0.05})
 
     def stop(todo, compute):
@@ -103,8 +106,23 @@ state = st.dictionaries(st.sampled_from(NAMES), st.sampled_from(KINDS), max_size
 commands = st.lists(st.sampled_from(sorted(COMMANDS)), min_size=1, max_size=3)
 
 
+def _quick_save(fig, path, fmt=("png",)):
+    """The sweep figures as tiny PNGs written as the figure saver writes them:
+    this property is about what may be replaced, not about drawing."""
+    plots._plt().close(fig)
+    out = []
+    for f in fmt:
+        p = Path(f"{path}.{f}")
+        plots.check_figure_target(p)
+        with owned.OwnedWrite(p) as w:
+            w.fh.write(b"\x89PNG\r\n\x1a\n" + w.token.encode())
+        out.append(p)
+    return out
+
+
 def _check(art, entries, cmds):
-    with tempfile.TemporaryDirectory() as top:
+    with tempfile.TemporaryDirectory() as top, pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plots, "_save", _quick_save)
         top = Path(top)
         w, outside = top / "w", top / "outside"
         w.mkdir()
