@@ -86,6 +86,55 @@ def _wait_for_parts(parts: Path, k: int, proc, timeout=90.0):
 # --------------------------------------------------------------------------
 # 1. two processes on one output
 # --------------------------------------------------------------------------
+def test_second_writer_and_resume_are_refused_while_the_first_runs_in_process(tmp_path):
+    """The fast tier's form of the next test: the first writer is a library
+    sweep in a thread of this process, held after its first chunk until the
+    two commands have been refused, then stopped part-way as Ctrl-C stops it."""
+    out = tmp_path / "c.parquet"
+    n = 4000
+    d = amplitude(n=n, seed=0, base={"sim.horizon": 0.05})
+    writing, refused, stopped = threading.Event(), threading.Event(), []
+
+    def held(todo, compute):
+        for i, (a, b) in enumerate(todo):
+            if i == 2:
+                writing.set()
+                assert refused.wait(120)
+                raise KeyboardInterrupt
+            yield a, b, compute(a, b)
+
+    def first():
+        try:
+            run_sweep(d, out, chunk_size=50, n_threads=1, executor=held)
+        except KeyboardInterrupt as exc:
+            stopped.append(exc)
+    t = threading.Thread(target=first)
+    t.start()
+    try:
+        assert writing.wait(120), "the first writer did not start"
+        common = ["amplitude", "--n", n, "--chunk-size", 50, "--threads", 1, "-q", *TINY,
+                  "--out", out]
+        for args in ([*common, "--seed", 1, "--overwrite"], [*common, "--resume"]):
+            r = invoke(*args)
+            assert r.exit_code == 2, r.output
+            lines = r.stderr.strip().splitlines()
+            assert len(lines) == 1 and "another quadsmc process is writing it" in lines[0], r.stderr
+            assert f"pid {os.getpid()}" in lines[0]
+        assert t.is_alive(), "the first writer ended before the others were refused"
+    finally:
+        refused.set()
+        t.join(120)
+    assert stopped, "the first writer was not stopped part-way"
+    df, meta = results.read_results(out)     # only the first study's rows, each once
+    assert meta["seed"] == 0 and meta["complete"] is False and 0 < len(df) < n
+    ids = df["sample_id"].to_numpy()
+    assert len(set(ids)) == len(ids) and meta["n_done"] == len(ids)
+    plan = d.varied_values()
+    np.testing.assert_array_equal(df["dist.roll.amplitude"], plan["dist.roll.amplitude"][ids])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.parquet", "c.parquet.parts"]
+
+
+@pytest.mark.slow
 def test_second_writer_and_resume_are_refused_while_the_first_runs(tmp_path):
     out = tmp_path / "c.parquet"
     n = 4000          # about 6 s of work on one thread: it outlives the two refusals

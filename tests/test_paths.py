@@ -72,6 +72,21 @@ def used(monkeypatch):
     monkeypatch.delenv("QUADSMC_OPTION_LOOPS", raising=False)
 
 
+def test_a_wider_mask_gives_the_same_bits_on_the_paper_path(used):
+    """The fast tier's form of the next test: rows that need no option loop,
+    on their own mask (the paper path's specialisation, which the amplitude
+    study's warm-up in test_warm.py compiles too) and on the one with every
+    loop, swept and traced: identical metrics and traces, NaN-aware."""
+    rows = np.concatenate([_row({"dist.roll.amplitude": 2.0}), _row(NONE[1]),
+                           _row({"control.kind": "ntsmc_no_observer", "dist.alt.amplitude": 1.0})])
+    assert B.path_names(B.table_paths(rows)) == ()
+    own = run_table(rows, trace_rows=[1])
+    wide = run_table(rows, trace_rows=[1], paths=ALL)
+    assert np.array_equal(own.metrics, wide.metrics, equal_nan=True)
+    assert np.array_equal(own.traces[1], wide.traces[1], equal_nan=True)
+
+
+@pytest.mark.slow
 def test_a_wider_mask_gives_the_same_bits(used):
     """compare's rows on compare's own mask (BASELINE: one specialisation
     more for the session) and on the one with every loop, swept and traced:

@@ -214,14 +214,14 @@ def test_parquet_schema_units_and_recipe(tmp_path):
 # --------------------------------------------------------------------------
 # commands
 # --------------------------------------------------------------------------
-def test_amplitude_command_writes_summary_and_plots(tmp_path):
+def test_amplitude_command_writes_summary_and_plots(tmp_path, figures):
     out = tmp_path / "amp.parquet"
     r = invoke("amplitude", "--n", 16, "--set", "sim.horizon=0.5", "--out", out, "--plot")
     assert r.exit_code == 0, r.output
     df = pd.read_parquet(out)
     assert len(df) == 16 and df["dist.roll.amplitude"].between(0, 10).all()
     assert "success" in r.output and str(out) in r.output
-    pngs = list(tmp_path.glob("amp-*.png"))
+    pngs = figures.made(tmp_path, "amp-*.png")
     assert len(pngs) >= 6
 
 
