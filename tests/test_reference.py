@@ -159,7 +159,9 @@ TWO_SECONDS = {
 @pytest.fixture(scope="module")
 def two_seconds(run_kernel):
     """name -> (kernel traces (N, 2001, N_TRACE), reference output) of each
-    :data:`TWO_SECONDS` table. Each implementation runs the 35 rows as one
+    :data:`TWO_SECONDS` table, for the slow tier's 2 s tests below (2000
+    reference steps, about 8 s; their fast forms are the shorter agreements:
+    test_random_smooth_batch, 1 s at RTOL, and test_paper_defaults_before_chattering). Each implementation runs the 35 rows as one
     table: the reference's cost is per step (2000 of them), nearly whatever
     the row count, and a row's numbers do not depend on the rows beside it
     (test_batch.py for the kernel, test_per_row_options_in_one_batch for the
@@ -181,12 +183,14 @@ def smooth_2000(two_seconds):
     return kernel[0], out
 
 
+@pytest.mark.slow
 def test_smooth_2000_steps(smooth_2000):
     kernel, out = smooth_2000
     assert kernel.shape[0] == 2001
     assert_traces_close(kernel, reference_traces(out)[0], RTOL, "tanh/model, 2000 steps")
 
 
+@pytest.mark.slow
 def test_smooth_final_state_is_the_last_record(smooth_2000):
     _, out = smooth_2000
     np.testing.assert_array_equal(out["final_state"][0], out["state"][0, -1])
@@ -227,6 +231,7 @@ def test_paper_defaults_before_chattering(run_kernel):
     assert_traces_close(kernel, reference_traces(out)[0], 1e-10, "paper defaults, 150 steps")
 
 
+@pytest.mark.slow
 def test_sign_switching_at_2s_agrees_to_1e5(two_seconds):
     """The paper's sign switching (with the model derivative of d̂): every
     plant state at t = 2 s agrees to 1e-5.
@@ -245,6 +250,7 @@ def test_sign_switching_at_2s_agrees_to_1e5(two_seconds):
                                err_msg="plant state at t = 2 s")
 
 
+@pytest.mark.slow
 def test_paper_defaults_at_2s_within_rounding_envelope(two_seconds):
     """At t = 2 s every plant state agrees within the kernel's own rounding
     envelope: 33 runs whose z(0) differ by at most 16 ulp (2.8e-14 m).
