@@ -39,6 +39,15 @@ def test_quick_start_commands_are_the_ones_ci_runs():
     assert tests.strip() in ci.splitlines()
 
 
+def test_ci_runs_the_slow_tier_after_the_readme_command():
+    """.ci/run: the README's test command (the fast tier) first, then the slow
+    tier, each a line of its own (set -e stops the run on a failure of either)."""
+    tests = _blocks("sh")[1].strip()
+    lines = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert lines.index(tests) < lines.index(".venv/bin/python -m pytest -q --tier slow")
+    assert "set -euo pipefail" in lines
+
+
 def test_parameter_count_is_the_real_one():
     counts = {int(n) for n in re.findall(r"lists all (\d+)", README)}
     assert counts == {len(params.SPECS)}
