@@ -98,6 +98,33 @@ def stop_after(k):
     return ex
 
 
+def quick_save(fig, path, fmt=("png",)):
+    """A stand-in for quadsmc.plots._save: a tiny PNG per format, written as
+    the figure saver writes (atomically, with a write token), for tests about
+    where figures go and what they may replace, not about drawing them."""
+    from pathlib import Path
+
+    from quadsmc import owned, plots
+    plots._plt().close(fig)
+    out = []
+    for f in fmt:
+        p = Path(f"{path}.{f}")
+        plots.check_figure_target(p)
+        with owned.OwnedWrite(p) as w:
+            w.fh.write(b"\x89PNG\r\n\x1a\n" + w.token.encode())
+        out.append(p)
+    return out
+
+
+def interrupted(defn, out, chunk_size, k):
+    """Run ``defn`` into ``out`` and interrupt it before chunk ``k``; its
+    parts directory."""
+    from quadsmc.sweep import parts_dir, run_sweep
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(defn, out, chunk_size=chunk_size, executor=stop_after(k))
+    return parts_dir(out)
+
+
 def trace_col(name):
     return L.TRACE_NAMES.index(name)
 

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from conftest import one_line_refusal, snapshot, stop_after
+from conftest import interrupted, one_line_refusal, quick_save, snapshot, stop_after
 from typer.testing import CliRunner
 
 from quadsmc import UserError, owned, results
@@ -38,23 +38,9 @@ def invoke(*args):
 
 @pytest.fixture
 def quick_figures(monkeypatch):
-    """Sweep figures stood in for by a tiny PNG each, written as quadsmc's
-    figure saver writes (atomically, with a write token): these tests are
-    about where figures go and what they may replace; drawing them is
-    test_results' and test_sweep's."""
+    """Sweep figures stood in for by tiny tokened PNGs (conftest.quick_save)."""
     from quadsmc import plots
-
-    def save(fig, path, fmt=("png",)):
-        plots._plt().close(fig)
-        out = []
-        for f in fmt:
-            p = Path(f"{path}.{f}")
-            plots.check_figure_target(p)
-            with owned.OwnedWrite(p) as w:
-                w.fh.write(b"\x89PNG\r\n\x1a\n" + w.token.encode())
-            out.append(p)
-        return out
-    monkeypatch.setattr(plots, "_save", save)
+    monkeypatch.setattr(plots, "_save", quick_save)
 
 
 @pytest.fixture(scope="module")
@@ -246,9 +232,7 @@ def test_a_killed_writers_temporary_files_are_removed_by_the_next_one(tmp_path):
 def test_a_completed_resume_removes_only_quadsmcs_parts(tmp_path, small):
     d, ref = small
     out = tmp_path / "r.parquet"
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(d, out, chunk_size=4, executor=stop_after(1))
-    parts = tmp_path / "r.parquet.parts"
+    parts = interrupted(d, out, 4, 1)
     (parts / "notes.txt").write_text("mine")
     (parts / "sub").mkdir()
     (parts / "sub" / "deep.txt").write_text("mine too")
@@ -310,9 +294,7 @@ def test_a_part_with_flipped_bytes_is_never_merged(tmp_path, small):
 def test_summarize_of_a_parts_directory_counts_what_is_there(tmp_path, small):
     d, _ = small
     out = tmp_path / "r.parquet"
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
-    parts = tmp_path / "r.parquet.parts"
+    parts = interrupted(d, out, 4, 2)
     # a duplicate of a part under another range's name, and a part copied in from elsewhere
     shutil.copy2(parts / "part-000000000-000000004.parquet", parts / "part-000000008-000000012.parquet")
     r = invoke("summarize", parts)
@@ -441,9 +423,7 @@ def test_a_file_that_appears_at_the_output_during_a_run_is_not_replaced(tmp_path
 def test_a_damaged_part_is_set_aside_without_replacing_a_file(tmp_path, small):
     d, ref = small
     out = tmp_path / "r.parquet"
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
-    parts = tmp_path / "r.parquet.parts"
+    parts = interrupted(d, out, 4, 2)
     (parts / "part-000000000-000000004.parquet.damaged").write_text("my notes")
     part = parts / "part-000000000-000000004.parquet"
     data = bytearray(part.read_bytes())
@@ -475,9 +455,7 @@ def test_a_journal_names_nothing_outside_its_directory(tmp_path, small):
 def test_a_fifo_journal_or_claim_lock_does_not_hang(tmp_path, small):
     d, _ = small
     out = tmp_path / "r.parquet"
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(d, out, chunk_size=4, executor=stop_after(2))
-    parts = tmp_path / "r.parquet.parts"
+    parts = interrupted(d, out, 4, 2)
     (parts / "_quadsmc.log").unlink()
     os.mkfifo(parts / "_quadsmc.log")
     r = invoke("summarize", parts)

@@ -11,12 +11,12 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from conftest import snapshot
+from conftest import quick_save, snapshot
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from quadsmc import owned, plots
+from quadsmc import plots
 from quadsmc.cli import app
 from quadsmc.studies import amplitude
 from quadsmc.sweep import run_sweep
@@ -106,23 +106,9 @@ state = st.dictionaries(st.sampled_from(NAMES), st.sampled_from(KINDS), max_size
 commands = st.lists(st.sampled_from(sorted(COMMANDS)), min_size=1, max_size=3)
 
 
-def _quick_save(fig, path, fmt=("png",)):
-    """The sweep figures as tiny PNGs written as the figure saver writes them:
-    this property is about what may be replaced, not about drawing."""
-    plots._plt().close(fig)
-    out = []
-    for f in fmt:
-        p = Path(f"{path}.{f}")
-        plots.check_figure_target(p)
-        with owned.OwnedWrite(p) as w:
-            w.fh.write(b"\x89PNG\r\n\x1a\n" + w.token.encode())
-        out.append(p)
-    return out
-
-
 def _check(art, entries, cmds):
     with tempfile.TemporaryDirectory() as top, pytest.MonkeyPatch.context() as mp:
-        mp.setattr(plots, "_save", _quick_save)
+        mp.setattr(plots, "_save", quick_save)
         top = Path(top)
         w, outside = top / "w", top / "outside"
         w.mkdir()
