@@ -55,9 +55,26 @@ def _tolerant_streams() -> None:
             stream.reconfigure(errors="backslashreplace")
 
 
+#: the warnings a command raised, said as one line each when it ends, unless it
+#: ends in a refusal: then its one ``error:`` line is all it says
+_HELD_WARNINGS: list[str] = []
+
+
 def _warning_line(message, category, filename, lineno, file=None, line=None):
-    """Any warning as one line on stderr."""
-    sys.stderr.write(f"warning: {_one_line(message)}\n")
+    """Any warning as one line on stderr, once the command ends."""
+    _HELD_WARNINGS.append(f"warning: {_one_line(message)}")
+
+
+def _flush_warnings() -> None:
+    for w in _HELD_WARNINGS:
+        sys.stderr.write(w + "\n")
+    _HELD_WARNINGS.clear()
+
+
+def _refusal(line: str) -> None:
+    """A refusal's one line on stderr; the command's held warnings are dropped."""
+    _HELD_WARNINGS.clear()
+    typer.echo(line, err=True)
 
 
 #: ``time.monotonic()`` when the running command started: a time limit the
@@ -179,6 +196,7 @@ class OneLineGroup(TyperGroup):
         # not announced by NumPy: it would be a second line
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.showwarning = _warning_line
+            _HELD_WARNINGS.clear()
             try:
                 rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
             except _cx.NoArgsIsHelpError as exc:
@@ -188,9 +206,11 @@ class OneLineGroup(TyperGroup):
                 cmd = exc.ctx.command_path if exc.ctx is not None else "quadsweep"
                 # Typer converts values with pydantic, whose messages start "Value error, "
                 msg = _one_line(exc.format_message()).replace("Value error, ", "")
+                _HELD_WARNINGS.clear()
                 _echo(f"error: {msg} (see '{cmd} --help')", err=True)
                 sys.exit(EXIT_USAGE)
             except _cx.ClickException as exc:
+                _HELD_WARNINGS.clear()
                 _echo(f"error: {_one_line(exc.format_message())}", err=True)
                 sys.exit(exc.exit_code)
             except typer.Abort as exc:
@@ -201,6 +221,8 @@ class OneLineGroup(TyperGroup):
                     sys.exit(interrupt_code(cause))
                 _echo("aborted", err=True)
                 sys.exit(EXIT_BUG)
+            finally:
+                _flush_warnings()
         sys.exit(rv if isinstance(rv, int) else EXIT_OK)
 
 
@@ -359,21 +381,21 @@ def user_errors(func):
             check_text_arguments(kwargs)
             return func(*args, **kwargs)
         except QuadsmcError as exc:
-            typer.echo(f"error: {_one_line(exc)}", err=True)
+            _refusal(f"error: {_one_line(exc)}")
             raise typer.Exit(2) from None
         except OSError as exc:
             if exc.errno == errno.EPIPE:
                 raise            # a closed pipe (| head): Click exits quietly
             from .errors import disk_reason
             where = f"{exc.filename}: " if exc.filename else ""
-            typer.echo(f"error: {where}{_one_line(disk_reason(exc))}", err=True)
+            _refusal(f"error: {where}{_one_line(disk_reason(exc))}")
             raise typer.Exit(2) from None
         except MemoryError as exc:
             # numpy, pandas or Arrow could not allocate (ulimit -v, a small machine)
             what = _one_line(exc)[:160] or "an allocation failed"
-            typer.echo(f"error: out of memory: this run needs more memory than the process may "
+            _refusal(f"error: out of memory: this run needs more memory than the process may "
                        f"use ({what}); make it smaller (fewer samples or points, a larger "
-                       "--every) or raise the limit", err=True)
+                       "--every) or raise the limit")
             raise typer.Exit(2) from None
     return wrapper
 
