@@ -32,7 +32,6 @@ from pathlib import Path
 from . import nesting, owned
 from .errors import UserError
 
-MARKER = owned.MANIFEST
 #: the longest output name: a file system's 255 bytes less what quadsmc adds
 #: for its lock, its parts directory and its temporary files
 MAX_NAME_BYTES = 200

@@ -256,7 +256,7 @@ def file_problem(path) -> str | None:
     return None
 
 
-def sha256_of(path, size_limit: int | None = None) -> str:
+def sha256_of(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):

@@ -51,16 +51,7 @@ from .params import (
     resolve,
     validate_table,
 )
-from .store import (  # noqa: F401
-    DAMAGED,
-    PartsState,
-    done_ranges,
-    missing_ranges,
-    part_name,
-    part_problem,
-    parts_state,
-    pending_chunks,
-)
+from .store import DAMAGED, done_ranges, part_name, parts_state, pending_chunks
 
 __all__ = ["Grid", "Uniform", "Normal", "LogUniform", "LatinHypercube", "Sobol", "Halton",
            "SweepDef", "plan_points",
