@@ -35,7 +35,7 @@ _SNIPPET = r"""
 import json, sys, time
 import numpy as np
 import numba
-from quadsmc.params import make_table
+from quadsmc.scenario.params import make_table
 from quadsmc.core import layout as L
 from quadsmc.core.blocked import run_batch_blocked
 n, horizon, threads, repeats = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])

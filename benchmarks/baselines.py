@@ -10,7 +10,7 @@ classic RK4, dt = 1 ms, control held over each step):
 * ``traced``  — :func:`quadsmc.core.blocked.run_traced`, its one-lane form
   that records trajectories (one lane per sample, one step per call; here it
   records steps 0 and N only, which gives the final state the checks use);
-* ``numpy``   — :func:`quadsmc.reference.simulate`, a plain NumPy batch RK4
+* ``numpy``   — :func:`quadsmc.oracle.simulate`, a plain NumPy batch RK4
   vectorised over samples (records only the first and last step);
 * ``scipy``   — per sample, the control updated every dt by the reference's
   own law, allocation and rotor map (no noise, lag or delay: the benchmark
@@ -32,8 +32,8 @@ import time
 import numpy as np
 
 from quadsmc.core import layout as L
-from quadsmc.params import column, make_table
-from quadsmc.simulate import n_steps_of as _steps_per_row
+from quadsmc.engine.runner import n_steps_of as _steps_per_row
+from quadsmc.scenario.params import column, make_table
 
 # --------------------------------------------------------------------------
 # the workload
@@ -151,7 +151,7 @@ def _best_of(repeats: int, make, call):
     return best, peak, outs
 
 
-#: how the sweep driver runs on several threads (quadsmc/_threads.py)
+#: how the sweep driver runs on several threads (quadsmc/engine/threads.py)
 THREADS = "Python threads over nogil kernels"
 
 
@@ -237,8 +237,8 @@ def cold_compile_seconds(which: str = "blocked") -> float:
 # NumPy: the reference, vectorised over samples
 # --------------------------------------------------------------------------
 def run_numpy(table: np.ndarray, n_check: int, note: str = "") -> dict:
-    """Time :func:`quadsmc.reference.simulate` (records at steps 0 and N only)."""
-    from quadsmc import reference
+    """Time :func:`quadsmc.oracle.simulate` (records at steps 0 and N only)."""
+    from quadsmc import oracle as reference
     n, n_steps = table.shape[0], n_steps_of(table)
     reference.simulate(table[:2], n_steps=2)      # first-call imports, outside the timing
     with PeakMemory() as mem:
@@ -258,7 +258,7 @@ def run_scipy(table: np.ndarray, rtol: float = 1e-10, atol: float = 1e-12) -> di
     reference's 28-state right-hand side with U and Ωr held."""
     from scipy.integrate import solve_ivp
 
-    from quadsmc import reference
+    from quadsmc import oracle as reference
     n, n_steps = table.shape[0], n_steps_of(table)
     dt = float(table[0, column("sim.dt")])
     finals = []
@@ -302,7 +302,7 @@ def jax_closed_loop(n_steps: int, dt: float):
 
     A third transcription of SPEC §1–5, per sample (scalars and per-channel
     (4,) vectors), vmapped over rows and scanned over steps; the conventions
-    are those of :mod:`quadsmc.reference` (Ωr of the previous step in the law,
+    are those of :mod:`quadsmc.oracle` (Ωr of the previous step in the law,
     t_n = n·dt, disturbances at the RK4 stage times, general powers).
     """
     import jax

@@ -8,7 +8,7 @@
 ``--env`` settings added. Each measurement is one fresh process, whole wall
 (start-up included), with an empty ``NUMBA_CACHE_DIR`` of its own, so it
 compiles everything its job needs (the core-source stamp of
-``quadsmc/_cache.py`` lives in that directory too, so it starts empty as
+``quadsmc/engine/cache.py`` lives in that directory too, so it starts empty as
 well). The jobs (:data:`JOBS`): ``warmup`` and ``warmup-compare``
 (``quadsweep warmup [compare]``: the compile alone), ``amplitude`` and
 ``compare`` (``quadsweep amplitude --n 200``, ``compare --n 50``: a study's

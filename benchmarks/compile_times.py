@@ -3,7 +3,7 @@
     python -m benchmarks.compile_times [--paths all | BASELINE,LAG | ""]
         [--json PATH]
 
-A fresh process with an empty ``NUMBA_CACHE_DIR`` runs ``quadsmc.warm.warm`` for the option-path
+A fresh process with an empty ``NUMBA_CACHE_DIR`` runs ``quadsmc.engine.warmup.warm`` for the option-path
 mask (``--paths``: ``all``, a comma-separated list of ``layout.BLOCK_PATHS``
 names, or ``""`` for the paper scenario's) while a listener on numba's
 ``numba:compile`` events times each compile, inclusive and exclusive of the
@@ -26,7 +26,7 @@ _SNIPPET = r"""
 import json, sys, time
 from numba.core import event
 from quadsmc.core import layout as L
-from quadsmc.warm import warm
+from quadsmc.engine.warmup import warm
 arg = sys.argv[1]
 if arg == "all":
     mask = (True,) * L.N_PATHS

@@ -25,9 +25,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
 
-    from quadsmc.dask_backend import DaskExecutor
-    from quadsmc.studies import amplitude
-    from quadsmc.sweep import run_sweep, sweep
+    from quadsmc.study.builtin import amplitude
+    from quadsmc.study.cluster import DaskExecutor
+    from quadsmc.study.sweep import run_sweep, sweep
 
     base = {"sim.horizon": args.horizon}
     rows = []

@@ -46,7 +46,7 @@ import json, sys, time
 opts = json.loads(sys.argv[1])
 import numpy as np
 import quadsmc
-from quadsmc.params import make_table
+from quadsmc.scenario.params import make_table
 out = {}
 if sys.argv[2] == "all":
     rows = [make_table(1, {"sim.horizon": 1e-3, **o}) for o in opts]

@@ -37,7 +37,7 @@ import numba
 import numpy as np
 from quadsmc.core import blocked as B
 from quadsmc.core import layout as L
-from quadsmc.params import make_table
+from quadsmc.scenario.params import make_table
 
 calls, only = int(sys.argv[1]), json.loads(sys.argv[2])
 numba.set_num_threads(1)

@@ -61,7 +61,7 @@ OPTIONS = (
 def table_of(n: int, horizon: float, overrides: dict, seed: int = 2018) -> np.ndarray:
     """The paper scenario, phases U(−π, π) per sample and channel, plus ``overrides``."""
     from quadsmc.core import layout as L
-    from quadsmc.params import make_table
+    from quadsmc.scenario.params import make_table
     over = {"sim.horizon": horizon}
     for k, ch in enumerate(L.CHANNELS):
         over[f"dist.{ch}.phase"] = np.random.default_rng([seed, k, 1]).uniform(-np.pi, np.pi, n)

@@ -42,8 +42,9 @@ def _study() -> dict:
 
     import numpy as np
 
-    from quadsmc import run_table, studies
+    from quadsmc import run_table
     from quadsmc.core import layout as L
+    from quadsmc.study import builtin as studies
     defn = studies.amplitude(5000)
     table = defn.table(defn.varied_values(), 0, defn.n_total, defn.base_row(), validate=False)
     run_table(table[:16])

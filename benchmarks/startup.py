@@ -45,9 +45,9 @@ import sys, time, json, tempfile, pathlib
 t0 = time.perf_counter()
 import quadsmc.cli
 t1 = time.perf_counter()
-from quadsmc import results
-from quadsmc.params import Scenario
-from quadsmc.simulate import simulate
+from quadsmc.results import summary as results
+from quadsmc.scenario.params import Scenario
+from quadsmc.engine.runner import simulate
 t2 = time.perf_counter()
 s = Scenario.from_assignments(["sim.horizon=0.1"])
 t3 = time.perf_counter()

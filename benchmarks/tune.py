@@ -49,7 +49,7 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
 
     import quadsmc
-    from quadsmc.tune import TuneDef, run_tune
+    from quadsmc.tuning.tune import TuneDef, run_tune
 
     quadsmc.run_table(quadsmc.make_table(2, {"sim.horizon": 0.01}))   # kernel loaded once
     tdef = TuneDef.from_dict(definition(args.n, args.horizon, args.trials))

@@ -9,34 +9,33 @@ The public API, re-exported explicitly::
     res = quadsmc.run_table(table)
     df = quadsmc.run(pd.DataFrame({"gain.*.L": [1.0, 2.0, 4.0]}))   # parameters in, results out
 """
-__version__ = "0.1.0"
-
 import os as _os
 
-from . import _env
+import quadsmc.settings as _env
+from quadsmc._version import __version__
 
 _env.check()            # QUADSMC_* and NUMBA_* values: one line, before numba reads them
 
-from ._cpu import prefer_wide_vectors as _prefer_wide_vectors  # noqa: E402
+from quadsmc.engine.cpu import prefer_wide_vectors as _prefer_wide_vectors  # noqa: E402
 
 _prefer_wide_vectors()  # before numba is imported: 512-bit vectors where the CPU has them
 _env.import_numba()     # a NUMBA_* value numba cannot parse: one line, not a warning
 
-from ._cache import drop_stale_kernel_cache as _drop_stale_kernel_cache  # noqa: E402
+from quadsmc.engine.cache import drop_stale_kernel_cache as _drop_stale_kernel_cache  # noqa: E402
 
 if _os.environ.get("QUADSMC_NO_JIT", "") in ("", "0"):
     _drop_stale_kernel_cache()
 
-from ._threads import install as _install_threads  # noqa: E402
+from quadsmc.engine.threads import install as _install_threads  # noqa: E402
 
 _install_threads()   # the sweep driver's worker threads (the core imports no threading)
 
-from .errors import ParameterError, QuadsmcError, UserError
-from .frames import run
-from .params import PARAM_NAMES, SPECS, Scenario, make_table
-from .results import units
-from .simulate import RunResult, Status, Trajectory, run_table, simulate
-from .sweep import sweep  # the function; the module stays importable as quadsmc.sweep
+from quadsmc.engine.runner import RunResult, Status, Trajectory, run_table, simulate
+from quadsmc.errors import ParameterError, QuadsmcError, UserError
+from quadsmc.results.files import units
+from quadsmc.scenario.params import PARAM_NAMES, SPECS, Scenario, make_table
+from quadsmc.study.frames import run
+from quadsmc.study.sweep import sweep
 
 __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",

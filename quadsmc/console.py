@@ -57,7 +57,7 @@ def table(columns: Sequence[str], rows: Sequence[Sequence[str]], *,
 
 
 def notice(quiet: bool):
-    """The compile notice for :func:`quadsmc.warm.warm`: a spinner on a
+    """The compile notice for :func:`quadsmc.engine.warmup.warm`: a spinner on a
     terminal, one plain line on stderr otherwise, nothing when ``quiet``."""
     if quiet:
         return None

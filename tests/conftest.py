@@ -1,7 +1,7 @@
 """Shared fixtures. The kernel is compiled (or loaded from numba's cache) once
 per session by the first test that runs it; nothing here re-jits per test.
 
-The suite runs with ``QUADSMC_OPTION_LOOPS=all`` (quadsmc/simulate.py): its
+The suite runs with ``QUADSMC_OPTION_LOOPS=all`` (quadsmc/engine/runner.py): its
 tests move every parameter, and one specialisation with every option loop
 compiles once, where the default (per table, only the loops it uses) would
 compile one for each of the ~30 sets of options the tests use. The default
@@ -99,12 +99,13 @@ def stop_after(k):
 
 
 def quick_save(fig, path, fmt=("png",)):
-    """A stand-in for quadsmc.plots._save: a tiny PNG per format, written as
+    """A stand-in for quadsmc.figures.plots._save: a tiny PNG per format, written as
     the figure saver writes (atomically, with a write token), for tests about
     where figures go and what they may replace, not about drawing them."""
     from pathlib import Path
 
-    from quadsmc import owned, plots
+    from quadsmc.figures import plots
+    from quadsmc.files import owned
     plots._plt().close(fig)
     out = []
     for f in fmt:
@@ -119,7 +120,7 @@ def quick_save(fig, path, fmt=("png",)):
 def interrupted(defn, out, chunk_size, k):
     """Run ``defn`` into ``out`` and interrupt it before chunk ``k``; its
     parts directory."""
-    from quadsmc.sweep import parts_dir, run_sweep
+    from quadsmc.study.sweep import parts_dir, run_sweep
     with pytest.raises(KeyboardInterrupt):
         run_sweep(defn, out, chunk_size=chunk_size, executor=stop_after(k))
     return parts_dir(out)
@@ -135,7 +136,7 @@ def rng():
 
 
 class FigureLog:
-    """The sweep figures (quadsmc.plots._save) a test made, in either tier."""
+    """The sweep figures (quadsmc.figures.plots._save) a test made, in either tier."""
 
     def __init__(self, rendered):
         self.rendered = rendered
@@ -162,7 +163,8 @@ def figures(request, monkeypatch):
     tests that do not take this fixture (test_sweep, test_results, test_cli)."""
     from pathlib import Path
 
-    from quadsmc import owned, plots
+    from quadsmc.figures import plots
+    from quadsmc.files import owned
     log = FigureLog(request.param)
     real = plots._save
 

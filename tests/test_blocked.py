@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 from conftest import SESSION_PATHS
 
-from quadsmc import reference
+from quadsmc import oracle as reference
 from quadsmc.core import layout as L
 from quadsmc.core.blocked import LANES, N_PATHS, run_batch_blocked, run_traced
 from quadsmc.core.fmath import TRIG_LIMIT
-from quadsmc.params import make_table
+from quadsmc.scenario.params import make_table
 
 SMOOTH = {"control.switching": "tanh", "control.derivative": "model"}
 

@@ -8,10 +8,11 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from quadsmc import catalog, sweep
+from quadsmc import sweep
 from quadsmc.cli import app
-from quadsmc.studies import amplitude
-from quadsmc.sweep import SweepDef
+from quadsmc.study import catalog
+from quadsmc.study.builtin import amplitude
+from quadsmc.study.definition import SweepDef
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "sweeps"
@@ -148,7 +149,7 @@ def test_pyproject_lists_every_package_and_maps_sweeps():
 
 
 def test_tune_takes_the_shipped_definition_by_name():
-    from quadsmc.tune import TuneDef
+    from quadsmc.tuning.tune import TuneDef
     by_name = TuneDef.load("tune")
     by_file = TuneDef.from_toml(SWEEPS / "tune.toml")
     assert by_name.name == by_file.name == "tune"

@@ -17,8 +17,8 @@ import pytest
 import typer.main
 from typer.testing import CliRunner
 
-from quadsmc import results
-from quadsmc.cli import EXAMPLES, _fmt, _fmt_pct, app
+import quadsmc.results.files as result_files
+from quadsmc.cli.commands import EXAMPLES, _fmt, _fmt_pct, app
 from quadsmc.core import layout as L
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -278,7 +278,7 @@ def _interrupt_run_table(monkeypatch, after, exc):
     """Every run_table call after the first ``after`` raises ``exc``: the
     KeyboardInterrupt that Ctrl-C raises in the main thread (or the CLI's
     SIGTERM handler's Terminated) arriving while a chunk or a run computes."""
-    simulate = sys.modules["quadsmc.simulate"]     # the module (quadsmc.simulate is a function)
+    simulate = sys.modules["quadsmc.engine.runner"]     # the module (quadsmc.engine.runner is a function)
     real, calls = simulate.run_table, [0]
 
     def run_table(*a, **kw):
@@ -295,14 +295,14 @@ def test_interrupts_in_process_exit_130_or_143_and_leave_a_sound_partial_result(
     KeyboardInterrupt and SIGTERM's Terminated raised mid-sweep and mid-run,
     through the whole command in this process. (That the signals become these
     exceptions is what the slow tier's real processes add.)"""
-    from quadsmc.cli import Terminated
+    from quadsmc.cli.commands import Terminated
     n = 400
     out = tmp_path / "c.parquet"
     _interrupt_run_table(monkeypatch, 3, KeyboardInterrupt)
     r = invoke("amplitude", "--n", n, "--chunk-size", 50, "--threads", 1, *TINY, "--out", out)
     assert r.exit_code == 130, r.output
     assert "Traceback" not in r.output and "rerun with --resume" in r.stderr
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] is False and 0 < len(df) == meta["n_done"] < n
     parts = tmp_path / "c.parquet.parts"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.parquet", "c.parquet.parts"]
@@ -317,7 +317,7 @@ def test_interrupts_in_process_exit_130_or_143_and_leave_a_sound_partial_result(
     r = invoke("amplitude", "--n", n, "--chunk-size", 50, "--threads", 1, "-q", *TINY,
                "--out", term)
     assert r.exit_code == 143, r.output
-    assert results.read_meta(term)["complete"] is False
+    assert result_files.read_meta(term)["complete"] is False
 
     monkeypatch.undo()
     sim = tmp_path / "s"
@@ -355,7 +355,7 @@ def test_ctrl_c_exits_130_and_leaves_a_sound_partial_result(tmp_path):
     assert "Traceback" not in err and "rerun with --resume" in err
     # nothing half-written: the merged file is readable and says it is
     # incomplete, every part is whole, no temporary file or lock is left
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] is False and 0 < len(df) == meta["n_done"] < n
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.parquet", "c.parquet.parts"]
     assert not [p for p in parts.iterdir() if p.name.startswith(".")]
@@ -377,7 +377,7 @@ def test_sigterm_exits_143(tmp_path):
     proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=120)
     assert proc.returncode == 143
-    assert results.read_meta(out)["complete"] is False
+    assert result_files.read_meta(out)["complete"] is False
 
 
 @pytest.mark.slow
@@ -423,8 +423,8 @@ def test_docs_cli_md_documents_every_command_and_option():
 
 
 def test_interrupt_codes():
-    from quadsmc.cli import Terminated, interrupt_code
-    from quadsmc.sweep import SweepInterrupted
-    from quadsmc.tune import TuneInterrupted
+    from quadsmc.cli.commands import Terminated, interrupt_code
+    from quadsmc.study.sweep import SweepInterrupted
+    from quadsmc.tuning.tune import TuneInterrupted
     assert interrupt_code(KeyboardInterrupt()) == 130
     assert [interrupt_code(e()) for e in (Terminated, SweepInterrupted, TuneInterrupted)] == [143] * 3

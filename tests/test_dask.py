@@ -9,11 +9,12 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from quadsmc import UserError, results
+import quadsmc.results.files as result_files
+from quadsmc import UserError
 from quadsmc.cli import app
-from quadsmc.dask_backend import DaskExecutor
-from quadsmc.studies import amplitude
-from quadsmc.sweep import run_sweep, sweep
+from quadsmc.study.builtin import amplitude
+from quadsmc.study.cluster import DaskExecutor
+from quadsmc.study.sweep import run_sweep, sweep
 
 runner = CliRunner()
 
@@ -53,12 +54,12 @@ def test_a_cluster_in_this_process_equals_the_local_backend_bit_for_bit(tmp_path
                                  "--out", str(one)], catch_exceptions=False)
         assert r1.exit_code == 0 and one.is_file(), r1.output
     assert out.is_dir() and len(list(out.glob("part-*.parquet"))) == 4
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] is True
     pd.testing.assert_frame_equal(df, local)
     r = runner.invoke(app, ["summarize", str(out), "--json"], catch_exceptions=False)
     assert r.exit_code == 0 and '"n": 40' in r.output
-    pd.testing.assert_frame_equal(results.read_results(one)[0], local)
+    pd.testing.assert_frame_equal(result_files.read_results(one)[0], local)
 
 
 @pytest.mark.slow
@@ -69,7 +70,7 @@ def test_local_cluster_equals_local_backend_bit_for_bit(tmp_path, local_result):
                             "--out", str(out), "--quiet"], catch_exceptions=False)
     assert r.exit_code == 0, r.output
     assert out.is_dir() and len(list(out.glob("part-*.parquet"))) == 6
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] is True
     pd.testing.assert_frame_equal(df, local_result)
     # summarize reads the dataset directory like a file
@@ -82,7 +83,7 @@ def test_local_cluster_equals_local_backend_bit_for_bit(tmp_path, local_result):
                             "--single-file", "--out", str(one), "--quiet"],
                       catch_exceptions=False)
     assert r.exit_code == 0 and one.is_file()
-    pd.testing.assert_frame_equal(results.read_results(one)[0], local_result)
+    pd.testing.assert_frame_equal(result_files.read_results(one)[0], local_result)
 
 
 @pytest.mark.slow
@@ -105,7 +106,7 @@ def test_worker_killed_mid_sweep_costs_only_its_chunks(tmp_path):
     out = tmp_path / "ds"
     res = run_sweep(d, out, chunk_size=10, executor=killing, single_file=False)
     assert killed and res.complete
-    df, _ = results.read_results(out)
+    df, _ = result_files.read_results(out)
     assert list(df["sample_id"]) == list(range(160))       # each sample exactly once
     ref = sweep(d, chunk_size=80)
     pd.testing.assert_frame_equal(df, ref)
@@ -126,12 +127,12 @@ def test_resume_after_the_client_stopped_part_way(tmp_path, local_result):
     with pytest.raises(KeyboardInterrupt) as info:
         run_sweep(d, out, chunk_size=20, executor=stop_after_two, single_file=False)
     assert info.value.args[0].n_done == 40
-    partial, meta = results.read_results(out)
+    partial, meta = result_files.read_results(out)
     assert len(partial) == 40 and meta["complete"] is False
     res = run_sweep(d, out, chunk_size=20, resume=True, single_file=False,
                     executor=DaskExecutor(d, workers=2))
     assert res.complete
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] is True
     pd.testing.assert_frame_equal(df, local_result)
 

@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadsmc import results
-from quadsmc.budget import SCHEDULER_TIMEOUT
+import quadsmc.results.files as result_files
 from quadsmc.core import layout as L
+from quadsmc.limits import SCHEDULER_TIMEOUT
 
 BIN = Path(sys.executable).parent
 DASK, QUADSWEEP = BIN / "dask", BIN / "quadsweep"
@@ -118,7 +118,7 @@ class Cluster:
 
     def cached_digests(self) -> set:
         """The sweeps whose tasks ran on the workers (their per-worker cache)."""
-        got = self.client.run(eval, "list(__import__('quadsmc.dask_backend', fromlist=['_'])"
+        got = self.client.run(eval, "list(__import__('quadsmc.study.cluster', fromlist=['_'])"
                                     "._WORKER_CACHE)")
         return {d for digests in got.values() for d in digests}
 
@@ -151,8 +151,8 @@ def test_sweep_on_a_real_cluster_equals_the_local_run_bit_for_bit(cluster, tmp_p
                      "--out", out, cwd=tmp_path)
     assert (p.returncode, p.stdout, p.stderr) == (0, "", "")
     assert len(list(out.glob("part-*.parquet"))) == 8
-    got = results.read_results(out)
-    assert_same_bits(got, results.read_results(local))
+    got = result_files.read_results(out)
+    assert_same_bits(got, result_files.read_results(local))
     assert got[1]["sweep_digest"] in cluster.cached_digests()    # the workers ran it
 
 
@@ -220,7 +220,7 @@ def test_a_worker_killed_mid_run_leaves_the_result_complete_and_the_same(cluster
     assert running_at_kill and at_kill < chunks        # the kill landed mid-run
     assert log.read_text() == ""
     assert out.is_file() and not parts.exists()
-    assert_same_bits(results.read_results(out), results.read_results(local))
+    assert_same_bits(result_files.read_results(out), result_files.read_results(local))
 
 
 # --------------------------------------------------------------------------

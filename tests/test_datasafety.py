@@ -23,10 +23,12 @@ import pytest
 from conftest import one_line_refusal, snapshot, stop_after
 from typer.testing import CliRunner
 
-from quadsmc import UserError, results
+import quadsmc.results.files as result_files
+from quadsmc import UserError
 from quadsmc.cli import app
-from quadsmc.studies import amplitude
-from quadsmc.sweep import merge_parts, run_sweep, sweep
+from quadsmc.study.builtin import amplitude
+from quadsmc.study.merge import merge_parts
+from quadsmc.study.sweep import run_sweep, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "sweeps"
@@ -101,7 +103,7 @@ def test_second_writer_and_resume_are_refused_while_the_first_runs_in_process(tm
         refused.set()
         t.join(120)
     assert stopped, "the first writer was not stopped part-way"
-    df, meta = results.read_results(out)     # only the first study's rows, each once
+    df, meta = result_files.read_results(out)     # only the first study's rows, each once
     assert meta["seed"] == 0 and meta["complete"] is False and 0 < len(df) < n
     ids = df["sample_id"].to_numpy()
     assert len(set(ids)) == len(ids) and meta["n_done"] == len(ids)
@@ -129,7 +131,7 @@ def test_second_writer_and_resume_are_refused_while_the_first_runs(tmp_path):
     first.send_signal(signal.SIGTERM)            # stop it part-way ...
     first.communicate(timeout=120)
     assert first.returncode == 143
-    df, meta = results.read_results(out)     # only the first study's rows, each once
+    df, meta = result_files.read_results(out)     # only the first study's rows, each once
     assert meta["seed"] == 0 and meta["complete"] is False and 0 < len(df) < n
     ids = df["sample_id"].to_numpy()
     assert len(set(ids)) == len(ids) and meta["n_done"] == len(ids)
@@ -168,7 +170,7 @@ def test_merge_takes_only_this_studys_parts_one_per_chunk(tmp_path):
     with pytest.warns(UserWarning, match="kept, because it holds 1 file"):
         res = run_sweep(d, out, chunk_size=5, resume=True)           # recomputes the rest
     assert res.complete and res.left == ["part-000000002-000000004.parquet"]
-    pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
+    pd.testing.assert_frame_equal(result_files.read_results(out)[0], ref)
     # the user's files are as they were; quadsmc's parts and records are gone
     assert sorted(os.listdir(parts)) == ["part-000000002-000000004.parquet"]
     assert (parts / "part-000000002-000000004.parquet").read_bytes() == \
@@ -397,7 +399,7 @@ def test_damaged_results_are_one_line_and_resume_recomputes(tmp_path):
     d = amplitude(n=12, seed=4, base={"sim.horizon": 0.05})
     good = tmp_path / "good.parquet"
     run_sweep(d, good, chunk_size=4)
-    ref = results.read_results(good)[0]
+    ref = result_files.read_results(good)[0]
     (tmp_path / "empty.parquet.parts").mkdir()
     trunc = tmp_path / "trunc.parquet"
     trunc.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
@@ -434,7 +436,7 @@ def test_damaged_results_are_one_line_and_resume_recomputes(tmp_path):
     r = invoke("amplitude", "--n", 12, "--seed", 4, *TINY, "--chunk-size", 4, "--out", out,
                "--resume", "-q")
     assert r.exit_code == 0, r.output
-    pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
+    pd.testing.assert_frame_equal(result_files.read_results(out)[0], ref)
     assert all(s.read_bytes() == b"half" for s in lookalike)
     # the two damaged parts were set aside, never deleted, and the directory kept for them
     assert "kept, because it holds 3 file(s)" in r.stderr
@@ -454,7 +456,7 @@ def _free_port():
 
 def test_scheduler_errors_fail_fast_and_leave_nothing(tmp_path, monkeypatch):
     pytest.importorskip("distributed")
-    import quadsmc.dask_backend as db
+    import quadsmc.study.cluster as db
     monkeypatch.setattr(db, "SCHEDULER_TIMEOUT", 2.0)
 
     class Quiet(BaseHTTPRequestHandler):
@@ -499,7 +501,7 @@ def test_file_size_limit_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
     assert not list(tmp_path.glob(".*tmp*")) and not list(parts.glob(".*tmp*"))
     r = invoke(*args, "--resume")
     assert r.exit_code == 0, r.output
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] and list(df["sample_id"]) == list(range(80))
     pd.testing.assert_frame_equal(df, sweep(amplitude(n=80, base={"sim.horizon": 0.05}),
                                             chunk_size=40))
@@ -531,7 +533,7 @@ def test_full_disk_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
         subprocess.run(["mount", "-o", "remount,size=8m", str(disk)], check=True)
         r = invoke(*args, "--resume")
         assert r.exit_code == 0, r.output
-        df, meta = results.read_results(out)
+        df, meta = result_files.read_results(out)
         assert meta["complete"] and list(df["sample_id"]) == list(range(400))
     finally:
         subprocess.run(["umount", str(disk)], capture_output=True)

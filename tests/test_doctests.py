@@ -11,12 +11,13 @@ import quadsmc
 
 PACKAGE = Path(quadsmc.__file__).parent
 #: modules whose docstring examples run; the registry test below keeps it complete
-MODULES = ["quadsmc.params", "quadsmc.simulate", "quadsmc.sweep", "quadsmc.frames"]
+MODULES = ["quadsmc.scenario.params", "quadsmc.engine.runner", "quadsmc.study.sweep",
+           "quadsmc.scenario.modes", "quadsmc.study.frames"]
 
 
 def module(name):
     __import__(name)
-    return sys.modules[name]   # not getattr: quadsmc.sweep / .simulate are also functions
+    return sys.modules[name]   # not getattr: a module may share its name with a function
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -1,6 +1,6 @@
 """Every parameter is honoured, and both drivers agree on it bit for bit.
 
-The registry below holds, for every entry of ``quadsmc.params.SPECS``, a valid
+The registry below holds, for every entry of ``quadsmc.scenario.params.SPECS``, a valid
 value away from its default (and the context it needs to matter: a PID gain
 needs ``control.kind = pid``). A parameter added to SPECS without an entry here
 fails :func:`test_every_parameter_has_an_entry` (python-control's
@@ -11,8 +11,9 @@ disagree fails :func:`test_trace_and_blocked_drivers_agree_bit_for_bit`.
 import numpy as np
 import pytest
 
-from quadsmc import ParameterError, make_table, params, run_table
+from quadsmc import ParameterError, make_table, run_table
 from quadsmc.core import layout as L
+from quadsmc.scenario import params
 
 #: a state away from hover with every channel moving, so that every term of
 #: the right-hand side and of the law is exercised within the short horizon

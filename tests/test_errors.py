@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+import quadsmc.results.compare as result_compare
 from quadsmc.cli import app
 
 runner = CliRunner()
@@ -104,7 +105,7 @@ def test_a_bad_environment_variable_is_one_line_at_import(tmp_path, var, value, 
 
 
 def test_environment_rules_in_process():
-    from quadsmc import _env
+    from quadsmc import settings as _env
     assert _env.problem({}) is None
     assert _env.problem({"NUMBA_NUM_THREADS": "4", "QUADSMC_OPTION_LOOPS": "all"}) is None
     msg = _env.problem({"NUMBA_THREADING_LAYER_PRIORITY": "tbb omp"})
@@ -358,7 +359,7 @@ def test_a_refused_storage_leaves_the_new_directory_and_the_database_folder_as_t
 def test_the_trace_budget_counts_the_copies_on_the_way_to_disk(tmp_path):
     """3e6 points x 35 columns is 840 MB recorded, within 1 GiB, but about
     2.2 times that on its way to Parquet: refused before anything runs."""
-    from quadsmc import budget
+    from quadsmc import limits as budget
     r = invoke("simulate", "--out", tmp_path / "o", "--set", "sim.horizon=3000")
     refused(r, "sim.horizon: the trajectory would need 1.89 GB", "2.25 times that at its peak",
             "the budget is 1.07 GB", "--every 2")
@@ -377,7 +378,7 @@ with open("/proc/self/status") as fh:
     vm = next(int(l.split()[1]) for l in fh if l.startswith("VmSize:")) * 1024
 resource.setrlimit(resource.RLIMIT_AS, (vm + 100 * 2**20, resource.RLIM_INFINITY))
 sys.argv = ["quadsweep", *sys.argv[1:]]
-from quadsmc.cli import main
+from quadsmc.cli.commands import main
 main()
 """
 
@@ -423,9 +424,9 @@ def test_a_result_missing_columns_is_one_line_naming_them(tmp_path, command, dro
 def test_compare_table_names_what_it_lacks():
     import pandas as pd
 
-    from quadsmc import UserError, results
+    from quadsmc import UserError
     with pytest.raises(UserError, match="compare: missing columns controller, rms_e_late_roll"):
-        results.compare_table(pd.DataFrame({"success": [True], "diverged": [False]}))
+        result_compare.compare_table(pd.DataFrame({"success": [True], "diverged": [False]}))
 
 
 def test_a_sweep_out_ending_in_a_slash_is_refused_not_written_as_a_file(tmp_path):
@@ -459,7 +460,7 @@ def test_the_work_budget_is_checked_before_samples_are_drawn(tmp_path):
     refused(invoke("amplitude", "--n", 10 ** 7, "--set", "sim.horizon=10000",
                    "--out", tmp_path / "w.parquet"), "n: 10000000 samples x up to 1e+07 steps")
     from quadsmc import ParameterError
-    from quadsmc.sweep import SweepDef
+    from quadsmc.study.definition import SweepDef
     with pytest.raises(ParameterError, match="sample-steps"):              # unlisted: a grid
         SweepDef.from_dict({"name": "g", "n": 10 ** 6, "vary": {
             "sim.horizon": {"dist": "grid", "values": [1.0, 100_000.0]}}})

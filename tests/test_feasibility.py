@@ -5,7 +5,8 @@ of SPEC §1 (a plain linear solve, not the kernel's allocation)."""
 import numpy as np
 import pytest
 
-from quadsmc import make_table, reference, run_table
+from quadsmc import make_table, run_table
+from quadsmc import oracle as reference
 from quadsmc.core import layout as L
 
 M, G, K, B = 0.468, 9.81, 2.980e-6, 1.140e-7

@@ -11,12 +11,14 @@ import pytest
 from typer.testing import CliRunner
 
 import quadsmc
-from quadsmc import ParameterError, results
+import quadsmc.results.compare as result_compare
+import quadsmc.results.files as result_files
+from quadsmc import ParameterError
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.frames import MODE_NAMES, codes_of, label_modes
-from quadsmc.params import PARAM_NAMES, SPECS, make_table
-from quadsmc.simulate import run_table
+from quadsmc.engine.runner import run_table
+from quadsmc.scenario.modes import MODE_NAMES, codes_of, label_modes
+from quadsmc.scenario.params import PARAM_NAMES, SPECS, make_table
 
 runner = CliRunner()
 SHORT = 0.4
@@ -101,7 +103,7 @@ def test_progress_bar_only_when_asked(capfd):
 
 
 def test_top_level_sweep_is_the_function_and_labels_modes(capfd):
-    from quadsmc.sweep import SweepDef  # the module stays importable
+    from quadsmc.study.definition import SweepDef
     assert callable(quadsmc.sweep) and SweepDef
     df = quadsmc.sweep({"name": "d", "n": 2, "base": {"sim.horizon": SHORT},
                         "vary": {"control.kind": {"dist": "grid", "values": ["pid", "linear_smc"]},
@@ -129,10 +131,10 @@ def test_sweep_files_store_labels_and_old_files_with_codes_read_as_labels(tmp_pa
     for name in MODE_NAMES:
         f = schema.field(name)
         assert pa.types.is_dictionary(f.type) and f.metadata[b"unit"] == b"-", name
-    new, _ = results.read_results(out)
+    new, _ = result_files.read_results(out)
     old = _old_style(out, tmp_path / "old.parquet")
     assert pa.types.is_floating(pq.read_schema(old).field("control.switching").type)
-    back, _ = results.read_results(old)
+    back, _ = result_files.read_results(old)
     pd.testing.assert_frame_equal(back, new)
     for f in (out, old):   # the readers of mode columns, on both
         r = invoke("summarize", f, "--where", "control.switching=tanh", "--json")
@@ -145,15 +147,17 @@ def test_sweep_files_store_labels_and_old_files_with_codes_read_as_labels(tmp_pa
 
 
 def test_a_resume_merges_old_float_parts_with_new_label_parts(tmp_path):
-    from quadsmc.sweep import SweepDef, merge_parts, parts_dir, run_sweep
+    from quadsmc.study.definition import SweepDef
+    from quadsmc.study.merge import merge_parts
+    from quadsmc.study.sweep import parts_dir, run_sweep
     defn = SweepDef.load("switching", n=2, overrides=["sim.horizon=0.3"])
     out = tmp_path / "s.parquet"
     res = run_sweep(defn, tmp_path / "full.parquet", chunk_size=2)
-    from quadsmc import owned
+    from quadsmc.files import owned
     parts = parts_dir(out)
     parts.mkdir()
     full = pq.read_table(res.path)
-    meta = json.loads(full.schema.metadata[results.META_KEY])
+    meta = json.loads(full.schema.metadata[result_files.META_KEY])
     owned.write_manifest(parts, {"sweep_digest": defn.digest, "meta": meta}, journal=True)
     for a in range(0, 6, 2):
         piece = full.slice(a, 2).replace_schema_metadata(full.schema.metadata)
@@ -163,8 +167,8 @@ def test_a_resume_merges_old_float_parts_with_new_label_parts(tmp_path):
         name = f"part-{a:09d}-{a + 2:09d}.parquet"
         owned.journal_append(parts, {"file": name, **owned.file_entry(parts / name)})
     assert merge_parts(parts, out, meta) == 6
-    a, _ = results.read_results(out)
-    b, _ = results.read_results(res.path)
+    a, _ = result_files.read_results(out)
+    b, _ = result_files.read_results(res.path)
     pd.testing.assert_frame_equal(a, b)
 
 
@@ -172,9 +176,9 @@ def test_compare_table_reads_labelled_results(tmp_path):
     out = tmp_path / "c.parquet"
     r = invoke("compare", "--n", 2, "--set", "sim.horizon=0.3", "--out", out, "--no-plots", "-q")
     assert r.exit_code == 0, r.output
-    df, _ = results.read_results(out)
+    df, _ = result_files.read_results(out)
     assert (df["controller"].astype(str) == df["control.kind"].astype(str)).all()
-    assert list(results.compare_table(df)["controller"]) == list(L.CONTROLLERS)
+    assert list(result_compare.compare_table(df)["controller"]) == list(L.CONTROLLERS)
 
 
 def test_label_modes_turns_codes_outside_the_choices_into_missing():

@@ -1,4 +1,4 @@
-"""Ownership you can prove (docs/data-safety.md, quadsmc/owned.py): quadsmc
+"""Ownership you can prove (docs/data-safety.md, quadsmc/files/owned.py): quadsmc
 deletes, replaces or writes into only what it can show it created; a copy a
 user made of a quadsmc file is the user's; one lock covers everything a run
 writes; a part that changed is never merged.
@@ -21,11 +21,13 @@ import pytest
 from conftest import interrupted, one_line_refusal, quick_save, snapshot, stop_after
 from typer.testing import CliRunner
 
-from quadsmc import UserError, owned, results
+import quadsmc.results.files as result_files
+from quadsmc import UserError
 from quadsmc.cli import app
-from quadsmc.outputs import lock_path
-from quadsmc.studies import amplitude
-from quadsmc.sweep import run_sweep, sweep
+from quadsmc.files import owned
+from quadsmc.files.targets import lock_path
+from quadsmc.study.builtin import amplitude
+from quadsmc.study.sweep import run_sweep, sweep
 
 runner = CliRunner()
 TINY = ["--set", "sim.horizon=0.05"]
@@ -39,7 +41,7 @@ def invoke(*args):
 @pytest.fixture
 def quick_figures(monkeypatch):
     """Sweep figures stood in for by tiny tokened PNGs (conftest.quick_save)."""
-    from quadsmc import plots
+    from quadsmc.figures import plots
     monkeypatch.setattr(plots, "_save", quick_save)
 
 
@@ -113,8 +115,8 @@ def test_every_format_quadsmc_writes_carries_a_token_a_copy_does_not_match(tmp_p
     manifests' JSON and TOML parameter files."""
     import matplotlib.figure
 
-    from quadsmc import plots
-    from quadsmc.paramfile import write_params_file
+    from quadsmc.figures import plots
+    from quadsmc.scenario.paramfile import write_params_file
     r = tmp_path / "c.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", r, "-q").exit_code == 0
     assert invoke("simulate", "--out", tmp_path / "sim", *TINY, "-q").exit_code == 0
@@ -208,8 +210,8 @@ def test_a_killed_writers_temporary_files_are_removed_by_the_next_one(tmp_path):
     out = tmp_path / "k.parquet"
     code = (
         "import sys, time, pathlib\n"
-        "from quadsmc.outputs import OutputLock\n"
-        "from quadsmc.owned import OwnedWrite\n"
+        "from quadsmc.files.targets import OutputLock\n"
+        "from quadsmc.files.owned import OwnedWrite\n"
         "out = pathlib.Path(sys.argv[1])\n"
         "with OutputLock(out):\n"
         "    w = OwnedWrite(out.with_name('fig.png')).__enter__()\n"
@@ -239,14 +241,14 @@ def test_a_completed_resume_removes_only_quadsmcs_parts(tmp_path, small):
     with pytest.warns(UserWarning, match="kept, because it holds 2 file"):
         res = run_sweep(d, out, chunk_size=4, resume=True)
     assert res.complete
-    pd.testing.assert_frame_equal(results.read_results(out)[0], ref)
+    pd.testing.assert_frame_equal(result_files.read_results(out)[0], ref)
     assert snapshot(parts) == {"notes.txt": b"mine", "sub": stat.S_IFDIR, "sub/deep.txt": b"mine too"}
 
 
 def test_one_lock_covers_the_result_its_parts_and_its_figures(tmp_path):
     out = tmp_path / "r.parquet"
     assert invoke("amplitude", "--n", 4, *TINY, "--out", out, "-q").exit_code == 0
-    code = ("import sys, time, pathlib\nfrom quadsmc.outputs import OutputLock\n"
+    code = ("import sys, time, pathlib\nfrom quadsmc.files.targets import OutputLock\n"
             "with OutputLock(pathlib.Path(sys.argv[1])):\n"
             "    print('held', flush=True)\n    time.sleep(60)\n")
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
@@ -283,7 +285,7 @@ def test_a_part_with_flipped_bytes_is_never_merged(tmp_path, small):
     with pytest.warns(UserWarning, match="part-000000000-000000004.parquet.damaged"):
         res = run_sweep(d, out, chunk_size=4, resume=True)
     assert res.complete
-    got = results.read_results(out)[0]
+    got = result_files.read_results(out)[0]
     np.testing.assert_array_equal(got["final_abs_e_roll"].to_numpy(), ref["final_abs_e_roll"].to_numpy())
     assert (tmp_path / "r.parquet.parts" / (part.name + ".damaged")).read_bytes() == bytes(data)
 
@@ -490,7 +492,8 @@ def test_trajectory_plot_into_the_current_directory_and_not_into_a_file(tmp_path
     import matplotlib.figure
 
     import quadsmc
-    from quadsmc import path_plots, plots
+    from quadsmc.figures import paths as path_plots
+    from quadsmc.figures import plots
 
     def one_figure(frame, *a):            # the drawing is another test's; the place is this one's
         fig = matplotlib.figure.Figure(figsize=(1, 1))

@@ -16,10 +16,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from quadsmc import plots
 from quadsmc.cli import app
-from quadsmc.studies import amplitude
-from quadsmc.sweep import run_sweep
+from quadsmc.figures import plots
+from quadsmc.study.builtin import amplitude
+from quadsmc.study.sweep import run_sweep
 
 runner = CliRunner()
 TINY = ["--set", "sim.horizon=0.05"]

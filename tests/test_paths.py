@@ -12,8 +12,8 @@ import pytest
 
 from quadsmc.core import blocked as B
 from quadsmc.core import layout as L
-from quadsmc.params import make_table
-from quadsmc.simulate import run_table
+from quadsmc.engine.runner import run_table
+from quadsmc.scenario.params import make_table
 
 H = {"sim.horizon": 0.2}
 
@@ -105,8 +105,8 @@ def test_a_wider_mask_gives_the_same_bits(used):
 
 
 def test_the_all_setting_compiles_every_loop(monkeypatch):
+    from quadsmc.engine.runner import option_paths
     from quadsmc.errors import UserError
-    from quadsmc.simulate import option_paths
     monkeypatch.setenv("QUADSMC_OPTION_LOOPS", "all")
     assert option_paths(_row({})) == ALL
     monkeypatch.setenv("QUADSMC_OPTION_LOOPS", "used")
@@ -133,11 +133,11 @@ def test_a_study_passes_its_mask_to_every_chunk(used, monkeypatch, tmp_path):
     no loop, yet every chunk runs on the study's BASELINE mask (one compiled
     specialisation for the study). Recorded at run_table, then run on the
     session's all-loop specialisation to compile nothing new."""
-    from quadsmc.studies import compare
-    from quadsmc.sweep import run_sweep
+    from quadsmc.study.builtin import compare
+    from quadsmc.study.sweep import run_sweep
     defn = compare(n=2, base=H)
     assert B.path_names(defn.paths()) == ("BASELINE",)
-    simulate = sys.modules["quadsmc.simulate"]     # the module (quadsmc.simulate is a function)
+    simulate = sys.modules["quadsmc.engine.runner"]     # the module (quadsmc.engine.runner is a function)
     seen, real = [], simulate.run_table
 
     def spy(table, **kw):
@@ -153,8 +153,8 @@ def test_a_study_passes_its_mask_to_every_chunk(used, monkeypatch, tmp_path):
 _FRESH = r"""
 import json
 from numba.core import event
-from quadsmc.params import make_table
-from quadsmc.simulate import run_table
+from quadsmc.scenario.params import make_table
+from quadsmc.engine.runner import run_table
 with event.install_recorder("numba:compile") as rec:
     run_table(make_table(2, {"sim.horizon": 0.05}), trace_rows=[0])
 names = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer

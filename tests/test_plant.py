@@ -11,7 +11,7 @@ from quadsmc.core.model import (
     rotor_inputs,
     translational_rhs,
 )
-from quadsmc.params import make_table
+from quadsmc.scenario.params import make_table
 
 
 def _accel(overrides, u1, u2=0.0, u3=0.0, u4=0.0):

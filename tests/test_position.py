@@ -115,8 +115,8 @@ def test_tracking_figures_and_their_errors(tmp_path):
     """simulate's tracking figures are written, and the errors they draw are
     the ones the metrics summarise (the 3-D error's maxima, every step)."""
     from quadsmc import simulate
-    from quadsmc.params import Scenario
-    from quadsmc.path_plots import tracking_errors, tracking_figures
+    from quadsmc.figures.paths import tracking_errors, tracking_figures
+    from quadsmc.scenario.params import Scenario
 
     sc = Scenario.from_assignments(["control.position=on", "ref.path=helix", "sim.horizon=4",
                                     "ref.path.period=4"])

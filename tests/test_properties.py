@@ -17,10 +17,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from quadsmc import budget, results
+import quadsmc.results.files as result_files
+from quadsmc import limits as budget
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.params import Scenario, parse_assignments
+from quadsmc.scenario.params import Scenario, parse_assignments
 
 runner = CliRunner()
 #: examples the slow tier draws; the fast tier draws FAST_EXAMPLES of the same property
@@ -161,9 +162,9 @@ def check_simulate(tmp: Path, assignments):
     if r.exit_code == 2:
         return _refusal(r, tmp, before), "refused"
     assert r.exit_code == 0, (r.exit_code, r.output)
-    meta = results.read_meta(out / "trajectory.parquet")
+    meta = result_files.read_meta(out / "trajectory.parquet")
     ran = Scenario(parse_assignments(args))
-    assert meta["overrides"] == json.loads(results.dumps(ran.overrides))
+    assert meta["overrides"] == json.loads(result_files.dumps(ran.overrides))
     assert meta["dt"] == ran["sim.dt"] and meta["horizon"] == ran["sim.horizon"]
     m = {k: float(v) for k, v in meta["metrics"].items()}   # "inf"/"nan" stored as text
     _metrics_sound(m, ran["sim.horizon"], ran["sim.dt"])
@@ -172,7 +173,7 @@ def check_simulate(tmp: Path, assignments):
 
 def numbers(df, name):
     """A result column as the kernel's numbers (a mode's labels by their position)."""
-    from quadsmc.params import SPECS
+    from quadsmc.scenario.params import SPECS
     if SPECS[name].kind == "mode":
         pos = {c: float(k) for k, c in enumerate(SPECS[name].choices)}
         return np.array([pos[v] for v in df[name].astype(str)])
@@ -188,10 +189,10 @@ def check_run(tmp: Path, text: str):
     if r.exit_code == 2:
         return _refusal(r, tmp, before), "refused"
     assert r.exit_code == 0, (r.exit_code, r.output, text)
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] is True and len(df) == meta["n_total"]
     assert list(df["sample_id"]) == list(range(len(df)))
-    from quadsmc.sweep import SweepDef
+    from quadsmc.study.definition import SweepDef
     defn = SweepDef.from_toml(f)
     assert meta["sweep_digest"] == defn.digest == SweepDef.from_dict(meta["sweep"]).digest
     assert meta["varied"] == defn.varied_names
@@ -228,11 +229,11 @@ def check_amplitude(tmp: Path, args):
     if r.exit_code == 2:
         return _refusal(r, tmp, before), "refused"
     assert r.exit_code == 0, (r.exit_code, r.output, args)
-    df, meta = results.read_results(out)
+    df, meta = result_files.read_results(out)
     assert meta["complete"] is True and len(df) == meta["n_total"]
     sets_ = parse_assignments(["sim.horizon=0.05"] + [args[i + 1] for i, a in enumerate(args)
                                                       if a == "--set"])
-    assert meta["sweep"]["base"] == json.loads(results.dumps(sets_))
+    assert meta["sweep"]["base"] == json.loads(result_files.dumps(sets_))
     for name, value in sets_.items():
         np.testing.assert_array_equal(numbers(df, name), value)
     for _, row in df.iterrows():

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from quadsmc import params
+from quadsmc.scenario import params
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

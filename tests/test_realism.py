@@ -270,7 +270,7 @@ def test_compare_end_to_end(tmp_path):
     assert (tmp_path / "cmp-errors-by-controller.png").exists()
     csv = pd.read_csv(tmp_path / "cmp-compare.csv")
     assert list(csv["controller"]) == list(L.CONTROLLERS)
-    from quadsmc.results import compare_table
+    from quadsmc.results.compare import compare_table
     t = compare_table(df).set_index("controller")
     for k in L.CONTROLLERS:
         g = df[df["controller"] == k]

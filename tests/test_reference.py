@@ -1,4 +1,4 @@
-"""The numba kernel against the independent NumPy reference (quadsmc.reference).
+"""The numba kernel against the independent NumPy reference (quadsmc.oracle).
 
 Acceptance tests of the core: both transcribe SPEC.md §1–5, so agreement to
 rounding says the kernel computes the specified closed loop.
@@ -30,9 +30,9 @@ import numpy as np
 import pytest
 from conftest import SESSION_PATHS
 
-from quadsmc import reference
+from quadsmc import oracle as reference
 from quadsmc.core import layout as L
-from quadsmc.params import column, make_table
+from quadsmc.scenario.params import column, make_table
 
 SMOOTH = {"control.switching": L.SW_TANH, "control.derivative": L.DER_MODEL}
 #: A state away from hover and every channel excited, so that one step

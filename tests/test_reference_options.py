@@ -1,7 +1,7 @@
 """Each robustness extension of SPEC.md §10, kernel against the NumPy reference.
 
 The kernel runs through the public API (``quadsmc.run_table`` with every row
-traced); the reference (``quadsmc.reference``) transcribes SPEC §1–5 and §10
+traced); the reference (``quadsmc.oracle``) transcribes SPEC §1–5 and §10
 independently. Per option: one short scenario compared signal by signal,
 norm-relative over the trajectory (helpers and reasoning in
 ``test_reference.py``), and one check that the option changes the trace
@@ -27,9 +27,9 @@ import pytest
 from test_reference import BUSY_START, SMOOTH, assert_traces_close, reference_traces, signal_errors
 
 import quadsmc
-from quadsmc import reference
+from quadsmc import oracle as reference
 from quadsmc.core import layout as L
-from quadsmc.params import make_table
+from quadsmc.scenario.params import make_table
 
 RTOL = 1e-12
 HORIZON = 0.5

@@ -12,7 +12,8 @@ import sys
 import numpy as np
 import pytest
 
-from quadsmc import ParameterError, make_table, reference, run_table
+from quadsmc import ParameterError, make_table, run_table
+from quadsmc import oracle as reference
 from quadsmc.core import layout as L
 from quadsmc.core.model import reference as kernel_reference
 

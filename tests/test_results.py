@@ -1,6 +1,6 @@
 """Summaries and figures of a sweep: the drivers of failure, categories and
 grids kept apart, units, binomial intervals and feasibility. Synthetic result
-frames written with results.write_parquet keep these tests fast."""
+frames written with result_files.write_parquet keep these tests fast."""
 import json
 import math
 import re
@@ -11,9 +11,13 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from quadsmc import plots, results
+import quadsmc.results.columns as result_columns
+import quadsmc.results.files as result_files
+import quadsmc.results.ranking as result_ranking
 from quadsmc.cli import app
 from quadsmc.core import layout as L
+from quadsmc.figures import plots
+from quadsmc.results import summary as results
 
 runner = CliRunner()
 FREQS = [0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25, 1.5, 1.75, 2.0]
@@ -81,13 +85,13 @@ def mismatch_frame(n=20, seed=2, labels=False):
 @pytest.fixture(scope="module")
 def amp_file(tmp_path_factory):
     df, meta = amplitude_frame()
-    return results.write_parquet(df, tmp_path_factory.mktemp("amp") / "amp.parquet", meta)
+    return result_files.write_parquet(df, tmp_path_factory.mktemp("amp") / "amp.parquet", meta)
 
 
 @pytest.fixture(scope="module")
 def fm_file(tmp_path_factory):
     df, meta = mismatch_frame()
-    return results.write_parquet(df, tmp_path_factory.mktemp("fm") / "fm.parquet", meta)
+    return result_files.write_parquet(df, tmp_path_factory.mktemp("fm") / "fm.parquet", meta)
 
 
 # --------------------------------------------------------------------------
@@ -141,9 +145,9 @@ def test_intervals_contain_the_estimate_and_shrink_with_n():
 # --------------------------------------------------------------------------
 def test_ranking_finds_the_parameters_that_decide_success():
     df, meta = amplitude_frame()
-    ranking = results.rank_drivers(df, meta["varied"])
+    ranking = result_ranking.rank_drivers(df, meta["varied"])
     assert set(ranking["parameter"][:2]) == {"dist.yaw.amplitude", "dist.alt.amplitude"}
-    assert results.boundary_pair(ranking) in (("dist.yaw.amplitude", "dist.alt.amplitude"),
+    assert result_ranking.boundary_pair(ranking) in (("dist.yaw.amplitude", "dist.alt.amplitude"),
                                               ("dist.alt.amplitude", "dist.yaw.amplitude"))
     noise = ranking.set_index("parameter").loc[["dist.roll.amplitude", "dist.pitch.amplitude"]]
     top = ranking["mutual_information"].iloc[1]
@@ -153,7 +157,7 @@ def test_ranking_finds_the_parameters_that_decide_success():
 
 def test_ranking_counts_identical_columns_once_and_keeps_controllers_apart():
     df, meta = mismatch_frame()
-    ranking = results.rank_drivers(df, meta["varied"])
+    ranking = result_ranking.rank_drivers(df, meta["varied"])
     # control.kind, the observer frequency (one column, tied across channels), four amplitudes
     assert len(ranking) == 6
     row = ranking.set_index("parameter").loc["dist.roll.observer_frequency"]
@@ -276,7 +280,7 @@ def test_figures_draw_one_series_per_controller(monkeypatch, tmp_path):
 # units
 # --------------------------------------------------------------------------
 def test_every_axis_label_carries_the_unit_from_the_file(monkeypatch, amp_file):
-    df, _ = results.read_results(amp_file)
+    df, _ = result_files.read_results(amp_file)
     assert df.attrs["units"]["dist.yaw.amplitude"] == "rad/s"
     assert df.attrs["units"]["max_rotor_speed"] == "rad/s"
     df.attrs["units"]["dist.alt.amplitude"] = "m/s (from the file)"   # the file's word wins
@@ -303,7 +307,7 @@ def test_every_axis_label_carries_the_unit_from_the_file(monkeypatch, amp_file):
 
 
 def test_colour_maps_are_colour_blind_safe(monkeypatch, amp_file):
-    df, _ = results.read_results(amp_file)
+    df, _ = result_files.read_results(amp_file)
     maps = []
     real_save = plots._save
 
@@ -321,7 +325,7 @@ def test_colour_maps_are_colour_blind_safe(monkeypatch, amp_file):
 # feasibility
 # --------------------------------------------------------------------------
 def test_summaries_report_infeasible_successes_separately(amp_file):
-    df, _ = results.read_results(amp_file)
+    df, _ = result_files.read_results(amp_file)
     rates, _ = results.summarize(df, metrics=[])
     r = rates.iloc[0]
     s = df["success"].to_numpy(bool)
@@ -339,7 +343,7 @@ def test_summaries_report_infeasible_successes_separately(amp_file):
 def test_files_without_feasibility_say_so(tmp_path):
     df, meta = amplitude_frame(n=200)
     df = df.drop(columns=["feasible", "max_thrust_weight", "max_rotor_speed"])
-    p = results.write_parquet(df, tmp_path / "old.parquet", meta)
+    p = result_files.write_parquet(df, tmp_path / "old.parquet", meta)
     r = invoke("summarize", p)
     assert r.exit_code == 0 and "feasibility: not recorded" in r.output
 
@@ -388,7 +392,7 @@ def test_trajectory_figures_draw_log_observer_error_and_sliding_variables(monkey
     dist = figs[str(tmp_path / "fig06_roll_disturbance.png")]
     assert dist[1].get_yscale() == "log" and "d - \\hat d" in dist[1].get_ylabel()
     sliding = figs[str(tmp_path / "sliding.png")]
-    assert [a.get_ylabel() for a in sliding] == [f"s_{ch} [{results.unit_of(f's_{ch}')}]"
+    assert [a.get_ylabel() for a in sliding] == [f"s_{ch} [{result_columns.unit_of(f's_{ch}')}]"
                                                  for ch in L.CHANNELS]
     inp = figs[str(tmp_path / "fig05_roll_input.png")]
     assert len(inp[0].child_axes) == 1          # the zoomed inset of the raw signal
@@ -439,12 +443,12 @@ def test_the_real_amplitude_study_maps_yaw_and_altitude(tmp_path, figures):
 def report_file(tmp_path_factory):
     from pathlib import Path
 
-    from quadsmc.sweep import SweepDef
+    from quadsmc.study.definition import SweepDef
     df, meta = mismatch_frame()
     sweep = SweepDef.from_toml(Path(__file__).parents[1] / "sweeps" / "frequency_mismatch.toml")
     meta["sweep"] = sweep.to_dict()
     out = tmp_path_factory.mktemp("rep") / "fm.parquet"
-    results.write_parquet(df, out, meta)
+    result_files.write_parquet(df, out, meta)
     r = invoke("report", out, "--bins", 5)
     assert r.exit_code == 0, r.output
     return out.parent / "fm-report.html", sweep
@@ -485,7 +489,7 @@ def test_report_definition_reproduces_the_sweep(report_file):
     import re
     import tomllib
 
-    from quadsmc.sweep import SweepDef
+    from quadsmc.study.definition import SweepDef
     page, sweep = report_file[0].read_text(), report_file[1]
     text = html_lib.unescape(re.search(r"<pre>(.*?)</pre>", page, re.S).group(1))
     again = SweepDef.from_dict(tomllib.loads(text))

@@ -11,11 +11,13 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+import quadsmc.results.files as result_files
 from quadsmc import UserError
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.studies import amplitude
-from quadsmc.sweep import Halton, LatinHypercube, Sobol, SweepDef, Uniform, parse_distribution
+from quadsmc.study.builtin import amplitude
+from quadsmc.study.definition import SweepDef
+from quadsmc.study.sampling import Halton, LatinHypercube, Sobol, Uniform, parse_distribution
 
 AMPS = [f"dist.{ch}.amplitude" for ch in L.CHANNELS]
 
@@ -108,15 +110,14 @@ def test_the_amplitude_study_keeps_its_uniform_draws():
 def test_plan_changes_the_digest_so_old_lhs_parts_are_not_resumed():
     import hashlib
 
-    from quadsmc import results
     d = planned(LatinHypercube, 8)
     old = d.to_dict()
     old.pop("description")
-    assert d.digest != hashlib.sha256(results.dumps(old).encode()).hexdigest()[:16]
+    assert d.digest != hashlib.sha256(result_files.dumps(old).encode()).hexdigest()[:16]
     u = planned(Uniform, 8)
     plain = u.to_dict()
     plain.pop("description")
-    assert u.digest == hashlib.sha256(results.dumps(plain).encode()).hexdigest()[:16]
+    assert u.digest == hashlib.sha256(result_files.dumps(plain).encode()).hexdigest()[:16]
 
 
 def test_plan_keys_are_checked_like_the_others():

@@ -8,11 +8,13 @@ import jsonschema
 import pytest
 from typer.testing import CliRunner
 
-from quadsmc import QuadsmcError, catalog
+from quadsmc import QuadsmcError
 from quadsmc.cli import app
-from quadsmc.params import PARAM_NAMES, SPECS
-from quadsmc.schema import sweep_schema
-from quadsmc.sweep import DISTRIBUTIONS, SweepDef
+from quadsmc.scenario.params import PARAM_NAMES, SPECS
+from quadsmc.study import catalog
+from quadsmc.study.definition import SweepDef
+from quadsmc.study.sampling import DISTRIBUTIONS
+from quadsmc.study.schema import sweep_schema
 
 SCHEMA = sweep_schema()
 VALIDATOR = jsonschema.Draft202012Validator(SCHEMA)

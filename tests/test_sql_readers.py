@@ -9,8 +9,10 @@ import pyarrow.parquet as pq
 import pytest
 
 import quadsmc
-from quadsmc import UserError, results
-from quadsmc.sweep import SweepDef, run_sweep
+import quadsmc.results.files as result_files
+from quadsmc import UserError
+from quadsmc.study.definition import SweepDef
+from quadsmc.study.sweep import run_sweep
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +23,7 @@ def result(tmp_path_factory):
 
 
 def reference(path):
-    df, _ = results.read_results(path)
+    df, _ = result_files.read_results(path)
     g = df.groupby(df["control.switching"].astype(str))
     return pd.DataFrame({"n": g.size(), "amp": g["dist.roll.amplitude"].mean(),
                          "rms": g["rms_e_late_roll"].mean()}).sort_index()

@@ -14,22 +14,15 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from quadsmc import ParameterError, UserError, results
+import quadsmc.results.files as result_files
+from quadsmc import ParameterError, UserError
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.params import PARAM_NAMES
-from quadsmc.studies import amplitude, gains
-from quadsmc.sweep import (
-    Grid,
-    LatinHypercube,
-    LogUniform,
-    Normal,
-    SweepDef,
-    Uniform,
-    pending_chunks,
-    run_sweep,
-    sweep,
-)
+from quadsmc.scenario.params import PARAM_NAMES
+from quadsmc.study.builtin import amplitude, gains
+from quadsmc.study.definition import SweepDef
+from quadsmc.study.sampling import Grid, LatinHypercube, LogUniform, Normal, Uniform
+from quadsmc.study.sweep import pending_chunks, run_sweep, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "sweeps"
@@ -117,8 +110,8 @@ def test_same_sweep_same_metrics_whatever_chunks_and_threads(tmp_path):
     d = small(n=30)
     a = run_sweep(d, tmp_path / "a.parquet", chunk_size=30, n_threads=1)
     b = run_sweep(d, tmp_path / "b.parquet", chunk_size=7, n_threads=2)
-    da, _ = results.read_results(a.path)
-    db, _ = results.read_results(b.path)
+    da, _ = result_files.read_results(a.path)
+    db, _ = result_files.read_results(b.path)
     pd.testing.assert_frame_equal(da, db)
     c = sweep(d, chunk_size=4)
     pd.testing.assert_frame_equal(da, c)
@@ -139,12 +132,12 @@ def test_interrupted_sweep_keeps_finished_chunks_and_resumes_to_the_full_result(
         run_sweep(d, out, chunk_size=5, executor=two_then_ctrl_c)
     r = info.value.args[0]
     assert r.n_done == 10 and not r.complete
-    partial, meta = results.read_results(out)
+    partial, meta = result_files.read_results(out)
     assert len(partial) == 10 and meta["complete"] is False and meta["n_done"] == 10
     res = run_sweep(d, out, chunk_size=4, resume=True)   # another chunk size on resume
     assert res.complete
-    a, _ = results.read_results(full.path)
-    b, meta = results.read_results(out)
+    a, _ = result_files.read_results(full.path)
+    b, meta = result_files.read_results(out)
     pd.testing.assert_frame_equal(a, b)
     assert meta["complete"] is True and not (tmp_path / "part.parquet.parts").exists()
 
@@ -179,15 +172,15 @@ def test_real_process_stopped_by_signal_then_resumed(tmp_path, sig):
     proc.communicate(timeout=60)
     if sig == signal.SIGTERM:
         assert proc.returncode == 143
-        df, meta = results.read_results(out)        # a readable file of finished chunks
+        df, meta = result_files.read_results(out)        # a readable file of finished chunks
         assert 0 < len(df) < 400 and meta["complete"] is False
     else:
         assert proc.returncode == -signal.SIGKILL and not out.exists()
-        df, meta = results.read_results(parts)      # the parts directory is readable
+        df, meta = result_files.read_results(parts)      # the parts directory is readable
         assert 0 < len(df) < 400
     r = invoke(*args, "--resume", "--quiet")
     assert r.exit_code == 0, r.output
-    done, meta = results.read_results(out)
+    done, meta = result_files.read_results(out)
     assert meta["complete"] is True and len(done) == 400
     assert list(done["sample_id"]) == list(range(400))
     ref = sweep(amplitude(n=400, base={"sim.horizon": 2.0}), chunk_size=100)
@@ -217,7 +210,7 @@ def test_parquet_schema_units_and_recipe(tmp_path):
     # the file alone says how to reproduce it
     again = SweepDef.from_dict(meta["sweep"])
     assert again.digest == d.digest
-    pd.testing.assert_frame_equal(results.read_results(res.path)[0], sweep(again))
+    pd.testing.assert_frame_equal(result_files.read_results(res.path)[0], sweep(again))
 
 
 # --------------------------------------------------------------------------
@@ -427,7 +420,7 @@ def test_summarize_by_unknown_column(result_file):
 
 
 def test_progress_bar_reports_rate_and_eta(capsys):
-    from quadsmc.sweep import Progress
+    from quadsmc.study.sweep import Progress
     p = Progress(100, enabled=True)
     p.update(40)
     p.close()

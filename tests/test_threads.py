@@ -1,4 +1,4 @@
-"""The sweep driver's worker threads (quadsmc/_threads.py): every share runs
+"""The sweep driver's worker threads (quadsmc/engine/threads.py): every share runs
 once, up to ``width`` at a time, errors come back, and a forked child gets a
 pool of its own."""
 import os
@@ -6,8 +6,8 @@ import threading
 
 import pytest
 
-from quadsmc import _threads
 from quadsmc.core import blocked
+from quadsmc.engine import threads as _threads
 
 
 def test_import_quadsmc_installs_the_pool_in_the_core():

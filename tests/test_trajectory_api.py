@@ -8,7 +8,7 @@ import pytest
 
 from quadsmc import UserError, simulate
 from quadsmc.core import layout as L
-from quadsmc.params import STATE_UNIT
+from quadsmc.scenario.params import STATE_UNIT
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +39,9 @@ def test_plot_never_replaces_figures_unless_told(traj, tmp_path, monkeypatch):
     write a small PNG per name. Drawing the real 16 figures is checked by the
     next test (slow tier) and by test_cli's ``simulate --plot`` (fast tier),
     which goes through this method."""
-    from quadsmc import owned, path_plots, plots
+    from quadsmc.figures import paths as path_plots
+    from quadsmc.figures import plots
+    from quadsmc.files import owned
     png = b"\x89PNG" + bytes(2000)
 
     def stand_in(*names):

@@ -20,10 +20,10 @@ optuna = pytest.importorskip("optuna")
 
 import quadsmc  # noqa: E402
 from quadsmc import UserError  # noqa: E402
-from quadsmc.cli import app  # noqa: E402
-from quadsmc.params import column, resolve  # noqa: E402
-from quadsmc.sweep import result_frame  # noqa: E402
-from quadsmc.tune import PENALTY, Scorer, TuneDef, aggregate, metric_arrays, run_tune, wilson_interval  # noqa: E402
+from quadsmc.cli.commands import app  # noqa: E402
+from quadsmc.scenario.params import column, resolve  # noqa: E402
+from quadsmc.study.sweep import result_frame  # noqa: E402
+from quadsmc.tuning.tune import PENALTY, Scorer, TuneDef, aggregate, metric_arrays, run_tune, wilson_interval  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
@@ -356,7 +356,8 @@ def test_aggregates_treat_undefined_as_worst():
 def test_success_column_is_the_sweep_results_success():
     table = quadsmc.make_table(6, {"dist.*.amplitude": [0, 2, 6, 9, 12, 15], "sim.horizon": 6.0})
     m = quadsmc.run_table(table).metrics
-    from quadsmc.sweep import SweepDef, Uniform
+    from quadsmc.study.definition import SweepDef
+    from quadsmc.study.sampling import Uniform
     d = SweepDef(name="x", n=1, vary=(("dist.roll.amplitude", Uniform(0, 1)),))
     np.testing.assert_array_equal(metric_arrays(m)["success"].astype(bool),
                                   result_frame(d, 0, table, m)["success"].to_numpy())

@@ -1,6 +1,6 @@
 """The kernels' one-time compile: the stale-cache guard under NUMBA_CACHE_DIR,
 ``quadsweep warmup`` and the compile notice, and a sweep's clock that starts
-after the compile (quadsmc/_cache.py, quadsmc/warm.py)."""
+after the compile (quadsmc/engine/cache.py, quadsmc/engine/warmup.py)."""
 import json
 import os
 import subprocess
@@ -10,10 +10,10 @@ import time
 import numba
 import pytest
 
-from quadsmc import _cache
-from quadsmc.studies import amplitude
-from quadsmc.sweep import run_sweep
-from quadsmc.warm import entry_kernels, needs_compile, warm
+from quadsmc.engine import cache as _cache
+from quadsmc.engine.warmup import entry_kernels, needs_compile, warm
+from quadsmc.study.builtin import amplitude
+from quadsmc.study.sweep import run_sweep
 
 TINY = {"sim.horizon": 0.05}
 
@@ -128,8 +128,8 @@ def test_warmup_refuses_an_unknown_sweep_before_compiling_in_process(monkeypatch
     every compile or load it would start recorded."""
     from typer.testing import CliRunner
 
-    from quadsmc import warm as W
     from quadsmc.cli import app
+    from quadsmc.engine import warmup as W
     started = []
     real = W.warm
 

@@ -42,7 +42,7 @@ def derive(row, c):
     """Fill ``c`` (length ``N_DERIVED``) from one parameter row.
 
     The row must be resolved (``observer_frequency``, ``k1``, ``k2`` explicit)
-    and validated; ``quadsmc.params`` does both.
+    and validated; ``quadsmc.scenario.params`` does both.
     """
     dt = row[L.P_DT]
     c[L.D_DT] = dt

@@ -1,0 +1,494 @@
+"""Matplotlib figures: the paper's per-channel trios for one run, and the
+robustness figures of a sweep. Uses the non-interactive Agg backend.
+
+Colours come from viridis (colour-blind safe, readable in grey); every axis
+of a sweep figure names its column and the unit stored in the file; every
+success rate is drawn with its 95 % Wilson interval; a file in which a
+categorical parameter (control.kind, control.switching, ...) varies gets one
+line or panel per label, never a pooled one (docs/results.md).
+"""
+from __future__ import annotations
+
+import os
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+from quadsmc.core import layout as L
+
+_CH_LABEL = {"roll": ("roll φ", "rad", "U2", "N·m", "rad/s"),
+             "pitch": ("pitch θ", "rad", "U3", "N·m", "rad/s"),
+             "yaw": ("yaw ψ", "rad", "U4", "N·m", "rad/s"),
+             "alt": ("altitude z", "m", "U1", "N", "m/s")}
+_STATE_OF = {"roll": "phi", "pitch": "theta", "yaw": "psi", "alt": "z"}
+#: paper figure numbers of each channel's trio (output, input, disturbance)
+PAPER_FIGURES = {"roll": (4, 5, 6), "pitch": (7, 8, 9), "yaw": (10, 11, 12), "alt": (13, 14, 15)}
+#: the colour map of every figure (colour-blind safe)
+CMAP = "viridis"
+#: windows over which the control-input envelope takes its min and max
+ENVELOPE_WINDOWS = 400
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def colors(k: int):
+    """``k`` colours from viridis, stopping short of its pale yellow end."""
+    from matplotlib import colormaps
+    return [colormaps[CMAP](v) for v in np.linspace(0.0, 0.8, max(k, 1))][:max(k, 1)]
+
+
+def _wrap(text: str, width: int = 50) -> str:
+    return "\n".join(textwrap.wrap(text, width, break_long_words=False)) or text
+
+
+def _output_panel(ax, frame, ch, ref):
+    name, unit = _CH_LABEL[ch][:2]
+    c = colors(3)
+    ax.plot(frame["t"], frame[_STATE_OF[ch]], lw=1.0, color=c[0], label=name)
+    ax.axhline(ref, color="k", lw=0.6, ls="--", label="reference")
+    ax.set_ylabel(f"{name} [{unit}]")
+    ax.legend(loc="best", fontsize=7)
+
+
+def envelope(t: np.ndarray, u: np.ndarray, windows: int = ENVELOPE_WINDOWS):
+    """``(t_mid, u_min, u_max, u_mean)`` of ``u`` over about ``windows``
+    consecutive windows of equal length: chattering shows as the band between
+    min and max instead of a solid block of lines."""
+    w = max(1, len(u) // windows)
+    k = len(u) // w
+    if k == 0:
+        return t, u, u, u
+    tt, uu = t[:k * w].reshape(k, w), u[:k * w].reshape(k, w)
+    return tt.mean(1), uu.min(1), uu.max(1), uu.mean(1)
+
+
+def _input_panel(ax, frame, ch, ref, inset: bool = True):
+    uname, uunit = _CH_LABEL[ch][2:4]
+    t, u = frame["t"].to_numpy(float), frame[uname].to_numpy(float)
+    tm, lo, hi, mean = envelope(t, u)
+    c = colors(3)
+    span = (t[-1] - t[0]) / max(len(tm), 1) if len(t) > 1 else 0.0
+    ax.fill_between(tm, lo, hi, color=c[1], alpha=0.45, lw=0,
+                    label=f"min–max over {span:.2g} s windows")
+    ax.plot(tm, mean, lw=0.8, color=c[0], label="window mean")
+    ax.set_ylabel(f"{uname} [{uunit}]")
+    ax.legend(loc="upper left", fontsize=7)
+    if inset and len(t) > 40:
+        # the raw signal over a short stretch in the second half, where it chatters
+        i0 = len(t) * 3 // 4
+        i1 = min(len(t), i0 + max(20, len(t) // 200))
+        ins = ax.inset_axes([0.58, 0.52, 0.4, 0.44])
+        ins.plot(t[i0:i1], u[i0:i1], lw=0.7, color=c[0], marker=".", ms=2)
+        ins.set_title(f"raw, t = {t[i0]:.3g}–{t[i1 - 1]:.3g} s", fontsize=6)
+        ins.tick_params(labelsize=5)
+        ax.indicate_inset_zoom(ins, edgecolor="0.4")
+
+
+def _disturbance_panel(ax, frame, ch, ref):
+    c = colors(3)
+    ax.plot(frame["t"], frame[f"d_{ch}"], lw=1.4, color="0.6", label="d (true)")
+    ax.plot(frame["t"], frame[f"dhat_{ch}"], lw=0.9, ls="--", color=c[0],
+            label=r"$\hat d$ (observer)")
+    ax.set_ylabel(f"d_{ch} [{_CH_LABEL[ch][4]}]")
+    ax.legend(loc="best", fontsize=7)
+
+
+def _dtilde_panel(ax, frame, ch, ref):
+    """|d − d̂| on a log scale (exact zeros are not drawn)."""
+    err = np.abs(frame[f"d_{ch}"].to_numpy(float) - frame[f"dhat_{ch}"].to_numpy(float))
+    err = np.where(err > 0, err, np.nan)
+    ax.semilogy(frame["t"], err, lw=0.8, color=colors(3)[1], label=r"$|d - \hat d|$")
+    ax.set_ylabel(rf"$|d - \hat d|$ {ch} [{_CH_LABEL[ch][4]}]")
+    ax.legend(loc="best", fontsize=7)
+
+
+def _sliding_panel(ax, frame, ch, ref):
+    from quadsmc.results.columns import unit_of
+    ax.plot(frame["t"], frame[f"s_{ch}"], lw=0.7, color=colors(3)[0], label=f"s_{ch}")
+    ax.axhline(0.0, color="k", lw=0.5, ls="--")
+    ax.set_ylabel(f"s_{ch} [{unit_of(f's_{ch}')}]")
+    ax.legend(loc="best", fontsize=7)
+
+
+def _finish(ax):
+    ax.set_xlabel("t [s]")
+    ax.grid(alpha=0.3)
+
+
+def trajectory_figures(frame, refs: dict[str, float], out_dir: Path) -> list[Path]:
+    """The paper's figures 4–15 (one PNG each), ``sliding.png`` (the sliding
+    variable of each channel) and ``overview.png`` (4 × 4: output, control
+    input, |d − d̂| on a log scale, s).
+
+    Control inputs are drawn as their min–max envelope over short windows (the
+    sign law chatters at the control rate) with an inset of the raw signal;
+    the disturbance figures show d and d̂ over |d − d̂| on a log scale."""
+    plt = _plt()
+    out_dir = Path(out_dir)
+    written = []
+    for ch in L.CHANNELS:
+        for fig_no, what, title in zip(PAPER_FIGURES[ch], ("output", "input", "disturbance"),
+                                       ("output", "control input", "disturbance estimate")):
+            if what == "disturbance":
+                fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6, 4.6), sharex=True,
+                                              constrained_layout=True)
+                _disturbance_panel(ax, frame, ch, refs[ch])
+                _dtilde_panel(ax2, frame, ch, refs[ch])
+                ax.grid(alpha=0.3)
+                _finish(ax2)
+            else:
+                fig, ax = plt.subplots(figsize=(6, 3.2), constrained_layout=True)
+                (_output_panel if what == "output" else _input_panel)(ax, frame, ch, refs[ch])
+                _finish(ax)
+            ax.set_title(f"Fig. {fig_no}: {ch} {title}")
+            written += save_figure(fig, out_dir / f"fig{fig_no:02d}_{ch}_{what}")
+    fig, axes = plt.subplots(4, 1, figsize=(7, 8), sharex=True, constrained_layout=True)
+    for ax, ch in zip(axes, L.CHANNELS):
+        _sliding_panel(ax, frame, ch, refs[ch])
+        ax.grid(alpha=0.3)
+    _finish(axes[-1])
+    fig.suptitle("sliding variable s per channel")
+    written += save_figure(fig, out_dir / "sliding")
+    panels = (_output_panel, _input_panel, _dtilde_panel, _sliding_panel)
+    fig, axes = plt.subplots(4, 4, figsize=(17, 11), constrained_layout=True)
+    for i, ch in enumerate(L.CHANNELS):
+        for ax, panel in zip(axes[i], panels):
+            panel(ax, frame, ch, refs[ch])
+            _finish(ax)
+    fig.suptitle("quadsmc: output, control input (envelope), observer error |d − d̂| "
+                 "and sliding variable per channel")
+    written += save_figure(fig, out_dir / "overview", dpi=90)
+    return written
+
+
+# ---------------------------------------------------------------------------
+# sweep figures
+# ---------------------------------------------------------------------------
+def series(df, split: list[str]):
+    """One ``(label, row mask)`` per combination of the labels of ``split``
+    present in ``df`` (a single ``("all samples", all rows)`` without split)."""
+    from quadsmc.results.summary import grouping
+    if not split:
+        return [("all samples", np.ones(len(df), bool))]
+    flat, combos = grouping(df, split, 1)
+    out = []
+    for g, combo in enumerate(combos):
+        sel = flat == g
+        if sel.any():
+            out.append((", ".join(f"{k} = {combo[k]}" if len(split) > 1 else str(combo[k])
+                                  for k in split), sel))
+    return out
+
+
+def _positions(kind, labels, lo, hi):
+    """x positions, cell edges and tick labels (None: a numeric axis) of the
+    groups of :func:`quadsmc.results.summary.levels_of`."""
+    k = len(labels)
+    if kind == "bins":
+        edges = np.array(list(lo) + [hi[-1]])
+        return 0.5 * (edges[1:] + edges[:-1]), edges, None
+    return np.arange(k, dtype=float), np.arange(k + 1) - 0.5, list(labels)
+
+
+def _ticks(ax, which, centers, labels):
+    if labels is None:
+        return
+    getattr(ax, f"set_{which}ticks")(centers)
+    getattr(ax, f"set_{which}ticklabels")(labels, fontsize=7,
+                                          rotation=45 if which == "x" and len(labels) > 6 else 0)
+
+
+def _split_title(split):
+    return f"one line per {' × '.join(split)}" if split else ""
+
+
+def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("png",),
+                    split: list[str] | None = None):
+    """Above: the median and the 5–95 % band of ``metric`` per group of
+    ``param`` (label, grid value or equal-width bin). Below: the success rate
+    per group with its 95 % Wilson interval. One line per label of every
+    categorical column that varies (``split``; default: all of them)."""
+    from quadsmc.results.summary import binomial_interval, label_of, levels_of, split_columns
+    plt = _plt()
+    split = split_columns(df, exclude=[param]) if split is None else split
+    codes, kind, labels, lo, hi = levels_of(df, param, bins, option="--x")
+    centers, _, ticklabels = _positions(kind, labels, lo, hi)
+    y = df[metric].to_numpy(float)
+    ok = df["success"].to_numpy(bool)
+    ser = series(df, split)
+    cols = colors(len(ser))
+    fig, (ax, axr) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True,
+                                  height_ratios=(3, 2))
+    width = 0.6 / max(len(ser), 1) if ticklabels is not None else 0.0
+    for j, ((name, sel), c) in enumerate(zip(ser, cols)):
+        med, q5, q95, rate, n, k = (np.full(len(centers), np.nan) for _ in range(6))
+        for b in range(len(centers)):
+            g = sel & (codes == b)
+            v = y[g & np.isfinite(y)]
+            if v.size:
+                q5[b], med[b], q95[b] = np.percentile(v, [5, 50, 95])
+            n[b], k[b] = g.sum(), ok[g].sum()
+        rate = np.where(n > 0, k / np.maximum(n, 1), np.nan)
+        clo, chi = binomial_interval(k.astype(int), n.astype(int))
+        xs = centers + (j - (len(ser) - 1) / 2) * width
+        tag = "" if not split else f"{name}: "
+        if ticklabels is not None:      # categories or grid values: points with bars
+            ax.errorbar(xs, med, yerr=[med - q5, q95 - med], fmt="o", ms=4, color=c, capsize=2,
+                        label=f"{tag}median, bar 5–95 %")
+            axr.errorbar(xs, rate, yerr=[rate - clo, chi - rate], fmt="s", ms=4, color=c,
+                         capsize=2, label=f"{tag}success rate, 95 % Wilson")
+        else:
+            ax.fill_between(xs, q5, q95, color=c, alpha=0.2, lw=0, label=f"{tag}5–95 % band")
+            ax.plot(xs, med, marker="o", ms=3, color=c, label=f"{tag}median (50 %)")
+            axr.fill_between(xs, clo, chi, color=c, alpha=0.2, lw=0,
+                             label=f"{tag}95 % Wilson interval")
+            axr.plot(xs, rate, marker="s", ms=3, color=c, label=f"{tag}success rate")
+    fin = y[np.isfinite(y)]
+    if fin.size and fin.min() > 0 and fin.max() / fin.min() > 100:
+        ax.set_yscale("log")
+    ax.set_ylabel(_wrap(f"{label_of(df, metric)}, finite values", 40))
+    axr.set_ylabel("success rate [-]")
+    axr.set_ylim(-0.02, 1.02)
+    _ticks(axr, "x", centers, ticklabels)
+    axr.set_xlabel(_wrap(label_of(df, param), 70))
+    for a in (ax, axr):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc="best")
+    ax.set_title(_wrap(f"{metric} against {param}" + (f" ({_split_title(split)})" if split
+                                                       else ""), 80), fontsize=9)
+    return _save(fig, path, fmt)
+
+
+def _rate_grid(codes_x, codes_y, nx, ny, ok):
+    tot = np.zeros((nx, ny))
+    good = np.zeros_like(tot)
+    use = (codes_x >= 0) & (codes_y >= 0)
+    np.add.at(tot, (codes_x[use], codes_y[use]), 1.0)
+    np.add.at(good, (codes_x[use], codes_y[use]), ok[use])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = good / tot
+    return rate, good, tot
+
+
+def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",),
+                split: list[str] | None = None, note: str = ""):
+    """Success rate over two parameters (bins × bins cells, or one cell per
+    label or grid value), with the width of each cell's 95 % Wilson interval
+    below it; one column of panels per label of every categorical column that
+    varies (``split``)."""
+    from quadsmc.results.summary import binomial_interval, label_of, levels_of, split_columns
+    plt = _plt()
+    split = split_columns(df, exclude=[px, py]) if split is None else split
+    cx_, kx, lx, lox, hix = levels_of(df, px, bins, option="--x")
+    cy_, ky, ly, loy, hiy = levels_of(df, py, bins, option="--y")
+    cx, ex, tx = _positions(kx, lx, lox, hix)
+    cy, ey, ty = _positions(ky, ly, loy, hiy)
+    ok = df["success"].to_numpy(float)
+    ser = series(df, split)
+    fig, axes = plt.subplots(2, len(ser), figsize=(4.6 * len(ser) + 1.2, 8.2),
+                             constrained_layout=True, squeeze=False)
+    for j, (name, sel) in enumerate(ser):
+        rate, good, tot = _rate_grid(np.where(sel, cx_, -1), np.where(sel, cy_, -1),
+                                     len(cx), len(cy), ok)
+        lo, hi = binomial_interval(good.astype(int), tot.astype(int))
+        im = axes[0, j].pcolormesh(ex, ey, rate.T, vmin=0, vmax=1, cmap=CMAP, shading="flat")
+        iw = axes[1, j].pcolormesh(ex, ey, (hi - lo).T, vmin=0, vmax=1, cmap="cividis",
+                                   shading="flat")
+        for a in axes[:, j]:
+            _ticks(a, "x", cx, tx)
+            _ticks(a, "y", cy, ty)
+            a.set_xlabel(_wrap(label_of(df, px), 40))
+            a.set_ylabel(_wrap(label_of(df, py), 40))
+        axes[0, j].set_title(_wrap(name if split else "success rate", 40), fontsize=9)
+        axes[1, j].set_title("width of the 95 % Wilson interval", fontsize=8)
+    fig.colorbar(im, ax=axes[0, :].tolist(), label="success rate [-]")
+    fig.colorbar(iw, ax=axes[1, :].tolist(), label="interval width [-]")
+    width = int(fig.get_figwidth() * 10)       # characters that fit at this font size
+    fig.suptitle(_wrap(f"success rate over {px} × {py}" + (f"; {note}" if note else ""), width),
+                 fontsize=10)
+    return _save(fig, path, fmt)
+
+
+def ranking_figure(ranking, path: Path, fmt=("png",)):
+    """The varied parameters ranked by how much they explain success
+    (:func:`quadsmc.results.summary.rank_drivers`): mutual information per bar, the
+    spread of the group success rates written beside it."""
+    plt = _plt()
+    k = len(ranking)
+    fig, ax = plt.subplots(figsize=(8, 1.2 + 0.45 * k), constrained_layout=True)
+    names = [r.parameter + (f" (= {r.same_as})" if r.same_as else "")
+             for r in ranking.itertuples()]
+    mi = ranking["mutual_information"].to_numpy(float)
+    pos = np.arange(k)[::-1]
+    ax.barh(pos, mi, color=colors(2)[0], height=0.6)
+    for p, r in zip(pos, ranking.itertuples()):
+        ax.text(r.mutual_information, p, f"  spread {r.spread:.2f} ({r.kind}, {r.groups})",
+                va="center", fontsize=7)
+    ax.set_yticks(pos)
+    ax.set_yticklabels([_wrap(n, 45) for n in names], fontsize=7)
+    ax.set_xlabel("mutual information of the parameter's groups and success [bit] "
+                  "(bias-corrected)")
+    ax.set_xlim(0, max(mi.max() if k else 0.0, 1e-3) * 1.6)
+    ax.set_title("what explains success: varied parameters ranked", fontsize=9)
+    ax.grid(alpha=0.3, axis="x")
+    return _save(fig, path, fmt)
+
+
+def histograms(df, metrics: list[str], path: Path, fmt=("png",), split: list[str] | None = None):
+    """One histogram per metric (finite values; log10 where they span decades),
+    successful samples solid, failed ones dashed, one colour per label of
+    every categorical column that varies (``split``)."""
+    from quadsmc.results.summary import label_of, split_columns
+    plt = _plt()
+    split = split_columns(df) if split is None else split
+    ser = series(df, split)
+    cols = colors(len(ser))
+    ok = df["success"].to_numpy(bool)
+    k = len(metrics)
+    ncol = min(4, k)
+    rows = (k + ncol - 1) // ncol
+    fig, axes = plt.subplots(rows, ncol, figsize=(3.6 * ncol + 2.2, 2.9 * rows),
+                             constrained_layout=True, squeeze=False)
+    handles = {}
+    for ax, m in zip(axes.flat, metrics):
+        v = df[m].to_numpy(float)
+        fin = np.isfinite(v)
+        logx = fin.any() and v[fin].min() > 0 and v[fin].max() / v[fin].min() > 100
+        w = np.log10(np.where(fin & (v > 0), v, np.nan)) if logx else np.where(fin, v, np.nan)
+        good = w[np.isfinite(w)]
+        if good.size:
+            lo_, hi_ = good.min(), good.max()
+            edges = np.linspace(lo_, hi_ if hi_ > lo_ else lo_ + 1.0, 31)
+            for (name, sel), c in zip(ser, cols):
+                for flag, ls, what in ((True, "-", "successful"), (False, "--", "failed")):
+                    if not split:      # one series: the two outcomes in two colours as well
+                        c = colors(2)[0 if flag else 1]
+                    x = w[sel & (ok == flag) & np.isfinite(w)]
+                    if x.size:
+                        h = ax.hist(x, bins=edges, histtype="step", lw=1.2, ls=ls, color=c)[2][0]
+                        handles[f"{name}: {what}" if split else what] = h
+        ax.set_xlabel(_wrap(("log10 " if logx else "") + label_of(df, m), 36), fontsize=8)
+        ax.set_ylabel("samples")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[k:]:
+        ax.set_visible(False)
+    if handles:
+        fig.legend(list(handles.values()), list(handles.keys()), loc="outside right upper",
+                   fontsize=7)
+    fig.suptitle("metric distributions, successful (solid) and failed (dashed) samples"
+                 + (f"; {_split_title(split)}" if split else ""), fontsize=9)
+    return _save(fig, path, fmt)
+
+
+#: written into every figure (PNG text chunk, SVG metadata) so that quadsmc
+#: recognises its own figures before replacing one (docs/data-safety.md)
+FIGURE_MARK = "quadsmc figure"
+#: the formats a figure may be saved in, and the metadata key that carries its
+#: mark and write token (quadsmc.files.owned) in each
+_TOKEN_FIELD = {"png": "quadsmc", "svg": "Identifier"}
+
+
+def figure_is_ours(p: Path) -> bool:
+    """A figure quadsmc wrote and nobody changed since (its write token)."""
+    from quadsmc.files.owned import file_problem
+    return file_problem(p) is None
+
+
+def check_figure_target(p: Path) -> None:
+    """Refuse to replace a file that quadsmc cannot prove it wrote."""
+    from quadsmc.errors import UserError
+    from quadsmc.files.owned import file_problem
+    if os.path.lexists(p):
+        why = file_problem(p)
+        if why:
+            raise UserError(f"{p}: exists and {why}; quadsmc replaces only what it can prove "
+                            "it wrote (move it away)")
+
+
+def save_figure(fig, path: Path, fmt=("png",), dpi: int = 110, register=None) -> list[Path]:
+    """The one figure saver: ``fig`` as ``<path>.<f>`` for each format ``f``
+    (``png``, ``svg``), each written atomically with quadsmc's mark and write
+    token in its metadata; an existing file there is replaced only if quadsmc
+    wrote it. The figure is closed."""
+    from quadsmc.files.owned import OwnedWrite
+    plt = _plt()
+    out = []
+    try:
+        for f in fmt:
+            p = Path(f"{path}.{f}")
+            check_figure_target(p)
+            with OwnedWrite(p, register) as w:
+                md = ({"Software": FIGURE_MARK, _TOKEN_FIELD[f]: w.token} if f == "png" else
+                      {"Creator": FIGURE_MARK, _TOKEN_FIELD[f]: w.token})
+                fig.savefig(w.fh, format=f, dpi=dpi, metadata=md)
+            out.append(p)
+    finally:
+        plt.close(fig)
+    return out
+
+
+_save = save_figure
+
+
+def compare_figures(df, amp_col: str, base: Path, bins: int = 12, fmt=("png",)) -> list[Path]:
+    """Success rate (with its 95 % Wilson band) against the disturbance
+    amplitude per controller, and the distributions of the late RMS errors
+    per controller."""
+    from quadsmc.results.compare import comparison_columns
+    from quadsmc.results.summary import binomial_interval, category_labels, label_of
+    plt = _plt()
+    d = comparison_columns(df)
+    labels = np.asarray(category_labels(d, "controller").astype(object))
+    names = [c for c in L.CONTROLLERS if (labels == c).any()]
+    cols = colors(len(names))
+    x = d[amp_col].to_numpy(float)
+    edges = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
+    centers = 0.5 * (edges[1:] + edges[:-1])
+    written = []
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    for name, c in zip(names, cols):
+        sel = labels == name
+        idx = np.clip(np.searchsorted(edges, x[sel], side="right") - 1, 0, bins - 1)
+        ok = d["success"].to_numpy(bool)[sel]
+        n = np.bincount(idx, minlength=bins)
+        k = np.bincount(idx, weights=ok, minlength=bins).astype(int)
+        rate = np.where(n > 0, k / np.maximum(n, 1), np.nan)
+        lo, hi = binomial_interval(k, n)
+        ax.fill_between(centers, lo, hi, color=c, alpha=0.2, lw=0)
+        ax.plot(centers, rate, marker="o", ms=3, color=c,
+                label=f"{name} (band: 95 % Wilson, ~{int(np.median(n))} per bin)")
+    ax.set_xlabel(_wrap(label_of(df, amp_col), 70))
+    ax.set_ylabel("success rate [-]")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(_wrap("success rate against disturbance amplitude, same samples per "
+                       "controller", 80), fontsize=9)
+    written += _save(fig, Path(f"{base}-success-by-controller"), fmt)
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    for ax, col, label in ((axes[0], "rms_e_angles", "worst late RMS angle error [rad]"),
+                           (axes[1], "rms_e_late_alt", "late RMS altitude error [m]")):
+        allv = d[col].to_numpy(float)
+        allv = allv[np.isfinite(allv) & (allv > 0)]
+        if not allv.size:
+            continue
+        hb = np.linspace(np.log10(allv.min()), np.log10(allv.max()), 40)
+        for name, c in zip(names, cols):
+            v = d.loc[labels == name, col].to_numpy(float)
+            v = v[np.isfinite(v) & (v > 0)]
+            if v.size:
+                ax.hist(np.log10(v), bins=hb, histtype="step", lw=1.3, color=c,
+                        label=f"{name} ({v.size})")
+        ax.set_xlabel(f"log10 {label}")
+        ax.set_ylabel("samples (not diverged)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    written += _save(fig, Path(f"{base}-errors-by-controller"), fmt)
+    return written

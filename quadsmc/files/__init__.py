@@ -1,0 +1,1 @@
+"""Files quadsmc writes and how it proves they are its own: write tokens, directory manifests and journals, output locks and atomic publication, a sweep's part files, and bounded reading of users' nested files (docs/data-safety.md)."""

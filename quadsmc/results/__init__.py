@@ -1,0 +1,1 @@
+"""Results: reading and writing result files (:mod:`.files`), column units and meanings (:mod:`.columns`), summaries with intervals (:mod:`.summary`), which parameters explain success (:mod:`.ranking`) and the controller comparison (:mod:`.compare`)."""

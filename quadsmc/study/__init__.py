@@ -1,0 +1,1 @@
+"""Studies: sweep definitions (:mod:`.definition`) and how they draw their samples (:mod:`.sampling`), running them chunk by chunk into streamed parts (:mod:`.sweep`) and merging those (:mod:`.merge`), the shipped studies (:mod:`.builtin`, :mod:`.catalog`, :mod:`.schema`), DataFrames in and out (:mod:`.frames`) and Dask (:mod:`.cluster`)."""
