@@ -49,7 +49,8 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
 
     import quadsmc
-    from quadsmc.tuning.tune import TuneDef, run_tune
+    from quadsmc.tuning.definition import TuneDef
+    from quadsmc.tuning.run import run_tune
 
     quadsmc.run_table(quadsmc.make_table(2, {"sim.horizon": 0.01}))   # kernel loaded once
     tdef = TuneDef.from_dict(definition(args.n, args.horizon, args.trials))

@@ -149,7 +149,7 @@ def test_pyproject_lists_every_package_and_maps_sweeps():
 
 
 def test_tune_takes_the_shipped_definition_by_name():
-    from quadsmc.tuning.tune import TuneDef
+    from quadsmc.tuning.definition import TuneDef
     by_name = TuneDef.load("tune")
     by_file = TuneDef.from_toml(SWEEPS / "tune.toml")
     assert by_name.name == by_file.name == "tune"

@@ -425,6 +425,6 @@ def test_docs_cli_md_documents_every_command_and_option():
 def test_interrupt_codes():
     from quadsmc.cli.commands import Terminated, interrupt_code
     from quadsmc.study.sweep import SweepInterrupted
-    from quadsmc.tuning.tune import TuneInterrupted
+    from quadsmc.tuning.search import TuneInterrupted
     assert interrupt_code(KeyboardInterrupt()) == 130
     assert [interrupt_code(e()) for e in (Terminated, SweepInterrupted, TuneInterrupted)] == [143] * 3

@@ -23,7 +23,10 @@ from quadsmc import UserError  # noqa: E402
 from quadsmc.cli.commands import app  # noqa: E402
 from quadsmc.scenario.params import column, resolve  # noqa: E402
 from quadsmc.study.sweep import result_frame  # noqa: E402
-from quadsmc.tuning.tune import PENALTY, Scorer, TuneDef, aggregate, metric_arrays, run_tune, wilson_interval  # noqa: E402
+from quadsmc.tuning.definition import TuneDef
+from quadsmc.tuning.goals import PENALTY, aggregate, metric_arrays, wilson_interval
+from quadsmc.tuning.run import run_tune
+from quadsmc.tuning.scoring import Scorer
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()

@@ -129,7 +129,7 @@ class _FirstSigint:
 def interrupt_code(exc: BaseException) -> int:
     """143 for SIGTERM (ours, a sweep's or a tuning's), 130 for Ctrl-C."""
     from quadsmc.study.sweep import SweepInterrupted
-    from quadsmc.tuning.tune import TuneInterrupted
+    from quadsmc.tuning.search import TuneInterrupted
     if isinstance(exc, (Terminated, SweepInterrupted, TuneInterrupted)):
         return EXIT_SIGTERM
     return EXIT_SIGINT
@@ -1348,7 +1348,7 @@ def report(
 
 
 # ---------------------------------------------------------------------------
-# tuning (quadsmc/tuning/tune.py)
+# tuning (quadsmc/tuning/run.py)
 # ---------------------------------------------------------------------------
 @command("tune")
 @user_errors
@@ -1389,7 +1389,10 @@ def tune(
     share one --storage. Writes OUT/trials.parquet, history.png (and pareto.png
     with several objectives), best.toml (for --params), validation.csv.
     """
-    from quadsmc.tuning.tune import TuneDef, TuneInterrupted, import_optuna, run_tune
+    from quadsmc.tuning.definition import TuneDef
+    from quadsmc.tuning.run import run_tune
+    from quadsmc.tuning.search import TuneInterrupted
+    from quadsmc.tuning.storage import import_optuna
     import_optuna()
     defn = TuneDef.load(file, overrides=with_params(params_file, set_), seed=seed,
                         sampler=sampler)

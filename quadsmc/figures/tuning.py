@@ -1,0 +1,99 @@
+"""A tuning's figures: the objective history over the trials and the Pareto
+front, each with the defaults marked."""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from quadsmc.tuning.definition import TuneDef
+from quadsmc.tuning.goals import _BOOLEAN, PENALTY
+
+
+# ---------------------------------------------------------------------------
+# figures
+# ---------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def history_figure(tdef: TuneDef, df, defaults: Mapping[str, float], path_stem: Path,
+                   fmt=("png",)) -> list[Path]:
+    plt = _plt()
+    k = len(tdef.objectives)
+    fig, axes = plt.subplots(k, 1, figsize=(7, 2.8 * k), squeeze=False, sharex=True)
+    done = df[df["state"] == "COMPLETE"]
+    for ax, o in zip(axes[:, 0], tdef.objectives):
+        col = f"value:{o.label}"
+        v = done[col].to_numpy(float)
+        ok = np.abs(v) < PENALTY
+        feas = done["feasible"].to_numpy(bool)
+        num = done["number"].to_numpy()
+        ax.scatter(num[ok & feas], v[ok & feas], s=12, label="trial")
+        if (ok & ~feas).any():
+            ax.scatter(num[ok & ~feas], v[ok & ~feas], s=12, facecolors="none",
+                       edgecolors="tab:gray", label="infeasible")
+        if (~ok).any():
+            top = np.nanmax(v[ok]) if ok.any() else 0.0
+            if o.direction == "maximize":
+                top = np.nanmin(v[ok]) if ok.any() else 0.0
+            ax.scatter(num[~ok], np.full((~ok).sum(), top), marker="x", color="tab:red",
+                       s=14, label="not finite (penalty)")
+        if len(tdef.objectives) == 1 and (ok & feas).any():
+            s = 1 if o.direction == "minimize" else -1
+            vv = np.where(ok & feas, s * v, np.inf)
+            ax.step(num, s * np.minimum.accumulate(vv), where="post", color="tab:orange",
+                    label="best so far")
+        if o.label in defaults and math.isfinite(defaults[o.label]):
+            ax.axhline(defaults[o.label], color="k", ls="--", lw=0.8, label="default gains")
+        ax.set_ylabel(f"{o.label}\n({o.direction})", fontsize=8)
+        if o.metric[0] not in _BOOLEAN and ok.any() and np.nanmin(np.abs(v[ok])) > 0 \
+                and np.nanmax(v[ok]) / max(np.nanmin(v[ok]), 1e-300) > 100:
+            ax.set_yscale("log")
+        ax.legend(fontsize=7, loc="best")
+    axes[-1, 0].set_xlabel("trial")
+    fig.suptitle(f"tuning '{tdef.name}': optimisation history", fontsize=10)
+    from quadsmc.figures.plots import save_figure
+    fig.tight_layout()
+    return save_figure(fig, path_stem, fmt)
+
+
+def pareto_figure(tdef: TuneDef, df, front: list[int], defaults: Mapping[str, float],
+                  path_stem: Path, fmt=("png",)) -> list[Path]:
+    plt = _plt()
+    objs = tdef.objectives
+    pairs = [(i, j) for i in range(len(objs)) for j in range(i + 1, len(objs))]
+    fig, axes = plt.subplots(1, len(pairs), figsize=(5.5 * len(pairs), 4.3), squeeze=False)
+    done = df[df["state"] == "COMPLETE"]
+    for ax, (i, j) in zip(axes[0], pairs):
+        x = done[f"value:{objs[i].label}"].to_numpy(float)
+        y = done[f"value:{objs[j].label}"].to_numpy(float)
+        ok = (np.abs(x) < PENALTY) & (np.abs(y) < PENALTY)
+        feas = done["feasible"].to_numpy(bool)
+        ax.scatter(x[ok & feas], y[ok & feas], s=12, color="tab:blue", alpha=0.6, label="trial")
+        if (ok & ~feas).any():
+            ax.scatter(x[ok & ~feas], y[ok & ~feas], s=12, facecolors="none",
+                       edgecolors="tab:gray", label="infeasible")
+        on = done["number"].isin(front).to_numpy() & ok
+        order = np.argsort(x[on])
+        ax.plot(x[on][order], y[on][order], "o-", color="tab:orange", ms=5, lw=1,
+                label="Pareto-optimal")
+        dx, dy = defaults.get(objs[i].label, math.nan), defaults.get(objs[j].label, math.nan)
+        if math.isfinite(dx) and math.isfinite(dy):
+            ax.scatter([dx], [dy], marker="*", s=180, color="k", zorder=5, label="default gains")
+        ax.set_xlabel(f"{objs[i].label} ({objs[i].direction})")
+        ax.set_ylabel(f"{objs[j].label} ({objs[j].direction})")
+        for axis, lab, vals in (("x", objs[i], x), ("y", objs[j], y)):
+            v = vals[ok]
+            if lab.metric[0] not in _BOOLEAN and v.size and v.min() > 0 and v.max() / v.min() > 100:
+                (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"tuning '{tdef.name}': Pareto front on the tuning scenarios", fontsize=10)
+    from quadsmc.figures.plots import save_figure
+    fig.tight_layout()
+    return save_figure(fig, path_stem, fmt)
