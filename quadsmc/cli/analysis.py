@@ -1,0 +1,283 @@
+"""The commands that read results: ``summarize``, ``plot`` and ``report``."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+import quadsmc.results.files as result_files
+import quadsmc.results.ranking as result_ranking
+from quadsmc.cli.base import QuietOpt, ResultArg, command, user_errors
+from quadsmc.cli.tables import _key_columns, _print_groups, _print_ranking, _print_summary, _records
+from quadsmc.errors import UserError
+
+
+def _default_metrics(p: str, metric) -> list[str]:
+    """The metric(s) drawn against parameter ``p``: --metric, else the late
+    RMS error of p's channel (of every channel for a parameter of none)."""
+    from quadsmc.core import layout as L
+    if metric:
+        return [metric]
+    ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
+    return [f"rms_e_late_{ch}"] if ch else [f"rms_e_late_{c}" for c in L.CHANNELS]
+
+
+def _plot_columns(df, meta, file, x, metric) -> None:
+    """The columns the figures of ``file`` need, all there (before any is drawn)."""
+    from quadsmc.results.summary import require_columns, varied_columns
+    require_columns(df.columns, file, ["success"], "every figure needs it")
+    xs = [x] if x else varied_columns(df, meta)
+    if not metric:
+        require_columns(df.columns, file, [m for p in xs for m in _default_metrics(p, None)],
+                        "the metrics drawn against each parameter by default; name one with "
+                        "--metric")
+
+
+def _plots(df, meta, path, bins, svg, x, y, metric):
+    """:func:`_draw_plots` into a temporary directory, then every figure put
+    beside ``path`` once all of their targets are checked (a refusal writes
+    nothing). Runs under the result's output lock."""
+    from quadsmc.files.targets import publish, temp_dir
+    path = Path(path)
+    tmp = temp_dir(path)
+    try:
+        drawn = _draw_plots(df, meta, tmp / path.name, bins, svg, x, y, metric)
+        return publish(drawn, path.parent)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        from quadsmc.files.owned import current_register
+        reg = current_register.get()
+        if reg is not None:
+            reg(tmp, False)
+
+
+def _draw_plots(df, meta, path, bins, svg, x, y, metric):
+    """The robustness figures of a sweep (logic in plots.py and results.py):
+    the ranking of the drivers of failure, each varied parameter against its
+    metric, the success map over --x/--y or the two top-ranked parameters,
+    histograms; all split by the categorical parameters that vary."""
+    from quadsmc.core import layout as L
+    from quadsmc.figures.plots import histograms, metric_vs_param, ranking_figure, success_map
+    from quadsmc.limits import MAX_BINS, whole_number
+    from quadsmc.results.ranking import boundary_pair, rank_drivers
+    from quadsmc.results.summary import is_numeric, varied_columns
+    for option, value in (("--x", x), ("--y", y), ("--metric", metric)):
+        if value is not None and not value.strip():   # an empty name is not "the default"
+            raise UserError(f"{option}: must name a column of this result; got {value!r}")
+    if x is not None and x == y:
+        raise UserError(f"--y {y}: must differ from --x (the map's two axes); got --x {x} "
+                        "twice")
+    varied = varied_columns(df, meta)
+    xs = [x] if x else varied
+    if not xs:
+        raise UserError("plot: the file names no varied parameter; pass --x PARAM")
+    whole_number("--bins", bins, 1, MAX_BINS)
+    for p in xs + ([y] if y else []):
+        if p not in df.columns:
+            raise UserError(f"--x/--y {p}: not a column of this result")
+    if y and not x:
+        raise UserError("--y: goes with --x (the map's other axis)")
+    if metric and metric not in df.columns:
+        raise UserError(f"--metric {metric}: not a column of this result")
+    if metric and not is_numeric(df[metric]):
+        raise UserError(f"--metric {metric}: holds labels, not numbers")
+    fmt = ("png", "svg") if svg else ("png",)
+    path = Path(path)
+    stem = path.name.removesuffix(".parquet")
+    base = path.parent / stem
+    written = []
+    ranking = rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
+    if ranking is not None and len(ranking):
+        written += ranking_figure(ranking, Path(f"{base}-drivers"), fmt)
+    for p in xs:
+        for m in _default_metrics(p, metric):
+            written += metric_vs_param(df, p, m, bins, Path(f"{base}-{m}-vs-{p}"), fmt)
+    if x and y:
+        pair, note = (x, y), "chosen by hand (--x/--y)"
+    elif not x and ranking is not None:
+        pair, note = boundary_pair(ranking), "the two parameters that explain success best"
+    else:
+        pair = None
+    if pair:
+        written += success_map(df, pair[0], pair[1], bins,
+                               Path(f"{base}-success-{pair[0]}-{pair[1]}"), fmt, note=note)
+    hist = [m for k in ("rms_e_late", "max_abs_e", "settle_time", "tv_u")
+            for m in (f"{k}_{c}" for c in L.CHANNELS) if m in df.columns]
+    hist += [m for m in ("max_thrust_weight",) if m in df.columns]
+    written += histograms(df, hist, Path(f"{base}-histograms"), fmt)
+    return written
+
+
+@command("summarize")
+@user_errors
+def summarize(
+    file: ResultArg,
+    by: Annotated[list[str] | None, typer.Option(
+        metavar="NAME",
+        help="Group by this parameter or metric; repeat to group by every combination "
+             "(--by A --by B). A mode groups by label, a grid by value, anything else by "
+             "--bins equal-width bins.")] = None,
+    bins: Annotated[int, typer.Option(metavar="N", help="Number of equal-width bins for --by "
+                                           "(a gridded parameter, with few repeated values, is grouped by value).")] = 10,
+    metric: Annotated[list[str] | None, typer.Option(
+        "--metric", "-m", metavar="NAME",
+        help="Only these metrics (repeatable; default all, or rms_e_late_* with --by).")] = None,
+    where: Annotated[list[str] | None, typer.Option(
+        "--where", "-w", metavar="NAME=VALUE",
+        help="Only the samples whose column NAME equals VALUE (repeatable; modes by label, "
+             "e.g. control.kind=pid).")] = None,
+    csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print JSON {rates, quantiles, drivers}.")] = False,
+):
+    """Success rate and metric quantiles of a sweep, overall or per group, and
+    the varied parameters ranked by how much they explain success.
+
+    Every group is also split by the categorical parameters that vary in the
+    file (control.kind, control.switching, ...): controllers are never pooled.
+    Success rates carry a 95 % Wilson interval; 'success & infeasible' counts
+    the successes that needed more thrust than metric.thrust_weight_limit × m g.
+    The ranking: mutual information (bits, bias-corrected) between success and
+    each parameter's groups (labels, grid values or equal-count bins) within each
+    combination of the other categorical parameters (docs/results.md).
+    Quantiles (5, 50, 95 %) and maximum are over finite values; success means
+    not diverged and every channel settled into its band (metric.<ch>.band).
+    """
+    import quadsmc.results.summary as results
+    from quadsmc.core import layout as L
+    from quadsmc.limits import MAX_BINS, whole_number
+    whole_number("--bins", bins, 1, MAX_BINS)
+    if csv and as_json:
+        raise UserError("--csv and --json: choose one")
+    df, meta = result_files.read_results(file)
+    if "success" not in df.columns:
+        raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    results.require_columns(df.columns, file, results.SUMMARY_COLUMNS,
+                            "a summary's rates need success and diverged")
+    df = results.where(df, where or [])
+    metrics = metric if (metric or not by) else [f"rms_e_late_{ch}" for ch in L.CHANNELS]
+    if not metric and by:
+        results.require_columns(df.columns, file, metrics,
+                                "the metrics --by summarises by default; name others with --metric")
+    rates, quants = results.summarize(df, by=by, bins=bins, metrics=metrics)
+    varied = results.varied_columns(df, meta)
+    ranking = result_ranking.rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
+    if csv:
+        typer.echo(rates.to_csv(index=False), nl=False)
+        typer.echo(quants.to_csv(index=False), nl=False)
+        return
+    if as_json:
+        typer.echo(json.dumps({"file": str(file), "by": by or [], **_completeness(meta),
+                               "split": results.split_columns(df, exclude=by or []),
+                               "rates": _records(rates), "quantiles": _records(quants),
+                               "drivers": [] if ranking is None else _records(ranking),
+                               "drivers_method": result_ranking.RANK_METHOD}, indent=1))
+        return
+    sweep_name = meta.get("sweep", {}).get("name", "?")
+    typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples" + _incomplete_note(meta))
+    for line in meta.get("unread", []):
+        typer.echo(f"warning: {line}", err=True)
+    if ranking is not None and len(ranking):
+        _print_ranking(ranking)
+    if not by:
+        _print_summary(rates, quants)
+        return
+    keys = _key_columns(rates)
+    typer.echo(f"groups: {' x '.join(keys)}; success [95 % Wilson interval]")
+    _print_groups(rates, quants, keys)
+
+
+def _completeness(meta: dict) -> dict:
+    """What the rows of a sweep result prove (result_files.read_meta), for --json."""
+    if "n_total" not in meta:
+        return {}
+    return {"complete": bool(meta.get("complete")), "n_done": meta.get("n_done"),
+            "n_total": meta.get("n_total"), "missing": meta.get("missing", []),
+            "unread": meta.get("unread", [])}
+
+
+def _incomplete_note(meta: dict) -> str:
+    """`` (INCOMPLETE: 1100 of 2000; missing samples 1100..1999)`` or nothing."""
+    if meta.get("complete", True) or "n_total" not in meta:
+        return ""
+    missing = meta.get("missing", [])
+    spans = ", ".join(f"{a}..{b - 1}" for a, b in missing[:3]) + (", ..." if len(missing) > 3 else "")
+    return (f" (INCOMPLETE: {meta.get('n_done')} of {meta.get('n_total')}"
+            + (f"; missing samples {spans}" if spans else "") + ")")
+
+
+def _filter(df, where):
+    """Rows whose column equals the value of each NAME=VALUE (results.where)."""
+    from quadsmc.results.summary import where as where_rows
+    return where_rows(df, where)
+
+
+@command("plot")
+@user_errors
+def plot(
+    file: ResultArg,
+    x: Annotated[str | None, typer.Option(
+        metavar="NAME", help="Parameter on the x axis (default: each varied one).")] = None,
+    y: Annotated[str | None, typer.Option(
+        metavar="NAME", help="Second parameter, with --x, for a success map over (x, y) (default: "
+                             "the map over the two parameters that explain success best).")] = None,
+    metric: Annotated[str | None, typer.Option(
+        "--metric", "-m", metavar="NAME",
+        help="Metric against x (default: rms_e_late of x's channel).")] = None,
+    bins: Annotated[int, typer.Option(metavar="N", help="Bins per axis.", min=1)] = 10,
+    svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
+    where: Annotated[list[str] | None, typer.Option(
+        "--where", "-w", metavar="NAME=VALUE",
+        help="Only the samples whose column NAME equals VALUE (repeatable); the figure "
+             "names get a suffix.")] = None,
+    quiet: QuietOpt = False,
+):
+    """Figures of a sweep, written beside the file (how to read them: docs/results.md).
+
+    The varied parameters ranked by how much they explain success (mutual
+    information, bits, between success and each parameter's groups: labels,
+    grid values or equal-count bins, within each label of the other categorical
+    parameters); a metric against a parameter (median, 5-95 % band, success rate
+    with its 95 % Wilson interval); the success map over the two top-ranked
+    parameters, or over --x and --y; histograms split by success. Every figure
+    draws one line or panel per label of a categorical parameter that varies
+    (control.kind, ...), never a pooled one; axes carry the file's units.
+    """
+    df, meta = result_files.read_results(file)
+    if "success" not in df.columns:
+        raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
+    _plot_columns(df, meta, file, x, metric)
+    df = _filter(df, where or [])
+    target = Path(file)
+    if where:
+        tag = "-".join(w.replace("=", "_").replace("/", "_") for w in where)
+        stem = target.name.removesuffix(".parquet")
+        target = target.parent / f"{stem}-where-{tag}.parquet"
+    from quadsmc.files.targets import OutputLock
+    with OutputLock(file, option="plot"):    # its figures are written beside it
+        written = _plots(df, meta, target, bins, svg, x, y, metric)
+    for p in written if not quiet else ():
+        typer.echo(str(p))
+
+
+@command("report")
+@user_errors
+def report(
+    file: ResultArg,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", metavar="PATH",
+        help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
+    bins: Annotated[int, typer.Option(metavar="N", help="Bins per axis of the figures (grids by value).")] = 10,
+):
+    """Write one self-contained HTML page of a sweep (figures embedded).
+
+    The sweep definition and the command that reproduces it, the varied
+    parameters ranked by how much they explain success, the success map over the
+    two top-ranked ones, the tables per category (controller, ...) with 95 %
+    Wilson intervals and infeasible successes, and the metric figures.
+    """
+    from quadsmc.figures.report import write_report
+    typer.echo(str(write_report(file, out=out, bins=bins)))

@@ -1,0 +1,154 @@
+"""``quadsweep params`` (every named parameter) and ``quadsweep simulate`` (one recorded run and its figures)."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+import quadsmc.results.columns as result_columns
+import quadsmc.results.files as result_files
+from quadsmc.cli.base import (
+    JsonOpt,
+    ParamsOpt,
+    PlotOpt,
+    PlotsAliasOpt,
+    QuietOpt,
+    SetOpt,
+    _fmt,
+    _plot_wanted,
+    _warm,
+    command,
+    fresh_path,
+    user_errors,
+    with_params,
+)
+from quadsmc.cli.tables import _clean
+from quadsmc.errors import UserError
+
+
+# ---------------------------------------------------------------------------
+@command("params")
+@user_errors
+def params(
+    pattern: Annotated[str | None, typer.Argument(
+        help="Show only names containing this text (e.g. 'gain.roll' or 'dist').")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for machines.")] = False,
+):
+    """List every parameter: dotted name, default, unit and rule.
+
+    Any of them can be set with --set NAME=VALUE and varied in a sweep file.
+    """
+    from quadsmc.scenario.params import SPECS
+    rows = [s for s in SPECS.values() if pattern is None or pattern in s.name]
+    if pattern is not None and not rows:
+        raise UserError(f"no parameter name contains {pattern!r}")
+    if as_json:
+        typer.echo(json.dumps([
+            {"name": s.name, "default": s.default_text, "unit": s.unit, "rule": s.rule,
+             "choices": list(s.choices), "help": s.help} for s in rows], indent=1))
+        return
+    from quadsmc.console import table
+    table(["name", "default", "unit", "rule — meaning"],
+          [[s.name, s.default_text, s.unit, f"{s.rule} — {s.help}"] for s in rows], left=4)
+
+
+# ---------------------------------------------------------------------------
+@command("simulate")
+@user_errors
+def simulate(
+    set_: SetOpt = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", metavar="PATH",
+        help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
+    every: Annotated[int, typer.Option(
+        help="Keep one trajectory point every K steps (K >= 1).", metavar="K")] = 1,
+    plot: PlotOpt = False, plots: PlotsAliasOpt = None,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
+    params_file: ParamsOpt = None, quiet: QuietOpt = False, as_json: JsonOpt = False,
+):
+    """Run one scenario (the paper's unless --set changes it) and write its trajectory.
+
+    Writes OUT/trajectory.parquet (long format: t, the twelve states, U1..U4,
+    d_<ch>, dhat_<ch>, s_<ch>), with --plot the paper's figures 4-15 and
+    overview.png, and prints a per-channel summary.
+    """
+    import numpy as np
+
+    import quadsmc.files.owned as owned
+    import quadsmc.files.targets as outputs
+    import quadsmc.limits as budget
+    from quadsmc.core import layout as L
+    from quadsmc.engine.runner import option_paths
+    from quadsmc.engine.runner import simulate as run_one
+    from quadsmc.scenario.params import Scenario
+
+    budget.whole_number("--every", every, 1, budget.MAX_STEPS)
+    scenario = Scenario.from_assignments(with_params(params_file, set_))
+    budget.check_run(scenario.row[None, :], [0], every,   # the trace, at its peak, fits
+                     copies=budget.TRACE_COPIES)
+    plot = _plot_wanted(plot, plots)
+    out = out if out is not None else fresh_path("simulate")
+    outputs.check_target(out, overwrite=overwrite)
+    _warm(quiet, lambda: option_paths(scenario.row[None, :]))  # input checked: compile now
+    with outputs.OutputLock(out) as lock:
+        outputs.check_target(out, overwrite=overwrite)   # again, under the lock
+        traj = run_one(scenario, every=every)
+        budget.check_metrics(scenario.row[None, :], np.array([[traj.metrics[m]
+                                                                for m in L.METRIC_NAMES]]))
+        tmp = outputs.temp_dir(out, lock)
+        try:
+            meta = result_files.provenance(kind="trajectory", overrides=scenario.overrides,
+                                      every=every, dt=scenario["sim.dt"],
+                                      horizon=scenario["sim.horizon"], metrics=traj.metrics)
+            try:
+                result_files.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
+            except OSError as exc:           # Arrow's error names no file: say which
+                from quadsmc.errors import disk_reason
+                raise UserError(f"--out {out}: cannot write the trajectory "
+                                f"({disk_reason(exc)})") from None
+            if plot:
+                traj.draw_figures(tmp)     # the figures Trajectory.plot draws
+            # the manifest: what quadsmc wrote here, so that --overwrite may replace it
+            owned.write_manifest(tmp, {"kind": "trajectory", "meta": meta},
+                                 files={n: owned.file_entry(tmp / n) for n in sorted(os.listdir(tmp))})
+            outputs.check_target(out, overwrite=overwrite)   # nothing of a user's appeared
+            outputs.install_dir(tmp, out, lock)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+            lock.register(tmp, False)
+
+    _print_trajectory(traj, out, quiet, as_json)
+
+
+#: The per-channel columns of simulate's summary: (metric stem, header); the
+#: unit of each comes from the metric's own (result_columns.unit_of).
+SIMULATE_COLUMNS = (("final_abs_e", "final |e|"), ("settle_time", "settling"),
+                    ("max_abs_u", "max |u|"), ("rms_dtilde_late", "RMS d-dhat (2nd half)"))
+
+
+def _print_trajectory(traj, out, quiet, as_json):
+    from quadsmc.console import table
+    from quadsmc.core import layout as L
+    m = traj.metrics
+    diverged = bool(traj.status.value)
+    if as_json:
+        chans = [{"channel": ch, **{k: _clean(m[f"{k}_{ch}"]) for k, _ in SIMULATE_COLUMNS},
+                  "units": {k: result_columns.unit_of(f"{k}_{ch}") for k, _ in SIMULATE_COLUMNS}}
+                 for ch in L.CHANNELS]
+        typer.echo(json.dumps({"status": traj.status.name.lower(), "message": traj.status.message,
+                               "t_diverged": _clean(m["t_diverged"]) if diverged else None,
+                               "out": str(out), "channels": chans}, indent=1))
+        return
+    if quiet:
+        return
+    typer.echo(f"status: {traj.status.message}"
+               + (f" at t = {m['t_diverged']:.3f} s" if diverged else ""))
+    table(["channel", *(h for _, h in SIMULATE_COLUMNS)],
+          [[ch, *(_fmt(m[f"{k}_{ch}"], result_columns.unit_of(f"{k}_{ch}")) for k, _ in SIMULATE_COLUMNS)]
+           for ch in L.CHANNELS])
+    typer.echo(f"settling = time after which |e| stays below metric.<ch>.band; wrote {out}/")
