@@ -33,7 +33,8 @@ import numpy as np
 
 from quadsmc.core import layout as L
 from quadsmc.engine.runner import n_steps_of as _steps_per_row
-from quadsmc.scenario.params import column, make_table
+from quadsmc.scenario.params import make_table
+from quadsmc.scenario.specs import column
 
 # --------------------------------------------------------------------------
 # the workload

@@ -29,10 +29,17 @@ from pathlib import Path
 QUADSWEEP = [sys.executable, "-m", "quadsmc.cli"]
 
 #: (name, command, baseline name): each command is timed against its baseline
+_TYPER_FLOOR = ("import typer, rich\napp = typer.Typer()\n@app.command()\n"
+                "def params(name: str):\n    print(name)\n@app.command()\ndef other(): pass\n"
+                "app(['params', __import__('sys').argv[1]])")
+
 CASES = [
     ("typer+rich", [sys.executable, "-c", "import typer, rich"], None),
     ("--help", [*QUADSWEEP, "--help"], "typer+rich"),
     ("params NAME", [*QUADSWEEP, "params", "gain.roll.L"], "typer+rich"),
+    # the floor of any Typer command that takes an argument: Typer 0.29 converts
+    # every parameter through a pydantic TypeAdapter (typer/_adapters.py)
+    ("typer command, 1 arg", [sys.executable, "-c", _TYPER_FLOOR, "gain.roll.L"], "typer+rich"),
     ("numpy+numba+pandas+pyarrow", [sys.executable, "-c",
                                     "import numpy, numba, pandas, pyarrow.parquet"], None),
     ("simulate 0.1 s", [*QUADSWEEP, "simulate", "--set", "sim.horizon=0.1", "--out", "{out}",
@@ -45,7 +52,7 @@ import sys, time, json, tempfile, pathlib
 t0 = time.perf_counter()
 import quadsmc.cli
 t1 = time.perf_counter()
-from quadsmc.results import summary as results
+import quadsmc.results.files as result_files
 from quadsmc.scenario.params import Scenario
 from quadsmc.engine.runner import simulate
 t2 = time.perf_counter()
@@ -56,7 +63,7 @@ t4 = time.perf_counter()
 traj = simulate(s)
 t5 = time.perf_counter()
 with tempfile.TemporaryDirectory() as d:
-    results.write_parquet(traj.frame, pathlib.Path(d) / "t.parquet", {"kind": "trajectory"})
+    result_files.write_parquet(traj.frame, pathlib.Path(d) / "t.parquet", {"kind": "trajectory"})
 t6 = time.perf_counter()
 print(json.dumps({"import quadsmc.cli": t1 - t0, "import simulate's modules": t2 - t1,
                   "scenario": t3 - t2, "cache loads and set-up (first run - run)":

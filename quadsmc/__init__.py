@@ -9,36 +9,54 @@ The public API, re-exported explicitly::
     res = quadsmc.run_table(table)
     df = quadsmc.run(pd.DataFrame({"gain.*.L": [1.0, 2.0, 4.0]}))   # parameters in, results out
 """
-import os as _os
+from typing import TYPE_CHECKING
 
-import quadsmc.settings as _env
+from quadsmc import settings as _settings
 from quadsmc._version import __version__
 
-_env.check()            # QUADSMC_* and NUMBA_* values: one line, before numba reads them
+_settings.check()   # QUADSMC_* and NUMBA_* values: one line, before numba reads them
 
-from quadsmc.engine.cpu import prefer_wide_vectors as _prefer_wide_vectors  # noqa: E402
-
-_prefer_wide_vectors()  # before numba is imported: 512-bit vectors where the CPU has them
-_env.import_numba()     # a NUMBA_* value numba cannot parse: one line, not a warning
-
-from quadsmc.engine.cache import drop_stale_kernel_cache as _drop_stale_kernel_cache  # noqa: E402
-
-if _os.environ.get("QUADSMC_NO_JIT", "") in ("", "0"):
-    _drop_stale_kernel_cache()
-
-from quadsmc.engine.threads import install as _install_threads  # noqa: E402
-
-_install_threads()   # the sweep driver's worker threads (the core imports no threading)
-
-from quadsmc.engine.runner import RunResult, Status, Trajectory, run_table, simulate
-from quadsmc.errors import ParameterError, QuadsmcError, UserError
-from quadsmc.results.files import units
-from quadsmc.scenario.params import PARAM_NAMES, SPECS, Scenario, make_table
-from quadsmc.study.frames import run
-from quadsmc.study.sweep import sweep
+#: public name -> the module that defines it; imported on first use (PEP 562),
+#: so that ``import quadsmc`` (and ``quadsweep --help``) costs no numba,
+#: pandas or pyarrow import
+_EXPORTS = {
+    "ParameterError": "quadsmc.errors", "QuadsmcError": "quadsmc.errors",
+    "UserError": "quadsmc.errors",
+    "PARAM_NAMES": "quadsmc.scenario.specs", "SPECS": "quadsmc.scenario.specs",
+    "Scenario": "quadsmc.scenario.params", "make_table": "quadsmc.scenario.params",
+    "RunResult": "quadsmc.engine.runner", "Status": "quadsmc.engine.runner",
+    "Trajectory": "quadsmc.engine.runner", "run_table": "quadsmc.engine.runner",
+    "simulate": "quadsmc.engine.runner",
+    "sweep": "quadsmc.study.sweep", "run": "quadsmc.study.frames",
+    "units": "quadsmc.results.files",
+}
 
 __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",
     "Scenario", "make_table", "RunResult", "Status", "Trajectory", "run_table", "simulate",
     "sweep", "run", "units",
 ]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'quadsmc' has no attribute {name!r}")
+    import importlib
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value     # once: later lookups do not come here
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from quadsmc.engine.runner import RunResult, Status, Trajectory, run_table, simulate
+    from quadsmc.errors import ParameterError, QuadsmcError, UserError
+    from quadsmc.results.files import units
+    from quadsmc.scenario.params import Scenario, make_table
+    from quadsmc.scenario.specs import PARAM_NAMES, SPECS
+    from quadsmc.study.frames import run
+    from quadsmc.study.sweep import sweep

@@ -151,6 +151,8 @@ def check_threads(n) -> int | None:
     if n is None:
         return None
     import numba
+
+    import quadsmc.engine  # noqa: F401 - numba set up before its first import
     return whole_number("--threads", n, 1, numba.config.NUMBA_NUM_THREADS)
 
 

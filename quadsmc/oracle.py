@@ -62,7 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import SPECS, column
+from quadsmc.scenario.specs import SPECS, column
 
 __all__ = [
     "Vehicle", "Channel", "Model", "simulate", "initial_state", "disturbances",

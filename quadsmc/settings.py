@@ -1,6 +1,22 @@
-"""The environment variables quadsmc reads, and those numba reads at import,
-checked before numba is imported (``import quadsmc`` calls :func:`check`
-first and :func:`import_numba` before anything else imports numba).
+"""Every environment switch quadsmc reads, in one place, and those numba
+reads at import, checked before numba is imported (``import quadsmc`` calls
+:func:`check`; :mod:`quadsmc.engine`, the one package that imports numba
+outside the core, calls :func:`prefer_wide_vectors` and :func:`import_numba`
+first).
+
+=========================  =======  ==============================================
+variable                   default  meaning
+=========================  =======  ==============================================
+``QUADSMC_NO_JIT``         ``0``    ``1`` runs every kernel as plain Python (read
+                                    by ``core/jit.py`` itself: the core imports
+                                    nothing of the package)
+``QUADSMC_WIDE_VECTORS``   ``1``    ``0`` keeps numba's 256-bit vectors on AVX-512
+                                    hosts (:func:`prefer_wide_vectors`)
+``QUADSMC_OPTION_LOOPS``   ``used`` ``all`` compiles every option loop into one
+                                    specialisation (:func:`option_loops`)
+``QUADSMC_COMPILE_HELPER`` (none)   no longer read (the two-process compile was
+                                    removed); its values are still accepted
+=========================  =======  ==============================================
 
 A bad value is one line naming the variable, its rule and the value: a
 :class:`~quadsmc.errors.UserError` for a program that imports quadsmc, and
@@ -37,6 +53,7 @@ def _whole_in(low: int, high: int):
 RULES = {
     "QUADSMC_NO_JIT": ("0 or 1 (1 runs the kernels as plain Python)", lambda v: v in _BOOL01),
     "QUADSMC_WIDE_VECTORS": ("0 or 1 (0 keeps numba's 256-bit vectors)", lambda v: v in _BOOL01),
+    # no longer read (the two-process compile is gone); accepted so that scripts still run
     "QUADSMC_COMPILE_HELPER": ("one of 0, 1, on, off, yes, no, true, false",
                                lambda v: v.strip().lower() in _ONOFF),
     "QUADSMC_OPTION_LOOPS": ("'used' or 'all'",
@@ -126,3 +143,59 @@ def import_numba():
     for w in caught:          # anything else numba said at import, as it would have
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return numba
+
+
+def no_jit() -> bool:
+    """``QUADSMC_NO_JIT=1``: the kernels run as plain Python."""
+    return os.environ.get("QUADSMC_NO_JIT", "") not in ("", "0")
+
+
+def option_loops() -> str:
+    """``QUADSMC_OPTION_LOOPS``: ``used`` (default) compiles, per table or study,
+    only the option loops its rows need (core/blocked.py); ``all`` compiles
+    every option loop into one specialisation that every table then runs on:
+    one longer first compile (about three times the paper scenario's) instead
+    of one per new set of options. For a machine that runs many different
+    ad-hoc studies, and for the test suite. Rows give the same numbers either
+    way. Any other value is one line."""
+    how = os.environ.get("QUADSMC_OPTION_LOOPS", "used").strip().lower() or "used"
+    if how not in ("used", "all"):
+        raise UserError(f"QUADSMC_OPTION_LOOPS: must be 'used' or 'all'; got {how!r}")
+    return how
+
+
+# ---------------------------------------------------------------------------
+# 512-bit vectors for the lane-blocked kernel where the CPU has them
+# ---------------------------------------------------------------------------
+# LLVM's tuning for recent Intel cores carries ``prefer-256-bit``, so numba's
+# vectorised loops use 4 doubles per instruction even on AVX-512 hardware; the
+# lane-blocked kernel runs about 20 % faster with 8 (benchmarks/blocked_notes.md).
+# numba only offers a process-wide switch, ``NUMBA_CPU_FEATURES``. Vector width
+# does not change results: every lane does the same IEEE operations and fastmath
+# is off. numba's cache keys on the CPU features, so a change recompiles once.
+
+def wide_vector_features() -> str | None:
+    """The host's LLVM feature string with ``-prefer-256-bit``, or None."""
+    try:
+        import llvmlite.binding as llvm
+        features = llvm.get_host_cpu_features().flatten()
+    except Exception:  # no llvmlite, or a host it cannot describe: leave numba's default
+        return None
+    if "+avx512f" not in features.split(","):
+        return None
+    return features + ",-prefer-256-bit"
+
+
+def prefer_wide_vectors() -> bool:
+    """Set ``NUMBA_CPU_FEATURES`` to the host's features plus ``-prefer-256-bit``
+    when the host has AVX-512F, the user has not set ``NUMBA_CPU_FEATURES``,
+    numba is not imported yet (afterwards it would not apply) and
+    ``QUADSMC_WIDE_VECTORS`` is not ``0``. True if it was set."""
+    if (os.environ.get("QUADSMC_WIDE_VECTORS", "1") == "0" or "NUMBA_CPU_FEATURES" in os.environ
+            or "numba" in sys.modules):
+        return False
+    features = wide_vector_features()
+    if features is None:
+        return False
+    os.environ["NUMBA_CPU_FEATURES"] = features
+    return True

@@ -1,7 +1,7 @@
 """Shared fixtures. The kernel is compiled (or loaded from numba's cache) once
 per session by the first test that runs it; nothing here re-jits per test.
 
-The suite runs with ``QUADSMC_OPTION_LOOPS=all`` (quadsmc/engine/runner.py): its
+The suite runs with ``QUADSMC_OPTION_LOOPS=all`` (quadsmc/settings.py): its
 tests move every parameter, and one specialisation with every option loop
 compiles once, where the default (per table, only the loops it uses) would
 compile one for each of the ~30 sets of options the tests use. The default
@@ -19,7 +19,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from quadsmc.core import layout as L
+import quadsmc.engine  # noqa: E402, F401 - numba set up (wide vectors, threads) before a test imports the core
+from quadsmc.core import layout as L  # noqa: E402
 
 #: The option-loop mask of that one specialisation. Tests that call the
 #: drivers directly (core.blocked.run_traced, run_batch_blocked) pass it, so

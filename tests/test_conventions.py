@@ -18,7 +18,8 @@ import typer.main
 from typer.testing import CliRunner
 
 import quadsmc.results.files as result_files
-from quadsmc.cli.commands import EXAMPLES, _fmt, _fmt_pct, app
+from quadsmc.cli.base import EXAMPLES, _fmt, app
+from quadsmc.cli.tables import _fmt_pct
 from quadsmc.core import layout as L
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -295,7 +296,7 @@ def test_interrupts_in_process_exit_130_or_143_and_leave_a_sound_partial_result(
     KeyboardInterrupt and SIGTERM's Terminated raised mid-sweep and mid-run,
     through the whole command in this process. (That the signals become these
     exceptions is what the slow tier's real processes add.)"""
-    from quadsmc.cli.commands import Terminated
+    from quadsmc.cli.base import Terminated
     n = 400
     out = tmp_path / "c.parquet"
     _interrupt_run_table(monkeypatch, 3, KeyboardInterrupt)
@@ -423,7 +424,7 @@ def test_docs_cli_md_documents_every_command_and_option():
 
 
 def test_interrupt_codes():
-    from quadsmc.cli.commands import Terminated, interrupt_code
+    from quadsmc.cli.base import Terminated, interrupt_code
     from quadsmc.study.sweep import SweepInterrupted
     from quadsmc.tuning.search import TuneInterrupted
     assert interrupt_code(KeyboardInterrupt()) == 130

@@ -11,9 +11,9 @@ disagree fails :func:`test_trace_and_blocked_drivers_agree_bit_for_bit`.
 import numpy as np
 import pytest
 
+import quadsmc.scenario.specs as specs
 from quadsmc import ParameterError, make_table, run_table
 from quadsmc.core import layout as L
-from quadsmc.scenario import params
 
 #: a state away from hover with every channel moving, so that every term of
 #: the right-hand side and of the law is exercised within the short horizon
@@ -139,10 +139,10 @@ NAMES = sorted(REGISTRY)
 
 
 def test_every_parameter_has_an_entry():
-    assert set(REGISTRY) == set(params.SPECS), (
+    assert set(REGISTRY) == set(specs.SPECS), (
         "parameters without a registry entry: "
-        f"{sorted(set(params.SPECS) - set(REGISTRY))}; unknown entries: "
-        f"{sorted(set(REGISTRY) - set(params.SPECS))}")
+        f"{sorted(set(specs.SPECS) - set(REGISTRY))}; unknown entries: "
+        f"{sorted(set(REGISTRY) - set(specs.SPECS))}")
 
 
 def _rows():
@@ -185,10 +185,10 @@ def test_moving_each_parameter_changes_the_run(both_drivers):
 
 def test_a_parameter_no_driver_honours_is_refused(monkeypatch):
     name = "gain.roll.L"
-    spec = params.SPECS[name]
+    spec = specs.SPECS[name]
     from dataclasses import replace
-    monkeypatch.setitem(params.SPECS, name, replace(spec, drivers=("trace",)))
-    monkeypatch.setitem(params._UNHONOURED, "blocked", (params.column(name),))
+    monkeypatch.setitem(specs.SPECS, name, replace(spec, drivers=("trace",)))
+    monkeypatch.setitem(specs._UNHONOURED, "blocked", (specs.column(name),))
     table = make_table(3, {"sim.horizon": 0.01, name: [2.0, 2.0, 3.0]})
     with pytest.raises(ParameterError, match=r"gain\.roll\.L.*not honoured by the blocked driver.*sample 2"):
         run_table(table)

@@ -93,13 +93,15 @@ def proc_refused(p, *fragments):
 # ---------------------------------------------------------------------------
 # 6. environment variables
 # ---------------------------------------------------------------------------
-@pytest.mark.parametrize("var, value, fragment", [
-    ("NUMBA_NUM_THREADS", "0", "a whole number in 1..1024"),        # the report
-    ("NUMBA_OPT", "x", "one of 0, 1, 2, 3"),                         # numba's own parse
-    ("QUADSMC_NO_JIT", "false", "0 or 1"),                           # ours: would turn it on
+@pytest.mark.parametrize("var, value, fragment, command", [
+    # checked at import, by every command
+    ("NUMBA_NUM_THREADS", "0", "a whole number in 1..1024", ["params", "gain.roll.L"]),
+    ("QUADSMC_NO_JIT", "false", "0 or 1", ["params", "gain.roll.L"]),   # ours: would turn it on
+    # numba's own parse: when numba is first imported, by a command that runs the kernels
+    ("NUMBA_OPT", "x", "one of 0, 1, 2, 3", ["simulate", "--set", "sim.horizon=0.01"]),
 ])
-def test_a_bad_environment_variable_is_one_line_at_import(tmp_path, var, value, fragment):
-    p = cli(["params", "gain.roll.L"], env={var: value}, cwd=tmp_path)
+def test_a_bad_environment_variable_is_one_line_at_import(tmp_path, var, value, fragment, command):
+    p = cli(command, env={var: value}, cwd=tmp_path)
     proc_refused(p, var, fragment, repr(value))
     assert list(tmp_path.iterdir()) == []
 
@@ -378,7 +380,7 @@ with open("/proc/self/status") as fh:
     vm = next(int(l.split()[1]) for l in fh if l.startswith("VmSize:")) * 1024
 resource.setrlimit(resource.RLIMIT_AS, (vm + 100 * 2**20, resource.RLIM_INFINITY))
 sys.argv = ["quadsweep", *sys.argv[1:]]
-from quadsmc.cli.commands import main
+from quadsmc.cli.base import main
 main()
 """
 

@@ -18,7 +18,8 @@ from quadsmc.cli import app
 from quadsmc.core import layout as L
 from quadsmc.engine.runner import run_table
 from quadsmc.scenario.modes import MODE_NAMES, codes_of, label_modes
-from quadsmc.scenario.params import PARAM_NAMES, SPECS, make_table
+from quadsmc.scenario.params import make_table
+from quadsmc.scenario.specs import PARAM_NAMES, SPECS
 
 runner = CliRunner()
 SHORT = 0.4

@@ -6,7 +6,7 @@ import pytest
 
 from quadsmc import ParameterError, Scenario, make_table
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import PARAM_NAMES, SPECS, column, parse_assignment
+from quadsmc.scenario.specs import PARAM_NAMES, SPECS, column, parse_assignment
 
 
 def test_every_parameter_has_unit_rule_help_and_a_column():

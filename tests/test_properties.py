@@ -21,7 +21,8 @@ import quadsmc.results.files as result_files
 from quadsmc import limits as budget
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import Scenario, parse_assignments
+from quadsmc.scenario.params import Scenario
+from quadsmc.scenario.specs import parse_assignments
 
 runner = CliRunner()
 #: examples the slow tier draws; the fast tier draws FAST_EXAMPLES of the same property
@@ -173,7 +174,7 @@ def check_simulate(tmp: Path, assignments):
 
 def numbers(df, name):
     """A result column as the kernel's numbers (a mode's labels by their position)."""
-    from quadsmc.scenario.params import SPECS
+    from quadsmc.scenario.specs import SPECS
     if SPECS[name].kind == "mode":
         pos = {c: float(k) for k, c in enumerate(SPECS[name].choices)}
         return np.array([pos[v] for v in df[name].astype(str)])

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from quadsmc.scenario import params
+import quadsmc.scenario.specs as specs
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -50,7 +50,7 @@ def test_ci_runs_the_slow_tier_after_the_readme_command():
 
 def test_parameter_count_is_the_real_one():
     counts = {int(n) for n in re.findall(r"lists all (\d+)", README)}
-    assert counts == {len(params.SPECS)}
+    assert counts == {len(specs.SPECS)}
 
 
 #: volatile parts of an output line: run times, rates, time-stamped names

@@ -32,7 +32,8 @@ from conftest import SESSION_PATHS
 
 from quadsmc import oracle as reference
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import column, make_table
+from quadsmc.scenario.params import make_table
+from quadsmc.scenario.specs import column
 
 SMOOTH = {"control.switching": L.SW_TANH, "control.derivative": L.DER_MODEL}
 #: A state away from hover and every channel excited, so that one step

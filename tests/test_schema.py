@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from quadsmc import QuadsmcError
 from quadsmc.cli import app
-from quadsmc.scenario.params import PARAM_NAMES, SPECS
+from quadsmc.scenario.specs import PARAM_NAMES, SPECS
 from quadsmc.study import catalog
 from quadsmc.study.definition import SweepDef
 from quadsmc.study.sampling import DISTRIBUTIONS

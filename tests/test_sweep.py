@@ -18,7 +18,7 @@ import quadsmc.results.files as result_files
 from quadsmc import ParameterError, UserError
 from quadsmc.cli import app
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import PARAM_NAMES
+from quadsmc.scenario.specs import PARAM_NAMES
 from quadsmc.study.builtin import amplitude, gains
 from quadsmc.study.definition import SweepDef
 from quadsmc.study.sampling import Grid, LatinHypercube, LogUniform, Normal, Uniform

@@ -8,7 +8,7 @@ import pytest
 
 from quadsmc import UserError, simulate
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import STATE_UNIT
+from quadsmc.scenario.specs import STATE_UNIT
 
 
 @pytest.fixture(scope="module")

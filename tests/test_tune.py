@@ -20,8 +20,9 @@ optuna = pytest.importorskip("optuna")
 
 import quadsmc  # noqa: E402
 from quadsmc import UserError  # noqa: E402
-from quadsmc.cli.commands import app  # noqa: E402
-from quadsmc.scenario.params import column, resolve  # noqa: E402
+from quadsmc.cli.base import app  # noqa: E402
+from quadsmc.scenario.params import resolve
+from quadsmc.scenario.specs import column
 from quadsmc.study.sweep import result_frame  # noqa: E402
 from quadsmc.tuning.definition import TuneDef
 from quadsmc.tuning.goals import PENALTY, aggregate, metric_arrays, wilson_interval

@@ -8,8 +8,6 @@ from typing import Annotated
 
 import typer
 
-import quadsmc.results.files as result_files
-import quadsmc.results.ranking as result_ranking
 from quadsmc.cli.base import QuietOpt, ResultArg, command, user_errors
 from quadsmc.cli.tables import _key_columns, _print_groups, _print_ranking, _print_summary, _records
 from quadsmc.errors import UserError
@@ -146,6 +144,8 @@ def summarize(
     Quantiles (5, 50, 95 %) and maximum are over finite values; success means
     not diverged and every channel settled into its band (metric.<ch>.band).
     """
+    import quadsmc.results.files as result_files
+    import quadsmc.results.ranking as result_ranking
     import quadsmc.results.summary as results
     from quadsmc.core import layout as L
     from quadsmc.limits import MAX_BINS, whole_number
@@ -246,6 +246,7 @@ def plot(
     draws one line or panel per label of a categorical parameter that varies
     (control.kind, ...), never a pooled one; axes carry the file's units.
     """
+    import quadsmc.results.files as result_files
     df, meta = result_files.read_results(file)
     if "success" not in df.columns:
         raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")

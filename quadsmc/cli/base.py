@@ -151,6 +151,10 @@ class WordArgument(TyperArgument):
         return w + ("..." if self.nargs != 1 else "")
 
 
+#: NumPy's floating-point warnings: "overflow encountered in multiply", ...
+_NUMPY_FP_WARNING = r"(overflow|underflow|invalid value|divide by zero) encountered"
+
+
 class OneLineGroup(TyperGroup):
     """The command group: Click's usage errors (a bad option value, an unknown
     option, a missing argument) become one line, ``error: ...``, exit code 2;
@@ -185,23 +189,26 @@ class OneLineGroup(TyperGroup):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         _tolerant_streams()
-        import numpy as np
         try:
             old_term = signal.signal(signal.SIGTERM, _on_sigterm)
             old_int = signal.signal(signal.SIGINT, _FirstSigint())
         except ValueError:  # pragma: no cover - not the main thread
             old_term = old_int = None
         try:
-            self._main(args, prog_name, complete_var, np, **extra)
+            self._main(args, prog_name, complete_var, **extra)
         finally:      # in-process callers (tests, notebooks) get their handler back
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
                 signal.signal(signal.SIGINT, old_int)
 
-    def _main(self, args, prog_name, complete_var, np, **extra):
+    def _main(self, args, prog_name, complete_var, **extra):
         # floating-point overflow in checks of absurd input is refused by a rule,
         # not announced by NumPy: it would be a second line
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
+        with warnings.catch_warnings():
+            # NumPy's floating-point warnings, by their message: filtering them
+            # here needs no numpy import (a command that never uses numpy, such
+            # as --help, does not pay for it)
+            warnings.filterwarnings("ignore", category=RuntimeWarning, message=_NUMPY_FP_WARNING)
             warnings.showwarning = _warning_line
             _HELD_WARNINGS.clear()
             try:

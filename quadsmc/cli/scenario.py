@@ -9,8 +9,6 @@ from typing import Annotated
 
 import typer
 
-import quadsmc.results.columns as result_columns
-import quadsmc.results.files as result_files
 from quadsmc.cli.base import (
     JsonOpt,
     ParamsOpt,
@@ -42,7 +40,7 @@ def params(
 
     Any of them can be set with --set NAME=VALUE and varied in a sweep file.
     """
-    from quadsmc.scenario.params import SPECS
+    from quadsmc.scenario.specs import SPECS
     rows = [s for s in SPECS.values() if pattern is None or pattern in s.name]
     if pattern is not None and not rows:
         raise UserError(f"no parameter name contains {pattern!r}")
@@ -81,6 +79,7 @@ def simulate(
     import quadsmc.files.owned as owned
     import quadsmc.files.targets as outputs
     import quadsmc.limits as budget
+    import quadsmc.results.files as result_files
     from quadsmc.core import layout as L
     from quadsmc.engine.runner import option_paths
     from quadsmc.engine.runner import simulate as run_one
@@ -132,6 +131,7 @@ SIMULATE_COLUMNS = (("final_abs_e", "final |e|"), ("settle_time", "settling"),
 
 
 def _print_trajectory(traj, out, quiet, as_json):
+    import quadsmc.results.columns as result_columns
     from quadsmc.console import table
     from quadsmc.core import layout as L
     m = traj.metrics

@@ -11,8 +11,6 @@ from typing import Annotated
 import typer
 
 import quadsmc.cli.base as base
-import quadsmc.results.compare as result_compare
-import quadsmc.results.files as result_files
 from quadsmc.cli.analysis import _default_metrics, _plots
 from quadsmc.cli.base import (
     JsonOpt,
@@ -139,6 +137,7 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
     """Run a sweep and print its summary: a table (or ``--json``), or what
     ``report(path, head)`` prints. ``head`` holds the run's fields.
     ``figures(out)``: the figure files a report will write (checked first)."""
+    import quadsmc.results.files as result_files
     from quadsmc.console import is_tty
     from quadsmc.study.sweep import find_resumable, run_sweep
     single = backend.single_file
@@ -244,7 +243,7 @@ def amplitude(
     paper scenario (or --set). Writes one Parquet row per sample (every
     parameter and metric) and prints the success rate and metric quantiles.
     """
-    from quadsmc.scenario.params import parse_assignments
+    from quadsmc.scenario.specs import parse_assignments
     from quadsmc.study.builtin import amplitude as study
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
@@ -271,7 +270,7 @@ def gains(
     [0.005, 0.5] (log-uniform; it acts only with --set control.switching=sat or
     tanh), each drawn once per sample and used on all four channels.
     """
-    from quadsmc.scenario.params import parse_assignments
+    from quadsmc.scenario.specs import parse_assignments
     from quadsmc.study.builtin import gains as study
     base = parse_assignments(set_ or [])
     _run_study(study(n=n, seed=seed, base=base), out, chunk_size, threads, quiet,
@@ -341,8 +340,10 @@ def compare(
     and, with --plot, the figures: success rate against amplitude, error
     distributions.
     """
+    import quadsmc.results.compare as result_compare
+    import quadsmc.results.files as result_files
     from quadsmc.core import layout as L
-    from quadsmc.scenario.params import parse_assignments
+    from quadsmc.scenario.specs import parse_assignments
     from quadsmc.study.builtin import compare as study
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")

@@ -17,27 +17,16 @@ import numpy as np
 from quadsmc.core import layout as L
 from quadsmc.core.blocked import run_batch_blocked, run_traced, table_paths
 from quadsmc.limits import check_run
-from quadsmc.scenario.params import N_PARAMS, ParameterError, Scenario, check_driver, column, validate_table
+from quadsmc.scenario.params import ParameterError, Scenario, check_driver, validate_table
+from quadsmc.scenario.specs import N_PARAMS, column
 
 __all__ = ["Status", "RunResult", "run_table", "simulate", "Trajectory", "threads",
            "option_paths"]
 
-#: ``QUADSMC_OPTION_LOOPS``: ``used`` (default) compiles, per table or study,
-#: only the option loops its rows need (core/blocked.py); ``all`` compiles
-#: every option loop into one specialisation that every table then runs on:
-#: one longer first compile (about three times the paper scenario's) instead
-#: of one per new set of options. For a machine that runs many different
-#: ad-hoc studies, and for the test suite. Rows give the same numbers either way.
-OPTION_LOOPS_ENV = "QUADSMC_OPTION_LOOPS"
-
-
 def compile_all_loops() -> bool:
-    """True with ``QUADSMC_OPTION_LOOPS=all``; any value but used/all is an error."""
-    from quadsmc.errors import UserError
-    how = os.environ.get(OPTION_LOOPS_ENV, "used").strip().lower() or "used"
-    if how not in ("used", "all"):
-        raise UserError(f"{OPTION_LOOPS_ENV}: must be 'used' or 'all'; got {how!r}")
-    return how == "all"
+    """True with ``QUADSMC_OPTION_LOOPS=all`` (:func:`quadsmc.settings.option_loops`)."""
+    from quadsmc.settings import option_loops
+    return option_loops() == "all"
 
 
 def option_paths(table: np.ndarray) -> tuple[bool, ...]:
@@ -191,7 +180,7 @@ class Trajectory:
     status: Status
 
     def __repr__(self) -> str:
-        from quadsmc.scenario.params import SPECS, format_value
+        from quadsmc.scenario.specs import SPECS, format_value
         t = self.frame["t"]
         over = ", ".join(f"{k}={format_value(SPECS[k], v)}" for k, v in self.scenario.overrides.items())
         span = f"t in [{t.iloc[0]:g}, {t.iloc[-1]:g}] s" if len(t) else "no points"

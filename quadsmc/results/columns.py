@@ -3,7 +3,7 @@ trajectory holds (parameters, metrics, recorded signals)."""
 from __future__ import annotations
 
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT
+from quadsmc.scenario.specs import OUTPUT_UNIT, RATE_UNIT, SPECS, STATE_UNIT
 
 # ---------------------------------------------------------------------------
 # units

@@ -21,7 +21,7 @@ import quadsmc.files.parts as store
 from quadsmc.errors import UserError
 from quadsmc.files.owned import META_KEY
 from quadsmc.results.columns import metric_help, unit_of
-from quadsmc.scenario.params import SPECS
+from quadsmc.scenario.specs import SPECS
 
 
 # ---------------------------------------------------------------------------
@@ -29,12 +29,15 @@ from quadsmc.scenario.params import SPECS
 # ---------------------------------------------------------------------------
 def provenance(**extra) -> dict:
     """Versions and creation time, plus whatever the caller adds."""
-    import numba
+    import importlib.metadata
+    import sys
 
     from quadsmc._version import __version__
+    numba = sys.modules.get("numba")       # not imported for this: reading a file needs no numba
     meta = {
         "package": "quadsmc", "version": __version__,
-        "numba": numba.__version__, "numpy": np.__version__,
+        "numba": numba.__version__ if numba else importlib.metadata.version("numba"),
+        "numpy": np.__version__,
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
     meta.update(extra)

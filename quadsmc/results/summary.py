@@ -13,7 +13,7 @@ from quadsmc.core import layout as L
 from quadsmc.errors import UserError
 from quadsmc.results.columns import unit_of
 from quadsmc.results.files import _parts_of, _read_table
-from quadsmc.scenario.params import MODE, SPECS, format_value
+from quadsmc.scenario.specs import MODE, SPECS, format_value
 
 # ---------------------------------------------------------------------------
 # summaries
@@ -383,7 +383,7 @@ def label_of(df, column: str) -> str:
 def where(df, assignments: list[str]):
     """Rows whose column equals the value of each ``NAME=VALUE``; a mode may
     be given by label or code and stored as either."""
-    from quadsmc.scenario.params import parse_value
+    from quadsmc.scenario.specs import parse_value
     for text in assignments:
         name, sep, value = text.partition("=")
         name = name.strip()

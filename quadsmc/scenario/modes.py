@@ -20,7 +20,8 @@ import math
 import numpy as np
 
 from quadsmc.errors import ParameterError
-from quadsmc.scenario.params import MODE, PARAM_NAMES, SPECS, column, default_row, resolve, validate_table
+from quadsmc.scenario.params import default_row, resolve, validate_table
+from quadsmc.scenario.specs import MODE, PARAM_NAMES, SPECS, column
 
 __all__ = ["MODE_NAMES", "label_modes", "codes_of", "label_modes_arrow", "table_from_frame"]
 
@@ -107,7 +108,7 @@ def table_from_frame(df) -> np.ndarray:
     unknown column is one :class:`ParameterError` naming it."""
     import pandas as pd
 
-    from quadsmc.scenario.params import expand_name
+    from quadsmc.scenario.specs import expand_name
     if not isinstance(df, pd.DataFrame):
         raise TypeError(f"expected a pandas DataFrame, got {type(df).__name__}")
     n = len(df)

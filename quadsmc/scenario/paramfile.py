@@ -20,7 +20,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from quadsmc.errors import UserError, shown
-from quadsmc.scenario.params import SPECS, expand_name, format_value, parse_value
+from quadsmc.scenario.specs import SPECS, expand_name, format_value, parse_value
 
 __all__ = ["read_params_file", "params_assignments", "write_params_file", "with_params_file"]
 

@@ -21,14 +21,8 @@ import quadsmc.files.targets as outputs
 import quadsmc.limits as budget
 import quadsmc.results.files as result_files
 from quadsmc.errors import ParameterError, UserError, check_keys
-from quadsmc.scenario.params import (
-    Scenario,
-    column,
-    expand_name,
-    parse_value,
-    resolve,
-    validate_table,
-)
+from quadsmc.scenario.params import Scenario, resolve, validate_table
+from quadsmc.scenario.specs import column, expand_name, parse_value
 from quadsmc.study.sampling import (
     _PLANS,
     Grid,
@@ -278,7 +272,7 @@ class SweepDef:
 
 
 def _with_cli(data: dict, n, seed, overrides) -> dict:
-    from quadsmc.scenario.params import parse_assignments
+    from quadsmc.scenario.specs import parse_assignments
     data = dict(data)
     if n is not None:
         data["n"] = n

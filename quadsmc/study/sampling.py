@@ -14,17 +14,7 @@ import numpy as np
 
 import quadsmc.limits as budget
 from quadsmc.errors import ParameterError, UserError, check_keys, shown
-from quadsmc.scenario.params import (
-    ANGLE,
-    MODE,
-    NONNEG,
-    ODD,
-    POS,
-    POS_INF,
-    SPECS,
-    expand_name,
-    parse_value,
-)
+from quadsmc.scenario.specs import ANGLE, MODE, NONNEG, ODD, POS, POS_INF, SPECS, expand_name, parse_value
 
 
 # ---------------------------------------------------------------------------

@@ -12,7 +12,7 @@ The schema is a help for editing, not a second validator.
 from __future__ import annotations
 
 from quadsmc.core import layout as L
-from quadsmc.scenario.params import MODE, NATURAL, NONNEG, ODD, PARAM_NAMES, POS, POS_INF, POSINT, SPECS
+from quadsmc.scenario.specs import MODE, NATURAL, NONNEG, ODD, PARAM_NAMES, POS, POS_INF, POSINT, SPECS
 
 __all__ = ["sweep_schema", "patterns"]
 

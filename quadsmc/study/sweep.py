@@ -29,10 +29,7 @@ from quadsmc.console import SweepProgress as Progress  # Rich on a terminal, not
 from quadsmc.core import layout as L
 from quadsmc.errors import UserError
 from quadsmc.files.parts import done_ranges, part_name, parts_state, pending_chunks
-from quadsmc.scenario.params import (
-    PARAM_NAMES,
-    column,
-)
+from quadsmc.scenario.specs import PARAM_NAMES, column
 from quadsmc.study.definition import SweepDef, _with_cli
 from quadsmc.study.merge import _check_names_free, merge_parts, sound_parts
 from quadsmc.study.sampling import warnings_after_checks

@@ -14,10 +14,7 @@ from pathlib import Path
 import quadsmc.files.targets as outputs
 import quadsmc.results.files as result_files
 from quadsmc.errors import ParameterError, UserError, check_keys, shown
-from quadsmc.scenario.params import (
-    SPECS,
-    format_value,
-)
+from quadsmc.scenario.specs import SPECS, format_value
 from quadsmc.study.definition import SweepDef, _with_cli
 from quadsmc.tuning.goals import Constraint, Objective, _parse_goal
 from quadsmc.tuning.space import TuneParam, _join_exponents, _parse_param
@@ -139,7 +136,7 @@ class TuneDef:
         if not isinstance(params, Mapping) or not params:
             raise UserError(f"{source}: [params] must name at least one parameter to tune")
         parsed = _join_exponents([_parse_param(k, v) for k, v in params.items()])
-        from quadsmc.scenario.params import parse_assignments
+        from quadsmc.scenario.specs import parse_assignments
         tuned = {n for p in parsed for n in p.names}
         for nm, v in parse_assignments(overrides).items():
             if nm in tuned:     # as a sweep refuses a parameter both fixed and varied

@@ -7,14 +7,8 @@ import math
 
 import numpy as np
 
-from quadsmc.scenario.params import (
-    MODE,
-    SPECS,
-    column,
-    expand_name,
-    format_value,
-    resolve,
-)
+from quadsmc.scenario.params import resolve
+from quadsmc.scenario.specs import MODE, SPECS, column, expand_name, format_value
 from quadsmc.tuning.definition import TuneDef
 
 

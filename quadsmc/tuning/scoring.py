@@ -14,11 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadsmc.errors import ParameterError
-from quadsmc.scenario.params import (
-    column,
-    resolve,
-    validate_table,
-)
+from quadsmc.scenario.params import resolve, validate_table
+from quadsmc.scenario.specs import column
 from quadsmc.study.definition import SweepDef
 from quadsmc.tuning.definition import TuneDef
 from quadsmc.tuning.goals import CHANNELS, PENALTY, metric_arrays

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from quadsmc.errors import ParameterError, UserError, check_keys, shown
-from quadsmc.scenario.params import (
+from quadsmc.scenario.specs import (
     ANGLE,
     MODE,
     NATURAL,
