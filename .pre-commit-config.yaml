@@ -9,6 +9,13 @@ repos:
         entry: ruff check
         language: system
         types: [python]
+      - id: mypy
+        name: mypy (the package outside the core; pyproject.toml [tool.mypy])
+        entry: mypy
+        language: system
+        types: [python]
+        pass_filenames: false
+        files: ^quadsmc/
       - id: fast-tier-collects
         name: the test suite collects with strict markers
         entry: python -m pytest --collect-only -q

@@ -36,7 +36,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 
 #: Largest |Δ| of any final plant state against the kernel, per configuration.
-#: Neither is 1e-12, because the loop amplifies rounding (tests/test_reference.py):
+#: Neither is 1e-12, because the loop amplifies rounding (tests/test_oracle.py):
 #: smooth (tanh, model derivative): once a channel's v = x2 + d̂ is within
 #: ~(dt·β·q/p)^(3/2) ≈ 4e-5 of 0 the ZOH'd cube-root term chatters, and
 #: rounding then moves the states by up to ~3e-5 (measured) — tolerance 1e-3;

@@ -25,7 +25,7 @@ def disk_reason(exc: BaseException) -> str:
     import os
     import re
     seen = set()
-    e = exc
+    e: BaseException | None = exc
     while e is not None and id(e) not in seen:
         seen.add(id(e))
         num = getattr(e, "errno", None)

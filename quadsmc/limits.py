@@ -150,10 +150,8 @@ def check_threads(n) -> int | None:
     """--threads: None (every core) or 1..numba's thread count."""
     if n is None:
         return None
-    import numba
-
-    import quadsmc.engine  # noqa: F401 - numba set up before its first import
-    return whole_number("--threads", n, 1, numba.config.NUMBA_NUM_THREADS)
+    from quadsmc.engine import max_threads  # numba set up before its first import
+    return whole_number("--threads", n, 1, max_threads())
 
 
 def check_metrics(table: np.ndarray, metrics: np.ndarray) -> None:

@@ -33,7 +33,7 @@ Channel j's output is state ``2j`` and its rate ``2j + 1``, so the measured
 quantities are exactly the first eight plant states.
 
 Readings of SPEC §10 where its text leaves a choice (the kernel agrees with
-each; ``tests/test_reference_options.py``):
+each; ``tests/test_oracle_options.py``):
 
 * measurement noise starts at update 0: the initial observer and
   differentiator states (``z(0) = −K x1(0)``, ``r0(0) = d̂(0)``) use the true
@@ -487,7 +487,7 @@ def disturbances(t: float, model: Model) -> tuple[list[np.ndarray], list[np.ndar
         Matched ``m_j`` on the input rows (the float 0.0 where a channel's
         matched amplitude is zero in every sample).
     """
-    d = []
+    d: list = []
     for ch in model.channels:
         dj = ch.tau * np.sin(ch.omega * t + ch.phase)
         dj = dj + ch.tau2 * np.sin(ch.omega2 * t + ch.phase2)
@@ -495,7 +495,7 @@ def disturbances(t: float, model: Model) -> tuple[list[np.ndarray], list[np.ndar
         for w, p in zip(ch.tone_w, ch.tone_p):
             dj = dj + ch.tone_amp * np.sin(w * t + p)
         d.append(dj)
-    m = [ch.m_amp * np.sin(ch.m_omega * t + ch.m_phase) if np.any(ch.m_amp != 0.0)
+    m: list = [ch.m_amp * np.sin(ch.m_omega * t + ch.m_phase) if np.any(ch.m_amp != 0.0)
          else 0.0 for ch in model.channels]
     return d, m
 
@@ -879,7 +879,7 @@ def allocate(U_cmd: np.ndarray, model: Model) -> tuple[np.ndarray, np.ndarray]:
     odd = (total - diff) / 2.0        # w1 + w3
     w = np.stack([(odd - u3 / k) / 2.0, (even - u2 / k) / 2.0,
                   (odd + u3 / k) / 2.0, (even + u2 / k) / 2.0])
-    clipped = ((w < model.w_lo) | (w > model.w_hi)).any(axis=0)
+    clipped = np.asarray(((w < model.w_lo) | (w > model.w_hi)).any(axis=0))
     return np.minimum(np.maximum(w, model.w_lo), model.w_hi), clipped
 
 
@@ -927,7 +927,7 @@ _INERT = ("sim.max_angle", "sim.max_alt_error", "metric.*.band", "metric.thrust_
 
 
 def _inert_columns() -> set[str]:
-    names = set()
+    names: set[str] = set()
     for pattern in _INERT:
         names.update(pattern.replace("*", ch) for ch in L.CHANNELS)
     return names

@@ -114,8 +114,8 @@ _NUMBA_PARSE = re.compile(r"Environment variable '(\w+)' is defined but its asso
 
 def _numba_rule(text: str) -> str:
     """What numba wanted, from the last line of the traceback in its warning."""
-    last = [ln.strip() for ln in text.strip().splitlines() if ln.strip()][-1:]
-    last = last[0] if last else ""
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    last = lines[-1] if lines else ""
     if "int()" in last:
         return "a whole number"
     if "float()" in last:

@@ -8,7 +8,7 @@ grouping, divergence and the libm fix-ups.
   TRIG_LIMIT handled by libm (checked against the NumPy reference).
 
 The agreement of the equations with SPEC is tested against the independent
-reference in test_reference.py and test_reference_options.py. Horizons are
+reference in test_oracle.py and test_oracle_options.py. Horizons are
 short; every run here is on the session's one specialisation
 (conftest.SESSION_PATHS: every option loop compiled in, the per-block flags
 deciding which run), which the ``kernels`` fixture compiles or loads once.

@@ -3,7 +3,7 @@
 Closed forms: the critically damped filter's step response; the paths'
 derivatives against finite differences. Behaviour the design guarantees:
 hover held at a displaced target, a circle flown with bounded error. Kernel
-against the NumPy reference on every path: ``test_reference_options.py``.
+against the NumPy reference on every path: ``test_oracle_options.py``.
 """
 import math
 

@@ -29,8 +29,8 @@ try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones
     from typer._click.globals import get_current_context as _context
 except ImportError:  # pragma: no cover - older Typer on the real Click
     from click import echo as _echo
-    from click import exceptions as _cx
-    from click import get_current_context as _context
+    from click import exceptions as _cx  # type: ignore[no-redef]
+    from click import get_current_context as _context  # type: ignore[no-redef]
 
 from quadsmc.errors import QuadsmcError, UserError
 
@@ -49,7 +49,7 @@ def _tolerant_streams() -> None:
     for stream in (sys.stdout, sys.stderr):
         # not a TextIOWrapper (AttributeError, ValueError): leave it
         with contextlib.suppress(AttributeError, ValueError, OSError):
-            stream.reconfigure(errors="backslashreplace")
+            stream.reconfigure(errors="backslashreplace")  # type: ignore[union-attr]
 
 
 #: the warnings a command raised, said as one line each when it ends, unless it

@@ -36,7 +36,8 @@ def warmup(
     from quadsmc.console import notice
     from quadsmc.engine.warmup import warm
     from quadsmc.study.definition import SweepDef
-    targets = [(name, SweepDef.load(name)) for name in (sweeps or [])]   # bad names: before any compile
+    targets: list[tuple[str, SweepDef | None]] = [(name, SweepDef.load(name))
+                                                  for name in (sweeps or [])]   # bad names: before any compile
     done = []
     for name, defn in targets or [("paper scenario", None)]:
         w = warm(notice(quiet), paths=None if defn is None else defn.paths)

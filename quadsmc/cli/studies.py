@@ -357,7 +357,7 @@ def compare(
     base = parse_assignments(with_params(params_file, set_))
     plot = _plot_wanted(plot, plots)
 
-    seen = {}
+    seen: dict[str, tuple] = {}
 
     def report(path, head):
         df, _ = result_files.read_results(path)
@@ -383,7 +383,7 @@ def compare(
             typer.echo(f"figures: {', '.join(str(w) for w in written)}")
 
     if out is not None:
-        seen[str(Path(out))] = _compare_csv(out)     # before anything runs
+        seen[str(Path(out))] = _compare_csv(Path(out))     # before anything runs
 
     def figures(result: Path) -> list[Path]:
         base = result.parent / result.name.removesuffix(".parquet")

@@ -22,3 +22,9 @@ if not _settings.no_jit():
 from quadsmc.engine.threads import install as _install_threads  # noqa: E402
 
 _install_threads()   # the sweep driver's worker threads (the core imports no threading)
+
+
+def max_threads() -> int:
+    """The most kernel threads numba may run (NUMBA_NUM_THREADS, or the cores)."""
+    import numba
+    return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]

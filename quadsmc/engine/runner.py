@@ -10,6 +10,7 @@ import enum
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -58,8 +59,9 @@ def threads(n: int | None):
     if n is None:
         yield
         return
-    if not 1 <= n <= numba.config.NUMBA_NUM_THREADS:
-        raise ParameterError("threads", f"must be in 1..{numba.config.NUMBA_NUM_THREADS}; got {n}")
+    from quadsmc.engine import max_threads
+    if not 1 <= n <= max_threads():
+        raise ParameterError("threads", f"must be in 1..{max_threads()}; got {n}")
     old = numba.get_num_threads()
     numba.set_num_threads(n)
     try:
@@ -175,14 +177,15 @@ class Trajectory:
     """
 
     scenario: Scenario
-    frame: object          # pandas.DataFrame, columns layout.TRACE_NAMES
+    frame: Any             # pandas.DataFrame, columns layout.TRACE_NAMES
     metrics: Mapping[str, float]
     status: Status
 
     def __repr__(self) -> str:
         from quadsmc.scenario.specs import SPECS, format_value
         t = self.frame["t"]
-        over = ", ".join(f"{k}={format_value(SPECS[k], v)}" for k, v in self.scenario.overrides.items())
+        over = ", ".join(f"{k}={format_value(SPECS[k], float(v))}"
+                         for k, v in self.scenario.overrides.items())
         span = f"t in [{t.iloc[0]:g}, {t.iloc[-1]:g}] s" if len(t) else "no points"
         return (f"Trajectory({self.status.message}; {len(self.frame)} points, {span}; "
                 f"overrides: {over or 'none (the paper scenario)'})")

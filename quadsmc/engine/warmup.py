@@ -78,7 +78,7 @@ def entry_kernels() -> dict[str, object]:
     from numba.core.registry import CPUDispatcher
 
     from quadsmc.core import blocked
-    found = {}
+    found: dict[str, object] = {}
     for driver in (blocked.run_batch_blocked, blocked._run_group, blocked._run_phase,
                    blocked.run_traced, blocked._paths_array):
         for name in driver.__code__.co_names:
@@ -183,7 +183,7 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     before = _hits_and_misses(kernels)
     held = notice(notice_text()) if notice is not None and (coming or always_notice) else None
     t0 = time.perf_counter()
-    with held if hasattr(held, "__enter__") else contextlib.nullcontext():
+    with held if isinstance(held, contextlib.AbstractContextManager) else contextlib.nullcontext():
         if mask is None:
             mask = tuple(paths())
         run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)

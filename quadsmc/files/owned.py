@@ -400,7 +400,7 @@ def journal_append(directory, record: dict) -> None:
 def journal_entries(directory) -> dict[str, dict]:
     """{file name: its newest record} from the journal ("file" lines); a torn
     last line (a writer killed mid-append) is ignored."""
-    out = {}
+    out: dict[str, dict] = {}
     path = Path(directory) / JOURNAL
     try:
         st = os.lstat(path)

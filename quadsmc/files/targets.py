@@ -99,6 +99,7 @@ def read_toml(path, what: str = "") -> dict:
     except RecursionError:           # tomllib reads arrays and inline tables recursively
         data = None
     _check_nesting(label, data)
+    assert data is not None     # _check_nesting refused a file tomllib could not recurse into
     return data
 
 
@@ -383,10 +384,10 @@ class OutputLock:
         self.created: list[Path] = []
         self.lock = None
         self.record = _holder_record()
-        self._fd = None
+        self._fd: int | None = None
         self._stale: dict = {}
         self._moved = False
-        self._token = None
+        self._token: str | None = None
 
     def _stamp(self, fd: int) -> None:
         self._fd = fd
@@ -403,6 +404,8 @@ class OutputLock:
         self._write_record()
 
     def _write_record(self) -> None:
+        if self._fd is None:          # not stamped yet: nothing to write into
+            return
         with contextlib.suppress(OSError):
             data = json.dumps(self.record).encode()
             os.pwrite(self._fd, data, 0)

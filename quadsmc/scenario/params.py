@@ -311,6 +311,7 @@ class Scenario:
     """
 
     overrides: Mapping[str, float | str] = field(default_factory=dict)
+    _row: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         parsed = {}

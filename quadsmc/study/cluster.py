@@ -257,8 +257,8 @@ class DaskExecutor:
         t.join(left)
         if "client" in box:
             return box["client"]
-        exc = box.get("error")
-        reason = (" ".join(str(exc).split())[:160] or type(exc).__name__) if exc is not None \
+        err = box.get("error")
+        reason = (" ".join(str(err).split())[:160] or type(err).__name__) if err is not None \
             else f"{host}:{port} accepted the connection but the Dask handshake did not finish"
         raise UserError(f"{where}: no Dask scheduler answered within {limit} ({reason})")
 
@@ -286,6 +286,7 @@ class DaskExecutor:
 
     def worker_pids(self) -> dict:
         """Worker address -> process id (for tests and diagnostics)."""
+        assert self.client is not None, "start() first"
         return self.client.run(_worker_pid)
 
     def close(self):

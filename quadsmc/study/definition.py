@@ -14,6 +14,7 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,7 +54,7 @@ class SweepDef:
     n: int
     seed: int = 0
     base: Mapping[str, float] = field(default_factory=dict)
-    vary: tuple[tuple[str, object], ...] = ()
+    vary: tuple[tuple[str, Any], ...] = ()   # (pattern, a distribution of study.sampling)
     description: str = ""
 
     def __post_init__(self):
@@ -144,6 +145,7 @@ class SweepDef:
         for pattern, dist in self.vary:
             if isinstance(dist, Grid):
                 k = [p for p, _ in grids].index(pattern)
+                assert levels is not None        # there is a grid: this is one of its axes
                 col = np.repeat(levels[k], self.n)
             else:
                 col = np.tile(draws[pattern], self.n_grid)

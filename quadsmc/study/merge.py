@@ -129,6 +129,7 @@ def merge_parts(parts: Path, out: Path, meta: dict, ranges=None, register=None) 
                     with contextlib.suppress(Exception):
                         writer.close()
             raise
+        assert writer is not None        # at least one part was merged
         with _signals_deferred():
             # the token goes in last, naming the time the merge ended
             writer.add_key_value_metadata({owned.TOKEN_KEY.decode(): w.retoken()})

@@ -229,14 +229,16 @@ def run_sweep(defn: SweepDef, out: Path, *, chunk_size: int = DEFAULT_CHUNK,
         t0 = time.perf_counter()
     paths = study_paths()                   # every chunk: one specialisation
     try:
-        if hasattr(executor, "start"):
-            executor.start()                # e.g. connect to a cluster, before writing
+        start = getattr(executor, "start", None)
+        if start is not None:
+            start()                         # e.g. connect to a cluster, before writing
         with outputs.OutputLock(out) as lock:
             return _Locked(defn, out, parts, values, row, chunk_size, n_threads, single_file,
                            paths, lock).run(resume, overwrite, progress, executor, t0)
     finally:
-        if hasattr(executor, "close"):
-            executor.close()
+        close = getattr(executor, "close", None)
+        if close is not None:
+            close()
 
 
 class _Locked:

@@ -182,8 +182,9 @@ class Constraint:
 
 def _pattern_label(names: Sequence[str]) -> str:
     """tv_u_* for the four channels, tv_u_roll+pitch+yaw for some, else a+b."""
-    m = [re.fullmatch(r"(.+)_(roll|pitch|yaw|alt)", n) for n in names]
-    if all(m) and len({x.group(1) for x in m}) == 1:
+    found = [re.fullmatch(r"(.+)_(roll|pitch|yaw|alt)", n) for n in names]
+    m = [x for x in found if x is not None]
+    if m and len(m) == len(found) and len({x.group(1) for x in m}) == 1:
         chs = [x.group(2) for x in m]
         return f"{m[0].group(1)}_" + ("*" if len(set(chs)) == len(CHANNELS) else "+".join(chs))
     return "+".join(names)

@@ -115,7 +115,7 @@ def candidate_columns(tdef: TuneDef, row) -> dict[str, float]:
 
 
 def candidate_report(tdef: TuneDef, row) -> dict[str, float | str]:
-    out = {}
+    out: dict[str, float | str] = {}
     for p in tdef.params:
         if p.kind == "pq":
             pp, qq = p.name.split("/")

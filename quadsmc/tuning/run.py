@@ -281,7 +281,7 @@ def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n
     if vdef is not None:
         cands = best if len(best) <= tdef.max_candidates else \
             [best[int(round(i))] for i in np.linspace(0, len(best) - 1, tdef.max_candidates)]
-        listing = [("defaults", None, {})] + [
+        listing: list[tuple[str, int | None, dict]] = [("defaults", None, {})] + [
             ("best" if len(best) == 1 else f"pareto-{k}", k, candidate_columns(tdef, byn.loc[k]))
             for k in cands]
         tuning_scores = {"defaults": base_score}

@@ -77,7 +77,7 @@ class Scorer:
         #: the option loops every trial runs on (simulate.option_paths):
         #: the scenario set's, widened by check_ranges to what the tuned
         #: ranges can reach, so the trials share one compiled specialisation
-        self.paths = None
+        self.paths: tuple[bool, ...] | None = None
 
     def table(self, columns: Mapping[str, float]) -> np.ndarray:
         t = self.raw.copy()

@@ -92,9 +92,9 @@ def storage_error(exc: BaseException, url: str) -> UserError:
     from quadsmc.errors import disk_reason
     path = sqlite_path(url)
     where = str(path) if path is not None else f"--storage {_mask(url)}"
-    cause = exc
+    cause: BaseException = exc
     while cause.__cause__ is not None or getattr(cause, "orig", None) is not None:
-        cause = getattr(cause, "orig", None) or cause.__cause__
+        cause = getattr(cause, "orig", None) or cause.__cause__ or cause
     reason = disk_reason(cause) if isinstance(cause, OSError) else \
         " ".join(str(cause).split())[:160] or type(cause).__name__
     return UserError(f"{where}: the study storage failed ({reason}); the finished trials are "

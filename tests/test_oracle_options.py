@@ -4,7 +4,7 @@ The kernel runs through the public API (``quadsmc.run_table`` with every row
 traced); the reference (``quadsmc.oracle``) transcribes SPEC §1–5 and §10
 independently. Per option: one short scenario compared signal by signal,
 norm-relative over the trajectory (helpers and reasoning in
-``test_reference.py``), and one check that the option changes the trace
+``test_oracle.py``), and one check that the option changes the trace
 against the same scenario without it, so that an option silently ignored by
 both implementations fails too.
 
@@ -13,7 +13,7 @@ Tolerance. The scenarios are 0.5 s (500 steps) of the smooth configuration
 initial state, where the closed loop does not amplify rounding: the measured
 agreement (largest signal) is 2e-16 .. 1.3e-14 for every option; the largest
 are motor lag with control.every = 3 (1.3e-14 on U2) and ntsmc_no_observer
-(1.1e-14 on U2; test_reference.py says why U is the signal that passes
+(1.1e-14 on U2; test_oracle.py says why U is the signal that passes
 on rounding near v = 0). Every case is held to RTOL = 1e-12, measurement and
 disturbance noise included: the generator is exact uint64 arithmetic, and
 NumPy's log/cos/sin agree with numba's to an ulp or so, which over these
@@ -24,7 +24,7 @@ amplified rounding (measured 1.2e-15 and 1.7e-16).
 """
 import numpy as np
 import pytest
-from test_reference import BUSY_START, SMOOTH, assert_traces_close, reference_traces, signal_errors
+from test_oracle import BUSY_START, SMOOTH, assert_traces_close, reference_traces, signal_errors
 
 import quadsmc
 from quadsmc import oracle as reference

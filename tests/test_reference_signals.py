@@ -4,7 +4,7 @@ Each reference's derivatives are held to finite differences of the reference
 itself; the closed loop is held to what the law predicts: on the sliding
 manifold the tracking law's error goes to zero, where the regulation law
 (v = x2 + d̂, no ṙ, r̈) would lag a ramp by a closed-form amount. Kernel against
-the NumPy reference, signal by signal: ``test_reference_options.py``.
+the NumPy reference, signal by signal: ``test_oracle_options.py``.
 """
 import subprocess
 import sys
