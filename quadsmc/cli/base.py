@@ -33,9 +33,10 @@ except ImportError:  # pragma: no cover - older Typer on the real Click
     from click import get_current_context as _context  # type: ignore[no-redef]
 
 from quadsmc.errors import QuadsmcError, UserError
+from quadsmc.interrupts import Terminated, exit_code, sigterm_raises
 
 #: Exit codes, the same for every command (docs/cli.md).
-EXIT_OK, EXIT_BUG, EXIT_USAGE, EXIT_SIGINT, EXIT_SIGTERM = 0, 1, 2, 130, 143
+EXIT_OK, EXIT_BUG, EXIT_USAGE = 0, 1, 2
 
 
 def _one_line(text) -> str:
@@ -99,15 +100,6 @@ def _process_started() -> float:
     return now - age if 0 <= age < 3600 else now
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread like Ctrl-C's KeyboardInterrupt, so
-    that the same clean-up runs; exit code 143."""
-
-
-def _on_sigterm(signum, frame):
-    raise Terminated()
-
-
 class _FirstSigint:
     """SIGINT while a command runs: the first raises KeyboardInterrupt, as
     Python's own handler does; later ones are ignored, so that a second or
@@ -123,13 +115,8 @@ class _FirstSigint:
             raise KeyboardInterrupt()
 
 
-def interrupt_code(exc: BaseException) -> int:
-    """143 for SIGTERM (ours, a sweep's or a tuning's), 130 for Ctrl-C."""
-    from quadsmc.study.sweep import SweepInterrupted
-    from quadsmc.tuning.search import TuneInterrupted
-    if isinstance(exc, (Terminated, SweepInterrupted, TuneInterrupted)):
-        return EXIT_SIGTERM
-    return EXIT_SIGINT
+#: 143 for SIGTERM (ours, a sweep's or a tuning's), 130 for Ctrl-C
+interrupt_code = exit_code
 
 
 class WordArgument(TyperArgument):
@@ -190,15 +177,14 @@ class OneLineGroup(TyperGroup):
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         _tolerant_streams()
         try:
-            old_term = signal.signal(signal.SIGTERM, _on_sigterm)
             old_int = signal.signal(signal.SIGINT, _FirstSigint())
         except ValueError:  # pragma: no cover - not the main thread
-            old_term = old_int = None
+            old_int = None
         try:
-            self._main(args, prog_name, complete_var, **extra)
+            with sigterm_raises(Terminated):
+                self._main(args, prog_name, complete_var, **extra)
         finally:      # in-process callers (tests, notebooks) get their handler back
-            if old_term is not None:
-                signal.signal(signal.SIGTERM, old_term)
+            if old_int is not None:
                 signal.signal(signal.SIGINT, old_int)
 
     def _main(self, args, prog_name, complete_var, **extra):

@@ -7,7 +7,6 @@ from typing import Annotated
 import typer
 
 from quadsmc.cli.base import (
-    EXIT_SIGTERM,
     ParamsOpt,
     QuietOpt,
     _warm,
@@ -63,7 +62,6 @@ def tune(
     """
     from quadsmc.tuning.definition import TuneDef
     from quadsmc.tuning.run import run_tune
-    from quadsmc.tuning.search import TuneInterrupted
     from quadsmc.tuning.storage import import_optuna
     import_optuna()
     defn = TuneDef.load(file, overrides=with_params(params_file, set_), seed=seed,
@@ -78,5 +76,4 @@ def tune(
     except KeyboardInterrupt as exc:
         typer.echo("interrupted: the finished trials are kept in the study; run the same "
                    "command again to continue", err=True)
-        raise typer.Exit(EXIT_SIGTERM if isinstance(exc, TuneInterrupted)
-                         else interrupt_code(exc)) from None
+        raise typer.Exit(interrupt_code(exc)) from None

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
-import signal
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -29,6 +28,7 @@ from quadsmc.console import SweepProgress as Progress  # Rich on a terminal, not
 from quadsmc.core import layout as L
 from quadsmc.errors import UserError
 from quadsmc.files.parts import done_ranges, part_name, parts_state, pending_chunks
+from quadsmc.interrupts import Terminated, sigterm_raises
 from quadsmc.scenario.specs import PARAM_NAMES, column
 from quadsmc.study.definition import SweepDef, _with_cli
 from quadsmc.study.merge import _check_names_free, merge_parts, sound_parts
@@ -42,8 +42,8 @@ DEFAULT_CHUNK = 1000
 # ---------------------------------------------------------------------------
 # running
 # ---------------------------------------------------------------------------
-class SweepInterrupted(KeyboardInterrupt):
-    """Raised inside a sweep by SIGTERM (SIGINT gives KeyboardInterrupt)."""
+class SweepInterrupted(Terminated):
+    """Raised inside a sweep by SIGTERM (SIGINT gives KeyboardInterrupt; quadsmc.interrupts)."""
 
 
 @dataclass
@@ -120,26 +120,6 @@ def find_resumable(defn: SweepDef, root: Path = Path("results"),
     return best.with_name(best.name[: -len(".parts")]) if best.name.endswith(".parts") else best
 
 
-class _Terminate:
-    """SIGTERM → SweepInterrupted for the duration of a sweep (main thread only)."""
-
-    def __enter__(self):
-        self.old = None
-        if hasattr(signal, "SIGTERM"):
-            try:
-                self.old = signal.signal(signal.SIGTERM, self._raise)
-            except ValueError:  # not the main thread
-                self.old = None
-        return self
-
-    @staticmethod
-    def _raise(signum, frame):
-        raise SweepInterrupted()
-
-    def __exit__(self, *exc):
-        if self.old is not None:
-            signal.signal(signal.SIGTERM, self.old)
-        return False
 
 
 INFO = owned.MANIFEST   # in a parts or dataset directory: the sweep, its digest, completeness
@@ -339,7 +319,7 @@ class _Locked:
                              f"in {parts}: free some space and rerun with --resume --out {out}")
 
         try:
-            with _Terminate():
+            with sigterm_raises(SweepInterrupted):
                 for a, b, metrics in (executor or local_executor)(todo, compute):
                     df = chunk_frame(defn, self.values, self.row, a, b, metrics)
                     try:

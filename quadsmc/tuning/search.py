@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import quadsmc.results.files as result_files
 from quadsmc.errors import UserError
+from quadsmc.interrupts import Terminated
 from quadsmc.tuning.definition import TuneDef
 from quadsmc.tuning.goals import PENALTY
 from quadsmc.tuning.scoring import Scorer
@@ -25,12 +26,8 @@ from quadsmc.tuning.storage import _claim_lock
 # ---------------------------------------------------------------------------
 # the study
 # ---------------------------------------------------------------------------
-class TuneInterrupted(KeyboardInterrupt):
-    """SIGTERM during a tuning (SIGINT gives KeyboardInterrupt)."""
-
-
-def _on_sigterm(signum, frame):
-    raise TuneInterrupted()
+class TuneInterrupted(Terminated):
+    """SIGTERM during a tuning (SIGINT gives KeyboardInterrupt; quadsmc.interrupts)."""
 
 
 class _Deferred:
@@ -122,12 +119,6 @@ def optimize(tdef: TuneDef, study, scorer: Scorer, url: str, n_trials: int, optu
     timing = timing or Timing()
     dists = {p.name: p.distribution(optuna) for p in tdef.params}
     host, pid = socket.gethostname(), os.getpid()
-    old = None
-    if hasattr(signal, "SIGTERM"):
-        try:
-            old = signal.signal(signal.SIGTERM, _on_sigterm)
-        except ValueError:  # not the main thread
-            old = None
     t_start = time.perf_counter()
     trial = None
     try:
@@ -180,8 +171,6 @@ def optimize(tdef: TuneDef, study, scorer: Scorer, url: str, n_trials: int, optu
                 study.tell(trial, state=TS.FAIL, skip_if_finished=True)
         raise
     finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
         timing.wall += time.perf_counter() - t_start
     return timing
 
