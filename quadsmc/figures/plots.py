@@ -317,7 +317,7 @@ def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",),
 
 def ranking_figure(ranking, path: Path, fmt=("png",)):
     """The varied parameters ranked by how much they explain success
-    (:func:`quadsmc.results.summary.rank_drivers`): mutual information per bar, the
+    (:func:`quadsmc.results.ranking.rank_drivers`): mutual information per bar, the
     spread of the group success rates written beside it."""
     plt = _plt()
     k = len(ranking)
