@@ -35,7 +35,12 @@ _SNIPPET = r"""
 import json, sys, time
 import numpy as np
 import numba
-from quadsmc.scenario.params import make_table
+import quadsmc
+try:                      # this layout: numba set up and the worker threads installed by the engine
+    import quadsmc.engine
+    from quadsmc.scenario.params import make_table
+except ImportError:       # a checkout from before the layout by stage: import quadsmc did it
+    from quadsmc.params import make_table
 from quadsmc.core import layout as L
 from quadsmc.core.blocked import run_batch_blocked
 n, horizon, threads, repeats = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])

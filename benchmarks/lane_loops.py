@@ -33,6 +33,7 @@ from pathlib import Path
 
 _SNIPPET = r"""
 import json, re, sys, time
+import quadsmc.engine  # numba set up (wide vectors) before numba is imported
 import numba
 import numpy as np
 from quadsmc.core import blocked as B

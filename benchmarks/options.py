@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+import quadsmc.engine  # noqa: F401 - numba set up (wide vectors), the worker threads installed
+
 #: (row name, overrides) — the paper scenario first, then one option each.
 OPTIONS = (
     ("paper", {}),
