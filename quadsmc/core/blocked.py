@@ -1427,7 +1427,7 @@ def _serial(calls, width):
 
 #: How the shares of a phase run: ``run_shares(calls, width)`` calls every
 #: one of ``calls`` (functions of no argument; any order, up to ``width`` at
-#: once) and returns when all are done. Serial here; ``import quadsmc``
+#: once) and returns when all are done. Serial here; importing ``quadsmc.engine``
 #: installs a thread pool (``quadsmc/engine/threads.py``), so that the core itself
 #: imports no threading. The shares are independent blocks, so how they are
 #: run never changes a bit.

@@ -2,7 +2,7 @@
 
 ``core/blocked.py`` cuts each phase of a sweep into shares of blocks and hands
 them to ``blocked.run_shares``; the core itself stays free of threading (it
-imports only numpy, numba and math), and ``import quadsmc`` installs
+imports only numpy, numba and math), and importing :mod:`quadsmc.engine` installs
 :func:`run_shares` here. The jitted kernels release the GIL (``nogil``), so
 the shares run in parallel on plain Python threads. One pool per width, made
 on first use and remade in a forked child (a fork copies the pool but not its
