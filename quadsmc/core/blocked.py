@@ -540,7 +540,9 @@ def _measured(w, l, k):
 
 
 @ijit
-def _law1_ch(w, l, j, kind, mode):
+def _estimates(w, l, j, mode):
+    """d̂ of channel j's observer and the estimate of dd̂/dt that
+    ``control.derivative`` names (SPEC §3, §4), on the measured x1."""
     o = _ch(j)
     x1 = _measured(w, l, 2 * j)
     k1 = w[(o + L.DC_K1) * L.LANES + l]
@@ -550,6 +552,12 @@ def _law1_ch(w, l, j, kind, mode):
                                     w[(o + L.DC_LAM0) * L.LANES + l]),
                     w[(L.R_Y + L.OBS + 2 * j + 1) * L.LANES + l], x1,
                     w[(o + L.DC_OOMEGA) * L.LANES + l], w[(o + L.DC_K2) * L.LANES + l])
+    return dh, ddh
+
+
+@ijit
+def _law1_ch(w, l, j, kind, mode):
+    dh, ddh = _estimates(w, l, j, mode)
     dh, ddh = without_observer(kind, dh, ddh)
     v = _measured(w, l, 2 * j + 1) + dh - w[(L.R_REFD + j) * L.LANES + l]
     w[(L.R_DHAT + j) * L.LANES + l] = dh
@@ -852,48 +860,83 @@ def _loop_law3(w, n):
     for l in range(L.LANES):
         live = w[L.R_ALIVE * L.LANES + l] != 0.0
         kind = w[(L.R_C + L.D_KIND) * L.LANES + l]
-        every = w[(L.R_C + L.D_EVERY) * L.LANES + l]
-        cnt = w[L.R_CNT * L.LANES + l]
-        upd = cnt == 0.0
-        w[L.R_CNT * L.LANES + l] = where(upd, every - 1.0, cnt - 1.0)
-        w[L.R_NUPD * L.LANES + l] = w[L.R_NUPD * L.LANES + l] + where(upd, 1.0, 0.0)
-        phid = _measured(w, l, L.X_PHID)
-        thetad = _measured(w, l, L.X_THETAD)
-        psid = _measured(w, l, L.X_PSID)
-        a_roll, a_pitch, a_yaw = roll_pitch_yaw_a(
-            phid, thetad, psid, w[L.R_OMR * L.LANES + l], w[(L.R_C + L.D_CA1) * L.LANES + l],
-            w[(L.R_C + L.D_CA2) * L.LANES + l], w[(L.R_C + L.D_CA3) * L.LANES + l],
-            w[(L.R_C + L.D_CA4) * L.LANES + l], w[(L.R_C + L.D_CA5) * L.LANES + l])
+        upd = _countdown(w, l)
+        a_roll, a_pitch, a_yaw = _nominal_a(w, l)
         # u = −B / b; for roll, pitch, yaw 1/b is a constant
         u2 = _input(w, l, 0, kind, a_roll) * w[(L.R_C + L.D_INV_CB) * L.LANES + l]
         u3 = _input(w, l, 1, kind, a_pitch) * w[(L.R_C + L.D_INV_CB + 1) * L.LANES + l]
         u4 = _input(w, l, 2, kind, a_yaw) * w[(L.R_C + L.D_INV_CB + 2) * L.LANES + l]
         # altitude: b = cos φ cos θ / m of the measured angles (Assumption 2 keeps it > 0)
-        noisy = w[(L.R_C + L.D_NOISE_ON) * L.LANES + l] != 0.0
-        cphi = where(noisy, w[L.R_MTRIG * L.LANES + l], w[(L.R_TRIG + 1) * L.LANES + l])
-        cth = where(noisy, w[(L.R_MTRIG + 1) * L.LANES + l], w[(L.R_TRIG + 3) * L.LANES + l])
-        b_alt = cphi * cth * w[(L.R_C + L.D_INV_CM) * L.LANES + l]
+        b_alt = _b_alt(w, l)
         g = w[(L.R_C + L.D_G) * L.LANES + l]
         u1 = _input(w, l, 3, kind, -g) / b_alt
         # the command's rotor speeds (nominal allocation, clipped)
-        w1, w2, w3, w4, sat = allocate(
-            u1, u2, u3, u4, w[(L.R_C + L.D_INV_KT) * L.LANES + l], w[(L.R_C + L.D_INV_KD) * L.LANES + l],
-            w[(L.R_C + L.D_WLO2) * L.LANES + l], w[(L.R_C + L.D_WMAX2) * L.LANES + l])
-        sat_prev = w[L.R_SATC * L.LANES + l] != 0.0
+        w1, w2, w3, w4, sat = _allocate(w, l, u1, u2, u3, u4)
         _hold_ch(w, l, 0, kind, upd)
         _hold_ch(w, l, 1, kind, upd)
         _hold_ch(w, l, 2, kind, upd)
         _hold_ch(w, l, 3, kind, upd)
-        satc = where(upd, sat, sat_prev)
-        w[L.R_SATC * L.LANES + l] = where(satc, 1.0, 0.0)
-        delayed = upd & (w[(L.R_C + L.D_DELAY) * L.LANES + l] != 0.0) & (not first)
-        wa1 = _rotor(w, l, 0, w1, upd, delayed)
-        wa2 = _rotor(w, l, 1, w2, upd, delayed)
-        wa3 = _rotor(w, l, 2, w3, upd, delayed)
-        wa4 = _rotor(w, l, 3, w4, upd, delayed)
-        _apply(w, l, wa1, wa2, wa3, wa4, True)
-        old = w[L.R_NSAT * L.LANES + l]
-        w[L.R_NSAT * L.LANES + l] = update(live & satc, old + 1.0, old)
+        _actuate(w, l, first, live, upd, w1, w2, w3, w4, sat)
+
+
+@ijit
+def _countdown(w, l):
+    """Whether t_n is a control update of lane l (its countdown at 0); moves
+    the countdown and the update counter on."""
+    every = w[(L.R_C + L.D_EVERY) * L.LANES + l]
+    cnt = w[L.R_CNT * L.LANES + l]
+    upd = cnt == 0.0
+    w[L.R_CNT * L.LANES + l] = where(upd, every - 1.0, cnt - 1.0)
+    w[L.R_NUPD * L.LANES + l] = w[L.R_NUPD * L.LANES + l] + where(upd, 1.0, 0.0)
+    return upd
+
+
+@ijit
+def _nominal_a(w, l):
+    """a(x) of the roll, pitch and yaw channels (SPEC §5) on the measured
+    rates, with the controller's (nominal) constants."""
+    return roll_pitch_yaw_a(
+        _measured(w, l, L.X_PHID), _measured(w, l, L.X_THETAD), _measured(w, l, L.X_PSID),
+        w[L.R_OMR * L.LANES + l], w[(L.R_C + L.D_CA1) * L.LANES + l],
+        w[(L.R_C + L.D_CA2) * L.LANES + l], w[(L.R_C + L.D_CA3) * L.LANES + l],
+        w[(L.R_C + L.D_CA4) * L.LANES + l], w[(L.R_C + L.D_CA5) * L.LANES + l])
+
+
+@ijit
+def _b_alt(w, l):
+    """b of the altitude channel, cos φ cos θ / m of the measured angles
+    (Assumption 2 keeps it > 0)."""
+    noisy = w[(L.R_C + L.D_NOISE_ON) * L.LANES + l] != 0.0
+    cphi = where(noisy, w[L.R_MTRIG * L.LANES + l], w[(L.R_TRIG + 1) * L.LANES + l])
+    cth = where(noisy, w[(L.R_MTRIG + 1) * L.LANES + l], w[(L.R_TRIG + 3) * L.LANES + l])
+    return cphi * cth * w[(L.R_C + L.D_INV_CM) * L.LANES + l]
+
+
+@ijit
+def _allocate(w, l, u1, u2, u3, u4):
+    """The command's squared rotor speeds through the nominal allocation,
+    clipped, and whether a rotor was (model.allocate)."""
+    return allocate(
+        u1, u2, u3, u4, w[(L.R_C + L.D_INV_KT) * L.LANES + l], w[(L.R_C + L.D_INV_KD) * L.LANES + l],
+        w[(L.R_C + L.D_WLO2) * L.LANES + l], w[(L.R_C + L.D_WMAX2) * L.LANES + l])
+
+
+@ijit
+def _actuate(w, l, first, live, upd, w1, w2, w3, w4, sat):
+    """The command w1..w4 (clipped: ``sat``) into force at an update (the
+    previous one's with control.delay), the applied U and Ωr, and the
+    saturation count; every law's last part of a step."""
+    sat_prev = w[L.R_SATC * L.LANES + l] != 0.0
+    satc = where(upd, sat, sat_prev)
+    w[L.R_SATC * L.LANES + l] = where(satc, 1.0, 0.0)
+    delayed = upd & (w[(L.R_C + L.D_DELAY) * L.LANES + l] != 0.0) & (not first)
+    wa1 = _rotor(w, l, 0, w1, upd, delayed)
+    wa2 = _rotor(w, l, 1, w2, upd, delayed)
+    wa3 = _rotor(w, l, 2, w3, upd, delayed)
+    wa4 = _rotor(w, l, 3, w4, upd, delayed)
+    _apply(w, l, wa1, wa2, wa3, wa4, True)
+    old = w[L.R_NSAT * L.LANES + l]
+    w[L.R_NSAT * L.LANES + l] = update(live & satc, old + 1.0, old)
 
 
 @ijit
@@ -1105,6 +1148,25 @@ def _loop_last(w, n, h6):
     return n_alive
 
 
+@jit
+def _control(w, n, pow_on, tanh_on, baseline_on, pow_, tanh_, baseline):
+    """The control law at t_n, measurement to applied U: the built-in laws'
+    lane loops (the option loops among them as :func:`_run_steps` says).
+
+    The drivers reach the law through this one name: a user law's drivers
+    (quadsmc.laws) are this module's step loop compiled in a module whose
+    ``_control`` runs that law (core/lawloop.py)."""
+    _loop_law1(w)
+    if pow_on is not None and pow_:
+        _loop_pow(w)
+    _loop_law2(w)
+    if tanh_on is not None and tanh_:
+        _loop_tanh(w)
+    if baseline_on is not None and baseline:
+        _loop_baselines(w)
+    _loop_law3(w, n)
+
+
 # --------------------------------------------------------------------------
 # The step loop, shared by both drivers.
 # --------------------------------------------------------------------------
@@ -1163,15 +1225,7 @@ def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on
             _loop_position(w, n, n * dt)
         if _loop_trig(w) > 0:      # of y_n: for the law and the first stage
             _fix_trig(w)
-        _loop_law1(w)
-        if pow_on is not None and pow_:
-            _loop_pow(w)
-        _loop_law2(w)
-        if tanh_on is not None and tanh_:
-            _loop_tanh(w)
-        if baseline_on is not None and baseline:
-            _loop_baselines(w)
-        _loop_law3(w, n)
+        _control(w, n, pow_on, tanh_on, baseline_on, pow_, tanh_, baseline)
         if lag_on is not None and lag_:
             _loop_lag(w, n)
         _loop_metrics(w, n, n >= half)
@@ -1438,7 +1492,7 @@ run_shares = _serial
 SHARES_PER_THREAD = 4
 
 
-def _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width):
+def _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width, drv):
     """Steps [n0, n1) of blocks 0 .. n_blocks − 1, on up to ``width`` threads:
     contiguous shares of the blocks, each one :func:`_phase` call.
 
@@ -1446,42 +1500,45 @@ def _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width):
     costs about 4 s of compile per specialisation (numba's parfor lowering and
     its gufunc), more than the threads cost at run time (a call per share per
     250 steps)."""
+    phase = drv._phase
     k = min(n_blocks, SHARES_PER_THREAD * width) if width > 1 else 1
     if k <= 1:
-        _phase(W, 0, n_blocks, n0, n1, n_total, paths, alive, *flags)
+        phase(W, 0, n_blocks, n0, n1, n_total, paths, alive, *flags)
         return
     edges = [n_blocks * i // k for i in range(k + 1)]
 
     def share(b0, b1):
-        return lambda: _phase(W, b0, b1, n0, n1, n_total, paths, alive, *flags)
+        return lambda: phase(W, b0, b1, n0, n1, n_total, paths, alive, *flags)
     run_shares([share(edges[i], edges[i + 1]) for i in range(k)], width)
 
 
-def _run_group(table, rows, n_total, metrics, mask):
+def _run_group(table, rows, n_total, metrics, mask, drv):
     """Every step of the rows ``rows`` of ``table`` (one number of steps and
     one dt), phase by phase, packing the live lanes between phases, on the
-    specialisation that compiles the option loops of ``mask``."""
+    specialisation of the drivers ``drv`` that compiles the option loops of
+    ``mask``."""
     n_blocks = -(-len(rows) // L.LANES)
     W = _zeros_aligned(n_blocks, L.N_ROWS * L.LANES)  # the sums and the memory start at 0
     slot = np.empty(n_blocks * L.LANES, dtype=np.int64)
     alive = np.empty(n_blocks, dtype=np.int64)
     paths = np.zeros((n_blocks, L.N_PATHS), dtype=np.int64)
-    _init_blocks(table, rows, W, slot, alive, paths)
+    drv._init_blocks(table, rows, W, slot, alive, paths)
     _check_mask(paths, mask)
     flags = switches(mask)
     # this thread's setting (simulate.threads); one thread for the Python kernels
     width = 1 if DISABLED else numba.get_num_threads()
     for n0 in range(0, n_total + 1, PHASE):
         n1 = min(n0 + PHASE, n_total + 1)
-        _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width)
+        _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width, drv)
         n_blocks = _compact(W, n_blocks, n_total, slot, alive, paths, metrics, n1 > n_total)
         if n_blocks == 0:
             break
 
 
-def _check(table, metrics):
-    if table.ndim != 2 or table.shape[1] != L.N_PARAMS:
-        raise ValueError(f"table must have shape (N, {L.N_PARAMS}); got {table.shape}")
+def _check(table, metrics, drv):
+    width = L.N_PARAMS + drv.N_LAW_COLUMNS
+    if table.ndim != 2 or table.shape[1] != width:
+        raise ValueError(f"table must have shape (N, {width}); got {table.shape}")
     n = table.shape[0]
     if (metrics.shape != (n, L.N_METRICS) or metrics.dtype != np.float64
             or not metrics.flags.c_contiguous or not metrics.flags.writeable):
@@ -1489,7 +1546,7 @@ def _check(table, metrics):
                          f"({n}, {L.N_METRICS})")
 
 
-def run_batch_blocked(table, metrics, paths=None):
+def run_batch_blocked(table, metrics, paths=None, drivers=None):
     """Simulate every row of ``table`` (N, P) into ``metrics`` (N, M), lane-blocked.
 
     Rows are grouped by (number of steps, ``sim.dt``) and each group (up to
@@ -1500,9 +1557,16 @@ def run_batch_blocked(table, metrics, paths=None):
     ``paths`` (default: :func:`table_paths` of ``table``) names the option
     loops to compile in; a superset is allowed (a study passes its own to
     every chunk, so that it compiles one specialisation), a subset is an error.
+
+    ``drivers`` (default: this module, the built-in laws) is a user law's
+    drivers (``quadsmc.laws``): a module with this one's ``_init_blocks``,
+    ``_phase`` and ``_run_traced`` compiled around that law, and
+    ``N_LAW_COLUMNS``, the columns of the law's parameters that follow the
+    ``L.N_PARAMS`` of ``table``.
     """
+    drv = _BUILTIN if drivers is None else drivers
     table = np.ascontiguousarray(table, dtype=np.float64)
-    _check(table, metrics)
+    _check(table, metrics, drv)
     mask = table_paths(table) if paths is None else _as_mask(paths)
     metrics.fill(np.nan)
     # derive.n_steps: int(round(horizon / dt)), round half to even as np.rint
@@ -1511,7 +1575,7 @@ def run_batch_blocked(table, metrics, paths=None):
     for n_total, dt in sorted(set(zip(steps.tolist(), dts.tolist()))):
         idx = np.flatnonzero((steps == n_total) & (dts == dt))
         for a in range(0, len(idx), MAX_BLOCKS * L.LANES):
-            _run_group(table, idx[a:a + MAX_BLOCKS * L.LANES], int(n_total), metrics, mask)
+            _run_group(table, idx[a:a + MAX_BLOCKS * L.LANES], int(n_total), metrics, mask, drv)
     return metrics
 
 
@@ -1560,20 +1624,34 @@ def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on,
         _finish_lane(w, 0, n_total, metrics[i])
 
 
-def run_traced(table, every, traces, n_records, metrics, paths=None):
+def run_traced(table, every, traces, n_records, metrics, paths=None, drivers=None):
     """Simulate every row of ``table`` (N, P) one lane each, recording row i
     into ``traces[i]`` (R, N_TRACE) every ``every`` steps; ``n_records[i]``
     gets the count and ``metrics[i]`` the metric row, the same bits as
-    :func:`run_batch_blocked` gives that row. ``paths`` as there."""
+    :func:`run_batch_blocked` gives that row. ``paths`` and ``drivers`` as there."""
+    drv = _BUILTIN if drivers is None else drivers
     table = np.ascontiguousarray(table, dtype=np.float64)
-    _check(table, metrics)
+    _check(table, metrics, drv)
     need = _paths_array(table)
     mask = tuple(bool(v) for v in need) if paths is None else _as_mask(paths)
     _check_mask(need, mask)
     metrics.fill(np.nan)
-    _run_traced(table, np.arange(table.shape[0], dtype=np.int64), every, traces, n_records,
-                metrics, *switches(mask))
+    drv._run_traced(table, np.arange(table.shape[0], dtype=np.int64), every, traces, n_records,
+                    metrics, *switches(mask))
     return metrics
 
 
 _check_switch_names()
+
+
+class _Builtin:
+    """This module's drivers (the built-in laws) under the names
+    :func:`run_batch_blocked` takes a user law's drivers by."""
+
+    N_LAW_COLUMNS = 0
+    _init_blocks = staticmethod(_init_blocks)
+    _phase = staticmethod(_phase)
+    _run_traced = staticmethod(_run_traced)
+
+
+_BUILTIN = _Builtin

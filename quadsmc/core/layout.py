@@ -258,7 +258,15 @@ N_ROWS = declare("R_", (
     "ALIVE",               # 1 until the lane diverges
     "NDIV",                # step count at divergence, -1 if none
     "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
+    # a user law's (quadsmc.laws; unused by the built-in laws): its parameters
+    # and its state, channel j's k-th at LAWP + j·MAX_LAW_PARAMS + k (LAWZ ...),
+    # the u it returned at t_n, and the step its u was first not finite (−1)
+    ("LAWP", N_CH * 8), ("LAWZ", N_CH * 4), ("ULAW", N_CH), "LAWBAD",
 ))
+#: the most parameters and state entries per channel a user law may declare
+#: (the widths of the rows LAWP and LAWZ above)
+MAX_LAW_PARAMS = 8
+MAX_LAW_STATE = 4
 #: the disturbance array dd: d_j then m_j for each stage time (t_n, + h/2, + h)
 DD_AT = 2 * N_CH * LANES
 
@@ -269,10 +277,15 @@ N_PATHS = declare("B_", BLOCK_PATHS)
 
 
 
+_ROWS = globals()
+
+
 def _check():
     """The name tuples and the declared tables must agree in length."""
     pairs = ((len(STATE_NAMES), N_PLANT), (len(CH_METRICS), M_CH_STRIDE),
-             (len(GLOBAL_METRICS), M_CH), (len(TRACE_NAMES), N_TRACE))
+             (len(GLOBAL_METRICS), M_CH), (len(TRACE_NAMES), N_TRACE),
+             (_ROWS["R_LAWZ"] - _ROWS["R_LAWP"], N_CH * MAX_LAW_PARAMS),
+             (_ROWS["R_ULAW"] - _ROWS["R_LAWZ"], N_CH * MAX_LAW_STATE))
     for a, b in pairs:
         if a != b:
             raise RuntimeError(f"layout: a name table and its declaration disagree ({a} != {b})")

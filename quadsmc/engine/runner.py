@@ -95,7 +95,8 @@ def n_steps_of(table: np.ndarray) -> np.ndarray:
 
 
 def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,
-              n_threads: int | None = None, validate: bool = True, paths=None) -> RunResult:
+              n_threads: int | None = None, validate: bool = True, paths=None,
+              drivers=None, law_values: np.ndarray | None = None) -> RunResult:
     """Simulate every row of a resolved parameter table.
 
     Every row runs on the lane-blocked driver (``core/blocked.py``); traced
@@ -118,6 +119,9 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
 
     A first call compiles the drivers for its ``paths`` (numba caches them
     on disk; ``quadsweep warmup`` compiles them ahead of time).
+
+    ``drivers`` and ``law_values`` (N, k): a user law's drivers and its
+    parameter columns (``quadsmc.laws.run_table`` passes both).
     """
     trace_rows = check_run(table, trace_rows, every)   # step and trace budgets first
     table = np.ascontiguousarray(table, dtype=np.float64)
@@ -135,6 +139,8 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         check_driver(table[rows], "trace")
     if len(rows) < n:
         check_driver(table, "blocked")
+    # the drivers see a user law's parameters after the table's (quadsmc.laws)
+    full = table if law_values is None else np.ascontiguousarray(np.hstack([table, law_values]))
     metrics = np.full((n, L.N_METRICS), np.nan)
     out = {}
     with threads(n_threads):
@@ -147,16 +153,16 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
             traces = np.full((len(rows), n_rec, L.N_TRACE), np.nan)
             n_records = np.zeros(len(rows), dtype=np.int64)
             m_sub = np.full((len(rows), L.N_METRICS), np.nan)
-            run_traced(np.ascontiguousarray(table[sub]), int(every), traces, n_records, m_sub,
-                       paths)
+            run_traced(np.ascontiguousarray(full[sub]), int(every), traces, n_records, m_sub,
+                       paths, drivers)
             metrics[sub] = m_sub
             out = {r: traces[k, : n_records[k]] for k, r in enumerate(rows)}
         rest = np.setdiff1d(np.arange(n), rows) if rows else None
         if rest is None:
-            run_batch_blocked(table, metrics, paths)
+            run_batch_blocked(full, metrics, paths, drivers)
         elif rest.size:
             m_rest = np.full((rest.size, L.N_METRICS), np.nan)
-            run_batch_blocked(np.ascontiguousarray(table[rest]), m_rest, paths)
+            run_batch_blocked(np.ascontiguousarray(full[rest]), m_rest, paths, drivers)
             metrics[rest] = m_rest
     return RunResult(metrics, out)
 

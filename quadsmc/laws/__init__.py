@@ -1,0 +1,14 @@
+"""Your own control law: a channel law of plain floats, declared once, run by
+every study on the lane-blocked drivers at full speed (SPEC §13; the
+tutorial is docs/laws.md).
+
+>>> from quadsmc.laws import resolve
+>>> [p.name for p in resolve("super_twisting").params]
+['st_beta', 'st_p', 'st_q', 'st_k1', 'st_k2']
+"""
+from .declare import REGISTRY, SIGNATURE, Law, LawError, Param, declare, law
+from .load import ENTRY_POINT_GROUP, resolve
+from .run import law_table, run_table, split
+
+__all__ = ["REGISTRY", "SIGNATURE", "Law", "LawError", "Param", "declare", "law",
+           "ENTRY_POINT_GROUP", "resolve", "law_table", "run_table", "split"]
