@@ -51,6 +51,9 @@ if DISABLED:  # pragma: no cover - plain-Python debugging mode
 
     def fma(a, b, c):   # not fused: debugging only
         return a * b + c
+
+    to_int = int
+    to_float = float
 else:
     def _bitcast(src, dst):
         """An intrinsic reinterpreting the bits of a ``src`` as a ``dst`` (an
@@ -100,6 +103,29 @@ else:
         the store of ``select(cond, a, load p)`` to ``p`` into a masked store
         (``vmaskmovpd``, several cycles each on AMD Zen)."""
         return _select(typingctx, cond, a, b, True)
+
+    @intrinsic
+    def to_int(typingctx, x):
+        """``int(x)`` of a float64 as one LLVM ``fptosi`` (truncation toward 0).
+        numba's own ``int()`` and ``float()`` are calls to helpers, which LLVM
+        inlines too late to vectorise a loop where they sit a few inlined
+        functions deep (a channel law of quadsmc.laws that takes a cube root)."""
+        if x != types.float64:
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.fptosi(args[0], context.get_value_type(types.int64))
+        return types.int64(x), codegen
+
+    @intrinsic
+    def to_float(typingctx, i):
+        """``float(i)`` of an int64 as one LLVM ``sitofp`` (see :func:`to_int`)."""
+        if i != types.int64:
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.sitofp(args[0], context.get_value_type(types.float64))
+        return types.float64(i), codegen
 
     @intrinsic
     def fma(typingctx, a, b, c):
@@ -190,7 +216,7 @@ def cbrt(v):
     a = abs(v)
     tiny = a < _TINY
     a_s = where(tiny, a * _UP, a)
-    y = i2f(_RCBRT_MAGIC - int(float(f2i(a_s)) * (1.0 / 3.0)))
+    y = i2f(_RCBRT_MAGIC - to_int(to_float(f2i(a_s)) * (1.0 / 3.0)))
     y = y * fma(-a_s, y * y * y, 4.0) * (1.0 / 3.0)
     y = y * fma(-a_s, y * y * y, 4.0) * (1.0 / 3.0)
     y = y * fma(-a_s, y * y * y, 4.0) * (1.0 / 3.0)
@@ -240,7 +266,7 @@ def log(x):
     t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
     t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
     r = t2 + t1
-    dk = float(k)
+    dk = to_float(k)
     y = dk * _LN2_HI - ((hfsq - (s * (hfsq + r) + dk * _LN2_LO)) - f)
     y = where(x == math.inf, x, y)
     y = where(x == 0.0, -math.inf, y)

@@ -26,10 +26,9 @@ from ..core import blocked, lawloop
 from ..core import layout as L
 from .declare import Law, LawError
 
-#: the functions compiled in a law's module, from their modules' sources
-#: (those that reach ``_law_ch``, ``_control`` or ``_init_lane``)
-COPIED = ((lawloop, ("_loop_law", "_control", "_init_lane")),
-          (blocked, ("_init_blocks", "_run_steps", "_phase", "_run_traced")))
+#: the names a law's module defines itself: the law's channel call and
+#: parameter count, and the two hooks of the step loop (core/lawloop.py)
+HOOKS = ("_law_ch", "_N_LAW_PARAMS", "_control", "_init_lane")
 LAW_CACHE_ENV = "QUADSMC_LAW_CACHE"
 #: compiled law functions of this process, by key (a law module's ``_law``)
 _COMPILED: dict[str, object] = {}
@@ -141,20 +140,54 @@ def _law_ch(w, l, j, t, period, upd, sat, mode, a, b):
 '''
 
 
+def _kernels(mod) -> dict:
+    """The jitted functions defined in ``mod``, by name, as Python functions."""
+    out = {}
+    for name, obj in vars(mod).items():
+        py = getattr(obj, "py_func", obj)
+        if inspect.isfunction(py) and py.__module__ == mod.__name__:
+            src = inspect.getsource(py).lstrip()
+            if src.startswith(("@jit", "@ijit")):
+                out[name] = py
+    return out
+
+
+def copied() -> list[tuple[object, str]]:
+    """(module, name) of every kernel a law's module compiles from source:
+    lawloop's hooks and each kernel of lawloop or blocked that names one of
+    them or another copied kernel (so that it calls the law's), to a
+    fixed point; every other kernel is imported (and compiled, or loaded, once
+    for every law)."""
+    pools = {lawloop: _kernels(lawloop), blocked: _kernels(blocked)}
+    chosen = {("_control", lawloop), ("_init_lane", lawloop)}
+    names = set(HOOKS)
+    grew = True
+    while grew:
+        grew = False
+        for mod, pool in pools.items():
+            for name, py in pool.items():
+                if name in HOOKS or (name, mod) in chosen:
+                    continue
+                if names & set(py.__code__.co_names):
+                    chosen.add((name, mod))
+                    names.add(name)
+                    grew = True
+    order = {mod: list(pool) for mod, pool in pools.items()}
+    return sorted(((m, n) for n, m in chosen),
+                  key=lambda mn: (mn[0] is blocked, order[mn[0]].index(mn[1])))
+
+
 def module_source(law: Law) -> str:
     """The text of the law's driver module."""
-    defined = {"_law", "_law_ch", "_N_LAW_PARAMS", "N_LAW_COLUMNS"}
+    todo = copied()
+    defined = set(HOOKS) | {"_law", "N_LAW_COLUMNS"} | {n for _, n in todo}
     bodies, imports = [], {}
-    for _mod, names in COPIED:
-        defined |= set(names)
-    for mod, names in COPIED:
-        for name in names:
-            f = getattr(mod, name)
-            py = getattr(f, "py_func", f)
-            bodies.append(inspect.getsource(py))
-            for g in py.__code__.co_names:
-                if g not in defined and g in vars(mod) and not g.startswith("__"):
-                    imports.setdefault(mod.__name__, set()).add(g)
+    for mod, name in todo:
+        py = _kernels(mod)[name]
+        bodies.append(inspect.getsource(py))
+        for g in py.__code__.co_names:
+            if g not in defined and g in vars(mod) and not g.startswith("__"):
+                imports.setdefault(mod.__name__, set()).add(g)
     head = [f"# The drivers of law {law.name!r} ({law.origin}; source sha256 {law.source_hash}),",
             "# written by quadsmc.laws.build from core/lawloop.py and core/blocked.py; numba",
             "# caches its compiled functions beside it. Do not edit: a new file replaces it.",

@@ -15,7 +15,7 @@ sample's ``control.derivative`` names, as the built-in laws do.
 """
 import math
 
-from ..core.fmath import cbrt, clamp, powr, sign, where
+from ..core.fmath import cbrt, clamp, sign, where
 from .declare import law
 
 ALT = 3     # the altitude channel: b = cos φ cos θ / m varies; the angles' b are constants
@@ -23,59 +23,53 @@ ALT = 3     # the altitude channel: b = cos φ cos θ / m varies; the angles' b 
 
 @law("ntsmc", params=[
     ("nt_beta", 2.0, "-", "pos", "sliding-surface gain beta (as gain.<ch>.beta)"),
-    ("nt_p", 5.0, "-", "pos", "surface exponent numerator p, 1 < p/q < 2 (as gain.<ch>.p)"),
-    ("nt_q", 3.0, "-", "pos", "surface exponent denominator q (as gain.<ch>.q)"),
     ("nt_L", 2.0, "-", "pos", "switching gain L (as gain.<ch>.L)")])
 def ntsmc(ch, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
-    """The DO-based NTSMC of SPEC §5 and §11 with sign switching:
-    s = e1 + (1/β) sig^(p/q)(v), v = x2 + d̂ − ṙ,
-    u = −[a + β (q/p) sig^(2−p/q)(v) + (dd̂/dt − r̈) + L sign(s)] / b.
+    """The DO-based NTSMC of SPEC §5 and §11 with the paper's exponent
+    p/q = 5/3 and sign switching: s = e1 + (1/β) sig^(5/3)(v), v = x2 + d̂ − ṙ,
+    u = −[a + β (3/5) sig^(1/3)(v) + (dd̂/dt − r̈) + L sign(s)] / b.
 
-    Written in the built-in's order of operations: the 5/3 powers from one
-    cube root, 1/b for the angles (a product, as the built-in's precomputed
-    reciprocal) and a division for altitude."""
-    beta, pp, qq, gain = p
+    Written in the built-in's order of operations: both powers from one cube
+    root, 1/b for the angles (a product, as the built-in's precomputed
+    reciprocal) and a division for altitude. (The built-in takes other p/q
+    through exp and log in a loop of its own that only blocks needing it
+    run; a law computes every lane alike, so this one keeps the paper's.)"""
+    beta, gain = p
     v = x2 + dhat - rd
-    five_thirds = (pp == 5.0) & (qq == 3.0)
     c = cbrt(v)
     c2 = c * c
-    av = abs(v)
-    sv = sign(v)
-    sig_pq = where(five_thirds, c2 * c2 * c, sv * powr(av, pp / qq))
-    sig_2m = where(five_thirds, c, sv * powr(av, 2.0 - pp / qq))
-    s = (x1 - r) + (1.0 / beta) * sig_pq
-    bracket = a + beta * (qq / pp) * sig_2m + (ddhat - rdd) + gain * sign(s)
+    s = (x1 - r) + (1.0 / beta) * (c2 * c2 * c)
+    bracket = a + beta * (3.0 / 5.0) * c + (ddhat - rdd) + gain * sign(s)
     u = where(ch == ALT, -bracket / b, -bracket * (1.0 / b))
     return u, s, ()
 
 
 @law("super_twisting", state=1, params=[
-    ("st_beta", 2.0, "-", "pos", "sliding-surface gain beta of s = e1 + (1/beta) sig^(p/q)(v)"),
-    ("st_p", 5.0, "-", "pos", "surface exponent numerator p, 1 < p/q < 2"),
-    ("st_q", 3.0, "-", "pos", "surface exponent denominator q"),
+    ("st_beta", 2.0, "-", "pos", "sliding-surface gain beta of s = e1 + (1/beta) sig^(5/3)(v)"),
     ("st_k1", 2.1213203435596424, "-", "pos",
      "gain k1 of -k1 |s|^(1/2) sign(s) (default 1.5 sqrt(C), C = 2: Levant's choice)"),
     ("st_k2", 2.2, "1/s", "pos",
      "gain k2 of the integral term, zeta' = -k2 sign(s) (default 1.1 C, C = 2)")])
 def super_twisting(ch, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
-    """The super-twisting algorithm on the NTSMC's surface (SPEC §13.4):
-    u = −[a + β (q/p) sig^(2−p/q)(v) + (dd̂/dt − r̈) + k1 |s|^(1/2) sign(s) − ζ] / b,
-    ζ ← ζ − k2 T sign(s) at each update (T the control period).
+    """The super-twisting algorithm on the NTSMC's surface (SPEC §13.4), the
+    paper's p/q = 5/3, v = x2 + d̂ − ṙ, s = e1 + (1/β) sig^(5/3)(v):
+    u = −[a + β (3/5) sig^(1/3)(v) + (dd̂/dt − r̈) + k1 |s|^(1/2) sign(s) − ζ] / b,
+    ζ ← ζ − k2 T sign(s) at each update (T the control period; ζ(0) = 0).
 
-    The continuous term replaces the NTSMC's L sign(s); ζ integrates the
+    The continuous term replaces the NTSMC's L sign(s) and ζ integrates the
     discontinuity, so u itself is continuous (Levant 1993). For a residual
     perturbation of the s-loop with |ρ̇| ≤ C, k2 > C and
     k1² ≥ 4 C (k2 + C)/(k2 − C) suffice (Levant 1993); Moreno & Osorio (2012)
-    give a strict Lyapunov function and the same family of conditions."""
-    beta, pp, qq, k1, k2 = p
+    give a strict Lyapunov function for the same family of conditions."""
+    beta, k1, k2 = p
     zeta = z[0]
     v = x2 + dhat - rd
-    av = abs(v)
-    sv = sign(v)
-    s = (x1 - r) + (1.0 / beta) * (sv * powr(av, pp / qq))
+    c = cbrt(v)
+    c2 = c * c
+    s = (x1 - r) + (1.0 / beta) * (c2 * c2 * c)
     ss = sign(s)
     w = k1 * math.sqrt(abs(s)) * ss - zeta
-    bracket = a + beta * (qq / pp) * (sv * powr(av, 2.0 - pp / qq)) + (ddhat - rdd) + w
+    bracket = a + beta * (3.0 / 5.0) * c + (ddhat - rdd) + w
     return -bracket / b, s, (zeta - k2 * period * ss,)
 
 
