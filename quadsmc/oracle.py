@@ -843,6 +843,46 @@ def control_law(y: np.ndarray, xm: np.ndarray, model: Model,
     return U, s_all, dhat_all, e1_all
 
 
+def user_law_control(y: np.ndarray, xm: np.ndarray, model: Model, omega_r_prev: np.ndarray,
+                     t: float, refs: list, law, params: np.ndarray, state: np.ndarray,
+                     period: float, sat: np.ndarray, observer: bool = True):
+    """A channel law of the quadsmc.laws interface (SPEC §13) at one update,
+    in NumPy: ``law(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat,
+    p, z) -> (u, s, z_new)`` on arrays over the samples, with ``p`` (k, N)
+    the channel's parameters and ``z`` (m, N) its state; a and b as
+    :func:`control_law` forms them (nominal constants, measured state).
+
+    ``params`` (N, 4·k), channel by channel; ``state`` (4, m, N). Returns the
+    commanded U (4, N), s (4, N), the reported d̂ (4, N) and the new state."""
+    v = model.nominal
+    phi, phid, theta, thetad, psid = xm[L.X_PHI], xm[L.X_PHID], xm[L.X_THETA], \
+        xm[L.X_THETAD], xm[L.X_PSID]
+    a = (v.a1 * thetad * psid - v.a2 * thetad * omega_r_prev,
+         v.a3 * phid * psid + v.a4 * phid * omega_r_prev,
+         v.a5 * phid * thetad,
+         -v.g + 0.0 * phi)
+    b = (v.b1 + 0.0 * phi, v.b2 + 0.0 * phi, v.b3 + 0.0 * phi,
+         np.cos(phi) * np.cos(theta) / v.m)
+    n = y.shape[1]
+    k = params.shape[1] // L.N_CH
+    U = np.empty((4, n))
+    s_all = np.empty((L.N_CH, n))
+    dhat_all = np.empty((L.N_CH, n))
+    new = np.empty_like(state)
+    for j, ch in enumerate(model.channels):
+        x1, x2 = xm[2 * j], xm[2 * j + 1]
+        r, rd, rdd = refs[j]
+        dhat = _dhat(y, x1, ch, j)
+        rate = _dhat_rate(y, x1, ch, j, dhat, model.derivative)
+        u, s, z = law(j, t, period, x1, x2, r, rd, rdd, dhat, rate, a[j], b[j], sat,
+                      params[:, j * k:(j + 1) * k].T, state[j])
+        U[INPUT_OF_CHANNEL[j]] = u
+        s_all[j] = s
+        dhat_all[j] = dhat if observer else 0.0
+        new[j] = np.asarray(z, dtype=np.float64).reshape(state[j].shape)
+    return U, s_all, dhat_all, new
+
+
 def _imax(model: Model) -> np.ndarray:
     """The PID integral clamps of the four channels, ``(4, N)``."""
     return np.stack([ch.imax for ch in model.channels])
@@ -959,7 +999,7 @@ def _shared(table: np.ndarray, name: str) -> float:
 
 
 def simulate(table: np.ndarray, record_every: int = 1,
-             n_steps: int | None = None) -> dict[str, np.ndarray]:
+             n_steps: int | None = None, law=None) -> dict[str, np.ndarray]:
     """Run the closed loop of every row of ``table`` with fixed-step RK4.
 
     Per step n (``t = n·dt``), for the rows whose update falls on it
@@ -981,6 +1021,10 @@ def simulate(table: np.ndarray, record_every: int = 1,
         Record at steps 0, record_every, 2·record_every, ... ≤ n_steps.
     n_steps : int, optional
         Number of steps; default ``round(sim.horizon / sim.dt)``.
+    law : (function, params, state size, observer), optional
+        A channel law of the quadsmc.laws interface in NumPy
+        (:func:`user_law_control`) instead of ``control.kind``'s; params
+        (N, 4·k); its state starts at 0 and is kept at each update.
 
     Returns
     -------
@@ -1048,6 +1092,7 @@ def simulate(table: np.ndarray, record_every: int = 1,
         pos = model.position
         filters = np.zeros((4, n))          # φ_f, φ̇_f, θ_f, θ̇_f: level, at rest
         tilt = np.zeros((2, n))             # the filters' inputs, held from the latest update
+        law_state = np.zeros((L.N_CH, law[2] if law else 0, n))   # a user law's state
         for step in range(n_steps + 1):
             t = step * dt
             upd = step % K == 0
@@ -1069,7 +1114,15 @@ def simulate(table: np.ndarray, record_every: int = 1,
             refs[3][0] = np.where(helix, refs[3][0] + pos.climb * t, refs[3][0])
             refs[3][1] = np.where(helix, refs[3][1] + pos.climb, refs[3][1])
             if upd.any():
-                U_cmd, s, dhat, e1 = control_law(y, xm, model, omega_r_prev, integral, t, refs)
+                if law is None:
+                    U_cmd, s, dhat, e1 = control_law(y, xm, model, omega_r_prev, integral, t,
+                                                     refs)
+                else:
+                    U_cmd, s, dhat, z_new = user_law_control(
+                        y, xm, model, omega_r_prev, t, refs, law[0], law[1], law_state,
+                        K * dt, clipped_prev, law[3])
+                    law_state = np.where(upd, z_new, law_state)
+                    e1 = np.zeros((L.N_CH, n))   # no PID integral under a user law
                 w_new, clipped = allocate(U_cmd, model)
                 # PID integral with anti-windup: after the law, unless the
                 # previous update's command was clipped (SPEC §10)

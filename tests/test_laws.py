@@ -1,0 +1,125 @@
+"""User control laws (quadsmc.laws, SPEC §13): the law drivers against the
+built-in drivers and against the NumPy reference.
+
+* ``ntsmc`` of quadsmc/laws/examples.py computes what the built-in
+  ``do_ntsmc`` computes, in its order of operations: the metrics must be the
+  same bits on an amplitude-like table, swept and traced.
+* ``super_twisting`` and ``integral_smc`` are held to independent NumPy
+  transcriptions of their equations, written here with numpy's own cbrt,
+  sqrt, sign and clip, run in quadsmc.reference's closed loop; the
+  tolerance is the one test_reference.py measured for the kernel against the
+  reference, and each comparison shows that a 1 % change of one gain is
+  seen, so that agreement is not vacuous.
+
+The law drivers run on the table's own option loops (the paper scenario's
+none), not the session's all-loop specialisation: a law's drivers are
+compiled per law, and the smallest specialisation compiles fastest; the
+mask does not change a row's numbers (test_paths.py).
+"""
+import numpy as np
+import pytest
+from conftest import SESSION_PATHS
+
+from quadsmc import laws, reference
+from quadsmc.core import layout as L
+from quadsmc.core.blocked import table_paths
+from quadsmc.params import make_table
+from quadsmc.simulate import run_table
+
+#: A state away from hover and every channel excited (test_reference.py's).
+BUSY = {
+    "init.phi": 0.12, "init.phi_dot": -0.3, "init.theta": -0.07,
+    "init.theta_dot": 0.4, "init.psi": 0.2, "init.psi_dot": 0.25,
+    "init.z": 13.0, "init.z_dot": -0.5, "dist.*.phase": 0.7,
+    "control.derivative": "model",
+}
+
+
+def amplitude_table(n=32, horizon=3.0):
+    """The amplitude study's shape: one amplitude on every channel per row,
+    from calm to past the paper's (some rows diverge)."""
+    return make_table(n, {"dist.*.amplitude": np.linspace(0.0, 6.0, n),
+                          "sim.horizon": horizon})
+
+
+def test_ntsmc_law_is_bit_identical_to_the_builtin_on_the_amplitude_study():
+    table = amplitude_table()
+    builtin = run_table(table, paths=SESSION_PATHS).metrics
+    assert 0 < builtin[:, L.M_DIVERGED].sum() < len(table)   # both kinds of row
+    res = laws.run_table(table, "ntsmc", trace_rows=[3, 30], paths=table_paths(table))
+    np.testing.assert_array_equal(res.metrics, builtin)
+    swept = laws.run_table(table, "ntsmc", paths=table_paths(table)).metrics
+    np.testing.assert_array_equal(swept, builtin)
+    # a changed gain is a different run (the law's parameters reach it)
+    vals = laws.law_table("ntsmc", len(table), {"gain.*.nt_L": 2.5})
+    moved = laws.run_table(table, "ntsmc", vals, paths=table_paths(table)).metrics
+    assert not np.array_equal(moved[:, L.M_CH + L.M_RMS_E], builtin[:, L.M_CH + L.M_RMS_E])
+
+
+def _st_numpy(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
+    """Super-twisting on the NTSMC surface (SPEC §13.4), in NumPy."""
+    beta, k1, k2 = p
+    v = x2 + dhat - rd
+    s = (x1 - r) + np.sign(v) * np.abs(v) ** (5.0 / 3.0) / beta
+    u = -(a + 0.6 * beta * np.cbrt(v) + ddhat - rdd
+          + k1 * np.sqrt(np.abs(s)) * np.sign(s) - z[0]) / b
+    return u, s, [z[0] - k2 * period * np.sign(s)]
+
+
+def _ismc_numpy(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
+    """Integral sliding mode with a boundary layer (SPEC §13.4), in NumPy."""
+    c1, c0, gain, phi = p
+    e1 = x1 - r
+    v = x2 + dhat - rd
+    s = v + c1 * e1 + c0 * z[0]
+    u = -(a + ddhat - rdd + c1 * v + c0 * e1 + gain * np.clip(s / phi, -1.0, 1.0)) / b
+    return u, s, [np.where(sat, z[0], z[0] + period * e1)]
+
+
+def _traces_of(out):
+    """The reference's output in the kernel's trace layout (N, R, N_TRACE)."""
+    n, r = out["state"].shape[:2]
+    tr = np.empty((n, r, L.N_TRACE))
+    tr[:, :, L.T_T] = out["t"]
+    tr[:, :, L.T_STATE:L.T_STATE + L.N_PLANT] = out["state"][:, :, :L.N_PLANT]
+    tr[:, :, L.T_U:L.T_U + 4] = out["U"]
+    tr[:, :, L.T_D:L.T_D + L.N_CH] = out["d"]
+    tr[:, :, L.T_DHAT:L.T_DHAT + L.N_CH] = out["dhat"]
+    tr[:, :, L.T_S:L.T_S + L.N_CH] = out["s"]
+    tr[:, :, L.T_REF:L.T_REF + L.N_CH] = out["r"]
+    tr[:, :, L.T_PREF:L.T_PREF + 2] = out["pref"]
+    return tr
+
+
+def _worst(kernel, ref):
+    """The largest norm-relative error of any signal over the run, and its name."""
+    err = np.linalg.norm(kernel - ref, axis=-2)
+    scale = np.linalg.norm(ref, axis=-2)
+    rel = np.where(err == 0.0, 0.0, err / np.where(scale == 0.0, 1.0, scale))
+    k = int(np.argmax(rel.max(axis=0)))
+    return float(rel.max()), L.TRACE_NAMES[k]
+
+
+@pytest.mark.parametrize("name, numpy_law, moved", [
+    ("super_twisting", _st_numpy, "gain.*.st_k2"),
+    ("integral_smc", _ismc_numpy, "gain.*.is_c0"),
+])
+def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law, moved):
+    law = laws.resolve(name)
+    table = make_table(3, {**BUSY, "sim.horizon": 0.25,
+                           "dist.*.amplitude": [0.2, 0.6, 1.2],
+                           "control.every": [1, 2, 1], "rotor.omega_max": [np.inf, np.inf, 620.0]})
+    vals = laws.law_table(law, 3, {moved: [1.0, 1.3, 0.8]} if "k2" in moved else None)
+    res = laws.run_table(table, law, vals, trace_rows=range(3), paths=table_paths(table))
+    kernel = np.stack([res.traces[i] for i in range(3)])
+    ref = _traces_of(reference.simulate(table, law=(numpy_law, vals, law.state, law.observer)))
+    err, where = _worst(kernel, ref)
+    # test_reference.py's bound for the built-in laws over a short run (measured
+    # here: 4e-15 and 1e-15; the third row's rotors clip, which freezes σ)
+    assert err < 1e-12, f"{name}: kernel and NumPy disagree, worst signal {where}: {err:.2e}"
+    # the comparison sees a 1 % change of one gain
+    k = law.columns().index(moved.replace("*", "roll"))
+    nudged = vals.copy()
+    nudged[:, k::len(law.params)] *= 1.01
+    off = _traces_of(reference.simulate(table, law=(numpy_law, nudged, law.state, law.observer)))
+    assert _worst(kernel, off)[0] > 1e3 * max(err, 1e-15)
