@@ -59,9 +59,9 @@ def measure(n: int, horizon: float, threads: int, repeats: int) -> dict:
     run_batch_blocked(small, np.zeros((16, L.N_METRICS)))
     for name in LAWS:
         run_batch_blocked(np.hstack([small, laws.law_table(name, 16)]),
-                          np.zeros((16, L.N_METRICS)), drivers=drv[name])
+                          np.zeros((16, L.N_METRICS + 1)), drivers=drv[name])
     warm_s = time.perf_counter() - t0
-    metrics = np.zeros((n, L.N_METRICS))
+    metrics = np.zeros((n, L.N_METRICS + 1))     # a law's drivers add one (lawloop)
     builtin_metrics = np.zeros((n, L.N_METRICS))
 
     def timed(name):
@@ -84,7 +84,8 @@ def measure(n: int, horizon: float, threads: int, repeats: int) -> dict:
             s, diverged[name] = timed(name)
             times[name].append(s)
             if name == "ntsmc":
-                same[name] = bool(np.array_equal(metrics, builtin_metrics, equal_nan=True))
+                same[name] = bool(np.array_equal(metrics[:, :L.N_METRICS], builtin_metrics,
+                                                 equal_nan=True))
     best_b = min(times["builtin"])
     rows = [{"law": "control.kind=do_ntsmc (built-in)", "ns_per_sample_step":
              best_b / (n * n_steps) * 1e9, "ratio": 1.0, "diverged": diverged["builtin"],

@@ -123,3 +123,110 @@ def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law
     nudged[:, k::len(law.params)] *= 1.01
     off = _traces_of(reference.simulate(table, law=(numpy_law, nudged, law.state, law.observer)))
     assert _worst(kernel, off)[0] > 1e3 * max(err, 1e-15)
+
+
+# --------------------------------------------------------------------------
+# bad input: one line each, before any sample runs
+# --------------------------------------------------------------------------
+def _law_file(tmp_path, body, name="mylaw.py"):
+    f = tmp_path / name
+    f.write_text("import math\nfrom quadsmc.laws import law\n\n" + body)
+    return f
+
+
+GOOD_SIG = "ch, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z"
+
+
+def _one_line(excinfo, *words):
+    text = str(excinfo.value)
+    assert "\n" not in text, text
+    for w in words:
+        assert w in text, text
+    return text
+
+
+def test_a_missing_law_file_is_one_line(tmp_path):
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{tmp_path}/nope.py:my")
+    _one_line(e, "nope.py", "no such file")
+
+
+def test_a_law_file_that_raises_on_import_is_one_line(tmp_path):
+    f = _law_file(tmp_path, "x = 1 / 0\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:my")
+    _one_line(e, "raises on import", "ZeroDivisionError")
+
+
+def test_a_name_the_file_does_not_declare_is_one_line(tmp_path):
+    f = _law_file(tmp_path, f"@law('mine')\ndef mine({GOOD_SIG}):\n    return 0.0, 0.0, ()\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:other")
+    _one_line(e, "has no law other", "it declares mine")
+
+
+@pytest.mark.parametrize("decl, words", [
+    ("@law('w1')\ndef w1(ch, t, x1):\n    return 0.0, 0.0, ()\n", ["wrong signature", "15"]),
+    ("@law('w2', state=5)\ndef w2(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["state size 5 out of range"]),
+    ("@law('w3', state=-1)\ndef w3(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["state size -1 out of range"]),
+    ("@law('w4', params=[('k', 1.0), ('k', 2.0)])\ndef w4(" + GOOD_SIG + "):\n"
+     "    return 0.0, 0.0, ()\n", ["parameter k declared twice"]),
+    ("@law('w5', params=[('L', 1.0)])\ndef w5(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["clashes with the built-in parameter gain.roll.L"]),
+    ("@law('pid')\ndef w6(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["the name of a built-in law"]),
+    ("@law('w7', params=[('k', -1.0, '-', 'pos')])\ndef w7(" + GOOD_SIG + "):\n"
+     "    return 0.0, 0.0, ()\n", ["breaks its rule"]),
+])
+def test_a_bad_declaration_is_one_line(tmp_path, decl, words):
+    f = _law_file(tmp_path, decl)
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:whatever")
+    _one_line(e, *words)
+
+
+def test_a_law_numba_cannot_compile_is_one_line_naming_it(tmp_path):
+    f = _law_file(tmp_path, f"@law('uncompilable')\ndef uncompilable({GOOD_SIG}):\n"
+                            "    return undefined_thing(x1), 0.0, ()\n")
+    table = make_table(2, {"sim.horizon": 0.01})
+    with pytest.raises(laws.LawError) as e:
+        laws.run_table(table, f"{f}:uncompilable")
+    text = _one_line(e, "law uncompilable", "numba cannot compile it", "undefined_thing")
+    assert "Failed in" not in text
+
+
+def test_a_law_returning_the_wrong_shape_is_one_line(tmp_path):
+    f = _law_file(tmp_path, f"@law('shape', state=1)\ndef shape({GOOD_SIG}):\n"
+                            "    return 0.0, 0.0, ()\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.run_table(make_table(1, {"sim.horizon": 0.01}), f"{f}:shape")
+    _one_line(e, "law shape", "returns", "tuple of its 1 state")
+
+
+def test_a_non_finite_u_ends_that_sample_as_diverged_and_the_study_goes_on():
+    here = __import__("pathlib").Path(__file__).parent
+    law = laws.resolve(f"{here / 'laws_for_tests.py'}:blows_up")
+    assert law.origin.startswith("file:") and len(law.source_hash) == 64
+    table = make_table(3, {"sim.horizon": 0.5})
+    vals = laws.law_table(law, 3, {"gain.*.t_bad": [0.2, 1e9, 0.3]})
+    res = laws.run_table(table, law, vals, trace_rows=[2], paths=table_paths(table))
+    assert [res.status(i).name for i in range(3)] == ["LAW_NONFINITE", "FINISHED",
+                                                      "LAW_NONFINITE"]
+    np.testing.assert_allclose(res.law_nonfinite[[0, 2]], [0.2, 0.3])
+    assert np.isnan(res.law_nonfinite[1])
+    np.testing.assert_allclose(res.metrics[[0, 2], L.M_T_DIV], [0.201, 0.301])
+    assert res.metrics[1, L.M_DIVERGED] == 0.0 and np.isfinite(res.metrics[1, L.M_CH + L.M_RMS_E])
+
+
+def test_law_by_module_name_and_unknown_name(monkeypatch):
+    monkeypatch.syspath_prepend(str(__import__("pathlib").Path(__file__).parent))
+    law = laws.resolve("laws_for_tests:blows_up")
+    assert law.name == "blows_up" and law.params[0].name == "t_bad"
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve("no_such_law_anywhere")
+    _one_line(e, "unknown", "super_twisting", "do_ntsmc")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve("no_such_module_xyz:law")
+    _one_line(e, "no such module")

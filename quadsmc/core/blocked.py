@@ -1530,7 +1530,7 @@ def _run_group(table, rows, n_total, metrics, mask, drv):
     for n0 in range(0, n_total + 1, PHASE):
         n1 = min(n0 + PHASE, n_total + 1)
         _run_phase(W, n_blocks, n0, n1, n_total, paths, alive, flags, width, drv)
-        n_blocks = _compact(W, n_blocks, n_total, slot, alive, paths, metrics, n1 > n_total)
+        n_blocks = drv._compact(W, n_blocks, n_total, slot, alive, paths, metrics, n1 > n_total)
         if n_blocks == 0:
             break
 
@@ -1540,10 +1540,11 @@ def _check(table, metrics, drv):
     if table.ndim != 2 or table.shape[1] != width:
         raise ValueError(f"table must have shape (N, {width}); got {table.shape}")
     n = table.shape[0]
-    if (metrics.shape != (n, L.N_METRICS) or metrics.dtype != np.float64
+    m = L.N_METRICS + drv.N_LAW_METRICS
+    if (metrics.shape != (n, m) or metrics.dtype != np.float64
             or not metrics.flags.c_contiguous or not metrics.flags.writeable):
         raise ValueError(f"metrics must be a writable C-contiguous float64 array of shape "
-                         f"({n}, {L.N_METRICS})")
+                         f"({n}, {m})")
 
 
 def run_batch_blocked(table, metrics, paths=None, drivers=None):
@@ -1560,9 +1561,10 @@ def run_batch_blocked(table, metrics, paths=None, drivers=None):
 
     ``drivers`` (default: this module, the built-in laws) is a user law's
     drivers (``quadsmc.laws``): a module with this one's ``_init_blocks``,
-    ``_phase`` and ``_run_traced`` compiled around that law, and
+    ``_phase``, ``_compact`` and ``_run_traced`` compiled around that law, and
     ``N_LAW_COLUMNS``, the columns of the law's parameters that follow the
-    ``L.N_PARAMS`` of ``table``.
+    ``L.N_PARAMS`` of ``table``, and ``N_LAW_METRICS``, the columns its
+    metric rows have after ``L.N_METRICS`` (core/lawloop.py).
     """
     drv = _BUILTIN if drivers is None else drivers
     table = np.ascontiguousarray(table, dtype=np.float64)
@@ -1649,8 +1651,10 @@ class _Builtin:
     :func:`run_batch_blocked` takes a user law's drivers by."""
 
     N_LAW_COLUMNS = 0
+    N_LAW_METRICS = 0
     _init_blocks = staticmethod(_init_blocks)
     _phase = staticmethod(_phase)
+    _compact = staticmethod(_compact)
     _run_traced = staticmethod(_run_traced)
 
 

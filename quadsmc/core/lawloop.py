@@ -3,11 +3,11 @@ of plain floats (SPEC §13), and the two hooks by which the step loop of
 :mod:`.blocked` runs it.
 
 The step loop reaches the law only through the global names ``_control``
-(the control law at t_n, measurement to applied U) and ``_init_lane`` (a
-lane's set-up), and numba resolves a global when it compiles the function
+(the control law at t_n, measurement to applied U), ``_init_lane`` (a
+lane's set-up) and ``_finish_lane`` (its metric row), and numba resolves a global when it compiles the function
 that names it. So a law's drivers are :mod:`.blocked`'s own ``_init_blocks``,
 ``_run_steps``, ``_phase`` and ``_run_traced``, compiled in a module whose
-``_control`` and ``_init_lane`` are this module's and whose ``_law_ch``
+hooks are this module's and whose ``_law_ch``
 calls that law: ``quadsmc.laws`` writes that module, per law, from the
 sources of these functions (one source, several drivers) and numba caches
 it like any other. Compiled here, the functions below would call the
@@ -29,6 +29,7 @@ from .blocked import (
     _measured,
     _nominal_a,
 )
+from .blocked import _finish_lane as _finish_builtin_lane
 from .blocked import _init_lane as _init_builtin_lane
 from .fmath import update, where
 from .jit import ijit, jit
@@ -116,3 +117,18 @@ def _init_lane(w, l, row, c):
         for k in range(L.MAX_LAW_STATE):
             w[(L.R_LAWZ + j * L.MAX_LAW_STATE + k) * L.LANES + l] = 0.0
     w[L.R_LAWBAD * L.LANES + l] = -1.0
+
+
+#: metric columns a law's drivers write after L.N_METRICS: the time of the
+#: first update whose u was not finite (NaN if none)
+N_LAW_METRICS = 1
+
+
+@jit
+def _finish_lane(w, l, n_total, m):
+    """The metric row (blocked._finish_lane) and, after its L.N_METRICS
+    columns, the time of the first update at which the law's u was not
+    finite (the sample diverged there), NaN if none."""
+    _finish_builtin_lane(w, l, n_total, m)
+    bad = w[L.R_LAWBAD * L.LANES + l]
+    m[L.N_METRICS] = bad * w[(L.R_C + L.D_DT) * L.LANES + l] if bad >= 0.0 else math.nan

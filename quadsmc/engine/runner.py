@@ -43,6 +43,7 @@ class Status(enum.Enum):
 
     FINISHED = 0
     DIVERGED = 1
+    LAW_NONFINITE = 2
 
     @property
     def message(self) -> str:
@@ -50,6 +51,7 @@ class Status(enum.Enum):
             Status.FINISHED: "ran to the horizon",
             Status.DIVERGED: "diverged (non-finite state, |phi| or |theta| reached "
                              "sim.max_angle, or |z - ref.alt| passed sim.max_alt_error)",
+            Status.LAW_NONFINITE: "diverged: the control law returned a non-finite u",
         }[self]
 
 
@@ -76,12 +78,17 @@ class RunResult:
 
     metrics : (N, M) float64, columns ``layout.METRIC_NAMES``
     traces  : {row index: (R_i, N_TRACE) float64}, columns ``layout.TRACE_NAMES``
+    law_nonfinite : (N,) float64 or None; under a user law (quadsmc.laws),
+        the time of the update whose u was not finite (NaN: none)
     """
 
     metrics: np.ndarray
     traces: Mapping[int, np.ndarray]
+    law_nonfinite: np.ndarray | None = None
 
     def status(self, i: int) -> Status:
+        if self.law_nonfinite is not None and np.isfinite(self.law_nonfinite[i]):
+            return Status.LAW_NONFINITE
         return Status.DIVERGED if self.metrics[i, L.M_DIVERGED] else Status.FINISHED
 
     def metrics_frame(self):
@@ -141,7 +148,8 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         check_driver(table, "blocked")
     # the drivers see a user law's parameters after the table's (quadsmc.laws)
     full = table if law_values is None else np.ascontiguousarray(np.hstack([table, law_values]))
-    metrics = np.full((n, L.N_METRICS), np.nan)
+    n_m = L.N_METRICS + (0 if drivers is None else drivers.N_LAW_METRICS)
+    metrics = np.full((n, n_m), np.nan)
     out = {}
     with threads(n_threads):
         if paths is None:   # one specialisation for the traced rows and the rest
@@ -152,7 +160,7 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
             n_rec = int((steps // every + 1).max())
             traces = np.full((len(rows), n_rec, L.N_TRACE), np.nan)
             n_records = np.zeros(len(rows), dtype=np.int64)
-            m_sub = np.full((len(rows), L.N_METRICS), np.nan)
+            m_sub = np.full((len(rows), n_m), np.nan)
             run_traced(np.ascontiguousarray(full[sub]), int(every), traces, n_records, m_sub,
                        paths, drivers)
             metrics[sub] = m_sub
@@ -161,10 +169,13 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         if rest is None:
             run_batch_blocked(full, metrics, paths, drivers)
         elif rest.size:
-            m_rest = np.full((rest.size, L.N_METRICS), np.nan)
+            m_rest = np.full((rest.size, n_m), np.nan)
             run_batch_blocked(np.ascontiguousarray(full[rest]), m_rest, paths, drivers)
             metrics[rest] = m_rest
-    return RunResult(metrics, out)
+    if drivers is None:
+        return RunResult(metrics, out)
+    return RunResult(np.ascontiguousarray(metrics[:, :L.N_METRICS]), out,
+                     metrics[:, L.N_METRICS].copy())
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from .declare import Law, LawError
 
 #: the names a law's module defines itself: the law's channel call and
 #: parameter count, and the two hooks of the step loop (core/lawloop.py)
-HOOKS = ("_law_ch", "_N_LAW_PARAMS", "_control", "_init_lane")
+HOOKS = ("_law_ch", "_N_LAW_PARAMS", "_control", "_init_lane", "_finish_lane")
 LAW_CACHE_ENV = "QUADSMC_LAW_CACHE"
 #: compiled law functions of this process, by key (a law module's ``_law``)
 _COMPILED: dict[str, object] = {}
@@ -159,7 +159,7 @@ def copied() -> list[tuple[object, str]]:
     fixed point; every other kernel is imported (and compiled, or loaded, once
     for every law)."""
     pools = {lawloop: _kernels(lawloop), blocked: _kernels(blocked)}
-    chosen = {("_control", lawloop), ("_init_lane", lawloop)}
+    chosen = {("_control", lawloop), ("_init_lane", lawloop), ("_finish_lane", lawloop)}
     names = set(HOOKS)
     grew = True
     while grew:
@@ -180,7 +180,7 @@ def copied() -> list[tuple[object, str]]:
 def module_source(law: Law) -> str:
     """The text of the law's driver module."""
     todo = copied()
-    defined = set(HOOKS) | {"_law", "N_LAW_COLUMNS"} | {n for _, n in todo}
+    defined = set(HOOKS) | {"_law", "N_LAW_COLUMNS", "N_LAW_METRICS"} | {n for _, n in todo}
     bodies, imports = [], {}
     for mod, name in todo:
         py = _kernels(mod)[name]
@@ -188,7 +188,7 @@ def module_source(law: Law) -> str:
         for g in py.__code__.co_names:
             if g not in defined and g in vars(mod) and not g.startswith("__"):
                 imports.setdefault(mod.__name__, set()).add(g)
-    head = [f"# The drivers of law {law.name!r} ({law.origin}; source sha256 {law.source_hash}),",
+    head = [f"# The drivers of law {law.name!r} (its file's sha256 {law.source_hash}),",
             "# written by quadsmc.laws.build from core/lawloop.py and core/blocked.py; numba",
             "# caches its compiled functions beside it. Do not edit: a new file replaces it.",
             "import math  # noqa: F401", "",
@@ -204,7 +204,8 @@ def module_source(law: Law) -> str:
     head += ["from quadsmc.laws.build import compiled_law", "",
              f"_law = compiled_law({key_of(law)!r})",
              f"_N_LAW_PARAMS = {len(law.params)}",
-             f"N_LAW_COLUMNS = {L.N_CH * len(law.params)}", "", ""]
+             f"N_LAW_COLUMNS = {L.N_CH * len(law.params)}",
+             "N_LAW_METRICS = 1   # core/lawloop.py: t of the first non-finite u", "", ""]
     return "\n".join(head) + _law_ch_source(law) + "\n\n" + "\n\n".join(bodies)
 
 

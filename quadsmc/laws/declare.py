@@ -204,8 +204,9 @@ def declare(name: str, func, *, params=(), state: int = 0, observer: bool = True
                origin, digest, kind)
     if register:
         old = REGISTRY.get(name)
-        if old is not None and (old.origin, old.py_func.__qualname__) != \
-                (made.origin, func.__qualname__):
+        # the same source loaded twice (by path and by module) is the same law
+        if old is not None and (old.source_hash, old.py_func.__qualname__) != \
+                (made.source_hash, func.__qualname__):
             raise LawError(f"law {name}: declared twice ({old.origin} and {made.origin})")
         REGISTRY[name] = made
     return made
