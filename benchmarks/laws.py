@@ -106,7 +106,7 @@ import sys, time
 t0 = time.perf_counter()
 import numpy as np
 from quadsmc import laws
-from quadsmc.params import make_table
+from quadsmc.scenario.params import make_table
 import quadsmc
 table = make_table(16, {"sim.horizon": 0.1})
 t1 = time.perf_counter()

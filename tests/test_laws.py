@@ -6,10 +6,9 @@ built-in drivers and against the NumPy reference.
   same bits on an amplitude-like table, swept and traced.
 * ``super_twisting`` and ``integral_smc`` are held to independent NumPy
   transcriptions of their equations, written here with numpy's own cbrt,
-  sqrt, sign and clip, run in quadsmc.reference's closed loop; the
-  tolerance is the one test_reference.py measured for the kernel against the
-  reference, and each comparison shows that a 1 % change of one gain is
-  seen, so that agreement is not vacuous.
+  sqrt, sign and clip, run in quadsmc.oracle's closed loop, to
+  test_reference.py's 1e-12; each comparison shows that a 1 % change of one
+  gain is seen, so that agreement is not vacuous.
 
 The law drivers run on the table's own option loops (the paper scenario's
 none), not the session's all-loop specialisation: a law's drivers are
@@ -20,11 +19,11 @@ import numpy as np
 import pytest
 from conftest import SESSION_PATHS
 
-from quadsmc import laws, reference
+from quadsmc import laws, oracle
 from quadsmc.core import layout as L
 from quadsmc.core.blocked import table_paths
-from quadsmc.params import make_table
-from quadsmc.simulate import run_table
+from quadsmc.engine.runner import run_table
+from quadsmc.scenario.params import make_table
 
 #: A state away from hover and every channel excited (test_reference.py's).
 BUSY = {
@@ -112,7 +111,7 @@ def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law
     vals = laws.law_table(law, 3, {moved: [1.0, 1.3, 0.8]} if "k2" in moved else None)
     res = laws.run_table(table, law, vals, trace_rows=range(3), paths=table_paths(table))
     kernel = np.stack([res.traces[i] for i in range(3)])
-    ref = _traces_of(reference.simulate(table, law=(numpy_law, vals, law.state, law.observer)))
+    ref = _traces_of(oracle.simulate(table, law=(numpy_law, vals, law.state, law.observer)))
     err, where = _worst(kernel, ref)
     # test_reference.py's bound for the built-in laws over a short run (measured
     # here: 4e-15 and 1e-15; the third row's rotors clip, which freezes σ)
@@ -121,7 +120,7 @@ def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law
     k = law.columns().index(moved.replace("*", "roll"))
     nudged = vals.copy()
     nudged[:, k::len(law.params)] *= 1.01
-    off = _traces_of(reference.simulate(table, law=(numpy_law, nudged, law.state, law.observer)))
+    off = _traces_of(oracle.simulate(table, law=(numpy_law, nudged, law.state, law.observer)))
     assert _worst(kernel, off)[0] > 1e3 * max(err, 1e-15)
 
 

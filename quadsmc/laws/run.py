@@ -89,11 +89,11 @@ def law_table(law, n: int, overrides: Mapping | None = None) -> np.ndarray:
 def run_table(table: np.ndarray, law, law_values: np.ndarray | None = None, *,
               trace_rows: Iterable[int] = (), every: int = 1, n_threads: int | None = None,
               paths=None):
-    """:func:`quadsmc.simulate.run_table` under ``law``: a built-in law sets
+    """:func:`quadsmc.engine.runner.run_table` under ``law``: a built-in law sets
     ``control.kind``; a user law runs on its own drivers, compiled (or
     loaded from the cache) first, with ``law_values`` (default: its
     defaults) as its parameters."""
-    from ..simulate import run_table as run
+    from ..engine.runner import run_table as run
     law = resolve(law)
     table = np.array(table, dtype=np.float64)
     if law.builtin:
