@@ -229,3 +229,57 @@ def test_law_by_module_name_and_unknown_name(monkeypatch):
     with pytest.raises(laws.LawError) as e:
         laws.resolve("no_such_module_xyz:law")
     _one_line(e, "no such module")
+
+
+# --------------------------------------------------------------------------
+# the law everywhere: quadsmc.simulate, quadsmc.run, quadsweep simulate/params
+# --------------------------------------------------------------------------
+def test_simulate_and_run_take_a_law_and_record_it():
+    import pandas as pd
+
+    import quadsmc
+    over = {"sim.horizon": 0.5, "dist.roll.amplitude": 1.0, "gain.*.st_k1": 3.0}
+    traj = quadsmc.simulate(over, law="super_twisting", every=50)
+    rec = traj.frame.attrs["law"]
+    assert rec["name"] == "super_twisting" and rec["origin"] == "module:quadsmc.laws.examples"
+    assert len(rec["source_sha256"]) == 64 and rec["values"]["gain.yaw.st_k1"] == 3.0
+    table = make_table(2, {"sim.horizon": 0.5, "dist.roll.amplitude": 1.0})
+    vals = laws.law_table("super_twisting", 2, {"gain.*.st_k1": [3.0, 2.0]})
+    direct = laws.run_table(table, "super_twisting", vals, paths=table_paths(table)).metrics
+    assert traj.metrics["rms_e_roll"] == direct[0, L.METRIC_NAMES.index("rms_e_roll")]
+    df = quadsmc.run(pd.DataFrame({"gain.*.st_k1": [3.0, 2.0], "sim.horizon": 0.5,
+                                   "dist.roll.amplitude": 1.0}), law="super_twisting")
+    np.testing.assert_array_equal(df["rms_e_roll"].to_numpy(),
+                                  direct[:, L.METRIC_NAMES.index("rms_e_roll")])
+    assert df["gain.pitch.st_k1"].tolist() == [3.0, 2.0] and df.attrs["law"]["state"] == 1
+    assert df["t_law_nonfinite"].isna().all()
+    # a built-in law by name is control.kind
+    pid = quadsmc.simulate({"sim.horizon": 0.5}, law="pid", every=50)
+    same = quadsmc.simulate({"sim.horizon": 0.5, "control.kind": "pid"}, every=50)
+    np.testing.assert_array_equal(list(pid.metrics.values()), list(same.metrics.values()))
+
+
+def test_quadsweep_simulate_and_params_take_a_law(tmp_path):
+    import json
+
+    import pyarrow.parquet as pq
+    from conftest import one_line_refusal
+    from typer.testing import CliRunner
+
+    from quadsmc.cli import app
+    run = CliRunner()
+    r = run.invoke(app, ["params", "--law", "integral_smc", "is_c0"], catch_exceptions=False)
+    assert r.exit_code == 0 and "gain.alt.is_c0" in r.output and "law integral_smc" in r.output
+    out = tmp_path / "sim"
+    r = run.invoke(app, ["simulate", "--law", "integral_smc", "--set", "gain.*.is_L=3",
+                         "--set", "sim.horizon=0.5", "-o", str(out), "-q"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    meta = json.loads(pq.read_schema(out / "trajectory.parquet").metadata[b"quadsmc"])
+    assert meta["law"]["name"] == "integral_smc" and meta["law"]["values"]["gain.roll.is_L"] == 3.0
+    for args, words in (
+            (["--law", f"{tmp_path}/none.py:x"], "no such file"),
+            (["--law", "integral_smc", "--set", "gain.*.is_L=-1"], "gain.roll.is_L: must be > 0"),
+            (["--law", "nonesuch"], "law nonesuch: unknown")):
+        r = run.invoke(app, ["simulate", *args, "-o", str(tmp_path / "x")])
+        one_line_refusal(r, words)
+        assert not (tmp_path / "x").exists()

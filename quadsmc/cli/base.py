@@ -303,6 +303,11 @@ RunSetOpt = Annotated[list[str] | None, typer.Option(
          "scenario plus the file's [base] entries, --params, then --set). A varied "
          "parameter cannot be set. NAME may use * for the channel, e.g. gain.*.L=3.")]
 
+LawOpt = Annotated[str | None, typer.Option(
+    "--law", metavar="LAW",
+    help="Run this control law instead of control.kind's: a name (quadsweep params --law "
+         "NAME lists its parameters), PATH.py:NAME or MODULE:NAME (docs/laws.md). Its "
+         "parameters are set like any other: --set gain.*.NAME=VALUE.")]
 ParamsOpt = Annotated[Path | None, typer.Option(
     "--params", metavar="FILE",
     help="A parameter file of NAME = VALUE lines (e.g. the best.toml of 'quadsweep tune'), "

@@ -11,6 +11,7 @@ import typer
 
 from quadsmc.cli.base import (
     JsonOpt,
+    LawOpt,
     ParamsOpt,
     PlotOpt,
     PlotsAliasOpt,
@@ -35,13 +36,25 @@ def params(
     pattern: Annotated[str | None, typer.Argument(
         help="Show only names containing this text (e.g. 'gain.roll' or 'dist').")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for machines.")] = False,
+    law: LawOpt = None,
 ):
     """List every parameter: dotted name, default, unit and rule.
 
     Any of them can be set with --set NAME=VALUE and varied in a sweep file.
+    With --law, the law's own parameters (gain.<ch>.<name>) come after them.
     """
     from quadsmc.scenario.specs import SPECS
-    rows = [s for s in SPECS.values() if pattern is None or pattern in s.name]
+    rows = list(SPECS.values())
+    if law is not None:
+        from quadsmc.laws import resolve
+        from quadsmc.scenario.specs import ParamSpec
+        lw = resolve(law)
+        if not lw.builtin:
+            rows += [ParamSpec(name, lw.spec(name).default_of(name.split(".")[1]),
+                               lw.spec(name).unit, lw.spec(name).rule,
+                               f"law {lw.name}: {lw.spec(name).help}")
+                     for name in lw.columns()]
+    rows = [s for s in rows if pattern is None or pattern in s.name]
     if pattern is not None and not rows:
         raise UserError(f"no parameter name contains {pattern!r}")
     if as_json:
@@ -67,6 +80,7 @@ def simulate(
     plot: PlotOpt = False, plots: PlotsAliasOpt = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
     params_file: ParamsOpt = None, quiet: QuietOpt = False, as_json: JsonOpt = False,
+    law: LawOpt = None,
 ):
     """Run one scenario (the paper's unless --set changes it) and write its trajectory.
 
@@ -86,7 +100,17 @@ def simulate(
     from quadsmc.scenario.params import Scenario
 
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
-    scenario = Scenario.from_assignments(with_params(params_file, set_))
+    assignments, own, lw = with_params(params_file, set_), {}, None
+    if law is not None:     # the law is found and compiled before any sample runs
+        from quadsmc.laws import resolve, split_assignments
+        from quadsmc.laws.build import compile_law
+        lw = resolve(law)
+        assignments, own = split_assignments(lw, assignments)
+        if lw.builtin:
+            assignments = [*assignments, f"control.kind={lw.name}"]
+        else:
+            compile_law(lw)
+    scenario = Scenario.from_assignments(assignments)
     budget.check_run(scenario.row[None, :], [0], every,   # the trace, at its peak, fits
                      copies=budget.TRACE_COPIES)
     plot = _plot_wanted(plot, plots)
@@ -95,14 +119,16 @@ def simulate(
     _warm(quiet, lambda: option_paths(scenario.row[None, :]))  # input checked: compile now
     with outputs.OutputLock(out) as lock:
         outputs.check_target(out, overwrite=overwrite)   # again, under the lock
-        traj = run_one(scenario, every=every)
+        traj = run_one({**scenario.overrides, **own}, every=every, law=lw) if lw \
+            else run_one(scenario, every=every)
         budget.check_metrics(scenario.row[None, :], np.array([[traj.metrics[m]
                                                                 for m in L.METRIC_NAMES]]))
         tmp = outputs.temp_dir(out, lock)
         try:
             meta = result_files.provenance(kind="trajectory", overrides=scenario.overrides,
                                       every=every, dt=scenario["sim.dt"],
-                                      horizon=scenario["sim.horizon"], metrics=traj.metrics)
+                                      horizon=scenario["sim.horizon"], metrics=traj.metrics,
+                                      **({"law": traj.frame.attrs["law"]} if lw else {}))
             try:
                 result_files.write_parquet(traj.frame, tmp / "trajectory.parquet", meta)
             except OSError as exc:           # Arrow's error names no file: say which

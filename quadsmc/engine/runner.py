@@ -281,8 +281,12 @@ class Trajectory:
 
 
 def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
-             every: int = 1) -> Trajectory:
+             every: int = 1, law=None) -> Trajectory:
     """Run one scenario (default: the paper's) and return its :class:`Trajectory`.
+
+    ``law``: a control law of :mod:`quadsmc.laws` (a name, ``PATH.py:NAME``,
+    ``MODULE:NAME`` or a declared law) instead of ``control.kind``'s; the
+    scenario may then set its parameters (``gain.*.<name>``).
 
     >>> traj = simulate({"sim.horizon": 1.0}, every=100)
     >>> list(traj.frame.columns[:3])
@@ -295,6 +299,9 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
     from quadsmc.limits import TRACE_COPIES
     from quadsmc.results.columns import unit_of
 
+    if law is not None:
+        from quadsmc.laws.run import simulate as simulate_law
+        return simulate_law(scenario, law=law, every=every)
     if not isinstance(scenario, Scenario):
         scenario = Scenario(dict(scenario or {}))
     # the trace and the copy a Parquet write makes of it: the peak, counted first

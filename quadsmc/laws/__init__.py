@@ -4,11 +4,12 @@ tutorial is docs/laws.md).
 
 >>> from quadsmc.laws import resolve
 >>> [p.name for p in resolve("super_twisting").params]
-['st_beta', 'st_p', 'st_q', 'st_k1', 'st_k2']
+['st_beta', 'st_k1', 'st_k2']
 """
 from .declare import REGISTRY, SIGNATURE, Law, LawError, Param, declare, law
 from .load import ENTRY_POINT_GROUP, resolve
-from .run import law_table, run_table, split
+from .run import law_table, record, run_table, simulate, split, split_assignments
 
 __all__ = ["REGISTRY", "SIGNATURE", "Law", "LawError", "Param", "declare", "law",
-           "ENTRY_POINT_GROUP", "resolve", "law_table", "run_table", "split"]
+           "ENTRY_POINT_GROUP", "resolve", "law_table", "record", "run_table", "simulate",
+           "split", "split_assignments"]

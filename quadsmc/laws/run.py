@@ -108,3 +108,57 @@ def run_table(table: np.ndarray, law, law_values: np.ndarray | None = None, *,
                          f"got {vals.shape}")
     return run(table, trace_rows=trace_rows, every=every, n_threads=n_threads, paths=paths,
                drivers=drv, law_values=vals)
+
+
+def split_assignments(law, texts) -> tuple[list[str], dict]:
+    """``--set`` strings as (those for the parameter table, the law's
+    {name: value}); ``*`` patterns of the law's names expand to its columns."""
+    law = resolve(law)
+    main, own = [], {}
+    for text in texts or ():
+        name, eq, value = str(text).partition("=")
+        names = _expand(law, name.strip()) if eq and not law.builtin else None
+        if names is None:
+            main.append(text)
+        else:
+            for n in names:
+                own[n] = _value(n, value.strip())
+    return main, own
+
+
+def simulate(scenario=None, *, law, every: int = 1):
+    """:func:`quadsmc.simulate` under ``law``: ``scenario`` (a mapping) may
+    name the law's parameters beside the table's. The trajectory's
+    ``frame.attrs["law"]`` records the law (name, origin, source SHA-256) and
+    its parameter values."""
+    import pandas as pd
+
+    from ..core import layout as L
+    from ..engine.runner import Trajectory
+    from ..limits import TRACE_COPIES, check_run
+    from ..results.columns import unit_of
+    from ..scenario.params import Scenario
+    law = resolve(law)
+    over = dict(scenario.overrides) if isinstance(scenario, Scenario) else dict(scenario or {})
+    main, own = split(law, over)
+    if law.builtin:
+        main["control.kind"] = law.name
+    scenario = Scenario(main)
+    vals = None if law.builtin else law_table(law, 1, own)
+    check_run(scenario.row[None, :], [0], every, copies=TRACE_COPIES)
+    res = run_table(scenario.row[None, :], law, vals, trace_rows=[0], every=every)
+    frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES), copy=False)
+    frame.attrs["units"] = {c: unit_of(c) for c in frame.columns}
+    frame.attrs["law"] = record(law, vals)
+    metrics = dict(zip(L.METRIC_NAMES, res.metrics[0].tolist()))
+    return Trajectory(scenario, frame, metrics, res.status(0))
+
+
+def record(law, values: np.ndarray | None = None) -> dict:
+    """What a result keeps of the law that made it: name, origin, source
+    SHA-256, parameter names and state size, and (one row) its values."""
+    law = resolve(law)
+    out = law.record()
+    if values is not None and len(values) == 1:
+        out["values"] = dict(zip(law.columns(), (float(v) for v in values[0])))
+    return out

@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import quadsmc.limits as budget
+from quadsmc.core import layout as L
 from quadsmc.scenario.modes import table_from_frame
 
 __all__ = ["run"]
 
 
-def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: bool = False):
+def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: bool = False,
+        law=None):
     """Simulate every row of a DataFrame of parameters and return one
     DataFrame: every parameter, every metric and ``success``.
 
@@ -17,6 +19,12 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
     mode parameters are categoricals of their labels. ``success`` means not
     diverged and every channel settled into its band. For arrays instead of
     frames use :func:`quadsmc.make_table` and :func:`quadsmc.run_table`.
+
+    ``law``: a control law of :mod:`quadsmc.laws` to run instead of
+    ``control.kind``'s; ``df`` may then hold its parameters
+    (``gain.*.<name>``), which the result keeps as columns, with
+    ``t_law_nonfinite`` (when a sample's u was not finite) and
+    ``attrs["law"]`` (name, origin, source SHA-256).
 
     >>> import pandas as pd, quadsmc
     >>> out = quadsmc.run(pd.DataFrame({"dist.roll.amplitude": [0.5, 2.0],
@@ -31,7 +39,19 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
 
     from quadsmc.engine.runner import run_table
     from quadsmc.study.sweep import Progress, result_frame
-    table = table_from_frame(df)
+    law_cols, vals = [], None
+    if law is not None:
+        from quadsmc.laws import law_table, resolve, split
+        law = resolve(law)
+        own = split(law, {c: None for c in df.columns})[1]
+        law_cols = list(own)
+        table = table_from_frame(df.drop(columns=law_cols))
+        if law.builtin:
+            table[:, L.GLOBAL_PARAMS.index("control.kind")] = float(law.kind)
+        else:
+            vals = law_table(law, len(table), {c: df[c].to_numpy() for c in law_cols})
+    else:
+        table = table_from_frame(df)
     chunk_size = budget.whole_number("chunk_size", chunk_size, 1, budget.MAX_CHUNK)
     budget.check_run(table, (), 1)
     n = len(table)
@@ -40,12 +60,24 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
     try:
         for a in range(0, n, chunk_size):
             b = min(n, a + chunk_size)
-            metrics = run_table(table[a:b], n_threads=n_threads, validate=False).metrics
+            if vals is None:
+                metrics = run_table(table[a:b], n_threads=n_threads, validate=False).metrics
+            else:
+                from quadsmc.laws import run_table as run_law
+                res = run_law(table[a:b], law, vals[a:b], n_threads=n_threads)
+                metrics = res.metrics
             budget.check_metrics(table[a:b], metrics)
-            frames.append(result_frame(None, a, table[a:b], metrics))
+            part = result_frame(None, a, table[a:b], metrics)
+            if vals is not None:
+                for k, name in enumerate(law.columns()):
+                    part[name] = vals[a:b, k]
+                part["t_law_nonfinite"] = res.law_nonfinite
+            frames.append(part)
             bar.update(b - a)
     finally:
         bar.close()
     out = pd.concat(frames, ignore_index=True).drop(columns=["sample_id"])
     out.index = df.index
+    if law is not None:
+        out.attrs["law"] = law.record()
     return out
