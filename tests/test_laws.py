@@ -283,3 +283,85 @@ def test_quadsweep_simulate_and_params_take_a_law(tmp_path):
         r = run.invoke(app, ["simulate", *args, "-o", str(tmp_path / "x")])
         one_line_refusal(r, words)
         assert not (tmp_path / "x").exists()
+
+
+# --------------------------------------------------------------------------
+# sweeps: amplitude --law, a sweep file naming its law file, the Dask backend
+# --------------------------------------------------------------------------
+def _sweep_direct(df, law, own):
+    """The metrics laws.run_table gives the rows of a sweep's result frame."""
+    amps = {f"dist.{ch}.amplitude": df[f"dist.{ch}.amplitude"].to_numpy() for ch in L.CHANNELS}
+    table = make_table(len(df), {**amps, "sim.horizon": float(df["sim.horizon"].iloc[0])})
+    return laws.run_table(table, law, laws.law_table(law, len(df), own),
+                          paths=table_paths(table)).metrics
+
+
+def test_a_sweep_runs_a_law_and_records_it(tmp_path):
+    import pyarrow.parquet as pq
+
+    import quadsmc.results.files as result_files
+    from quadsmc.study.builtin import amplitude
+    from quadsmc.study.sweep import sweep
+    d = amplitude(n=24, seed=3, base={"sim.horizon": 0.5, "gain.*.is_L": 3.0}, law="integral_smc")
+    df = sweep(d, chunk_size=10)
+    k = L.METRIC_NAMES.index("rms_e_roll")
+    np.testing.assert_array_equal(df["rms_e_roll"].to_numpy(),
+                                  _sweep_direct(df, "integral_smc", {"gain.*.is_L": 3.0})[:, k])
+    rec = d.to_dict()
+    assert rec["law"] == "integral_smc" and rec["base"]["gain.yaw.is_L"] == 3.0
+    assert len(rec["law_record"]["source_sha256"]) == 64
+    assert d.digest != amplitude(n=24, seed=3, base={"sim.horizon": 0.5}, law="integral_smc").digest
+    # the sweep file names its law file beside it; --set reaches the law's parameters
+    (tmp_path / "mine.py").write_text((__import__("pathlib").Path(__file__).parent
+                                       / "laws_for_tests.py").read_text())
+    (tmp_path / "s.toml").write_text(
+        'name = "s"\nn = 6\nlaw = "mine.py:blows_up"\n[base]\n"sim.horizon" = 0.3\n'
+        '[vary."dist.*.amplitude"]\ndist = "uniform"\nlow = 0.0\nhigh = 1.0\n')
+    from typer.testing import CliRunner
+
+    from quadsmc.cli import app
+    out = tmp_path / "s.parquet"
+    r = CliRunner().invoke(app, ["run", str(tmp_path / "s.toml"), "--set", "gain.*.t_bad=0.1",
+                                 "-o", str(out), "-q"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    got, meta = result_files.read_results(out)
+    assert got["diverged"].all() and np.allclose(got["t_diverged"], 0.101)
+    assert meta["sweep"]["law_record"]["name"] == "blows_up"
+    assert pq.read_schema(out).metadata is not None
+    from quadsmc.errors import ParameterError
+    from quadsmc.study.definition import SweepDef
+    from quadsmc.study.sampling import Uniform
+    with pytest.raises(ParameterError) as e:
+        SweepDef(name="v", n=4, law="integral_smc", vary=(("gain.*.is_L", Uniform(1.0, 2.0)),))
+    _one_line(e, "gain.*.is_L", "cannot be varied")
+
+
+def test_the_dask_backend_runs_a_law_on_its_workers(tmp_path):
+    """Tasks get the sweep's dict, law name included; the worker resolves the
+    law (a module it imports, or a law file at the same path) and compiles or
+    loads its drivers (a cluster of threads in this process, test_dask.py's
+    fast form)."""
+    distributed = pytest.importorskip("distributed")
+    from typer.testing import CliRunner
+
+    import quadsmc.results.files as result_files
+    from quadsmc.cli import app
+    from quadsmc.study.builtin import amplitude
+    from quadsmc.study.sweep import sweep
+    local = sweep(amplitude(n=20, seed=4, base={"sim.horizon": 0.3}, law="super_twisting"),
+                  chunk_size=10)
+    out = tmp_path / "d.parquet"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster):
+        r = CliRunner().invoke(app, ["amplitude", "--law", "super_twisting", "--n", "20",
+                                     "--seed", "4", "--set", "sim.horizon=0.3", "--backend",
+                                     "dask", "--scheduler", cluster.scheduler_address,
+                                     "--chunk-size", "10", "--quiet", "--out", str(out)],
+                               catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    import pandas as pd
+    df, meta = result_files.read_results(out)
+    pd.testing.assert_frame_equal(df, local)
+    assert meta["sweep"]["law"] == "super_twisting"

@@ -14,6 +14,7 @@ import quadsmc.cli.base as base
 from quadsmc.cli.analysis import _default_metrics, _plots
 from quadsmc.cli.base import (
     JsonOpt,
+    LawOpt,
     ParamsOpt,
     PlotOpt,
     PlotsAliasOpt,
@@ -235,7 +236,7 @@ def amplitude(
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
     backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
-    params_file: ParamsOpt = None,
+    params_file: ParamsOpt = None, law: LawOpt = None,
 ):
     """The headline study: the four disturbance amplitudes, uniform on [0, --max].
 
@@ -247,8 +248,13 @@ def amplitude(
     from quadsmc.study.builtin import amplitude as study
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
-    base = parse_assignments(with_params(params_file, set_))
-    _run_study(study(n=n, seed=seed, amax=max_, base=base), out, chunk_size, threads, quiet,
+    assignments, own = with_params(params_file, set_), {}
+    if law:
+        from quadsmc.laws import split_assignments
+        assignments, own = split_assignments(law, assignments)
+    base = {**parse_assignments(assignments), **own}
+    _run_study(study(n=n, seed=seed, amax=max_, base=base, law=law or ""), out, chunk_size,
+               threads, quiet,
                _plot_wanted(plot, plots), resume, overwrite,
                Backend(backend, scheduler, workers, single_file), as_json=as_json)
 
@@ -294,7 +300,7 @@ def run(
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
     backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
-    params_file: ParamsOpt = None,
+    params_file: ParamsOpt = None, law: LawOpt = None,
 ):
     """Run a shipped sweep by name, or any sweep defined in a TOML file.
 
@@ -305,7 +311,7 @@ def run(
     files' JSON Schema. Example: quadsweep run amplitude --n 100
     """
     from quadsmc.study.definition import SweepDef
-    defn = SweepDef.load(file, n=n, seed=seed, overrides=with_params(params_file, set_))
+    defn = SweepDef.load(file, n=n, seed=seed, overrides=with_params(params_file, set_), law=law)
     _run_study(defn, out, chunk_size, threads, quiet, _plot_wanted(plot, plots), resume,
                overwrite, Backend(backend, scheduler, workers, single_file), as_json=as_json)
 

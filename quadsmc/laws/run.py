@@ -88,7 +88,7 @@ def law_table(law, n: int, overrides: Mapping | None = None) -> np.ndarray:
 
 def run_table(table: np.ndarray, law, law_values: np.ndarray | None = None, *,
               trace_rows: Iterable[int] = (), every: int = 1, n_threads: int | None = None,
-              paths=None):
+              paths=None, validate: bool = True):
     """:func:`quadsmc.engine.runner.run_table` under ``law``: a built-in law sets
     ``control.kind``; a user law runs on its own drivers, compiled (or
     loaded from the cache) first, with ``law_values`` (default: its
@@ -98,7 +98,8 @@ def run_table(table: np.ndarray, law, law_values: np.ndarray | None = None, *,
     table = np.array(table, dtype=np.float64)
     if law.builtin:
         table[:, L.GLOBAL_PARAMS.index("control.kind")] = float(law.kind)
-        return run(table, trace_rows=trace_rows, every=every, n_threads=n_threads, paths=paths)
+        return run(table, trace_rows=trace_rows, every=every, n_threads=n_threads, paths=paths,
+                   validate=validate)
     from .build import drivers
     drv = drivers(law)
     vals = law_table(law, table.shape[0]) if law_values is None else \
@@ -107,7 +108,7 @@ def run_table(table: np.ndarray, law, law_values: np.ndarray | None = None, *,
         raise ValueError(f"law_values must have shape ({table.shape[0]}, {drv.N_LAW_COLUMNS}); "
                          f"got {vals.shape}")
     return run(table, trace_rows=trace_rows, every=every, n_threads=n_threads, paths=paths,
-               drivers=drv, law_values=vals)
+               drivers=drv, law_values=vals, validate=validate)
 
 
 def split_assignments(law, texts) -> tuple[list[str], dict]:

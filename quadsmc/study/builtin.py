@@ -32,12 +32,14 @@ GAIN_RANGES = {
 
 
 def amplitude(n: int = 5000, seed: int = 0, amax: float = AMPLITUDE_MAX,
-              base: Mapping[str, float] | None = None) -> SweepDef:
-    """Disturbance amplitudes of the four channels, independent, uniform on [0, amax]."""
+              base: Mapping[str, float] | None = None, law: str = "") -> SweepDef:
+    """Disturbance amplitudes of the four channels, independent, uniform on
+    [0, amax]; under ``law`` (quadsmc.laws) if given."""
     return SweepDef(
         name="amplitude", n=n, seed=seed, base=dict(base or {}),
         vary=tuple((f"dist.{ch}.amplitude", Uniform(0.0, amax)) for ch in L.CHANNELS),
-        description="disturbance amplitude of each channel, uniform on [0, max], paper scenario otherwise")
+        description="disturbance amplitude of each channel, uniform on [0, max], paper scenario otherwise",
+        law=law)
 
 
 def gains(n: int = 2000, seed: int = 0, base: Mapping[str, float] | None = None) -> SweepDef:

@@ -37,7 +37,7 @@ from quadsmc.study.sampling import (
 # ---------------------------------------------------------------------------
 # the definition
 # ---------------------------------------------------------------------------
-_TOP_KEYS = {"name", "description", "n", "seed", "base", "vary"}
+_TOP_KEYS = {"name", "description", "n", "seed", "base", "vary", "law"}
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,9 @@ class SweepDef:
     base: Mapping[str, float] = field(default_factory=dict)
     vary: tuple[tuple[str, Any], ...] = ()   # (pattern, a distribution of study.sampling)
     description: str = ""
+    #: a control law of quadsmc.laws (name, PATH.py:NAME or MODULE:NAME) run
+    #: instead of control.kind's; its parameters may be fixed in ``base``
+    law: str = ""
 
     def __post_init__(self):
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n <= 0:
@@ -67,8 +70,27 @@ class SweepDef:
             raise UserError(f"name: expected a text; got {self.name!r}")
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", self.name):
             raise UserError(f"name: use letters, digits, '_', '-' or '.'; got {self.name!r}")
+        given = dict(self.base)
+        object.__setattr__(self, "_law_base", {})
+        if self.law:
+            from quadsmc.laws import law_table, resolve, split
+            from quadsmc.laws.run import _expand
+            lw = resolve(self.law)
+            given, own = split(lw, given)
+            own = {nm: float(v) for k, v in own.items() for nm in _expand(lw, k)}
+            law_table(lw, 1, own)          # its rules, before anything is drawn
+            if not lw.builtin:             # and numba compiles it, before any sample runs
+                from quadsmc.laws.build import compile_law
+                compile_law(lw)
+            object.__setattr__(self, "_law_base", own)
+            for pattern, _ in self.vary:
+                if not lw.builtin and _expand(lw, pattern) is not None:
+                    raise ParameterError(pattern, f"a parameter of law {lw.name} cannot be varied "
+                                                  "by a sweep yet; fix it in [base] or --set")
+            if lw.builtin:
+                given["control.kind"] = lw.name
         base = {}
-        for key, value in dict(self.base).items():
+        for key, value in given.items():
             for nm in expand_name(key):
                 base[nm] = parse_value(nm, value)
         object.__setattr__(self, "base", base)
@@ -214,10 +236,29 @@ class SweepDef:
 
     # -- (de)serialisation ------------------------------------------------
     def to_dict(self) -> dict:
-        return {"name": self.name, "description": self.description, "n": int(self.n),
-                "seed": int(self.seed), "base": dict(self.base),
-                # a list, not a mapping: the order of the draws is part of the plan
-                "vary": [{"name": p, **d.to_dict()} for p, d in self.vary]}
+        out = {"name": self.name, "description": self.description, "n": int(self.n),
+               "seed": int(self.seed), "base": dict(self.base),
+               # a list, not a mapping: the order of the draws is part of the plan
+               "vary": [{"name": p, **d.to_dict()} for p, d in self.vary]}
+        if self.law:     # the law's source hash is in the digest: an edited law never resumes
+            from quadsmc.laws import resolve
+            out["base"].update(self._law_base)
+            out["law"] = self.law
+            out["law_record"] = resolve(self.law).record()
+        return out
+
+    @property
+    def law_columns(self) -> bool:
+        """Whether the study runs a user law (whose parameters are columns of their own)."""
+        if not self.law:
+            return False
+        from quadsmc.laws import resolve
+        return not resolve(self.law).builtin
+
+    def law_values(self, start: int, stop: int) -> np.ndarray:
+        """The user law's parameter columns of samples [start, stop)."""
+        from quadsmc.laws import law_table
+        return law_table(self.law, stop - start, self._law_base)
 
     @property
     def digest(self) -> str:
@@ -232,6 +273,7 @@ class SweepDef:
     def from_dict(cls, data: Mapping, source: str = "sweep") -> SweepDef:
         if not isinstance(data, Mapping):
             raise UserError(f"{source}: expected a table of keys")
+        data = {k: v for k, v in data.items() if k != "law_record"}   # derived (to_dict)
         check_keys(source, data, _TOP_KEYS)
         for key in ("name", "n"):
             if key not in data:
@@ -249,33 +291,40 @@ class SweepDef:
             raise UserError(f"{source}: [vary] must name at least one parameter")
         return cls(name=str(data["name"]), n=data["n"], seed=data.get("seed", 0), base=base,
                    vary=tuple((p, parse_distribution(p, s)) for p, s in vary.items()),
-                   description=str(data.get("description", "")))
+                   description=str(data.get("description", "")), law=str(data.get("law", "")))
 
     @classmethod
     def from_toml(cls, path: Path, n: int | None = None, seed: int | None = None,
-                  overrides: Iterable[str] = ()) -> SweepDef:
-        """Read a sweep file; ``n``, ``seed`` and ``--set`` overrides replace its own."""
+                  overrides: Iterable[str] = (), law: str | None = None) -> SweepDef:
+        """Read a sweep file; ``n``, ``seed``, ``law`` and ``--set`` overrides replace its own."""
         data = outputs.read_toml(path)
-        data = _with_cli(data, n, seed, overrides)
+        named = data.get("law")
+        if isinstance(named, str) and ":" in named:   # a law file is found beside the sweep file
+            where, _, name = named.rpartition(":")
+            if where.endswith(".py") and not Path(where).is_absolute():
+                data["law"] = f"{Path(path).parent / where}:{name}"
+        data = _with_cli(data, n, seed, overrides, law)
         return cls.from_dict(data, source=str(path))
 
     @classmethod
     def load(cls, source: str | Path, n: int | None = None, seed: int | None = None,
-             overrides: Iterable[str] = ()) -> SweepDef:
+             overrides: Iterable[str] = (), law: str | None = None) -> SweepDef:
         """A shipped sweep by name (``"amplitude"``; ``quadsweep sweeps`` lists
         them) or a sweep file: a ``Path``, or text that holds a ``/`` or ends in
         ``.toml`` (:func:`quadsmc.study.catalog.resolve`)."""
         import quadsmc.study.catalog as catalog
         where = source if isinstance(source, Path) else catalog.resolve(source)
         if isinstance(where, Path):
-            return cls.from_toml(where, n=n, seed=seed, overrides=overrides)
-        data = _with_cli(catalog.read(where), n, seed, overrides)
+            return cls.from_toml(where, n=n, seed=seed, overrides=overrides, law=law)
+        data = _with_cli(catalog.read(where), n, seed, overrides, law)
         return cls.from_dict(data, source=f"{where} (shipped)")
 
 
-def _with_cli(data: dict, n, seed, overrides) -> dict:
+def _with_cli(data: dict, n, seed, overrides, law=None) -> dict:
     from quadsmc.scenario.specs import parse_assignments
     data = dict(data)
+    if law:
+        data["law"] = law
     if n is not None:
         data["n"] = n
     if seed is not None:
@@ -284,6 +333,10 @@ def _with_cli(data: dict, n, seed, overrides) -> dict:
     if not isinstance(base, Mapping):
         raise UserError("[base] must be a table of NAME = VALUE")
     base = dict(base)
+    if data.get("law"):           # the law's own --set go to its parameters
+        from quadsmc.laws import split_assignments
+        overrides, own = split_assignments(str(data["law"]), list(overrides))
+        base.update(own)
     for nm, value in parse_assignments(overrides).items():
         base[nm] = value
     data["base"] = base

@@ -130,8 +130,19 @@ def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None,
     """Metrics (b − a, M) of samples [a, b): the one unit of work of any backend.
     The rows were validated (``validate_all``) before any chunk was sent.
     ``paths``: the study's :meth:`SweepDef.paths` (default: the chunk's own)."""
-    from quadsmc.engine.runner import run_table
     table = defn.table(values, a, b, row, validate=False)
+    return _metrics(defn, table, a, b, n_threads, paths)
+
+
+def _metrics(defn: SweepDef, table, a: int, b: int, n_threads, paths) -> np.ndarray:
+    """The chunk's metrics, under the study's law if it names one (a Dask
+    worker resolves it from its name: a module it can import, or a law file
+    at the same path)."""
+    from quadsmc.engine.runner import run_table
+    if defn.law_columns:
+        from quadsmc.laws import run_table as run_law
+        return run_law(table, defn.law, defn.law_values(a, b), n_threads=n_threads,
+                       paths=paths, validate=False).metrics
     return run_table(table, n_threads=n_threads, validate=False, paths=paths).metrics
 
 
@@ -139,10 +150,9 @@ def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_thr
                 paths=None):
     """The result rows (:func:`result_frame`) of samples [a, b), simulating
     them here unless a backend already did (``metrics``)."""
-    from quadsmc.engine.runner import run_table
     table = defn.table(values, a, b, row, validate=False)
     if metrics is None:
-        metrics = run_table(table, n_threads=n_threads, validate=False, paths=paths).metrics
+        metrics = _metrics(defn, table, a, b, n_threads, paths)
     budget.check_metrics(table, metrics)
     return result_frame(defn, a, table, metrics)
 
