@@ -12,7 +12,7 @@ import quadsmc
 PACKAGE = Path(quadsmc.__file__).parent
 #: modules whose docstring examples run; the registry test below keeps it complete
 MODULES = ["quadsmc.scenario.params", "quadsmc.engine.runner", "quadsmc.study.sweep",
-           "quadsmc.scenario.modes", "quadsmc.study.frames"]
+           "quadsmc.scenario.modes", "quadsmc.study.frames", "quadsmc.laws"]
 
 
 def module(name):
