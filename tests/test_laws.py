@@ -365,3 +365,64 @@ def test_the_dask_backend_runs_a_law_on_its_workers(tmp_path):
     df, meta = result_files.read_results(out)
     pd.testing.assert_frame_equal(df, local)
     assert meta["sweep"]["law"] == "super_twisting"
+
+
+# --------------------------------------------------------------------------
+# compiled once per law: the cache follows the law's source
+# --------------------------------------------------------------------------
+_PD = ('@law("pd_cache", params=[("kp_c", 16.0, "-", "pos", "")])\n'
+       f"def pd_cache({GOOD_SIG}):\n"
+       "    return -(a + 8.0 * (x2 + dhat - rd) + p[0] * (x1 - r)) / b, x1 - r, ()\n")
+
+
+def test_the_same_law_file_finds_the_same_drivers_and_an_edited_one_new_ones(tmp_path):
+    from quadsmc.laws.build import module_path
+    one = laws.resolve(f"{_law_file(tmp_path, _PD, 'one.py')}:pd_cache")
+    (tmp_path / "b").mkdir()
+    two = laws.resolve(f"{_law_file(tmp_path / 'b', _PD, 'one.py')}:pd_cache")
+    edited = laws.resolve(f"{_law_file(tmp_path, _PD.replace('8.0', '9.0'), 'two.py')}:pd_cache")
+    assert one.origin != two.origin and one.source_hash == two.source_hash
+    assert module_path(one)[0] == module_path(two)[0]
+    assert edited.source_hash != one.source_hash
+    assert module_path(edited)[0] != module_path(one)[0]
+
+
+_CACHE_RUN = """
+import sys
+from quadsmc import laws
+from quadsmc.scenario.params import make_table
+from quadsmc.laws.build import drivers
+law = laws.resolve(sys.argv[1])
+laws.run_table(make_table(2, {"sim.horizon": 0.01}), law)
+d = drivers(law)
+print(sum(d._phase.stats.cache_hits.values()), sum(d._phase.stats.cache_misses.values()))
+"""
+
+
+@pytest.mark.slow
+def test_an_unchanged_law_loads_from_the_cache_and_an_edited_one_compiles(tmp_path):
+    """Real processes with an empty law cache: the first compiles the law's
+    drivers, the second loads them, an edit of the file compiles again."""
+    import os
+    import subprocess
+    import sys
+    f = _law_file(tmp_path, _PD, "cached.py")
+    env = {**os.environ, "QUADSMC_LAW_CACHE": str(tmp_path / "cache")}
+    env.pop("QUADSMC_OPTION_LOOPS", None)
+
+    def run():
+        p = subprocess.run([sys.executable, "-c", _CACHE_RUN, f"{f}:pd_cache"], env=env,
+                           capture_output=True, text=True, check=True)
+        return tuple(int(x) for x in p.stdout.split()[-2:])
+    assert run() == (0, 1)        # compiled
+    assert run() == (1, 0)        # loaded
+    f.write_text(f.read_text().replace("8.0", "9.0"))
+    assert run() == (0, 1)        # the edit compiles once more
+    assert run() == (1, 0)
+
+
+def test_a_shipped_law_name_is_taken(tmp_path):
+    f = _law_file(tmp_path, f"@law('super_twisting')\ndef st({GOOD_SIG}):\n    return 0.0, 0.0, ()\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:st")
+    _one_line(e, "super_twisting", "shipped")

@@ -6,6 +6,7 @@ tutorial is docs/laws.md).
 >>> [p.name for p in resolve("super_twisting").params]
 ['st_beta', 'st_k1', 'st_k2']
 """
+from . import examples  # noqa: F401 - registers the shipped laws
 from .declare import REGISTRY, SIGNATURE, Law, LawError, Param, declare, law
 from .load import ENTRY_POINT_GROUP, resolve
 from .run import law_table, record, run_table, simulate, split, split_assignments

@@ -209,6 +209,16 @@ def module_source(law: Law) -> str:
     return "\n".join(head) + _law_ch_source(law) + "\n\n" + "\n\n".join(bodies)
 
 
+def module_path(law: Law) -> tuple[Path, str]:
+    """Where the law's driver module lives, and its text: the name carries a
+    digest of the core's sources, the law's file and the text, so the same
+    law file (wherever it is) finds the same module and an edited one a new
+    one."""
+    text = module_source(law)
+    digest = hashlib.sha256((_core_digest() + law.source_hash + text).encode()).hexdigest()[:20]
+    return cache_dir() / f"law_{law.name}_{digest}.py", text
+
+
 def drivers(law: Law):
     """The law's driver module (``_init_blocks``, ``_phase``, ``_run_traced``,
     ``N_LAW_COLUMNS``), written and imported once per process; compiling its
@@ -219,11 +229,8 @@ def drivers(law: Law):
     if key in _DRIVERS:
         return _DRIVERS[key]
     compile_law(law)
-    text = module_source(law)
-    digest = hashlib.sha256((_core_digest() + law.source_hash + text).encode()).hexdigest()[:20]
-    stem = f"law_{law.name}_{digest}"
-    root = cache_dir()
-    path = root / f"{stem}.py"
+    path, text = module_path(law)
+    root, stem = path.parent, path.stem
     try:
         root.mkdir(parents=True, exist_ok=True)
         if not path.exists():

@@ -113,6 +113,8 @@ class Law:
                 "params": [p.name for p in self.params], "state": self.state}
 
 
+#: the origin of the laws shipped with quadsmc (quadsmc/laws/examples.py)
+SHIPPED = "module:quadsmc.laws.examples"
 #: every law declared in this process, by name (the built-in four first)
 REGISTRY: dict[str, Law] = {}
 
@@ -204,10 +206,10 @@ def declare(name: str, func, *, params=(), state: int = 0, observer: bool = True
                origin, digest, kind)
     if register:
         old = REGISTRY.get(name)
-        # the same source loaded twice (by path and by module) is the same law
-        if old is not None and (old.source_hash, old.py_func.__qualname__) != \
-                (made.source_hash, func.__qualname__):
-            raise LawError(f"law {name}: declared twice ({old.origin} and {made.origin})")
+        # a shipped law's name is taken; any other name is the latest
+        # declaration's (a law file edited and loaded again in this process)
+        if old is not None and old.origin == SHIPPED and made.origin != SHIPPED:
+            raise LawError(f"law {name}: the name of a law shipped in {SHIPPED[7:]}")
         REGISTRY[name] = made
     return made
 

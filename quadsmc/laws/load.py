@@ -114,8 +114,6 @@ def resolve(spec) -> Law:
         if where.endswith(".py") or "/" in where or "\\" in where:
             return _from(_import_file(Path(where).expanduser()), attr, f"law file {where}")
         return _from(_import_module(where), attr, f"law module {where}")
-    if spec not in REGISTRY:
-        from . import examples  # noqa: F401 - registers the shipped laws
     if spec in REGISTRY:
         return REGISTRY[spec]
     found = _entry_point(spec)
