@@ -217,6 +217,10 @@ N_TRACE = declare("T_", ("T", ("STATE", N_PLANT), ("U", 4), ("D", N_CH),
 # --------------------------------------------------------------------------
 #: Samples per block (8 and 32 were slower; see benchmarks/blocked_notes.md).
 LANES = 16
+#: the most parameters and state numbers per channel a user law may declare
+#: (quadsmc.laws; the widths of the rows LAWP and LAWZ below)
+MAX_LAW_PARAMS = 8
+MAX_LAW_STATE = 4
 
 N_ROWS = declare("R_", (
     ("Y", N_STATE),        # state y_n
@@ -261,12 +265,8 @@ N_ROWS = declare("R_", (
     # a user law's (quadsmc.laws; unused by the built-in laws): its parameters
     # and its state, channel j's k-th at LAWP + j·MAX_LAW_PARAMS + k (LAWZ ...),
     # the u it returned at t_n, and the step its u was first not finite (−1)
-    ("LAWP", N_CH * 8), ("LAWZ", N_CH * 4), ("ULAW", N_CH), "LAWBAD",
+    ("LAWP", N_CH * MAX_LAW_PARAMS), ("LAWZ", N_CH * MAX_LAW_STATE), ("ULAW", N_CH), "LAWBAD",
 ))
-#: the most parameters and state entries per channel a user law may declare
-#: (the widths of the rows LAWP and LAWZ above)
-MAX_LAW_PARAMS = 8
-MAX_LAW_STATE = 4
 #: the disturbance array dd: d_j then m_j for each stage time (t_n, + h/2, + h)
 DD_AT = 2 * N_CH * LANES
 
@@ -277,15 +277,10 @@ N_PATHS = declare("B_", BLOCK_PATHS)
 
 
 
-_ROWS = globals()
-
-
 def _check():
     """The name tuples and the declared tables must agree in length."""
     pairs = ((len(STATE_NAMES), N_PLANT), (len(CH_METRICS), M_CH_STRIDE),
-             (len(GLOBAL_METRICS), M_CH), (len(TRACE_NAMES), N_TRACE),
-             (_ROWS["R_LAWZ"] - _ROWS["R_LAWP"], N_CH * MAX_LAW_PARAMS),
-             (_ROWS["R_ULAW"] - _ROWS["R_LAWZ"], N_CH * MAX_LAW_STATE))
+             (len(GLOBAL_METRICS), M_CH), (len(TRACE_NAMES), N_TRACE))
     for a, b in pairs:
         if a != b:
             raise RuntimeError(f"layout: a name table and its declaration disagree ({a} != {b})")
