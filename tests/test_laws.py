@@ -426,3 +426,24 @@ def test_a_shipped_law_name_is_taken(tmp_path):
     with pytest.raises(laws.LawError) as e:
         laws.resolve(f"{f}:st")
     _one_line(e, "super_twisting", "shipped")
+
+
+@pytest.mark.parametrize("kind, twin, extra", [
+    ("ntsmc_no_observer", "ntsmc_no_observer_twin", {}),
+    ("linear_smc", "linear_smc_twin", {}),
+    ("pid", "pid_twin", {"rotor.omega_max": 640.0, "control.every": 2}),
+])
+def test_the_other_builtin_laws_through_the_interface_are_bit_identical(kind, twin, extra):
+    """The interface says what every built-in law says: each written as a
+    law (quadsmc/laws/twins.py) gives its control.kind's metrics bit for bit
+    (PID with clipping rotors, so that its anti-windup freeze runs)."""
+    table = make_table(16, {"dist.*.amplitude": np.linspace(0.0, 4.0, 16), "sim.horizon": 2.0,
+                            **extra})
+    builtin = table.copy()
+    builtin[:, L.GLOBAL_PARAMS.index("control.kind")] = L.CONTROLLERS.index(kind)
+    want = run_table(builtin, paths=SESSION_PATHS).metrics
+    got = laws.run_table(table, f"quadsmc.laws.twins:{twin}", trace_rows=[5],
+                         paths=table_paths(table)).metrics
+    if kind == "pid":
+        assert want[:, L.M_SAT].max() > 0      # the freeze is exercised
+    np.testing.assert_array_equal(got, want)
