@@ -100,7 +100,8 @@ def simulate(
     from quadsmc.scenario.params import Scenario
 
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
-    assignments, own, lw = with_params(params_file, set_), {}, None
+    assignments, lw = with_params(params_file, set_), None
+    own: dict[str, float] = {}
     if law is not None:     # the law is found and compiled before any sample runs
         from quadsmc.laws import resolve, split_assignments
         from quadsmc.laws.build import compile_law

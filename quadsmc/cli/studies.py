@@ -248,7 +248,8 @@ def amplitude(
     from quadsmc.study.builtin import amplitude as study
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
-    assignments, own = with_params(params_file, set_), {}
+    assignments = with_params(params_file, set_)
+    own: dict[str, float] = {}
     if law:
         from quadsmc.laws import split_assignments
         assignments, own = split_assignments(law, assignments)

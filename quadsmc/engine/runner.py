@@ -299,16 +299,31 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
     from quadsmc.limits import TRACE_COPIES
     from quadsmc.results.columns import unit_of
 
-    if law is not None:
-        from quadsmc.laws.run import simulate as simulate_law
-        return simulate_law(scenario, law=law, every=every)
+    drivers = vals = lw = None
+    if law is not None:     # a law's parameters may be in the scenario: split them off
+        from quadsmc.laws.build import drivers as law_drivers
+        from quadsmc.laws.load import resolve
+        from quadsmc.laws.values import law_table, split
+        lw = resolve(law)
+        over = dict(scenario.overrides) if isinstance(scenario, Scenario) else dict(scenario or {})
+        main, own = split(lw, over)
+        if lw.builtin:
+            main["control.kind"] = lw.name
+        scenario = Scenario(main)
+        if not lw.builtin:
+            vals = law_table(lw, 1, own)
+            drivers = law_drivers(lw)
     if not isinstance(scenario, Scenario):
         scenario = Scenario(dict(scenario or {}))
     # the trace and the copy a Parquet write makes of it: the peak, counted first
     check_run(scenario.row[None, :], [0], every, copies=TRACE_COPIES)
-    res = run_table(scenario.row[None, :], trace_rows=[0], every=every)
+    res = run_table(scenario.row[None, :], trace_rows=[0], every=every, drivers=drivers,
+                    law_values=vals)
     # a view of the recorded array, not a copy (pandas >= 3 copies by default)
     frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES), copy=False)
     frame.attrs["units"] = {c: unit_of(c) for c in frame.columns}
+    if lw is not None:
+        from quadsmc.laws.values import record
+        frame.attrs["law"] = record(lw, vals)
     metrics = dict(zip(L.METRIC_NAMES, res.metrics[0].tolist()))
     return Trajectory(scenario, frame, metrics, res.status(0))

@@ -9,7 +9,8 @@ tutorial is docs/laws.md).
 from . import examples  # noqa: F401 - registers the shipped laws
 from .declare import REGISTRY, SIGNATURE, Law, LawError, Param, declare, law
 from .load import ENTRY_POINT_GROUP, resolve
-from .run import law_table, record, run_table, simulate, split, split_assignments
+from .run import run_table, simulate
+from .values import law_table, record, split, split_assignments
 
 __all__ = ["REGISTRY", "SIGNATURE", "Law", "LawError", "Param", "declare", "law",
            "ENTRY_POINT_GROUP", "resolve", "law_table", "record", "run_table", "simulate",

@@ -21,6 +21,7 @@ import inspect
 import os
 import sys
 from pathlib import Path
+from types import ModuleType
 
 from ..core import blocked, lawloop
 from ..core import layout as L
@@ -93,10 +94,13 @@ def compile_law(law: Law):
             raise LawError(f"law {law.name}: numba cannot compile it: "
                            f"{type(e).__name__}: {_numba_line(e)}") from None
         rt = fn.overloads[sig].signature.return_type
-        ok = (isinstance(rt, types.BaseTuple) and len(rt) == 3
-              and all(isinstance(x, (types.Float, types.Integer, types.Boolean)) for x in rt[:2])
-              and isinstance(rt[2], types.BaseTuple) and len(rt[2]) == law.state
-              and all(isinstance(x, (types.Float, types.Integer)) for x in rt[2]))
+        parts = list(getattr(rt, "types", ())) if isinstance(rt, types.BaseTuple) else []
+        state = list(getattr(parts[2], "types", ())) \
+            if len(parts) == 3 and isinstance(parts[2], types.BaseTuple) else None
+        ok = (len(parts) == 3
+              and all(isinstance(x, (types.Float, types.Integer, types.Boolean)) for x in parts[:2])
+              and state is not None and len(state) == law.state
+              and all(isinstance(x, (types.Float, types.Integer)) for x in state))
         if not ok:
             raise LawError(f"law {law.name}: returns {rt}; a law returns (u, s, z) with z a "
                            f"tuple of its {law.state} state number(s)")
@@ -152,7 +156,7 @@ def _kernels(mod) -> dict:
     return out
 
 
-def copied() -> list[tuple[object, str]]:
+def copied() -> list[tuple[ModuleType, str]]:
     """(module, name) of every kernel a law's module compiles from source:
     lawloop's hooks and each kernel of lawloop or blocked that names one of
     them or another copied kernel (so that it calls the law's), to a
@@ -181,7 +185,8 @@ def module_source(law: Law) -> str:
     """The text of the law's driver module."""
     todo = copied()
     defined = set(HOOKS) | {"_law", "N_LAW_COLUMNS", "N_LAW_METRICS"} | {n for _, n in todo}
-    bodies, imports = [], {}
+    bodies: list[str] = []
+    imports: dict[str, set[str]] = {}
     for mod, name in todo:
         py = _kernels(mod)[name]
         bodies.append(inspect.getsource(py))
@@ -242,6 +247,8 @@ def drivers(law: Law):
                        f"set {LAW_CACHE_ENV} to a writable directory") from None
     name = f"quadsmc_{stem}"
     spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:  # pragma: no cover - a .py file always has one
+        raise LawError(f"law {law.name}: cannot import its drivers from {path}")
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
     spec.loader.exec_module(mod)

@@ -138,8 +138,8 @@ def _source_of(func) -> tuple[str, str]:
 
 
 def _check_params(name: str, params) -> tuple[Param, ...]:
-    from ..scenario.params import SPECS
-    out = []
+    from ..scenario.specs import SPECS
+    out: list[Param] = []
     for p in params:
         if not isinstance(p, Param):
             try:
@@ -229,7 +229,7 @@ def _builtin_stub(ch, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, 
 def _declare_builtins() -> None:
     """The four built-in laws: their names, the existing parameters they
     read (``quadsweep params`` lists them under their own names) and state."""
-    from ..scenario.params import SPECS
+    from ..scenario.specs import SPECS
     own = {
         "do_ntsmc": ("beta", "p", "q", "L"),
         "ntsmc_no_observer": ("beta", "p", "q", "L"),

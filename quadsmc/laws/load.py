@@ -40,7 +40,7 @@ def _import_file(path: Path):
     if spec is None or spec.loader is None:
         raise LawError(f"law file {path}: not a Python file")
     mod = importlib.util.module_from_spec(spec)
-    mod.__quadsmc_origin__ = f"file:{path.resolve()}"
+    setattr(mod, "__quadsmc_origin__", f"file:{path.resolve()}")  # noqa: B010 - read by declare
     sys.modules[name] = mod
     try:
         spec.loader.exec_module(mod)

@@ -6,7 +6,7 @@ say (the fourth, do_ntsmc, is ``quadsmc.laws.examples.ntsmc``). Not
 imported by ``quadsmc.laws``; load them as ``quadsmc.laws.twins:NAME``.
 """
 from ..core.fmath import cbrt, clamp, sign, where
-from ..scenario.params import SPECS
+from ..scenario.specs import SPECS
 from .declare import law
 
 ALT = 3

@@ -59,6 +59,9 @@ class SweepDef:
     #: a control law of quadsmc.laws (name, PATH.py:NAME or MODULE:NAME) run
     #: instead of control.kind's; its parameters may be fixed in ``base``
     law: str = ""
+    #: the user law's fixed parameters, taken out of ``base`` (set in __post_init__)
+    _law_base: Mapping[str, float] = field(default_factory=dict, init=False, repr=False,
+                                           compare=False)
 
     def __post_init__(self):
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n <= 0:
@@ -74,7 +77,7 @@ class SweepDef:
         object.__setattr__(self, "_law_base", {})
         if self.law:
             from quadsmc.laws import law_table, resolve, split
-            from quadsmc.laws.run import _expand
+            from quadsmc.laws.values import _expand
             lw = resolve(self.law)
             given, own = split(lw, given)
             own = {nm: float(v) for k, v in own.items() for nm in _expand(lw, k)}
@@ -236,7 +239,7 @@ class SweepDef:
 
     # -- (de)serialisation ------------------------------------------------
     def to_dict(self) -> dict:
-        out = {"name": self.name, "description": self.description, "n": int(self.n),
+        out: dict = {"name": self.name, "description": self.description, "n": int(self.n),
                "seed": int(self.seed), "base": dict(self.base),
                # a list, not a mapping: the order of the draws is part of the plan
                "vary": [{"name": p, **d.to_dict()} for p, d in self.vary]}

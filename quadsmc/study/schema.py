@@ -98,6 +98,10 @@ def sweep_schema() -> dict:
                  "description": "seed of the sampling plan: same seed, same samples"},
         "base": {"type": "object", "description": "NAME = VALUE overrides applied to every sample",
                  "properties": base_props, "additionalProperties": False},
+        "law": {"type": "string",
+                "description": "a control law to run instead of control.kind's (docs/laws.md): "
+                               "a name, FILE.py:NAME (found beside this file) or MODULE:NAME; "
+                               "its parameters gain.<ch>.<name> go in [base]"},
         "vary": {"type": "object", "minProperties": 1,
                  "description": "one distribution per varied parameter",
                  "properties": vary_props, "additionalProperties": False},
