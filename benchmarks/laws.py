@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+import quadsmc.engine  # noqa: F401 - numba set up (wide vectors), the worker threads installed
+
 REPO = Path(__file__).resolve().parents[1]
 LAWS = ("ntsmc", "super_twisting", "integral_smc")
 

@@ -6,7 +6,9 @@ tutorial is docs/laws.md).
 >>> [p.name for p in resolve("super_twisting").params]
 ['st_beta', 'st_k1', 'st_k2']
 """
-from . import examples  # noqa: F401 - registers the shipped laws
+import quadsmc.engine  # noqa: F401, I001 - numba set up (wide vectors, threads) before the core loads it
+
+from . import examples  # noqa: F401, E402 - registers the shipped laws
 from .declare import REGISTRY, SIGNATURE, Law, LawError, Param, declare, law
 from .load import ENTRY_POINT_GROUP, resolve
 from .run import run_table, simulate
