@@ -217,6 +217,10 @@ N_TRACE = declare("T_", ("T", ("STATE", N_PLANT), ("U", 4), ("D", N_CH),
 # --------------------------------------------------------------------------
 #: Samples per block (8 and 32 were slower; see benchmarks/blocked_notes.md).
 LANES = 16
+#: the most parameters and state numbers per channel a user law may declare
+#: (quadsmc.laws; the widths of the rows LAWP and LAWZ below)
+MAX_LAW_PARAMS = 8
+MAX_LAW_STATE = 4
 
 N_ROWS = declare("R_", (
     ("Y", N_STATE),        # state y_n
@@ -258,6 +262,10 @@ N_ROWS = declare("R_", (
     "ALIVE",               # 1 until the lane diverges
     "NDIV",                # step count at divergence, -1 if none
     "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
+    # a user law's (quadsmc.laws; unused by the built-in laws): its parameters
+    # and its state, channel j's k-th at LAWP + j·MAX_LAW_PARAMS + k (LAWZ ...),
+    # the u it returned at t_n, and the step its u was first not finite (−1)
+    ("LAWP", N_CH * MAX_LAW_PARAMS), ("LAWZ", N_CH * MAX_LAW_STATE), ("ULAW", N_CH), "LAWBAD",
 ))
 #: the disturbance array dd: d_j then m_j for each stage time (t_n, + h/2, + h)
 DD_AT = 2 * N_CH * LANES

@@ -43,6 +43,7 @@ class Status(enum.Enum):
 
     FINISHED = 0
     DIVERGED = 1
+    LAW_NONFINITE = 2
 
     @property
     def message(self) -> str:
@@ -50,6 +51,7 @@ class Status(enum.Enum):
             Status.FINISHED: "ran to the horizon",
             Status.DIVERGED: "diverged (non-finite state, |phi| or |theta| reached "
                              "sim.max_angle, or |z - ref.alt| passed sim.max_alt_error)",
+            Status.LAW_NONFINITE: "diverged: the control law returned a non-finite u",
         }[self]
 
 
@@ -76,12 +78,17 @@ class RunResult:
 
     metrics : (N, M) float64, columns ``layout.METRIC_NAMES``
     traces  : {row index: (R_i, N_TRACE) float64}, columns ``layout.TRACE_NAMES``
+    law_nonfinite : (N,) float64 or None; under a user law (quadsmc.laws),
+        the time of the update whose u was not finite (NaN: none)
     """
 
     metrics: np.ndarray
     traces: Mapping[int, np.ndarray]
+    law_nonfinite: np.ndarray | None = None
 
     def status(self, i: int) -> Status:
+        if self.law_nonfinite is not None and np.isfinite(self.law_nonfinite[i]):
+            return Status.LAW_NONFINITE
         return Status.DIVERGED if self.metrics[i, L.M_DIVERGED] else Status.FINISHED
 
     def metrics_frame(self):
@@ -95,7 +102,8 @@ def n_steps_of(table: np.ndarray) -> np.ndarray:
 
 
 def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int = 1,
-              n_threads: int | None = None, validate: bool = True, paths=None) -> RunResult:
+              n_threads: int | None = None, validate: bool = True, paths=None,
+              drivers=None, law_values: np.ndarray | None = None) -> RunResult:
     """Simulate every row of a resolved parameter table.
 
     Every row runs on the lane-blocked driver (``core/blocked.py``); traced
@@ -118,6 +126,9 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
 
     A first call compiles the drivers for its ``paths`` (numba caches them
     on disk; ``quadsweep warmup`` compiles them ahead of time).
+
+    ``drivers`` and ``law_values`` (N, k): a user law's drivers and its
+    parameter columns (``quadsmc.laws.run_table`` passes both).
     """
     trace_rows = check_run(table, trace_rows, every)   # step and trace budgets first
     table = np.ascontiguousarray(table, dtype=np.float64)
@@ -135,7 +146,10 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
         check_driver(table[rows], "trace")
     if len(rows) < n:
         check_driver(table, "blocked")
-    metrics = np.full((n, L.N_METRICS), np.nan)
+    # the drivers see a user law's parameters after the table's (quadsmc.laws)
+    full = table if law_values is None else np.ascontiguousarray(np.hstack([table, law_values]))
+    n_m = L.N_METRICS + (0 if drivers is None else drivers.N_LAW_METRICS)
+    metrics = np.full((n, n_m), np.nan)
     out = {}
     with threads(n_threads):
         if paths is None:   # one specialisation for the traced rows and the rest
@@ -146,19 +160,22 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
             n_rec = int((steps // every + 1).max())
             traces = np.full((len(rows), n_rec, L.N_TRACE), np.nan)
             n_records = np.zeros(len(rows), dtype=np.int64)
-            m_sub = np.full((len(rows), L.N_METRICS), np.nan)
-            run_traced(np.ascontiguousarray(table[sub]), int(every), traces, n_records, m_sub,
-                       paths)
+            m_sub = np.full((len(rows), n_m), np.nan)
+            run_traced(np.ascontiguousarray(full[sub]), int(every), traces, n_records, m_sub,
+                       paths, drivers)
             metrics[sub] = m_sub
             out = {r: traces[k, : n_records[k]] for k, r in enumerate(rows)}
         rest = np.setdiff1d(np.arange(n), rows) if rows else None
         if rest is None:
-            run_batch_blocked(table, metrics, paths)
+            run_batch_blocked(full, metrics, paths, drivers)
         elif rest.size:
-            m_rest = np.full((rest.size, L.N_METRICS), np.nan)
-            run_batch_blocked(np.ascontiguousarray(table[rest]), m_rest, paths)
+            m_rest = np.full((rest.size, n_m), np.nan)
+            run_batch_blocked(np.ascontiguousarray(full[rest]), m_rest, paths, drivers)
             metrics[rest] = m_rest
-    return RunResult(metrics, out)
+    if drivers is None:
+        return RunResult(metrics, out)
+    return RunResult(np.ascontiguousarray(metrics[:, :L.N_METRICS]), out,
+                     metrics[:, L.N_METRICS].copy())
 
 
 @dataclass(frozen=True)
@@ -264,8 +281,12 @@ class Trajectory:
 
 
 def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
-             every: int = 1) -> Trajectory:
+             every: int = 1, law=None) -> Trajectory:
     """Run one scenario (default: the paper's) and return its :class:`Trajectory`.
+
+    ``law``: a control law of :mod:`quadsmc.laws` (a name, ``PATH.py:NAME``,
+    ``MODULE:NAME`` or a declared law) instead of ``control.kind``'s; the
+    scenario may then set its parameters (``gain.*.<name>``).
 
     >>> traj = simulate({"sim.horizon": 1.0}, every=100)
     >>> list(traj.frame.columns[:3])
@@ -278,13 +299,31 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
     from quadsmc.limits import TRACE_COPIES
     from quadsmc.results.columns import unit_of
 
+    drivers = vals = lw = None
+    if law is not None:     # a law's parameters may be in the scenario: split them off
+        from quadsmc.laws.build import drivers as law_drivers
+        from quadsmc.laws.load import resolve
+        from quadsmc.laws.values import law_table, split
+        lw = resolve(law)
+        over = dict(scenario.overrides) if isinstance(scenario, Scenario) else dict(scenario or {})
+        main, own = split(lw, over)
+        if lw.builtin:
+            main["control.kind"] = lw.name
+        scenario = Scenario(main)
+        if not lw.builtin:
+            vals = law_table(lw, 1, own)
+            drivers = law_drivers(lw)
     if not isinstance(scenario, Scenario):
         scenario = Scenario(dict(scenario or {}))
     # the trace and the copy a Parquet write makes of it: the peak, counted first
     check_run(scenario.row[None, :], [0], every, copies=TRACE_COPIES)
-    res = run_table(scenario.row[None, :], trace_rows=[0], every=every)
+    res = run_table(scenario.row[None, :], trace_rows=[0], every=every, drivers=drivers,
+                    law_values=vals)
     # a view of the recorded array, not a copy (pandas >= 3 copies by default)
     frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES), copy=False)
     frame.attrs["units"] = {c: unit_of(c) for c in frame.columns}
+    if lw is not None:
+        from quadsmc.laws.values import record
+        frame.attrs["law"] = record(lw, vals)
     metrics = dict(zip(L.METRIC_NAMES, res.metrics[0].tolist()))
     return Trajectory(scenario, frame, metrics, res.status(0))

@@ -1,0 +1,449 @@
+"""User control laws (quadsmc.laws, SPEC §13): the law drivers against the
+built-in drivers and against the NumPy reference.
+
+* ``ntsmc`` of quadsmc/laws/examples.py computes what the built-in
+  ``do_ntsmc`` computes, in its order of operations: the metrics must be the
+  same bits on an amplitude-like table, swept and traced.
+* ``super_twisting`` and ``integral_smc`` are held to independent NumPy
+  transcriptions of their equations, written here with numpy's own cbrt,
+  sqrt, sign and clip, run in quadsmc.oracle's closed loop, to
+  test_reference.py's 1e-12; each comparison shows that a 1 % change of one
+  gain is seen, so that agreement is not vacuous.
+
+The law drivers run on the table's own option loops (the paper scenario's
+none), not the session's all-loop specialisation: a law's drivers are
+compiled per law, and the smallest specialisation compiles fastest; the
+mask does not change a row's numbers (test_paths.py).
+"""
+import numpy as np
+import pytest
+from conftest import SESSION_PATHS
+
+from quadsmc import laws, oracle
+from quadsmc.core import layout as L
+from quadsmc.core.blocked import table_paths
+from quadsmc.engine.runner import run_table
+from quadsmc.scenario.params import make_table
+
+#: A state away from hover and every channel excited (test_reference.py's).
+BUSY = {
+    "init.phi": 0.12, "init.phi_dot": -0.3, "init.theta": -0.07,
+    "init.theta_dot": 0.4, "init.psi": 0.2, "init.psi_dot": 0.25,
+    "init.z": 13.0, "init.z_dot": -0.5, "dist.*.phase": 0.7,
+    "control.derivative": "model",
+}
+
+
+def amplitude_table(n=32, horizon=3.0):
+    """The amplitude study's shape: one amplitude on every channel per row,
+    from calm to past the paper's (some rows diverge)."""
+    return make_table(n, {"dist.*.amplitude": np.linspace(0.0, 6.0, n),
+                          "sim.horizon": horizon})
+
+
+def test_ntsmc_law_is_bit_identical_to_the_builtin_on_the_amplitude_study():
+    table = amplitude_table()
+    builtin = run_table(table, paths=SESSION_PATHS).metrics
+    assert 0 < builtin[:, L.M_DIVERGED].sum() < len(table)   # both kinds of row
+    res = laws.run_table(table, "ntsmc", trace_rows=[3, 30], paths=table_paths(table))
+    np.testing.assert_array_equal(res.metrics, builtin)
+    swept = laws.run_table(table, "ntsmc", paths=table_paths(table)).metrics
+    np.testing.assert_array_equal(swept, builtin)
+    # a changed gain is a different run (the law's parameters reach it)
+    vals = laws.law_table("ntsmc", len(table), {"gain.*.nt_L": 2.5})
+    moved = laws.run_table(table, "ntsmc", vals, paths=table_paths(table)).metrics
+    assert not np.array_equal(moved[:, L.M_CH + L.M_RMS_E], builtin[:, L.M_CH + L.M_RMS_E])
+
+
+def _st_numpy(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
+    """Super-twisting on the NTSMC surface (SPEC §13.4), in NumPy."""
+    beta, k1, k2 = p
+    v = x2 + dhat - rd
+    s = (x1 - r) + np.sign(v) * np.abs(v) ** (5.0 / 3.0) / beta
+    u = -(a + 0.6 * beta * np.cbrt(v) + ddhat - rdd
+          + k1 * np.sqrt(np.abs(s)) * np.sign(s) - z[0]) / b
+    return u, s, [z[0] - k2 * period * np.sign(s)]
+
+
+def _ismc_numpy(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
+    """Integral sliding mode with a boundary layer (SPEC §13.4), in NumPy."""
+    c1, c0, gain, phi = p
+    e1 = x1 - r
+    v = x2 + dhat - rd
+    s = v + c1 * e1 + c0 * z[0]
+    u = -(a + ddhat - rdd + c1 * v + c0 * e1 + gain * np.clip(s / phi, -1.0, 1.0)) / b
+    return u, s, [np.where(sat, z[0], z[0] + period * e1)]
+
+
+def _traces_of(out):
+    """The reference's output in the kernel's trace layout (N, R, N_TRACE)."""
+    n, r = out["state"].shape[:2]
+    tr = np.empty((n, r, L.N_TRACE))
+    tr[:, :, L.T_T] = out["t"]
+    tr[:, :, L.T_STATE:L.T_STATE + L.N_PLANT] = out["state"][:, :, :L.N_PLANT]
+    tr[:, :, L.T_U:L.T_U + 4] = out["U"]
+    tr[:, :, L.T_D:L.T_D + L.N_CH] = out["d"]
+    tr[:, :, L.T_DHAT:L.T_DHAT + L.N_CH] = out["dhat"]
+    tr[:, :, L.T_S:L.T_S + L.N_CH] = out["s"]
+    tr[:, :, L.T_REF:L.T_REF + L.N_CH] = out["r"]
+    tr[:, :, L.T_PREF:L.T_PREF + 2] = out["pref"]
+    return tr
+
+
+def _worst(kernel, ref):
+    """The largest norm-relative error of any signal over the run, and its name."""
+    err = np.linalg.norm(kernel - ref, axis=-2)
+    scale = np.linalg.norm(ref, axis=-2)
+    rel = np.where(err == 0.0, 0.0, err / np.where(scale == 0.0, 1.0, scale))
+    k = int(np.argmax(rel.max(axis=0)))
+    return float(rel.max()), L.TRACE_NAMES[k]
+
+
+@pytest.mark.parametrize("name, numpy_law, moved", [
+    ("super_twisting", _st_numpy, "gain.*.st_k2"),
+    ("integral_smc", _ismc_numpy, "gain.*.is_c0"),
+])
+def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law, moved):
+    law = laws.resolve(name)
+    table = make_table(3, {**BUSY, "sim.horizon": 0.25,
+                           "dist.*.amplitude": [0.2, 0.6, 1.2],
+                           "control.every": [1, 2, 1], "rotor.omega_max": [np.inf, np.inf, 620.0]})
+    vals = laws.law_table(law, 3, {moved: [1.0, 1.3, 0.8]} if "k2" in moved else None)
+    res = laws.run_table(table, law, vals, trace_rows=range(3), paths=table_paths(table))
+    kernel = np.stack([res.traces[i] for i in range(3)])
+    ref = _traces_of(oracle.simulate(table, law=(numpy_law, vals, law.state, law.observer)))
+    err, where = _worst(kernel, ref)
+    # test_reference.py's bound for the built-in laws over a short run (measured
+    # here: 4e-15 and 1e-15; the third row's rotors clip, which freezes σ)
+    assert err < 1e-12, f"{name}: kernel and NumPy disagree, worst signal {where}: {err:.2e}"
+    # the comparison sees a 1 % change of one gain
+    k = law.columns().index(moved.replace("*", "roll"))
+    nudged = vals.copy()
+    nudged[:, k::len(law.params)] *= 1.01
+    off = _traces_of(oracle.simulate(table, law=(numpy_law, nudged, law.state, law.observer)))
+    assert _worst(kernel, off)[0] > 1e3 * max(err, 1e-15)
+
+
+# --------------------------------------------------------------------------
+# bad input: one line each, before any sample runs
+# --------------------------------------------------------------------------
+def _law_file(tmp_path, body, name="mylaw.py"):
+    f = tmp_path / name
+    f.write_text("import math\nfrom quadsmc.laws import law\n\n" + body)
+    return f
+
+
+GOOD_SIG = "ch, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z"
+
+
+def _one_line(excinfo, *words):
+    text = str(excinfo.value)
+    assert "\n" not in text, text
+    for w in words:
+        assert w in text, text
+    return text
+
+
+def test_a_missing_law_file_is_one_line(tmp_path):
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{tmp_path}/nope.py:my")
+    _one_line(e, "nope.py", "no such file")
+
+
+def test_a_law_file_that_raises_on_import_is_one_line(tmp_path):
+    f = _law_file(tmp_path, "x = 1 / 0\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:my")
+    _one_line(e, "raises on import", "ZeroDivisionError")
+
+
+def test_a_name_the_file_does_not_declare_is_one_line(tmp_path):
+    f = _law_file(tmp_path, f"@law('mine')\ndef mine({GOOD_SIG}):\n    return 0.0, 0.0, ()\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:other")
+    _one_line(e, "has no law other", "it declares mine")
+
+
+@pytest.mark.parametrize("decl, words", [
+    ("@law('w1')\ndef w1(ch, t, x1):\n    return 0.0, 0.0, ()\n", ["wrong signature", "15"]),
+    ("@law('w2', state=5)\ndef w2(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["state size 5 out of range"]),
+    ("@law('w3', state=-1)\ndef w3(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["state size -1 out of range"]),
+    ("@law('w4', params=[('k', 1.0), ('k', 2.0)])\ndef w4(" + GOOD_SIG + "):\n"
+     "    return 0.0, 0.0, ()\n", ["parameter k declared twice"]),
+    ("@law('w5', params=[('L', 1.0)])\ndef w5(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["clashes with the built-in parameter gain.roll.L"]),
+    ("@law('pid')\ndef w6(" + GOOD_SIG + "):\n    return 0.0, 0.0, ()\n",
+     ["the name of a built-in law"]),
+    ("@law('w7', params=[('k', -1.0, '-', 'pos')])\ndef w7(" + GOOD_SIG + "):\n"
+     "    return 0.0, 0.0, ()\n", ["breaks its rule"]),
+])
+def test_a_bad_declaration_is_one_line(tmp_path, decl, words):
+    f = _law_file(tmp_path, decl)
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:whatever")
+    _one_line(e, *words)
+
+
+def test_a_law_numba_cannot_compile_is_one_line_naming_it(tmp_path):
+    f = _law_file(tmp_path, f"@law('uncompilable')\ndef uncompilable({GOOD_SIG}):\n"
+                            "    return undefined_thing(x1), 0.0, ()\n")
+    table = make_table(2, {"sim.horizon": 0.01})
+    with pytest.raises(laws.LawError) as e:
+        laws.run_table(table, f"{f}:uncompilable")
+    text = _one_line(e, "law uncompilable", "numba cannot compile it", "undefined_thing")
+    assert "Failed in" not in text
+
+
+def test_a_law_returning_the_wrong_shape_is_one_line(tmp_path):
+    f = _law_file(tmp_path, f"@law('shape', state=1)\ndef shape({GOOD_SIG}):\n"
+                            "    return 0.0, 0.0, ()\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.run_table(make_table(1, {"sim.horizon": 0.01}), f"{f}:shape")
+    _one_line(e, "law shape", "returns", "tuple of its 1 state")
+
+
+def test_a_non_finite_u_ends_that_sample_as_diverged_and_the_study_goes_on():
+    here = __import__("pathlib").Path(__file__).parent
+    law = laws.resolve(f"{here / 'laws_for_tests.py'}:blows_up")
+    assert law.origin.startswith("file:") and len(law.source_hash) == 64
+    table = make_table(3, {"sim.horizon": 0.5})
+    vals = laws.law_table(law, 3, {"gain.*.t_bad": [0.2, 1e9, 0.3]})
+    res = laws.run_table(table, law, vals, trace_rows=[2], paths=table_paths(table))
+    assert [res.status(i).name for i in range(3)] == ["LAW_NONFINITE", "FINISHED",
+                                                      "LAW_NONFINITE"]
+    np.testing.assert_allclose(res.law_nonfinite[[0, 2]], [0.2, 0.3])
+    assert np.isnan(res.law_nonfinite[1])
+    np.testing.assert_allclose(res.metrics[[0, 2], L.M_T_DIV], [0.201, 0.301])
+    assert res.metrics[1, L.M_DIVERGED] == 0.0 and np.isfinite(res.metrics[1, L.M_CH + L.M_RMS_E])
+
+
+def test_law_by_module_name_and_unknown_name(monkeypatch):
+    monkeypatch.syspath_prepend(str(__import__("pathlib").Path(__file__).parent))
+    law = laws.resolve("laws_for_tests:blows_up")
+    assert law.name == "blows_up" and law.params[0].name == "t_bad"
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve("no_such_law_anywhere")
+    _one_line(e, "unknown", "super_twisting", "do_ntsmc")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve("no_such_module_xyz:law")
+    _one_line(e, "no such module")
+
+
+# --------------------------------------------------------------------------
+# the law everywhere: quadsmc.simulate, quadsmc.run, quadsweep simulate/params
+# --------------------------------------------------------------------------
+def test_simulate_and_run_take_a_law_and_record_it():
+    import pandas as pd
+
+    import quadsmc
+    over = {"sim.horizon": 0.5, "dist.roll.amplitude": 1.0, "gain.*.st_k1": 3.0}
+    traj = quadsmc.simulate(over, law="super_twisting", every=50)
+    rec = traj.frame.attrs["law"]
+    assert rec["name"] == "super_twisting" and rec["origin"] == "module:quadsmc.laws.examples"
+    assert len(rec["source_sha256"]) == 64 and rec["values"]["gain.yaw.st_k1"] == 3.0
+    table = make_table(2, {"sim.horizon": 0.5, "dist.roll.amplitude": 1.0})
+    vals = laws.law_table("super_twisting", 2, {"gain.*.st_k1": [3.0, 2.0]})
+    direct = laws.run_table(table, "super_twisting", vals, paths=table_paths(table)).metrics
+    assert traj.metrics["rms_e_roll"] == direct[0, L.METRIC_NAMES.index("rms_e_roll")]
+    df = quadsmc.run(pd.DataFrame({"gain.*.st_k1": [3.0, 2.0], "sim.horizon": 0.5,
+                                   "dist.roll.amplitude": 1.0}), law="super_twisting")
+    np.testing.assert_array_equal(df["rms_e_roll"].to_numpy(),
+                                  direct[:, L.METRIC_NAMES.index("rms_e_roll")])
+    assert df["gain.pitch.st_k1"].tolist() == [3.0, 2.0] and df.attrs["law"]["state"] == 1
+    assert df["t_law_nonfinite"].isna().all()
+    # a built-in law by name is control.kind
+    pid = quadsmc.simulate({"sim.horizon": 0.5}, law="pid", every=50)
+    same = quadsmc.simulate({"sim.horizon": 0.5, "control.kind": "pid"}, every=50)
+    np.testing.assert_array_equal(list(pid.metrics.values()), list(same.metrics.values()))
+
+
+def test_quadsweep_simulate_and_params_take_a_law(tmp_path):
+    import json
+
+    import pyarrow.parquet as pq
+    from conftest import one_line_refusal
+    from typer.testing import CliRunner
+
+    from quadsmc.cli import app
+    run = CliRunner()
+    r = run.invoke(app, ["params", "--law", "integral_smc", "is_c0"], catch_exceptions=False)
+    assert r.exit_code == 0 and "gain.alt.is_c0" in r.output and "law integral_smc" in r.output
+    out = tmp_path / "sim"
+    r = run.invoke(app, ["simulate", "--law", "integral_smc", "--set", "gain.*.is_L=3",
+                         "--set", "sim.horizon=0.5", "-o", str(out), "-q"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    meta = json.loads(pq.read_schema(out / "trajectory.parquet").metadata[b"quadsmc"])
+    assert meta["law"]["name"] == "integral_smc" and meta["law"]["values"]["gain.roll.is_L"] == 3.0
+    for args, words in (
+            (["--law", f"{tmp_path}/none.py:x"], "no such file"),
+            (["--law", "integral_smc", "--set", "gain.*.is_L=-1"], "gain.roll.is_L: must be > 0"),
+            (["--law", "nonesuch"], "law nonesuch: unknown")):
+        r = run.invoke(app, ["simulate", *args, "-o", str(tmp_path / "x")])
+        one_line_refusal(r, words)
+        assert not (tmp_path / "x").exists()
+
+
+# --------------------------------------------------------------------------
+# sweeps: amplitude --law, a sweep file naming its law file, the Dask backend
+# --------------------------------------------------------------------------
+def _sweep_direct(df, law, own):
+    """The metrics laws.run_table gives the rows of a sweep's result frame."""
+    amps = {f"dist.{ch}.amplitude": df[f"dist.{ch}.amplitude"].to_numpy() for ch in L.CHANNELS}
+    table = make_table(len(df), {**amps, "sim.horizon": float(df["sim.horizon"].iloc[0])})
+    return laws.run_table(table, law, laws.law_table(law, len(df), own),
+                          paths=table_paths(table)).metrics
+
+
+def test_a_sweep_runs_a_law_and_records_it(tmp_path):
+    import pyarrow.parquet as pq
+
+    import quadsmc.results.files as result_files
+    from quadsmc.study.builtin import amplitude
+    from quadsmc.study.sweep import sweep
+    d = amplitude(n=24, seed=3, base={"sim.horizon": 0.5, "gain.*.is_L": 3.0}, law="integral_smc")
+    df = sweep(d, chunk_size=10)
+    k = L.METRIC_NAMES.index("rms_e_roll")
+    np.testing.assert_array_equal(df["rms_e_roll"].to_numpy(),
+                                  _sweep_direct(df, "integral_smc", {"gain.*.is_L": 3.0})[:, k])
+    rec = d.to_dict()
+    assert rec["law"] == "integral_smc" and rec["base"]["gain.yaw.is_L"] == 3.0
+    assert len(rec["law_record"]["source_sha256"]) == 64
+    assert d.digest != amplitude(n=24, seed=3, base={"sim.horizon": 0.5}, law="integral_smc").digest
+    # the sweep file names its law file beside it; --set reaches the law's parameters
+    (tmp_path / "mine.py").write_text((__import__("pathlib").Path(__file__).parent
+                                       / "laws_for_tests.py").read_text())
+    (tmp_path / "s.toml").write_text(
+        'name = "s"\nn = 6\nlaw = "mine.py:blows_up"\n[base]\n"sim.horizon" = 0.3\n'
+        '[vary."dist.*.amplitude"]\ndist = "uniform"\nlow = 0.0\nhigh = 1.0\n')
+    from typer.testing import CliRunner
+
+    from quadsmc.cli import app
+    out = tmp_path / "s.parquet"
+    r = CliRunner().invoke(app, ["run", str(tmp_path / "s.toml"), "--set", "gain.*.t_bad=0.1",
+                                 "-o", str(out), "-q"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    got, meta = result_files.read_results(out)
+    assert got["diverged"].all() and np.allclose(got["t_diverged"], 0.101)
+    assert meta["sweep"]["law_record"]["name"] == "blows_up"
+    assert pq.read_schema(out).metadata is not None
+    from quadsmc.errors import ParameterError
+    from quadsmc.study.definition import SweepDef
+    from quadsmc.study.sampling import Uniform
+    with pytest.raises(ParameterError) as e:
+        SweepDef(name="v", n=4, law="integral_smc", vary=(("gain.*.is_L", Uniform(1.0, 2.0)),))
+    _one_line(e, "gain.*.is_L", "cannot be varied")
+
+
+def test_the_dask_backend_runs_a_law_on_its_workers(tmp_path):
+    """Tasks get the sweep's dict, law name included; the worker resolves the
+    law (a module it imports, or a law file at the same path) and compiles or
+    loads its drivers (a cluster of threads in this process, test_dask.py's
+    fast form)."""
+    distributed = pytest.importorskip("distributed")
+    from typer.testing import CliRunner
+
+    import quadsmc.results.files as result_files
+    from quadsmc.cli import app
+    from quadsmc.study.builtin import amplitude
+    from quadsmc.study.sweep import sweep
+    local = sweep(amplitude(n=20, seed=4, base={"sim.horizon": 0.3}, law="super_twisting"),
+                  chunk_size=10)
+    out = tmp_path / "d.parquet"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster):
+        r = CliRunner().invoke(app, ["amplitude", "--law", "super_twisting", "--n", "20",
+                                     "--seed", "4", "--set", "sim.horizon=0.3", "--backend",
+                                     "dask", "--scheduler", cluster.scheduler_address,
+                                     "--chunk-size", "10", "--quiet", "--out", str(out)],
+                               catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    import pandas as pd
+    df, meta = result_files.read_results(out)
+    pd.testing.assert_frame_equal(df, local)
+    assert meta["sweep"]["law"] == "super_twisting"
+
+
+# --------------------------------------------------------------------------
+# compiled once per law: the cache follows the law's source
+# --------------------------------------------------------------------------
+_PD = ('@law("pd_cache", params=[("kp_c", 16.0, "-", "pos", "")])\n'
+       f"def pd_cache({GOOD_SIG}):\n"
+       "    return -(a + 8.0 * (x2 + dhat - rd) + p[0] * (x1 - r)) / b, x1 - r, ()\n")
+
+
+def test_the_same_law_file_finds_the_same_drivers_and_an_edited_one_new_ones(tmp_path):
+    from quadsmc.laws.build import module_path
+    one = laws.resolve(f"{_law_file(tmp_path, _PD, 'one.py')}:pd_cache")
+    (tmp_path / "b").mkdir()
+    two = laws.resolve(f"{_law_file(tmp_path / 'b', _PD, 'one.py')}:pd_cache")
+    edited = laws.resolve(f"{_law_file(tmp_path, _PD.replace('8.0', '9.0'), 'two.py')}:pd_cache")
+    assert one.origin != two.origin and one.source_hash == two.source_hash
+    assert module_path(one)[0] == module_path(two)[0]
+    assert edited.source_hash != one.source_hash
+    assert module_path(edited)[0] != module_path(one)[0]
+
+
+_CACHE_RUN = """
+import sys
+from quadsmc import laws
+from quadsmc.scenario.params import make_table
+from quadsmc.laws.build import drivers
+law = laws.resolve(sys.argv[1])
+laws.run_table(make_table(2, {"sim.horizon": 0.01}), law)
+d = drivers(law)
+print(sum(d._phase.stats.cache_hits.values()), sum(d._phase.stats.cache_misses.values()))
+"""
+
+
+@pytest.mark.slow
+def test_an_unchanged_law_loads_from_the_cache_and_an_edited_one_compiles(tmp_path):
+    """Real processes with an empty law cache: the first compiles the law's
+    drivers, the second loads them, an edit of the file compiles again."""
+    import os
+    import subprocess
+    import sys
+    f = _law_file(tmp_path, _PD, "cached.py")
+    env = {**os.environ, "QUADSMC_LAW_CACHE": str(tmp_path / "cache")}
+    env.pop("QUADSMC_OPTION_LOOPS", None)
+
+    def run():
+        p = subprocess.run([sys.executable, "-c", _CACHE_RUN, f"{f}:pd_cache"], env=env,
+                           capture_output=True, text=True, check=True)
+        return tuple(int(x) for x in p.stdout.split()[-2:])
+    assert run() == (0, 1)        # compiled
+    assert run() == (1, 0)        # loaded
+    f.write_text(f.read_text().replace("8.0", "9.0"))
+    assert run() == (0, 1)        # the edit compiles once more
+    assert run() == (1, 0)
+
+
+def test_a_shipped_law_name_is_taken(tmp_path):
+    f = _law_file(tmp_path, f"@law('super_twisting')\ndef st({GOOD_SIG}):\n    return 0.0, 0.0, ()\n")
+    with pytest.raises(laws.LawError) as e:
+        laws.resolve(f"{f}:st")
+    _one_line(e, "super_twisting", "shipped")
+
+
+@pytest.mark.parametrize("kind, twin, extra", [
+    ("ntsmc_no_observer", "ntsmc_no_observer_twin", {}),
+    ("linear_smc", "linear_smc_twin", {}),
+    ("pid", "pid_twin", {"rotor.omega_max": 640.0, "control.every": 2}),
+])
+def test_the_other_builtin_laws_through_the_interface_are_bit_identical(kind, twin, extra):
+    """The interface says what every built-in law says: each written as a
+    law (quadsmc/laws/twins.py) gives its control.kind's metrics bit for bit
+    (PID with clipping rotors, so that its anti-windup freeze runs)."""
+    table = make_table(16, {"dist.*.amplitude": np.linspace(0.0, 4.0, 16), "sim.horizon": 2.0,
+                            **extra})
+    builtin = table.copy()
+    builtin[:, L.GLOBAL_PARAMS.index("control.kind")] = L.CONTROLLERS.index(kind)
+    want = run_table(builtin, paths=SESSION_PATHS).metrics
+    got = laws.run_table(table, f"quadsmc.laws.twins:{twin}", trace_rows=[5],
+                         paths=table_paths(table)).metrics
+    if kind == "pid":
+        assert want[:, L.M_SAT].max() > 0      # the freeze is exercised
+    np.testing.assert_array_equal(got, want)
