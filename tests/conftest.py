@@ -107,7 +107,7 @@ def quick_save(fig, path, fmt=("png",)):
 
     from quadsmc.figures import plots
     from quadsmc.files import owned
-    plots._plt().close(fig)
+    plots.release(fig)
     out = []
     for f in fmt:
         p = Path(f"{path}.{f}")
@@ -182,7 +182,7 @@ def figures(request, monkeypatch):
                 p = Path(f"{path}.{f}")
                 plots.check_figure_target(p)
                 out.append(owned.write_text_with_token(p, lambda token: token))
-            plots._plt().close(fig)
+            plots.release(fig)
         log.paths.extend(where_it_lands(p) for p in out)
         return out
     monkeypatch.setattr(plots, "_save", save)

@@ -495,18 +495,18 @@ def test_trajectory_plot_into_the_current_directory_and_not_into_a_file(tmp_path
     from quadsmc.figures import paths as path_plots
     from quadsmc.figures import plots
 
-    def one_figure(frame, *a):            # the drawing is another test's; the place is this one's
+    def one_figure(frame, refs, out_dir, *a, **k):   # the drawing is another test's; the place is this one's
         fig = matplotlib.figure.Figure(figsize=(1, 1))
-        return plots.save_figure(fig, a[-1] / "overview")
+        return plots.save_figure(fig, out_dir / "overview")
     monkeypatch.setattr(plots, "trajectory_figures", one_figure)
-    monkeypatch.setattr(path_plots, "tracking_figures", lambda frame, out: [])
+    monkeypatch.setattr(path_plots, "tracking_figures", lambda frame, out, *a, **k: [])
     traj = quadsmc.simulate({"sim.horizon": 0.05})
     monkeypatch.chdir(tmp_path)
-    written = traj.plot(".")
+    written = traj.save_figures(".")
     assert [p.name for p in written] == ["overview.png"] and written[0].parent == tmp_path
     (tmp_path / "afile").write_text("x")
     with pytest.raises(UserError, match="exists and is not a directory"):
-        traj.plot("afile")
+        traj.save_figures("afile")
 
 
 def test_report_out_replaces_only_a_report(tmp_path, quick_figures):

@@ -2,6 +2,7 @@
 frame.attrs, .plot() for the standard figures, .to_xarray() (xarray is in the
 test extra, so this runs) and a clear ImportError without xarray."""
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -45,12 +46,13 @@ def test_plot_never_replaces_figures_unless_told(traj, tmp_path, monkeypatch):
     png = b"\x89PNG" + bytes(2000)
 
     def stand_in(*names):
-        def draw(frame, *a):
+        def draw(frame, *a, **k):
+            where = next(x for x in a if isinstance(x, Path))     # the directory drawn into
             out = []
             for n in names:      # as save_figure writes: atomically, with a write token
-                with owned.OwnedWrite(a[-1] / n) as w:
+                with owned.OwnedWrite(where / n) as w:
                     w.fh.write(png + w.token.encode())
-                out.append(a[-1] / n)
+                out.append(where / n)
             return out
         return draw
     monkeypatch.setattr(plots, "trajectory_figures", stand_in("fig04_roll_output.png",
@@ -58,25 +60,25 @@ def test_plot_never_replaces_figures_unless_told(traj, tmp_path, monkeypatch):
     monkeypatch.setattr(path_plots, "tracking_figures", stand_in("path3d.png",
                                                                  "tracking_error.png"))
     out = tmp_path / "figs"
-    written = traj.plot(out)
+    written = traj.save_figures(out)
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(p.name for p in written) and len(names) == 5
     before = {p: p.stat().st_mtime_ns for p in written}
     with pytest.raises(UserError, match="exists; pass overwrite=True"):
-        traj.plot(out)
+        traj.save_figures(out)
     assert {p: p.stat().st_mtime_ns for p in written} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]     # no temporary left
-    assert len(traj.plot(out, overwrite=True)) == len(written)       # its own: replaced
+    assert len(traj.save_figures(out, overwrite=True)) == len(written)       # its own: replaced
     (out / "overview.png").write_bytes(b"old")     # now the user's: never replaced
     with pytest.raises(UserError, match="overview.png: exists and carries no quadsmc write record"):
-        traj.plot(out, overwrite=True)
+        traj.save_figures(out, overwrite=True)
     assert (out / "overview.png").read_bytes() == b"old"
 
 
 @pytest.mark.slow
 def test_plot_writes_the_standard_figures_and_never_replaces_them(traj, tmp_path):
     out = tmp_path / "figs"
-    written = traj.plot(out)
+    written = traj.save_figures(out)
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(p.name for p in written)
     # figures 4-15, the overview, the sliding variables, the path and the tracking errors
@@ -85,9 +87,9 @@ def test_plot_writes_the_standard_figures_and_never_replaces_them(traj, tmp_path
     assert all(p.stat().st_size > 1000 and p.read_bytes()[:4] == b"\x89PNG" for p in written)
     before = {p: p.stat().st_mtime_ns for p in written}
     with pytest.raises(UserError, match="exists; pass overwrite=True"):
-        traj.plot(out)
+        traj.save_figures(out)
     assert {p: p.stat().st_mtime_ns for p in written} == before
-    assert len(traj.plot(out, overwrite=True)) == len(written)
+    assert len(traj.save_figures(out, overwrite=True)) == len(written)
 
 
 def test_to_xarray_carries_signals_units_and_metrics(traj):

@@ -187,14 +187,76 @@ class Trajectory:
         return (f"Trajectory({self.status.message}; {len(self.frame)} points, {span}; "
                 f"overrides: {over or 'none (the paper scenario)'})")
 
-    def plot(self, out_dir, *, overwrite: bool = False) -> list:
-        """Write the standard figures into ``out_dir`` (made if missing) and
-        return their paths: the paper's figures 4-15 (one PNG each),
-        ``overview.png``, ``sliding.png``, and the tracking figures
-        ``path3d.png`` and ``tracking_error.png``. An existing figure there is
-        replaced only with ``overwrite`` and only if quadsmc wrote it (its
-        write record still matches); otherwise nothing is written and a
-        UserError names it."""
+    @property
+    def t_diverged(self) -> float | None:
+        """When the run diverged [s], or None if it ran to the horizon."""
+        if self.status is not Status.DIVERGED:
+            return None
+        t = float(self.metrics.get("t_diverged", float("nan")))
+        return t if t == t else None
+
+    def _figure_makers(self) -> dict:
+        """{figure name: draw(ax=None) -> Figure}, in the order the files are listed."""
+        from quadsmc.figures import paths as path_figures
+        from quadsmc.figures import plots
+        refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
+        f, td = self.frame, self.t_diverged
+
+        def panel(draw, *args):
+            return lambda ax=None: draw(f, *args, ax=ax, t_diverged=td)
+
+        def whole(draw, *args):
+            def make(ax=None):
+                if ax is not None:
+                    raise TypeError(f"{draw.__name__} draws several panels; it takes no ax=")
+                return draw(f, *args, t_diverged=td)
+            return make
+        makers = {}
+        for ch in L.CHANNELS:
+            out_no, in_no, dist_no = plots.PAPER_FIGURES[ch]
+            makers[f"fig{out_no:02d}_{ch}_output"] = panel(plots.output_figure, ch, refs[ch])
+            makers[f"fig{in_no:02d}_{ch}_input"] = panel(plots.input_figure, ch, refs[ch])
+            makers[f"fig{dist_no:02d}_{ch}_disturbance"] = whole(plots.disturbance_figure, ch,
+                                                                  refs[ch])
+        makers["sliding"] = whole(plots.sliding_figure, refs)
+        makers["overview"] = whole(plots.overview_figure, refs)
+        makers["path3d"] = lambda ax=None: path_figures.path3d_figure(f, ax=ax)
+        makers["tracking_error"] = whole(path_figures.tracking_error_figure)
+        return makers
+
+    def plot(self, which: str | None = None, *, ax=None):
+        """The standard figures, drawn and returned, never written.
+
+        With no ``which``: every figure as :class:`~quadsmc.figures.plots.Figures`
+        (``{name: matplotlib.figure.Figure}``, shown inline in a notebook):
+        the paper's figures 4-15 (``fig04_roll_output``, ...), ``sliding``,
+        ``overview``, ``path3d`` and ``tracking_error``. With ``which`` (one of
+        those names): that figure alone; ``ax=`` draws a one-panel figure
+        (the outputs, the inputs, ``path3d``) into the caller's axes. A run
+        that diverged has the time marked on every panel. Matplotlib's
+        backend and settings are left as they are; :meth:`save_figures`
+        writes the files.
+        """
+        from quadsmc.figures.plots import Figures
+        makers = self._figure_makers()
+        if which is None:
+            if ax is not None:
+                raise TypeError("plot: ax= draws one figure; name it, e.g. plot('overview')")
+            return Figures({name: make() for name, make in makers.items()})
+        if which not in makers:
+            from quadsmc.errors import UserError
+            hint = (" (to write the figures into a directory: save_figures(out_dir))"
+                    if any(c in str(which) for c in "/\\.") else "")
+            raise UserError(f"plot: {which!r} is not a figure of a trajectory; the figures are "
+                            f"{', '.join(makers)}{hint}")
+        return makers[which](ax=ax)
+
+    def save_figures(self, out_dir, *, overwrite: bool = False, fmt=("png",)) -> list:
+        """Write the figures of :meth:`plot` into ``out_dir`` (made if missing),
+        one file per figure and format (``png``, ``svg``), and return their paths.
+        An existing figure there is replaced only with ``overwrite`` and only
+        if quadsmc wrote it (its write record still matches); otherwise
+        nothing is written and a UserError names it."""
         from pathlib import Path
 
         from quadsmc.errors import UserError
@@ -209,7 +271,7 @@ class Trajectory:
         with OutputLock(out_dir, option="plot") as lock:
             tmp = temp_dir(out_dir, lock)
             try:
-                names = sorted(p.name for p in self.draw_figures(tmp))
+                names = sorted(p.name for p in self.draw_figures(tmp, fmt))
                 for n in names:
                     target = out_dir / n
                     if os.path.lexists(target):
@@ -228,17 +290,18 @@ class Trajectory:
                 shutil.rmtree(tmp, ignore_errors=True)
                 lock.register(tmp, False)
 
-    def draw_figures(self, out_dir) -> list:
-        """Draw the figures :meth:`plot` writes straight into the directory
-        ``out_dir`` (a new one of the caller's) and return their paths."""
+    def draw_figures(self, out_dir, fmt=("png",)) -> list:
+        """Draw the figures :meth:`save_figures` writes straight into the
+        directory ``out_dir`` (a new one of the caller's) and return their paths."""
         from pathlib import Path
 
-        from quadsmc.core import layout as L
         from quadsmc.figures.paths import tracking_figures
         from quadsmc.figures.plots import trajectory_figures
         out_dir = Path(out_dir)
         refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
-        return trajectory_figures(self.frame, refs, out_dir) + tracking_figures(self.frame, out_dir)
+        td = self.t_diverged
+        return (trajectory_figures(self.frame, refs, out_dir, fmt, t_diverged=td)
+                + tracking_figures(self.frame, out_dir, fmt, t_diverged=td))
 
     def to_xarray(self):
         """The trajectory as an ``xarray.Dataset`` over the dimension ``t``: one

@@ -23,19 +23,31 @@ def tracking_errors(frame) -> dict[str, np.ndarray]:
     return err
 
 
-def tracking_figures(frame, out_dir: Path) -> list[Path]:
-    """``path3d.png`` (flown against reference, x–y–z) and
-    ``tracking_error.png`` (e per channel; |p − p_r| on a log scale)."""
-    from quadsmc.figures.plots import _plt, _save
-    from quadsmc.results.columns import unit_of
+def tracking_figures(frame, out_dir: Path, fmt=("png",), t_diverged=None) -> list[Path]:
+    """Write :func:`tracking_figure_set` into ``out_dir``."""
+    return tracking_figure_set(frame, t_diverged=t_diverged).save(f"{Path(out_dir)}/", fmt)
 
-    plt = _plt()
-    out_dir = Path(out_dir)
-    fig = plt.figure(figsize=(6.5, 5.5), constrained_layout=True)
-    ax = fig.add_subplot(projection="3d")
+
+def tracking_figure_set(frame, *, t_diverged=None):
+    """``path3d`` (:func:`path3d_figure`) and ``tracking_error``
+    (:func:`tracking_error_figure`) as :class:`~quadsmc.figures.plots.Figures`."""
+    from quadsmc.figures.plots import Figures
+    return Figures(path3d=path3d_figure(frame),
+                   tracking_error=tracking_error_figure(frame, t_diverged=t_diverged))
+
+
+def path3d_figure(frame, *, ax=None):
+    """The path flown against its reference, x–y–z. One panel: ``ax=`` (a 3-D
+    axes, ``projection="3d"``) draws into it."""
+    from quadsmc.figures.plots import new_figure
+    if ax is None:
+        fig = new_figure((6.5, 5.5))
+        ax = fig.add_subplot(projection="3d")
+    else:
+        fig = ax.figure.figure
     ax.plot(frame["r_x"], frame["r_y"], frame["r_alt"], color="0.4", ls="--", lw=1.2,
             label="reference")
-    ax.plot(frame["x"], frame["y"], frame["z"], color="#1f77b4", lw=1.2, label="flown")
+    ax.plot(frame["x"], frame["y"], frame["z"], color="#0072B2", lw=1.2, label="flown")
     ax.scatter([frame["x"].iloc[0]], [frame["y"].iloc[0]], [frame["z"].iloc[0]], color="k", s=12,
                label="start")
     ax.set_xlabel("x [m]")
@@ -43,11 +55,17 @@ def tracking_figures(frame, out_dir: Path) -> list[Path]:
     ax.set_zlabel("z [m]")
     ax.legend(loc="upper left")
     ax.set_title("path: flown against reference")
-    written = _save(fig, out_dir / "path3d", ("png",))
+    return fig
 
+
+def tracking_error_figure(frame, *, t_diverged=None):
+    """e = x − r per channel, and |p − p_r| on a log scale."""
+    from quadsmc.figures.plots import _mark_divergence, new_figure
+    from quadsmc.results.columns import unit_of
     err = tracking_errors(frame)
     t = frame["t"].to_numpy()
-    fig, axes = plt.subplots(5, 1, figsize=(7, 10), sharex=True, constrained_layout=True)
+    fig = new_figure((7, 10))
+    axes = fig.subplots(5, 1, sharex=True)
     for ax, ch in zip(axes, L.CHANNELS):
         ax.plot(t, err[ch], lw=0.9)
         ax.set_ylabel(f"e {ch} [{unit_of('r_' + ch)}]")
@@ -58,5 +76,5 @@ def tracking_figures(frame, out_dir: Path) -> list[Path]:
     axes[-1].set_xlabel("t [s]")
     axes[-1].grid(alpha=0.3, which="both")
     axes[0].set_title("tracking error e = x − r per channel, and the 3-D position error")
-    written += _save(fig, out_dir / "tracking_error", ("png",))
-    return written
+    _mark_divergence(list(axes), t_diverged)
+    return fig

@@ -1,5 +1,13 @@
 """Matplotlib figures: the paper's per-channel trios for one run, and the
-robustness figures of a sweep. Uses the non-interactive Agg backend.
+robustness figures of a sweep.
+
+Every drawing function returns a :class:`matplotlib.figure.Figure` made
+without pyplot, so that matplotlib's backend and rcParams are never touched
+(a notebook's inline backend keeps working after a quadsmc figure); the ones
+that draw one panel take ``ax=`` to draw into the caller's axes instead.
+Writing files is a separate step: :func:`save_figure`, the one saver, with
+its overwrite rule. :class:`Figures` is a named set of figures that a
+notebook shows inline.
 
 Colours come from viridis (colour-blind safe, readable in grey); every axis
 of a sweep figure names its column and the unit stored in the file; every
@@ -30,11 +38,61 @@ CMAP = "viridis"
 ENVELOPE_WINDOWS = 400
 
 
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+def new_figure(figsize=(6.4, 4.8), layout: str | None = "constrained"):
+    """A Figure that belongs to no pyplot state and needs no backend (it is
+    rendered by Agg, or the SVG writer, when it is saved or shown)."""
+    from matplotlib.figure import Figure
+    return Figure(figsize=figsize, layout=layout)
+
+
+def _panel(ax, figsize):
+    """(figure, axes) to draw one panel on: the caller's ``ax`` and its root
+    figure, or a new figure of ``figsize`` with one axes."""
+    if ax is not None:
+        return ax.figure.figure, ax       # a SubFigure's .figure is its root Figure
+    fig = new_figure(figsize)
+    return fig, fig.add_subplot()
+
+
+def release(fig) -> None:
+    """Forget ``fig`` in pyplot if pyplot manages it (a figure the caller made
+    with ``plt.figure``); a figure of :func:`new_figure` needs nothing."""
+    import sys
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None and getattr(fig, "number", None) in plt.get_fignums():
+        plt.close(fig)
+
+
+class Figures(dict):
+    """Named figures, ``{name: matplotlib.figure.Figure}``: shown inline in a
+    notebook (each as a PNG under its name), written with :meth:`save`."""
+
+    def __repr__(self) -> str:
+        return f"Figures({len(self)}: {', '.join(self)})"
+
+    def _repr_html_(self) -> str:
+        import base64
+        import html
+        import io
+        parts = []
+        for name, fig in self.items():
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=80)
+            data = base64.b64encode(buf.getvalue()).decode()
+            parts.append(f"<figure style='margin:0 0 1em 0'><img alt='{html.escape(name)}' "
+                         f"src='data:image/png;base64,{data}'><figcaption><code>"
+                         f"{html.escape(name)}</code></figcaption></figure>")
+        return "<div class='quadsmc-figures'>" + "".join(parts) + "</div>"
+
+    def save(self, prefix, fmt=("png",), dpi: int | None = None) -> list[Path]:
+        """Write each figure as ``<prefix><name>.<f>`` through :func:`save_figure`
+        (its overwrite rule: only a file quadsmc wrote is replaced); the paths."""
+        out = []
+        for name, fig in self.items():
+            kw = {} if dpi is None else {"dpi": dpi}
+            out += _save(fig, Path(f"{prefix}{name}"), fmt, **kw) if kw else \
+                _save(fig, Path(f"{prefix}{name}"), fmt)
+        return out
 
 
 def colors(k: int):
@@ -121,50 +179,108 @@ def _finish(ax):
     ax.grid(alpha=0.3)
 
 
-def trajectory_figures(frame, refs: dict[str, float], out_dir: Path) -> list[Path]:
-    """The paper's figures 4–15 (one PNG each), ``sliding.png`` (the sliding
-    variable of each channel) and ``overview.png`` (4 × 4: output, control
-    input, |d − d̂| on a log scale, s).
+def _mark_divergence(axes, t_diverged) -> None:
+    """A red vertical line at the time the run diverged, on every axes."""
+    if t_diverged is None or not np.isfinite(t_diverged):
+        return
+    for ax in axes:
+        ax.axvline(t_diverged, color="#D55E00", lw=1.0, ls=":", zorder=5)
+    first = axes[0]
+    first.annotate(f"diverged, t = {t_diverged:.3g} s", xy=(t_diverged, 1.0),
+                   xycoords=("data", "axes fraction"), xytext=(-4, -4),
+                   textcoords="offset points", ha="right", va="top", fontsize=7,
+                   color="#D55E00")
 
-    Control inputs are drawn as their min–max envelope over short windows (the
-    sign law chatters at the control rate) with an inset of the raw signal;
-    the disturbance figures show d and d̂ over |d − d̂| on a log scale."""
-    plt = _plt()
-    out_dir = Path(out_dir)
-    written = []
-    for ch in L.CHANNELS:
-        for fig_no, what, title in zip(PAPER_FIGURES[ch], ("output", "input", "disturbance"),
-                                       ("output", "control input", "disturbance estimate")):
-            if what == "disturbance":
-                fig, (ax, ax2) = plt.subplots(2, 1, figsize=(6, 4.6), sharex=True,
-                                              constrained_layout=True)
-                _disturbance_panel(ax, frame, ch, refs[ch])
-                _dtilde_panel(ax2, frame, ch, refs[ch])
-                ax.grid(alpha=0.3)
-                _finish(ax2)
-            else:
-                fig, ax = plt.subplots(figsize=(6, 3.2), constrained_layout=True)
-                (_output_panel if what == "output" else _input_panel)(ax, frame, ch, refs[ch])
-                _finish(ax)
-            ax.set_title(f"Fig. {fig_no}: {ch} {title}")
-            written += save_figure(fig, out_dir / f"fig{fig_no:02d}_{ch}_{what}")
-    fig, axes = plt.subplots(4, 1, figsize=(7, 8), sharex=True, constrained_layout=True)
+
+def output_figure(frame, ch: str, ref: float, *, ax=None, t_diverged=None):
+    """The paper's output figure of channel ``ch`` (figs. 4, 7, 10, 13): the
+    output against its reference. One panel: ``ax=`` draws into it."""
+    fig, ax = _panel(ax, (6, 3.2))
+    _output_panel(ax, frame, ch, ref)
+    _finish(ax)
+    _mark_divergence([ax], t_diverged)
+    ax.set_title(f"Fig. {PAPER_FIGURES[ch][0]}: {ch} output")
+    return fig
+
+
+def input_figure(frame, ch: str, ref: float = 0.0, *, ax=None, t_diverged=None):
+    """The paper's control-input figure of ``ch`` (figs. 5, 8, 11, 14): the
+    min–max envelope over short windows, the window mean and an inset of the
+    raw signal. One panel: ``ax=`` draws into it."""
+    fig, ax = _panel(ax, (6, 3.2))
+    _input_panel(ax, frame, ch, ref)
+    _finish(ax)
+    _mark_divergence([ax], t_diverged)
+    ax.set_title(f"Fig. {PAPER_FIGURES[ch][1]}: {ch} control input")
+    return fig
+
+
+def disturbance_figure(frame, ch: str, ref: float = 0.0, *, t_diverged=None):
+    """The paper's disturbance figure of ``ch`` (figs. 6, 9, 12, 15): d and d̂
+    above, |d − d̂| on a log scale below."""
+    fig = new_figure((6, 4.6))
+    ax, ax2 = fig.subplots(2, 1, sharex=True)
+    _disturbance_panel(ax, frame, ch, ref)
+    _dtilde_panel(ax2, frame, ch, ref)
+    ax.grid(alpha=0.3)
+    _finish(ax2)
+    _mark_divergence([ax, ax2], t_diverged)
+    ax.set_title(f"Fig. {PAPER_FIGURES[ch][2]}: {ch} disturbance estimate")
+    return fig
+
+
+def sliding_figure(frame, refs=None, *, t_diverged=None):
+    """The sliding variable s of each channel, one panel a channel."""
+    fig = new_figure((7, 8))
+    axes = fig.subplots(4, 1, sharex=True)
     for ax, ch in zip(axes, L.CHANNELS):
-        _sliding_panel(ax, frame, ch, refs[ch])
+        _sliding_panel(ax, frame, ch, 0.0)
         ax.grid(alpha=0.3)
     _finish(axes[-1])
+    _mark_divergence(list(axes), t_diverged)
     fig.suptitle("sliding variable s per channel")
-    written += save_figure(fig, out_dir / "sliding")
+    return fig
+
+
+def overview_figure(frame, refs: dict[str, float], *, t_diverged=None):
+    """4 × 4 panels: output, control input (envelope), |d − d̂| and s per channel."""
     panels = (_output_panel, _input_panel, _dtilde_panel, _sliding_panel)
-    fig, axes = plt.subplots(4, 4, figsize=(17, 11), constrained_layout=True)
+    fig = new_figure((17, 11))
+    axes = fig.subplots(4, 4)
     for i, ch in enumerate(L.CHANNELS):
         for ax, panel in zip(axes[i], panels):
             panel(ax, frame, ch, refs[ch])
             _finish(ax)
+    _mark_divergence(list(axes.flat), t_diverged)
     fig.suptitle("quadsmc: output, control input (envelope), observer error |d − d̂| "
                  "and sliding variable per channel")
-    written += save_figure(fig, out_dir / "overview", dpi=90)
-    return written
+    return fig
+
+
+def trajectory_figure_set(frame, refs: dict[str, float], *, t_diverged=None) -> Figures:
+    """The paper's figures 4–15, ``sliding`` and ``overview`` as :class:`Figures`
+    named as their files (``fig04_roll_output``, ...); none is rendered yet.
+    ``t_diverged`` (s): marked on every panel when the run diverged."""
+    figs = Figures()
+    draw = {"output": output_figure, "input": input_figure, "disturbance": disturbance_figure}
+    for ch in L.CHANNELS:
+        for fig_no, what in zip(PAPER_FIGURES[ch], ("output", "input", "disturbance")):
+            figs[f"fig{fig_no:02d}_{ch}_{what}"] = draw[what](frame, ch, refs[ch],
+                                                              t_diverged=t_diverged)
+    figs["sliding"] = sliding_figure(frame, t_diverged=t_diverged)
+    figs["overview"] = overview_figure(frame, refs, t_diverged=t_diverged)
+    return figs
+
+
+def trajectory_figures(frame, refs: dict[str, float], out_dir: Path, fmt=("png",),
+                       t_diverged=None) -> list[Path]:
+    """Write :func:`trajectory_figure_set` into ``out_dir`` (one file a figure
+    and format, ``overview`` at a lower resolution, it is large)."""
+    figs = trajectory_figure_set(frame, refs, t_diverged=t_diverged)
+    overview = Figures(overview=figs.pop("overview"))
+    out_dir = Path(out_dir)
+    written = figs.save(f"{out_dir}/", fmt)
+    return written + save_figure(overview["overview"], out_dir / "overview", fmt, dpi=90)
 
 
 # ---------------------------------------------------------------------------
@@ -209,13 +325,17 @@ def _split_title(split):
 
 
 def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("png",),
-                    split: list[str] | None = None):
+                    split: list[str] | None = None) -> list[Path]:
+    """Write :func:`metric_figure` as ``path.<f>`` for each format."""
+    return _save(metric_figure(df, param, metric, bins, split=split), path, fmt)
+
+
+def metric_figure(df, param: str, metric: str, bins: int = 10, split: list[str] | None = None):
     """Above: the median and the 5–95 % band of ``metric`` per group of
     ``param`` (label, grid value or equal-width bin). Below: the success rate
     per group with its 95 % Wilson interval. One line per label of every
     categorical column that varies (``split``; default: all of them)."""
     from quadsmc.results.summary import binomial_interval, label_of, levels_of, split_columns
-    plt = _plt()
     split = split_columns(df, exclude=[param]) if split is None else split
     codes, kind, labels, lo, hi = levels_of(df, param, bins, option="--x")
     centers, _, ticklabels = _positions(kind, labels, lo, hi)
@@ -223,8 +343,8 @@ def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("pn
     ok = df["success"].to_numpy(bool)
     ser = series(df, split)
     cols = colors(len(ser))
-    fig, (ax, axr) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True,
-                                  height_ratios=(3, 2))
+    fig = new_figure((8, 6))
+    ax, axr = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     width = 0.6 / max(len(ser), 1) if ticklabels is not None else 0.0
     for j, ((name, sel), c) in enumerate(zip(ser, cols)):
         med, q5, q95, rate, n, k = (np.full(len(centers), np.nan) for _ in range(6))
@@ -262,7 +382,7 @@ def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("pn
         a.legend(fontsize=7, loc="best")
     ax.set_title(_wrap(f"{metric} against {param}" + (f" ({_split_title(split)})" if split
                                                        else ""), 80), fontsize=9)
-    return _save(fig, path, fmt)
+    return fig
 
 
 def _rate_grid(codes_x, codes_y, nx, ny, ok):
@@ -277,13 +397,18 @@ def _rate_grid(codes_x, codes_y, nx, ny, ok):
 
 
 def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",),
-                split: list[str] | None = None, note: str = ""):
+                split: list[str] | None = None, note: str = "") -> list[Path]:
+    """Write :func:`success_map_figure` as ``path.<f>`` for each format."""
+    return _save(success_map_figure(df, px, py, bins, split=split, note=note), path, fmt)
+
+
+def success_map_figure(df, px: str, py: str, bins: int = 10, split: list[str] | None = None,
+                       note: str = ""):
     """Success rate over two parameters (bins × bins cells, or one cell per
     label or grid value), with the width of each cell's 95 % Wilson interval
     below it; one column of panels per label of every categorical column that
     varies (``split``)."""
     from quadsmc.results.summary import binomial_interval, label_of, levels_of, split_columns
-    plt = _plt()
     split = split_columns(df, exclude=[px, py]) if split is None else split
     cx_, kx, lx, lox, hix = levels_of(df, px, bins, option="--x")
     cy_, ky, ly, loy, hiy = levels_of(df, py, bins, option="--y")
@@ -291,8 +416,8 @@ def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",),
     cy, ey, ty = _positions(ky, ly, loy, hiy)
     ok = df["success"].to_numpy(float)
     ser = series(df, split)
-    fig, axes = plt.subplots(2, len(ser), figsize=(4.6 * len(ser) + 1.2, 8.2),
-                             constrained_layout=True, squeeze=False)
+    fig = new_figure((4.6 * len(ser) + 1.2, 8.2))
+    axes = fig.subplots(2, len(ser), squeeze=False)
     for j, (name, sel) in enumerate(ser):
         rate, good, tot = _rate_grid(np.where(sel, cx_, -1), np.where(sel, cy_, -1),
                                      len(cx), len(cy), ok)
@@ -312,16 +437,20 @@ def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",),
     width = int(fig.get_figwidth() * 10)       # characters that fit at this font size
     fig.suptitle(_wrap(f"success rate over {px} × {py}" + (f"; {note}" if note else ""), width),
                  fontsize=10)
-    return _save(fig, path, fmt)
+    return fig
 
 
-def ranking_figure(ranking, path: Path, fmt=("png",)):
+def ranking_figure(ranking, path: Path, fmt=("png",)) -> list[Path]:
+    """Write :func:`ranking_chart` as ``path.<f>`` for each format."""
+    return _save(ranking_chart(ranking), path, fmt)
+
+
+def ranking_chart(ranking, *, ax=None):
     """The varied parameters ranked by how much they explain success
     (:func:`quadsmc.results.summary.rank_drivers`): mutual information per bar, the
     spread of the group success rates written beside it."""
-    plt = _plt()
     k = len(ranking)
-    fig, ax = plt.subplots(figsize=(8, 1.2 + 0.45 * k), constrained_layout=True)
+    fig, ax = _panel(ax, (8, 1.2 + 0.45 * k))
     names = [r.parameter + (f" (= {r.same_as})" if r.same_as else "")
              for r in ranking.itertuples()]
     mi = ranking["mutual_information"].to_numpy(float)
@@ -337,15 +466,20 @@ def ranking_figure(ranking, path: Path, fmt=("png",)):
     ax.set_xlim(0, max(mi.max() if k else 0.0, 1e-3) * 1.6)
     ax.set_title("what explains success: varied parameters ranked", fontsize=9)
     ax.grid(alpha=0.3, axis="x")
-    return _save(fig, path, fmt)
+    return fig
 
 
-def histograms(df, metrics: list[str], path: Path, fmt=("png",), split: list[str] | None = None):
+def histograms(df, metrics: list[str], path: Path, fmt=("png",),
+               split: list[str] | None = None) -> list[Path]:
+    """Write :func:`histogram_figure` as ``path.<f>`` for each format."""
+    return _save(histogram_figure(df, metrics, split=split), path, fmt)
+
+
+def histogram_figure(df, metrics: list[str], split: list[str] | None = None):
     """One histogram per metric (finite values; log10 where they span decades),
     successful samples solid, failed ones dashed, one colour per label of
     every categorical column that varies (``split``)."""
     from quadsmc.results.summary import label_of, split_columns
-    plt = _plt()
     split = split_columns(df) if split is None else split
     ser = series(df, split)
     cols = colors(len(ser))
@@ -353,8 +487,8 @@ def histograms(df, metrics: list[str], path: Path, fmt=("png",), split: list[str
     k = len(metrics)
     ncol = min(4, k)
     rows = (k + ncol - 1) // ncol
-    fig, axes = plt.subplots(rows, ncol, figsize=(3.6 * ncol + 2.2, 2.9 * rows),
-                             constrained_layout=True, squeeze=False)
+    fig = new_figure((3.6 * ncol + 2.2, 2.9 * rows))
+    axes = fig.subplots(rows, ncol, squeeze=False)
     handles = {}
     for ax, m in zip(axes.flat, metrics):
         v = df[m].to_numpy(float)
@@ -383,7 +517,7 @@ def histograms(df, metrics: list[str], path: Path, fmt=("png",), split: list[str
                    fontsize=7)
     fig.suptitle("metric distributions, successful (solid) and failed (dashed) samples"
                  + (f"; {_split_title(split)}" if split else ""), fontsize=9)
-    return _save(fig, path, fmt)
+    return fig
 
 
 #: written into every figure (PNG text chunk, SVG metadata) so that quadsmc
@@ -415,9 +549,8 @@ def save_figure(fig, path: Path, fmt=("png",), dpi: int = 110, register=None) ->
     """The one figure saver: ``fig`` as ``<path>.<f>`` for each format ``f``
     (``png``, ``svg``), each written atomically with quadsmc's mark and write
     token in its metadata; an existing file there is replaced only if quadsmc
-    wrote it. The figure is closed."""
+    wrote it. A figure pyplot manages is closed afterwards."""
     from quadsmc.files.owned import OwnedWrite
-    plt = _plt()
     out = []
     try:
         for f in fmt:
@@ -429,7 +562,7 @@ def save_figure(fig, path: Path, fmt=("png",), dpi: int = 110, register=None) ->
                 fig.savefig(w.fh, format=f, dpi=dpi, metadata=md)
             out.append(p)
     finally:
-        plt.close(fig)
+        release(fig)
     return out
 
 
@@ -437,21 +570,35 @@ _save = save_figure
 
 
 def compare_figures(df, amp_col: str, base: Path, bins: int = 12, fmt=("png",)) -> list[Path]:
-    """Success rate (with its 95 % Wilson band) against the disturbance
-    amplitude per controller, and the distributions of the late RMS errors
-    per controller."""
-    from quadsmc.results.compare import comparison_columns
-    from quadsmc.results.summary import binomial_interval, category_labels, label_of
-    plt = _plt()
-    d = comparison_columns(df)
+    """Write :func:`compare_figure_set` as ``<base>-<name>.<f>``."""
+    return compare_figure_set(df, amp_col, bins).save(f"{base}-", fmt)
+
+
+def compare_figure_set(df, amp_col: str, bins: int = 12) -> Figures:
+    """``success-by-controller`` (:func:`compare_success_figure`) and
+    ``errors-by-controller`` (:func:`compare_errors_figure`)."""
+    return Figures({"success-by-controller": compare_success_figure(df, amp_col, bins),
+                    "errors-by-controller": compare_errors_figure(df)})
+
+
+def _controllers(d):
+    from quadsmc.results.summary import category_labels
     labels = np.asarray(category_labels(d, "controller").astype(object))
-    names = [c for c in L.CONTROLLERS if (labels == c).any()]
+    return labels, [c for c in L.CONTROLLERS if (labels == c).any()]
+
+
+def compare_success_figure(df, amp_col: str, bins: int = 12, *, ax=None):
+    """Success rate (with its 95 % Wilson band) against the disturbance
+    amplitude per controller. One panel: ``ax=`` draws into it."""
+    from quadsmc.results.compare import comparison_columns
+    from quadsmc.results.summary import binomial_interval, label_of
+    d = comparison_columns(df)
+    labels, names = _controllers(d)
     cols = colors(len(names))
     x = d[amp_col].to_numpy(float)
     edges = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
     centers = 0.5 * (edges[1:] + edges[:-1])
-    written = []
-    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+    fig, ax = _panel(ax, (7.5, 4.2))
     for name, c in zip(names, cols):
         sel = labels == name
         idx = np.clip(np.searchsorted(edges, x[sel], side="right") - 1, 0, bins - 1)
@@ -470,9 +617,17 @@ def compare_figures(df, amp_col: str, base: Path, bins: int = 12, fmt=("png",)) 
     ax.legend(fontsize=7)
     ax.set_title(_wrap("success rate against disturbance amplitude, same samples per "
                        "controller", 80), fontsize=9)
-    written += _save(fig, Path(f"{base}-success-by-controller"), fmt)
+    return fig
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+
+def compare_errors_figure(df):
+    """The distributions of the late RMS errors (angles, altitude) per controller."""
+    from quadsmc.results.compare import comparison_columns
+    d = comparison_columns(df)
+    labels, names = _controllers(d)
+    cols = colors(len(names))
+    fig = new_figure((11, 4.2))
+    axes = fig.subplots(1, 2)
     for ax, col, label in ((axes[0], "rms_e_angles", "worst late RMS angle error [rad]"),
                            (axes[1], "rms_e_late_alt", "late RMS altitude error [m]")):
         allv = d[col].to_numpy(float)
@@ -490,5 +645,4 @@ def compare_figures(df, amp_col: str, base: Path, bins: int = 12, fmt=("png",)) 
         ax.set_ylabel("samples (not diverged)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    written += _save(fig, Path(f"{base}-errors-by-controller"), fmt)
-    return written
+    return fig

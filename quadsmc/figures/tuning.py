@@ -15,18 +15,12 @@ from quadsmc.tuning.goals import _BOOLEAN, PENALTY
 # ---------------------------------------------------------------------------
 # figures
 # ---------------------------------------------------------------------------
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def history_figure(tdef: TuneDef, df, defaults: Mapping[str, float], path_stem: Path,
                    fmt=("png",)) -> list[Path]:
-    plt = _plt()
+    from quadsmc.figures.plots import new_figure
     k = len(tdef.objectives)
-    fig, axes = plt.subplots(k, 1, figsize=(7, 2.8 * k), squeeze=False, sharex=True)
+    fig = new_figure((7, 2.8 * k), layout="tight")
+    axes = fig.subplots(k, 1, squeeze=False, sharex=True)
     done = df[df["state"] == "COMPLETE"]
     for ax, o in zip(axes[:, 0], tdef.objectives):
         col = f"value:{o.label}"
@@ -59,16 +53,16 @@ def history_figure(tdef: TuneDef, df, defaults: Mapping[str, float], path_stem: 
     axes[-1, 0].set_xlabel("trial")
     fig.suptitle(f"tuning '{tdef.name}': optimisation history", fontsize=10)
     from quadsmc.figures.plots import save_figure
-    fig.tight_layout()
     return save_figure(fig, path_stem, fmt)
 
 
 def pareto_figure(tdef: TuneDef, df, front: list[int], defaults: Mapping[str, float],
                   path_stem: Path, fmt=("png",)) -> list[Path]:
-    plt = _plt()
+    from quadsmc.figures.plots import new_figure
     objs = tdef.objectives
     pairs = [(i, j) for i in range(len(objs)) for j in range(i + 1, len(objs))]
-    fig, axes = plt.subplots(1, len(pairs), figsize=(5.5 * len(pairs), 4.3), squeeze=False)
+    fig = new_figure((5.5 * len(pairs), 4.3), layout="tight")
+    axes = fig.subplots(1, len(pairs), squeeze=False)
     done = df[df["state"] == "COMPLETE"]
     for ax, (i, j) in zip(axes[0], pairs):
         x = done[f"value:{objs[i].label}"].to_numpy(float)
@@ -95,5 +89,4 @@ def pareto_figure(tdef: TuneDef, df, front: list[int], defaults: Mapping[str, fl
         ax.legend(fontsize=7, loc="best")
     fig.suptitle(f"tuning '{tdef.name}': Pareto front on the tuning scenarios", fontsize=10)
     from quadsmc.figures.plots import save_figure
-    fig.tight_layout()
     return save_figure(fig, path_stem, fmt)
