@@ -8,6 +8,7 @@ The public API, re-exported explicitly::
     table = quadsmc.make_table(100, {"gain.roll.L": np.linspace(0.5, 5, 100)})
     res = quadsmc.run_table(table)
     df = quadsmc.run(pd.DataFrame({"gain.*.L": [1.0, 2.0, 4.0]}))   # parameters in, results out
+    quadsmc.summarize(df); quadsmc.plot(df); quadsmc.save(df, "r.parquet")   # or a result file
 """
 from typing import TYPE_CHECKING
 
@@ -29,12 +30,16 @@ _EXPORTS = {
     "simulate": "quadsmc.engine.runner",
     "sweep": "quadsmc.study.sweep", "run": "quadsmc.study.frames",
     "units": "quadsmc.results.files",
+    "summarize": "quadsmc.results.analysis", "save": "quadsmc.results.analysis",
+    "Summary": "quadsmc.results.analysis",
+    "plot": "quadsmc.figures.analysis", "report": "quadsmc.figures.report",
+    "Figures": "quadsmc.figures.plots",
 }
 
 __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",
     "Scenario", "make_table", "RunResult", "Status", "Trajectory", "run_table", "simulate",
-    "sweep", "run", "units",
+    "sweep", "run", "units", "summarize", "Summary", "save", "plot", "report", "Figures",
 ]
 
 
@@ -55,6 +60,10 @@ def __dir__():
 if TYPE_CHECKING:
     from quadsmc.engine.runner import RunResult, Status, Trajectory, run_table, simulate
     from quadsmc.errors import ParameterError, QuadsmcError, UserError
+    from quadsmc.figures.analysis import plot
+    from quadsmc.figures.plots import Figures
+    from quadsmc.figures.report import report
+    from quadsmc.results.analysis import Summary, save, summarize
     from quadsmc.results.files import units
     from quadsmc.scenario.params import Scenario, make_table
     from quadsmc.scenario.specs import PARAM_NAMES, SPECS

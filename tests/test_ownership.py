@@ -519,4 +519,6 @@ def test_report_out_replaces_only_a_report(tmp_path, quick_figures):
     one_line_refusal(invoke("report", r, "--out", other))
     assert other.read_bytes() == before
     assert invoke("report", r, "--out", tmp_path / "rep.html").exit_code == 0
-    assert invoke("report", r, "--out", tmp_path / "rep.html").exit_code == 0   # its own report
+    again = invoke("report", r, "--out", tmp_path / "rep.html")    # its own report: asks first
+    assert again.exit_code == 2 and "pass --overwrite" in again.output
+    assert invoke("report", r, "--out", tmp_path / "rep.html", "--overwrite").exit_code == 0

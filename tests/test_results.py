@@ -180,7 +180,8 @@ def test_summarize_prints_the_ranking_and_plot_maps_the_top_two(amp_file, figure
     assert len(maps) == 1 and "dist.yaw.amplitude" in maps[0] and "dist.alt.amplitude" in maps[0]
     assert [str(p) for p in figures.made(amp_file.parent, "*-success-*")] == maps
     assert any(p.endswith("-drivers.png") for p in r.output.split())
-    r = invoke("plot", amp_file, "--x", "dist.roll.amplitude", "--y", "dist.pitch.amplitude")
+    r = invoke("plot", amp_file, "--x", "dist.roll.amplitude", "--y", "dist.pitch.amplitude",
+               "--overwrite")      # the -drivers figure is there from the first plot
     assert r.exit_code == 0 and "success-dist.roll.amplitude-dist.pitch.amplitude" in r.output
 
 

@@ -289,7 +289,7 @@ def test_summary_by_bins_equals_pandas_cut(result_file):
     # terminal and CSV forms
     r = invoke("summarize", result_file, "--by", "dist.roll.amplitude", "--bins", 4)
     assert r.exit_code == 0 and "p50 rms_e_late_roll" in r.output
-    r = invoke("summarize", result_file, "--csv")
+    r = invoke("summarize", result_file, "--csv", "rates")
     assert r.exit_code == 0 and r.output.startswith("group,n,success,success_rate,success_ci_lo")
 
 

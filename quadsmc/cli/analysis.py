@@ -13,28 +13,7 @@ from quadsmc.cli.tables import _key_columns, _print_groups, _print_ranking, _pri
 from quadsmc.errors import UserError
 
 
-def _default_metrics(p: str, metric) -> list[str]:
-    """The metric(s) drawn against parameter ``p``: --metric, else the late
-    RMS error of p's channel (of every channel for a parameter of none)."""
-    from quadsmc.core import layout as L
-    if metric:
-        return [metric]
-    ch = next((c for c in L.CHANNELS if f".{c}." in p or p.endswith("." + c)), None)
-    return [f"rms_e_late_{ch}"] if ch else [f"rms_e_late_{c}" for c in L.CHANNELS]
-
-
-def _plot_columns(df, meta, file, x, metric) -> None:
-    """The columns the figures of ``file`` need, all there (before any is drawn)."""
-    from quadsmc.results.summary import require_columns, varied_columns
-    require_columns(df.columns, file, ["success"], "every figure needs it")
-    xs = [x] if x else varied_columns(df, meta)
-    if not metric:
-        require_columns(df.columns, file, [m for p in xs for m in _default_metrics(p, None)],
-                        "the metrics drawn against each parameter by default; name one with "
-                        "--metric")
-
-
-def _plots(df, meta, path, bins, svg, x, y, metric):
+def _plots(df, meta, path, bins, svg, x, y, metric, overwrite=True):
     """:func:`_draw_plots` into a temporary directory, then every figure put
     beside ``path`` once all of their targets are checked (a refusal writes
     nothing). Runs under the result's output lock."""
@@ -43,7 +22,7 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
     tmp = temp_dir(path)
     try:
         drawn = _draw_plots(df, meta, tmp / path.name, bins, svg, x, y, metric)
-        return publish(drawn, path.parent)
+        return publish(drawn, path.parent, overwrite=overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
         from quadsmc.files.owned import current_register
@@ -53,60 +32,13 @@ def _plots(df, meta, path, bins, svg, x, y, metric):
 
 
 def _draw_plots(df, meta, path, bins, svg, x, y, metric):
-    """The robustness figures of a sweep (logic in plots.py and results.py):
-    the ranking of the drivers of failure, each varied parameter against its
-    metric, the success map over --x/--y or the two top-ranked parameters,
-    histograms; all split by the categorical parameters that vary."""
-    from quadsmc.core import layout as L
-    from quadsmc.figures.plots import histograms, metric_vs_param, ranking_figure, success_map
-    from quadsmc.limits import MAX_BINS, whole_number
-    from quadsmc.results.ranking import boundary_pair, rank_drivers
-    from quadsmc.results.summary import is_numeric, varied_columns
-    for option, value in (("--x", x), ("--y", y), ("--metric", metric)):
-        if value is not None and not value.strip():   # an empty name is not "the default"
-            raise UserError(f"{option}: must name a column of this result; got {value!r}")
-    if x is not None and x == y:
-        raise UserError(f"--y {y}: must differ from --x (the map's two axes); got --x {x} "
-                        "twice")
-    varied = varied_columns(df, meta)
-    xs = [x] if x else varied
-    if not xs:
-        raise UserError("plot: the file names no varied parameter; pass --x PARAM")
-    whole_number("--bins", bins, 1, MAX_BINS)
-    for p in xs + ([y] if y else []):
-        if p not in df.columns:
-            raise UserError(f"--x/--y {p}: not a column of this result")
-    if y and not x:
-        raise UserError("--y: goes with --x (the map's other axis)")
-    if metric and metric not in df.columns:
-        raise UserError(f"--metric {metric}: not a column of this result")
-    if metric and not is_numeric(df[metric]):
-        raise UserError(f"--metric {metric}: holds labels, not numbers")
+    """The figures of :func:`quadsmc.figures.analysis.sweep_figures` (what
+    ``quadsmc.plot`` returns), written as ``<stem>-<name>.png`` (and ``.svg``)."""
+    from quadsmc.figures.analysis import sweep_figures
     fmt = ("png", "svg") if svg else ("png",)
     path = Path(path)
-    stem = path.name.removesuffix(".parquet")
-    base = path.parent / stem
-    written = []
-    ranking = rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
-    if ranking is not None and len(ranking):
-        written += ranking_figure(ranking, Path(f"{base}-drivers"), fmt)
-    for p in xs:
-        for m in _default_metrics(p, metric):
-            written += metric_vs_param(df, p, m, bins, Path(f"{base}-{m}-vs-{p}"), fmt)
-    if x and y:
-        pair, note = (x, y), "chosen by hand (--x/--y)"
-    elif not x and ranking is not None:
-        pair, note = boundary_pair(ranking), "the two parameters that explain success best"
-    else:
-        pair = None
-    if pair:
-        written += success_map(df, pair[0], pair[1], bins,
-                               Path(f"{base}-success-{pair[0]}-{pair[1]}"), fmt, note=note)
-    hist = [m for k in ("rms_e_late", "max_abs_e", "settle_time", "tv_u")
-            for m in (f"{k}_{c}" for c in L.CHANNELS) if m in df.columns]
-    hist += [m for m in ("max_thrust_weight",) if m in df.columns]
-    written += histograms(df, hist, Path(f"{base}-histograms"), fmt)
-    return written
+    base = path.parent / path.name.removesuffix(".parquet")
+    return sweep_figures(df, meta, x=x, y=y, metric=metric, bins=bins).save(f"{base}-", fmt)
 
 
 @command("summarize")
@@ -127,7 +59,10 @@ def summarize(
         "--where", "-w", metavar="NAME=VALUE",
         help="Only the samples whose column NAME equals VALUE (repeatable; modes by label, "
              "e.g. control.kind=pid).")] = None,
-    csv: Annotated[bool, typer.Option("--csv", help="Print CSV (rates, then quantiles).")] = False,
+    csv: Annotated[str | None, typer.Option(
+        "--csv", metavar="TABLE",
+        help="Print one table as CSV: rates, quantiles or drivers (one table per call, so "
+             "that any CSV reader reads it).")] = None,
     as_json: Annotated[bool, typer.Option(
         "--json", help="Print JSON {rates, quantiles, drivers}.")] = False,
 ):
@@ -144,40 +79,28 @@ def summarize(
     Quantiles (5, 50, 95 %) and maximum are over finite values; success means
     not diverged and every channel settled into its band (metric.<ch>.band).
     """
-    import quadsmc.results.files as result_files
     import quadsmc.results.ranking as result_ranking
-    import quadsmc.results.summary as results
-    from quadsmc.core import layout as L
-    from quadsmc.limits import MAX_BINS, whole_number
-    whole_number("--bins", bins, 1, MAX_BINS)
-    if csv and as_json:
+    from quadsmc.results.analysis import Summary
+    from quadsmc.results.analysis import summarize as summarize_result
+    if csv is not None and as_json:
         raise UserError("--csv and --json: choose one")
-    df, meta = result_files.read_results(file)
-    if "success" not in df.columns:
-        raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
-    results.require_columns(df.columns, file, results.SUMMARY_COLUMNS,
-                            "a summary's rates need success and diverged")
-    df = results.where(df, where or [])
-    metrics = metric if (metric or not by) else [f"rms_e_late_{ch}" for ch in L.CHANNELS]
-    if not metric and by:
-        results.require_columns(df.columns, file, metrics,
-                                "the metrics --by summarises by default; name others with --metric")
-    rates, quants = results.summarize(df, by=by, bins=bins, metrics=metrics)
-    varied = results.varied_columns(df, meta)
-    ranking = result_ranking.rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
-    if csv:
-        typer.echo(rates.to_csv(index=False), nl=False)
-        typer.echo(quants.to_csv(index=False), nl=False)
+    if csv is not None and csv not in Summary.TABLES:
+        raise UserError(f"--csv {csv}: not a table of a summary; choose one of "
+                        f"{', '.join(Summary.TABLES)}")
+    summary = summarize_result(file, by, bins=bins, metrics=metric, where=where)
+    rates, quants, ranking, meta = summary.rates, summary.quantiles, summary.drivers, summary.meta
+    if csv is not None:
+        typer.echo(summary.table(csv).to_csv(index=False), nl=False)
         return
     if as_json:
         typer.echo(json.dumps({"file": str(file), "by": by or [], **_completeness(meta),
-                               "split": results.split_columns(df, exclude=by or []),
+                               "split": [k for k in _key_columns(rates) if k not in (by or [])],
                                "rates": _records(rates), "quantiles": _records(quants),
                                "drivers": [] if ranking is None else _records(ranking),
                                "drivers_method": result_ranking.RANK_METHOD}, indent=1))
         return
     sweep_name = meta.get("sweep", {}).get("name", "?")
-    typer.echo(f"{file}: sweep '{sweep_name}', {len(df)} samples" + _incomplete_note(meta))
+    typer.echo(f"{file}: sweep '{sweep_name}', {summary.n_samples} samples" + _incomplete_note(meta))
     for line in meta.get("unread", []):
         typer.echo(f"warning: {line}", err=True)
     if ranking is not None and len(ranking):
@@ -233,6 +156,9 @@ def plot(
         "--where", "-w", metavar="NAME=VALUE",
         help="Only the samples whose column NAME equals VALUE (repeatable); the figure "
              "names get a suffix.")] = None,
+    overwrite: Annotated[bool, typer.Option(
+        help="Replace figures of an earlier plot of this file (only figures quadsmc wrote).")
+    ] = False,
     quiet: QuietOpt = False,
 ):
     """Figures of a sweep, written beside the file (how to read them: docs/results.md).
@@ -246,11 +172,10 @@ def plot(
     draws one line or panel per label of a categorical parameter that varies
     (control.kind, ...), never a pooled one; axes carry the file's units.
     """
-    import quadsmc.results.files as result_files
-    df, meta = result_files.read_results(file)
-    if "success" not in df.columns:
-        raise UserError(f"{file}: not a quadsmc sweep result (no 'success' column)")
-    _plot_columns(df, meta, file, x, metric)
+    from quadsmc.figures.analysis import check_plot_columns
+    from quadsmc.results.analysis import result_of
+    df, meta, _ = result_of(file, "plot")
+    check_plot_columns(df, meta, file, x, metric)
     df = _filter(df, where or [])
     target = Path(file)
     if where:
@@ -259,7 +184,7 @@ def plot(
         target = target.parent / f"{stem}-where-{tag}.parquet"
     from quadsmc.files.targets import OutputLock
     with OutputLock(file, option="plot"):    # its figures are written beside it
-        written = _plots(df, meta, target, bins, svg, x, y, metric)
+        written = _plots(df, meta, target, bins, svg, x, y, metric, overwrite=overwrite)
     for p in written if not quiet else ():
         typer.echo(str(p))
 
@@ -272,6 +197,9 @@ def report(
         "--out", "-o", metavar="PATH",
         help="HTML file to write (default: FILE's stem + '-report.html' beside it).")] = None,
     bins: Annotated[int, typer.Option(metavar="N", help="Bins per axis of the figures (grids by value).")] = 10,
+    overwrite: Annotated[bool, typer.Option(
+        help="Replace an existing page (only a report quadsmc wrote).")] = False,
+    quiet: QuietOpt = False,
 ):
     """Write one self-contained HTML page of a sweep (figures embedded).
 
@@ -281,4 +209,6 @@ def report(
     Wilson intervals and infeasible successes, and the metric figures.
     """
     from quadsmc.figures.report import write_report
-    typer.echo(str(write_report(file, out=out, bins=bins)))
+    page = write_report(file, out=out, bins=bins, overwrite=overwrite)
+    if not quiet:
+        typer.echo(str(page))

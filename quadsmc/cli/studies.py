@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 
 import quadsmc.cli.base as base
-from quadsmc.cli.analysis import _default_metrics, _plots
+from quadsmc.cli.analysis import _plots
 from quadsmc.cli.base import (
     JsonOpt,
     ParamsOpt,
@@ -31,6 +31,7 @@ from quadsmc.cli.base import (
 )
 from quadsmc.cli.tables import _fmt_pct, _fmt_rate, _key_metrics, _print_summary, _records
 from quadsmc.errors import UserError
+from quadsmc.figures.analysis import default_metrics as _default_metrics
 
 # ---------------------------------------------------------------------------
 # sweeps

@@ -16,7 +16,6 @@ import os
 import shutil
 from pathlib import Path
 
-import quadsmc.results.files as result_files
 import quadsmc.results.ranking as result_ranking
 from quadsmc.errors import UserError
 
@@ -122,22 +121,52 @@ def report_path(result: Path) -> Path:
     return p.parent / f"{p.name.removesuffix('.parquet')}-report.html"
 
 
-def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
-    """Write the HTML page of ``result`` to ``out`` (default: beside it,
+def report(result, out: Path | None = None, *, bins: int = 10, overwrite: bool = False) -> Path:
+    """Write the HTML page of a result DataFrame (:func:`quadsmc.run`,
+    :func:`quadsmc.sweep`) or result file and return its path: the sweep
+    definition, the ranking of the varied parameters, the success map, the
+    tables per category and the metric figures, embedded (docs/results.md §6).
+
+    ``out``: an ``.html`` file (default for a file: beside it,
+    ``<stem>-report.html``; a DataFrame needs one). An existing page is
+    replaced only with ``overwrite`` and only if it is a report quadsmc
+    wrote (the rule of every file quadsmc writes)."""
+    import pandas as pd
+    if isinstance(result, pd.DataFrame):
+        if out is None:
+            raise UserError("report: a DataFrame has no file to write the page beside; pass "
+                            "out='PAGE.html'")
+        return write_report(result, out=out, bins=bins, overwrite=overwrite)
+    return write_report(Path(result), out=out, bins=bins, overwrite=overwrite)
+
+
+def write_report(result, out: Path | None = None, bins: int = 10,
+                 overwrite: bool = False) -> Path:
+    """Write the HTML page of ``result`` (a result file, or a result
+    DataFrame with ``out``) to ``out`` (default: beside the file,
     ``<stem>-report.html``), atomically; returns its path."""
+    import contextlib
+
+    import pandas as pd
+
     from quadsmc.limits import MAX_BINS, whole_number
     whole_number("--bins", bins, 2, MAX_BINS)
+    is_frame = isinstance(result, pd.DataFrame)
     out = Path(out) if out is not None else report_path(result)
     if out.suffix.lower() not in (".html", ".htm"):
         raise UserError(f"--out {out}: a report is an .html file")
-    if os.path.lexists(out) and os.path.lexists(result) and os.path.samefile(out, result):
+    if not is_frame and os.path.lexists(out) and os.path.lexists(result) \
+            and os.path.samefile(out, result):
         raise UserError(f"--out {out}: is the result itself; name another file")
     check_report_target(out)
+    if os.path.lexists(out) and not overwrite:
+        raise UserError(f"--out {out}: exists; pass --overwrite to replace it")
     if not out.parent.is_dir():
         raise UserError(f"--out {out}: the directory {out.parent} does not exist")
     from quadsmc.files.owned import write_text_with_token
     from quadsmc.files.targets import OutputLock
-    with OutputLock(result, option="report"), OutputLock(out) as out_lock:
+    with (contextlib.nullcontext() if is_frame else OutputLock(result, option="report")), \
+            OutputLock(out) as out_lock:
         check_report_target(out)          # again, under the lock
         page = _page(result, out, bins, out_lock)
         write_text_with_token(out, lambda token: page.replace("{token}", token, 1),
@@ -145,16 +174,15 @@ def write_report(result: Path, out: Path | None = None, bins: int = 10) -> Path:
     return out
 
 
-def _page(result: Path, out: Path, bins: int, lock) -> str:
+def _page(result, out: Path, bins: int, lock) -> str:
     """The report's HTML, with ``{token}`` where its write token goes."""
     import quadsmc.figures.plots as plots
     import quadsmc.results.summary as results
     from quadsmc.core import layout as L
     from quadsmc.files.targets import temp_dir
-    df, meta = result_files.read_results(result)
-    if "success" not in df.columns:
-        raise UserError(f"{result}: not a quadsmc sweep result (no 'success' column)")
-    results.require_columns(df.columns, result, results.SUMMARY_COLUMNS, "the report's rates "
+    from quadsmc.results.analysis import result_of
+    df, meta, label = result_of(result, "report")
+    results.require_columns(df.columns, label, results.SUMMARY_COLUMNS, "the report's rates "
                             "need success and diverged")
     varied = results.varied_columns(df, meta)
     ranking = result_ranking.rank_drivers(df, varied, bins=bins) if varied else None
@@ -165,7 +193,8 @@ def _page(result: Path, out: Path, bins: int, lock) -> str:
     sweep = meta.get("sweep") or {}
     name = sweep.get("name", "?")
     parts = [f"<h1>quadsmc sweep '{html.escape(str(name))}'</h1>",
-             f"<p>{html.escape(str(Path(result).name))}: {len(df)} samples"
+             f"<p>{html.escape(label if label == 'the DataFrame' else Path(result).name)}: "
+             f"{len(df)} samples"
              + ("" if meta.get("complete", True) else " (INCOMPLETE)")
              + f"; quadsmc {html.escape(str(meta.get('version', '?')))}, created "
              + f"{html.escape(str(meta.get('created', '?')))}. "

@@ -311,11 +311,12 @@ def temp_dir(out: Path, lock: OutputLock | None = None) -> Path:
     return tmp
 
 
-def publish(drawn: list[Path], dest: Path) -> list[Path]:
+def publish(drawn: list[Path], dest: Path, overwrite: bool = True) -> list[Path]:
     """Move files drawn in a temporary directory to ``dest``, each under its
     own name: every target is checked first (a file there must be one quadsmc
-    can prove it wrote, never a link or a user's), so that a refusal writes
-    nothing; then each is put in place. Returns the new paths."""
+    can prove it wrote, never a link or a user's, and is replaced only with
+    ``overwrite``), so that a refusal writes nothing; then each is put in
+    place. Returns the new paths."""
     targets = [Path(dest) / Path(p).name for p in drawn]
     for t in targets:
         if os.path.islink(t):
@@ -326,6 +327,8 @@ def publish(drawn: list[Path], dest: Path) -> list[Path]:
             if why:
                 raise UserError(f"{t}: exists and {why}; quadsmc replaces only what it can "
                                 "prove it wrote (move it away)")
+            if not overwrite:
+                raise UserError(f"{t}: exists; pass --overwrite to replace it")
     for p, t in zip(drawn, targets):
         owned.install(Path(p), t)
     return targets

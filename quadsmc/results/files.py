@@ -172,7 +172,11 @@ def read_meta(path: Path) -> dict:
         raise UserError(f"{path}: not a readable Parquet file ({type(exc).__name__})") from None
     raw = (schema.metadata or {}).get(META_KEY)
     if raw is None:
-        raise UserError(f"{path}: not a quadsmc result (no 'quadsmc' metadata in the file)")
+        raw = _attrs_meta(schema.metadata or {})
+    if raw is None:
+        raise UserError(f"{path}: not a quadsmc result (no 'quadsmc' metadata in the file, nor "
+                        "df.attrs['quadsmc'] kept by pandas' to_parquet; write results with "
+                        "quadsmc.save or to_parquet of what quadsmc.run returns)")
     try:
         meta = nesting.json_loads(raw)
     except ValueError as exc:
@@ -193,6 +197,20 @@ def read_meta(path: Path) -> dict:
             proven["complete"] = False
         return proven
     return meta
+
+
+def _attrs_meta(md: dict) -> str | None:
+    """The quadsmc metadata that pandas' ``to_parquet`` stored with
+    ``df.attrs`` (key ``PANDAS_ATTRS``), as JSON text, or None."""
+    raw = md.get(b"PANDAS_ATTRS")
+    if raw is None:
+        return None
+    try:
+        attrs = nesting.json_loads(raw)
+    except ValueError:
+        return None
+    inner = attrs.get("quadsmc") if isinstance(attrs, dict) else None
+    return dumps(inner) if isinstance(inner, dict) else None
 
 
 def units(path: Path) -> dict[str, str]:
