@@ -38,11 +38,37 @@ CMAP = "viridis"
 ENVELOPE_WINDOWS = 400
 
 
+_FIGURE_CLASS = []
+
+
+def _figure_class():
+    """:class:`matplotlib.figure.Figure` with a ``_repr_png_``, made once (on
+    first use, as matplotlib is imported only when something is drawn)."""
+    if not _FIGURE_CLASS:
+        from matplotlib.figure import Figure
+
+        class QuadsmcFigure(Figure):
+            """A matplotlib Figure that a notebook shows inline as a PNG without
+            pyplot or a backend being set up for it."""
+
+            def _repr_png_(self):
+                import io
+                buf = io.BytesIO()
+                self.savefig(buf, format="png", dpi=DISPLAY_DPI)
+                return buf.getvalue()
+        _FIGURE_CLASS.append(QuadsmcFigure)
+    return _FIGURE_CLASS[0]
+
+
+#: resolution of a figure shown inline in a notebook
+DISPLAY_DPI = 80
+
+
 def new_figure(figsize=(6.4, 4.8), layout: str | None = "constrained"):
-    """A Figure that belongs to no pyplot state and needs no backend (it is
-    rendered by Agg, or the SVG writer, when it is saved or shown)."""
-    from matplotlib.figure import Figure
-    return Figure(figsize=figsize, layout=layout)
+    """A :class:`matplotlib.figure.Figure` that belongs to no pyplot state and
+    needs no backend (it is rendered by Agg, or the SVG writer, when it is
+    saved or shown; a notebook shows it inline)."""
+    return _figure_class()(figsize=figsize, layout=layout)
 
 
 def _panel(ax, figsize):
@@ -77,7 +103,7 @@ class Figures(dict):
         parts = []
         for name, fig in self.items():
             buf = io.BytesIO()
-            fig.savefig(buf, format="png", dpi=80)
+            fig.savefig(buf, format="png", dpi=DISPLAY_DPI)
             data = base64.b64encode(buf.getvalue()).decode()
             parts.append(f"<figure style='margin:0 0 1em 0'><img alt='{html.escape(name)}' "
                          f"src='data:image/png;base64,{data}'><figcaption><code>"
