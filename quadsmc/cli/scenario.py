@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -70,9 +71,11 @@ def simulate(
 ):
     """Run one scenario (the paper's unless --set changes it) and write its trajectory.
 
-    Writes OUT/trajectory.parquet (long format: t, the twelve states, U1..U4,
-    d_<ch>, dhat_<ch>, s_<ch>), with --plot the paper's figures 4-15 and
-    overview.png, and prints a per-channel summary.
+    Writes OUT/trajectory.parquet (a wide table: t and one column per signal:
+    the twelve states, U1..U4, d_<ch>, dhat_<ch>, s_<ch>, r_<ch>, r_x, r_y),
+    with --plot the paper's figures 4-15 and overview.png, and prints the
+    status (a diverged run: which test fired, when, on which channel), the
+    hover rotor speed and thrust-to-weight ratio, and a per-channel summary.
     """
     import numpy as np
 
@@ -134,20 +137,33 @@ def _print_trajectory(traj, out, quiet, as_json):
     import quadsmc.results.columns as result_columns
     from quadsmc.console import table
     from quadsmc.core import layout as L
+    from quadsmc.scenario.hover import hover_speed, thrust_weight
     m = traj.metrics
     diverged = bool(traj.status.value)
+    omega_h = float(hover_speed(traj.scenario.row)[0])
+    tw = float(thrust_weight(traj.scenario.row)[0])
+    why = traj.divergence
     if as_json:
         chans = [{"channel": ch, **{k: _clean(m[f"{k}_{ch}"]) for k, _ in SIMULATE_COLUMNS},
                   "units": {k: result_columns.unit_of(f"{k}_{ch}") for k, _ in SIMULATE_COLUMNS}}
                  for ch in L.CHANNELS]
         typer.echo(json.dumps({"status": traj.status.name.lower(), "message": traj.status.message,
                                "t_diverged": _clean(m["t_diverged"]) if diverged else None,
+                               "divergence": None if why is None else
+                               {k: _clean(v) for k, v in why.items() if k != "text"},
+                               "hover_rotor_speed": omega_h,
+                               # null: no rotor limit (rotor.omega_max = inf)
+                               "thrust_weight_max": tw if math.isfinite(tw) else None,
                                "out": str(out), "channels": chans}, indent=1))
         return
     if quiet:
         return
-    typer.echo(f"status: {traj.status.message}"
-               + (f" at t = {m['t_diverged']:.3f} s" if diverged else ""))
+    typer.echo(f"status: diverged at t = {m['t_diverged']:.4g} s: {why['text']}" if why
+               else f"status: {traj.status.message}")
+    typer.echo(f"hover: {omega_h:.0f} rad/s per rotor (√(m g / 4k)); thrust-to-weight at "
+               "rotor.omega_max: " + (f"{tw:.2f}" + (" < 1: cannot hover" if tw < 1 else "")
+                                      if math.isfinite(tw) else
+                                      "unlimited (rotor.omega_max = inf)"))
     table(["channel", *(h for _, h in SIMULATE_COLUMNS)],
           [[ch, *(_fmt(m[f"{k}_{ch}"], result_columns.unit_of(f"{k}_{ch}")) for k, _ in SIMULATE_COLUMNS)]
            for ch in L.CHANNELS])

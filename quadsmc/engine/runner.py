@@ -161,11 +161,12 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
 
 @dataclass(frozen=True)
 class Trajectory:
-    """One simulated run: the long-format table and the metric row.
+    """One simulated run: the trajectory as a wide table, and the metric row.
 
     ``frame`` is a pandas DataFrame with the columns ``layout.TRACE_NAMES``
-    (``t``, the twelve states, U1..U4, d_<ch>, dhat_<ch>, s_<ch>), one row per
-    recorded point; ``frame.attrs["units"]`` maps each column to its unit.
+    (``t``, the twelve states, U1..U4, d_<ch>, dhat_<ch>, s_<ch>, the
+    references r_<ch>, r_x, r_y: docs/api.md says what each row holds), one
+    row per recorded point; ``frame.attrs["units"]`` maps each column to its unit.
 
     >>> traj = simulate({"sim.horizon": 1.0}, every=100)
     >>> traj
@@ -184,7 +185,10 @@ class Trajectory:
         t = self.frame["t"]
         over = ", ".join(f"{k}={format_value(SPECS[k], v)}" for k, v in self.scenario.overrides.items())
         span = f"t in [{t.iloc[0]:g}, {t.iloc[-1]:g}] s" if len(t) else "no points"
-        return (f"Trajectory({self.status.message}; {len(self.frame)} points, {span}; "
+        why = self.divergence
+        status = (f"diverged at t = {self.t_diverged:.4g} s: {why['text']}" if why
+                  else self.status.message)
+        return (f"Trajectory({status}; {len(self.frame)} points, {span}; "
                 f"overrides: {over or 'none (the paper scenario)'})")
 
     @property
@@ -194,6 +198,41 @@ class Trajectory:
             return None
         t = float(self.metrics.get("t_diverged", float("nan")))
         return t if t == t else None
+
+    @property
+    def divergence(self) -> dict | None:
+        """Which divergence test fired (SPEC §7), judged from the trace, or None
+        if the run finished: ``{criterion, channel, t, limit, last_t,
+        last_value, text}``. The kernel records the last finite state before
+        the step that diverged (that step's state is not kept), so the
+        criterion is the one the last two recorded points head past first
+        (a linear extrapolation to ``t_diverged``); ``non-finite`` when no
+        angle or altitude limit is within reach."""
+        if self.t_diverged is None:
+            return None
+        return divergence_cause(self.frame, self.scenario, self.t_diverged)
+
+    def _repr_html_(self) -> str:
+        """The status, the span and the overrides, and per channel the final
+        |e|, the settling time, the largest |u| and the late RMS of d − d̂."""
+        import html
+        import math
+
+        from quadsmc.results.columns import unit_of
+        cols = (("final_abs_e", "final |e|"), ("settle_time", "settling"),
+                ("max_abs_u", "max |u|"), ("rms_dtilde_late", "RMS d − d̂ (2nd half)"))
+
+        def cell(name):
+            v = float(self.metrics.get(name, float("nan")))
+            return "—" if not math.isfinite(v) else f"{v:.4g} {html.escape(unit_of(name))}"
+        head = "".join(f"<th>{html.escape(h)}</th>" for _, h in cols)
+        rows = "".join(f"<tr><td>{ch}</td>" + "".join(f"<td>{cell(f'{k}_{ch}')}</td>"
+                                                        for k, _ in cols) + "</tr>"
+                       for ch in L.CHANNELS)
+        return (f"<div class='quadsmc-trajectory'><p><code>{html.escape(repr(self))}</code></p>"
+                f"<table><tr><th>channel</th>{head}</tr>{rows}</table>"
+                "<p>settling: the time after which |e| stays below metric.&lt;ch&gt;.band; "
+                "<code>.frame</code> holds the signals, <code>.plot()</code> draws them</p></div>")
 
     def _figure_makers(self) -> dict:
         """{figure name: draw(ax=None) -> Figure}, in the order the files are listed."""
@@ -323,6 +362,46 @@ class Trajectory:
         return xr.Dataset(data, coords={"t": ("t", t, {"units": "s"})}, attrs=attrs)
 
 
+#: the divergence tests on the recorded signals: (criterion, trace column, channel, limit name)
+_DIVERGENCE_TESTS = (("|phi| >= sim.max_angle", "phi", "roll", "sim.max_angle"),
+                     ("|theta| >= sim.max_angle", "theta", "pitch", "sim.max_angle"),
+                     ("|z - r_alt| > sim.max_alt_error", "z", "alt", "sim.max_alt_error"))
+
+
+def divergence_cause(frame, scenario: Scenario, t_diverged: float) -> dict:
+    """:attr:`Trajectory.divergence`: the test of ``core.model.diverged`` that
+    the last two recorded points reach first when extrapolated to ``t_diverged``."""
+    import math
+    t = frame["t"].to_numpy(float)
+    best = None
+    for criterion, col, channel, limit_name in _DIVERGENCE_TESTS:
+        limit = float(scenario[limit_name])
+        if not math.isfinite(limit) or not len(t):
+            continue
+        v = frame[col].to_numpy(float) - (frame["r_alt"].to_numpy(float) if col == "z" else 0.0)
+        last = abs(v[-1])
+        if len(t) > 1 and t[-1] > t[-2]:
+            ahead = abs(v[-1] + (v[-1] - v[-2]) * (t_diverged - t[-1]) / (t[-1] - t[-2]))
+        else:
+            ahead = last
+        reach = max(last, ahead) / limit
+        if reach >= 1.0 and (best is None or reach > best[0]):
+            best = (reach, criterion, col, channel, limit, last)
+    last_t = float(t[-1]) if len(t) else math.nan
+    if best is None:
+        return {"criterion": "non-finite state", "channel": None, "t": t_diverged, "limit": None,
+                "last_t": last_t, "last_value": None,
+                "text": "the state became non-finite (inf or NaN) with no angle or altitude "
+                        f"limit near (last recorded point t = {last_t:.4g} s)"}
+    _, criterion, col, channel, limit, last = best
+    name = "|z - r_alt|" if col == "z" else f"|{col}|"
+    unit = "m" if col == "z" else "rad"
+    return {"criterion": criterion, "channel": channel, "t": t_diverged, "limit": limit,
+            "last_t": last_t, "last_value": last,
+            "text": f"{criterion} = {limit:.4g} {unit} on the {channel} channel ({name} = "
+                    f"{last:.4g} {unit} at the last recorded point, t = {last_t:.4g} s)"}
+
+
 def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
              every: int = 1) -> Trajectory:
     """Run one scenario (default: the paper's) and return its :class:`Trajectory`.
@@ -342,6 +421,8 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
         scenario = Scenario(dict(scenario or {}))
     # the trace and the copy a Parquet write makes of it: the peak, counted first
     check_run(scenario.row[None, :], [0], every, copies=TRACE_COPIES)
+    from quadsmc.scenario.hover import warn_hover
+    warn_hover(scenario.row[None, :])
     res = run_table(scenario.row[None, :], trace_rows=[0], every=every)
     # a view of the recorded array, not a copy (pandas >= 3 copies by default)
     frame = pd.DataFrame(res.traces[0], columns=list(L.TRACE_NAMES), copy=False)

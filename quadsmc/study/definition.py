@@ -190,11 +190,24 @@ class SweepDef:
         """Build and check every sample's row (in chunks) before anything runs."""
         values = self.varied_values() if values is None else values
         row = self.base_row() if row is None else row
+        from quadsmc.scenario.hover import hover_problem
         worst = 1.0
+        fall, first = 0, None
         for a in range(0, self.n_total, _VALIDATE_CHUNK):
             t = self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row)
             worst = max(worst, float(budget.steps(t).max()))
+            if hover_problem(t):
+                from quadsmc.scenario.hover import thrust_weight
+                bad = np.flatnonzero(thrust_weight(t) < 1.0)
+                fall += bad.size
+                first = first if first is not None else (a + int(bad[0]), t[bad[:1]])
         budget.check_work(self.n_total, worst)
+        if fall:
+            import warnings
+
+            from quadsmc.scenario.hover import HoverWarning
+            warnings.warn(f"{fall} of {self.n_total} samples cannot hover; sample {first[0]}: "
+                          + hover_problem(first[1]), HoverWarning, stacklevel=3)
 
     def paths(self, values=None, row=None) -> tuple[bool, ...]:
         """The option loops some sample of the study needs (one bool per

@@ -1,0 +1,210 @@
+"""One analysis API for Python and the CLI: quadsmc.summarize, plot, report and
+save take the DataFrame quadsmc.run returns (metadata in DataFrame.attrs) or
+a result file; figures are Figure objects that leave matplotlib's global
+state alone; Trajectory.plot returns its figures."""
+import io
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+import quadsmc
+from quadsmc import UserError
+from quadsmc.cli import app
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def out():
+    """16 scenarios over two parameters, short runs."""
+    rng = np.random.default_rng(3)
+    df = pd.DataFrame({"dist.*.amplitude": rng.uniform(0, 12, 16),
+                       "gain.roll.beta": rng.uniform(0.5, 8, 16), "sim.horizon": 3.0})
+    return quadsmc.run(df)
+
+
+def test_run_carries_its_metadata_and_units(out):
+    meta = out.attrs["quadsmc"]
+    assert meta["kind"] == "frame" and meta["n_total"] == 16
+    # the parameters that vary, every * expanded; sim.horizon is held
+    assert set(meta["varied"]) == {f"dist.{c}.amplitude" for c in ("roll", "pitch", "yaw", "alt")} \
+        | {"gain.roll.beta"}
+    assert out.attrs["units"]["dist.roll.amplitude"] == "rad/s"
+
+
+def test_summarize_a_frame_against_counts_and_scipy(out):
+    from scipy.stats import binomtest
+    s = quadsmc.summarize(out)
+    r = s.rates.iloc[0]
+    k, n = int(out["success"].sum()), len(out)
+    assert (r["n"], r["success"]) == (n, k) and s.n_samples == n
+    ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+    assert r["success_ci_lo"] == pytest.approx(ci.low, abs=1e-12)
+    assert r["success_ci_hi"] == pytest.approx(ci.high, abs=1e-12)
+    q = s.quantiles.set_index("metric").loc["max_abs_e_roll"]
+    v = out["max_abs_e_roll"].to_numpy(float)
+    assert q["p50"] == pytest.approx(np.percentile(v[np.isfinite(v)], 50))
+    assert set(s.drivers["parameter"]) <= set(out.attrs["quadsmc"]["varied"])
+    rates, quants = s                                   # unpacks as the two tables
+    assert rates is s.rates and quants is s.quantiles
+    assert "16 samples" in repr(s) and "<table" in s._repr_html_()
+
+
+def test_the_same_summary_from_the_frame_a_to_parquet_file_and_a_saved_file(out, tmp_path):
+    pandas_file = tmp_path / "by-pandas.parquet"
+    out.to_parquet(pandas_file)                     # pandas keeps df.attrs in the file
+    saved = quadsmc.save(out, tmp_path / "saved.parquet")
+    want = quadsmc.summarize(out).rates
+    for f in (pandas_file, saved):
+        pd.testing.assert_frame_equal(quadsmc.summarize(f).rates, want)
+        r = invoke("summarize", f, "--json")
+        assert r.exit_code == 0, r.output
+        assert json.loads(r.output)["rates"][0]["success"] == int(out["success"].sum())
+    assert quadsmc.units(saved)["dist.roll.amplitude"] == "rad/s"
+    with pytest.raises(UserError, match="exists; pass --overwrite"):
+        quadsmc.save(out, saved)
+    assert quadsmc.save(out, saved, overwrite=True) == saved
+
+
+def test_without_metadata_one_line_says_what_is_missing(out, tmp_path):
+    bare = pd.DataFrame(out)                # a copy ...
+    bare.attrs = {}                         # ... that lost its attrs
+    for call in (quadsmc.summarize, quadsmc.plot):
+        with pytest.raises(UserError, match=r"no quadsmc metadata \(df.attrs\['quadsmc'\]") as e:
+            call(bare)
+        assert "\n" not in str(e.value)
+    plain = tmp_path / "plain.parquet"
+    bare.to_parquet(plain)
+    for cmd in ("summarize", "plot", "report"):
+        r = invoke(cmd, plain)
+        assert r.exit_code == 2 and r.output.count("\n") == 1, (cmd, r.output)
+        assert "no 'quadsmc' metadata in the file" in r.output
+    assert not (tmp_path / "plain-report.html").exists()
+
+
+def test_plot_returns_figures_and_leaves_matplotlib_alone(out):
+    import matplotlib
+    import matplotlib.figure
+    before = dict(matplotlib.rcParams)
+    backend = dict.__getitem__(matplotlib.rcParams, "backend")    # without resolving it
+    figs = quadsmc.plot(out, bins=4)
+    assert {"drivers", "histograms"} <= set(figs) and any(n.startswith("success-") for n in figs)
+    assert all(isinstance(f, matplotlib.figure.Figure) for f in figs.values())
+    assert dict.__getitem__(matplotlib.rcParams, "backend") is backend
+    assert dict(matplotlib.rcParams) == before
+    png = figs["drivers"]._repr_png_()
+    assert png.startswith(b"\x89PNG")
+    assert "data:image/png;base64," in figs._repr_html_()
+
+
+def test_plot_refuses_an_axis_the_result_does_not_vary(out, tmp_path):
+    with pytest.raises(UserError, match=r"--x vehicle.mass: this result does not vary it"):
+        quadsmc.plot(out, x="vehicle.mass")
+    f = quadsmc.save(out, tmp_path / "r.parquet")
+    r = invoke("plot", f, "--x", "vehicle.mass")
+    assert r.exit_code == 2 and r.output.count("\n") == 1 and "does not vary" in r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.parquet"]
+
+
+def test_one_panel_figures_draw_into_the_callers_axes(out):
+    from matplotlib.figure import Figure
+
+    from quadsmc.figures.plots import ranking_chart
+    fig = Figure()
+    ax1, ax2 = fig.subplots(1, 2)
+    got = ranking_chart(quadsmc.summarize(out).drivers, ax=ax2)
+    assert got is fig and len(fig.axes) == 2 and ax2.patches and not ax1.patches
+
+
+def test_summarize_csv_is_one_table_a_call(out, tmp_path):
+    f = quadsmc.save(out, tmp_path / "r.parquet")
+    s = quadsmc.summarize(f)
+    for name in ("rates", "quantiles", "drivers"):
+        r = invoke("summarize", f, "--csv", name)
+        assert r.exit_code == 0, r.output
+        got = pd.read_csv(io.StringIO(r.output))
+        assert list(got.columns) == list(s.table(name).columns) and len(got) == len(s.table(name))
+    r = invoke("summarize", f, "--csv", "tables")
+    assert r.exit_code == 2 and r.output.count("\n") == 1
+    assert "choose one of rates, quantiles, drivers" in r.output
+
+
+def test_report_from_a_frame_and_the_overwrite_rule(out, tmp_path):
+    page = quadsmc.report(out, tmp_path / "page.html", bins=4)
+    text = page.read_text()
+    assert "the DataFrame: 16 samples" in text and text.count("data:image/png;base64,") >= 3
+    with pytest.raises(UserError, match="exists; pass --overwrite"):
+        quadsmc.report(out, page)
+    with pytest.raises(UserError, match="pass out="):
+        quadsmc.report(out)
+    f = quadsmc.save(out, tmp_path / "r.parquet")
+    r = invoke("report", f, "--bins", 4, "-q")
+    assert r.exit_code == 0 and r.output == ""
+    r = invoke("report", f, "--bins", 4)
+    assert r.exit_code == 2 and "pass --overwrite" in r.output
+    assert invoke("report", f, "--bins", 4, "--overwrite").exit_code == 0
+
+
+def test_trajectory_plot_returns_its_figures_and_writes_nothing(tmp_path, monkeypatch):
+    import matplotlib.figure
+    monkeypatch.chdir(tmp_path)
+    traj = quadsmc.simulate({"sim.horizon": 1.0}, every=10)
+    figs = traj.plot()
+    assert len(figs) == 16 and {"overview", "sliding", "path3d", "tracking_error",
+                                "fig04_roll_output", "fig15_alt_disturbance"} <= set(figs)
+    assert all(isinstance(f, matplotlib.figure.Figure) for f in figs.values())
+    assert list(tmp_path.iterdir()) == []
+    fig = matplotlib.figure.Figure()
+    ax = fig.add_subplot()
+    assert traj.plot("fig04_roll_output", ax=ax) is fig and ax.lines
+    with pytest.raises(UserError, match=r"not a figure of a trajectory.*save_figures\(out_dir\)"):
+        traj.plot("figs/")
+    assert "ran to the horizon" in traj._repr_html_() and "<table>" in traj._repr_html_()
+
+
+def test_a_diverged_run_says_which_test_fired_when_and_its_figures_mark_it():
+    traj = quadsmc.simulate({"dist.roll.amplitude": 40.0, "sim.horizon": 2.0}, every=7)
+    assert traj.status is quadsmc.Status.DIVERGED
+    t = traj.t_diverged
+    why = traj.divergence
+    assert 0 < t < 2 and why["criterion"] == "|phi| >= sim.max_angle" and why["channel"] == "roll"
+    # the last recorded point is the last state before the step that diverged
+    assert why["last_t"] == traj.frame["t"].iloc[-1] < t
+    assert why["last_value"] == abs(traj.frame["phi"].iloc[-1]) < np.pi / 2
+    assert f"diverged at t = {t:.4g} s: |phi| >= sim.max_angle" in repr(traj)
+    one = traj.plot("fig04_roll_output")
+    assert [list(ln.get_xdata()) for ln in one.axes[0].lines].count([t, t]) == 1
+    overview = traj.plot("overview")          # 16 panels, each marked
+    assert sum([list(ln.get_xdata()) for ln in a.lines].count([t, t]) for a in overview.axes) == 16
+    assert quadsmc.simulate({"sim.horizon": 0.5}, every=50).divergence is None
+
+
+def test_a_scenario_that_cannot_hover_is_warned_before_it_runs(tmp_path):
+    from quadsmc.scenario.hover import HoverWarning
+    with pytest.warns(HoverWarning, match=r"4·k·Ω_max² = 9.66 N of thrust, less than the "
+                                          r"weight m·g = 14.7 N.*cannot hover"):
+        quadsmc.simulate({"vehicle.mass": 1.5, "rotor.omega_max": 900, "sim.horizon": 0.1},
+                         every=10)
+    # 4 k Ω² = m g exactly at Ω = √(m g / 4k): the paper's vehicle hovers at 620.6 rad/s (SPEC §1)
+    from quadsmc.scenario.hover import hover_speed, thrust_weight
+    from quadsmc.scenario.params import Scenario
+    row = Scenario({"rotor.omega_max": 700.0}).row
+    assert hover_speed(row)[0] == pytest.approx(np.sqrt(0.468 * 9.81 / (4 * 2.980e-6)))
+    assert thrust_weight(row)[0] == pytest.approx(4 * 2.980e-6 * 700.0 ** 2 / (0.468 * 9.81))
+    r = invoke("simulate", "--set", "vehicle.mass=1.5", "--set", "rotor.omega_max=900",
+               "--set", "sim.horizon=0.1", "--out", tmp_path / "sim", "--json")
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    assert data["hover_rotor_speed"] == pytest.approx(np.sqrt(1.5 * 9.81 / (4 * 2.980e-6)))
+    assert data["thrust_weight_max"] == pytest.approx(4 * 2.980e-6 * 900 ** 2 / (1.5 * 9.81))
+    assert "cannot hover" in r.stderr
+    r = invoke("simulate", "--set", "sim.horizon=0.1", "--out", tmp_path / "sim2")
+    assert r.exit_code == 0 and "hover: 621 rad/s per rotor" in r.stdout
+    assert "thrust-to-weight at rotor.omega_max: unlimited (rotor.omega_max = inf)" in r.stdout
