@@ -429,3 +429,85 @@ def test_interrupt_codes():
     from quadsmc.tuning.search import TuneInterrupted
     assert interrupt_code(KeyboardInterrupt()) == 130
     assert [interrupt_code(e()) for e in (Terminated, SweepInterrupted, TuneInterrupted)] == [143] * 3
+
+
+# --------------------------------------------------------------------------
+# one walk over every command: the shared conventions in one place
+# --------------------------------------------------------------------------
+#: the commands that write files, and how each treats an existing output
+WRITES = {"simulate": "overwrite", "amplitude": "overwrite", "gains": "overwrite",
+          "run": "overwrite", "compare": "overwrite", "plot": "overwrite",
+          "report": "overwrite", "init": "never", "tune": "continues", "warmup": "cache"}
+#: the commands that draw figures
+DRAWS = DRAWING | {"plot", "tune"}
+
+
+@pytest.fixture
+def quick_figures(monkeypatch):
+    """Sweep figures stood in for by tiny tokened PNGs (conftest.quick_save)."""
+    from conftest import quick_save
+
+    from quadsmc.figures import plots
+    monkeypatch.setattr(plots, "_save", quick_save)
+
+
+def test_every_command_keeps_the_shared_conventions():
+    """Every command is in exactly the tables above (a new one must be placed),
+    and each has what docs/cli.md promises of its kind."""
+    assert set(WRITES) | SUMMARY | {"sweeps", "schema"} == set(COMMANDS)
+    for n in COMMANDS:
+        names = {p.name for p in _options(n)}
+        if n in WRITES:
+            assert "quiet" in names, (n, "-q")
+        if n in SUMMARY:
+            assert "as_json" in names, (n, "--json")
+        if n in DRAWS:
+            svg = [p for p in _options(n) if p.name == "svg"]
+            assert len(svg) == 1 and svg[0].opts == ["--svg"] and svg[0].default is False, n
+        else:
+            assert "svg" not in names, n
+        if WRITES.get(n) == "overwrite":
+            over = next(p for p in _options(n) if p.name == "overwrite")
+            assert over.opts == ["--overwrite"] and over.default is False, n
+
+
+def test_quiet_works_on_every_command_that_writes(tmp_path, quick_figures):
+    """-q on each writing command that runs in a moment: exit 0, nothing printed."""
+    res = tmp_path / "a.parquet"
+    cases = {"amplitude": ["amplitude", "--n", 3, *TINY, "--out", res],
+             "plot": ["plot", res],
+             "report": ["report", res, "--bins", 2],
+             "init": ["init", "paper", tmp_path / "p.toml"],
+             "simulate": ["simulate", *TINY, "--out", tmp_path / "sim"]}
+    for name, args in cases.items():
+        r = invoke(*args, "-q")
+        assert r.exit_code == 0 and r.output == "", (name, r.output)
+    assert (tmp_path / "a-report.html").is_file() and (tmp_path / "p.toml").is_file()
+
+
+def test_the_same_overwrite_rule_for_every_file_written(tmp_path, quick_figures):
+    """A second run onto the same output is refused without --overwrite, in
+    one line, and replaces with it (init: never)."""
+    res = tmp_path / "a.parquet"
+    first = {"amplitude": ["amplitude", "--n", 3, *TINY, "--out", res, "-q"],
+             "simulate": ["simulate", *TINY, "--out", tmp_path / "sim", "-q"],
+             "plot": ["plot", res, "-q"], "report": ["report", res, "--bins", 2, "-q"]}
+    for name, args in first.items():
+        assert invoke(*args).exit_code == 0, name
+        again = invoke(*args)
+        assert again.exit_code == 2 and again.output.count("\n") == 1, (name, again.output)
+        assert "--overwrite" in again.output, name
+        assert invoke(*args, "--overwrite").exit_code == 0, name
+    args = ["init", "paper", tmp_path / "p.toml", "-q"]
+    assert invoke(*args).exit_code == 0
+    again = invoke(*args)
+    assert again.exit_code == 2 and again.output.count("\n") == 1
+
+
+def test_svg_goes_with_plot_and_simulate_writes_it(tmp_path):
+    for args in (["simulate", *TINY, "--svg", "--out", tmp_path / "s"],
+                 ["amplitude", "--n", 2, *TINY, "--svg", "--out", tmp_path / "a.parquet"]):
+        r = invoke(*args)
+        assert r.exit_code == 2 and "--svg: goes with --plot" in r.output and \
+            r.output.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

@@ -325,6 +325,19 @@ ParamsOpt = Annotated[Path | None, typer.Option(
 ResultArg = Annotated[Path, typer.Argument(
     metavar="FILE", help="A quadsmc sweep result (Parquet file or parts directory).")]
 
+SvgOpt = Annotated[bool, typer.Option(
+    "--svg", help="Write SVG as well as PNG (vector figures; with --plot on the commands "
+                  "that run something).")]
+
+
+def check_svg(svg: bool, plot: bool) -> None:
+    """--svg asks for the figures in a second format: it needs --plot."""
+    if svg and not plot:
+        from quadsmc.errors import UserError
+        raise UserError("--svg: goes with --plot (the SVG figures are written beside the PNG "
+                        "ones)")
+
+
 QuietOpt = Annotated[bool, typer.Option(
     "--quiet", "-q", help="Print errors only: no notice, progress, table or file list "
                           "(what --json asks for is still printed).")]

@@ -17,9 +17,11 @@ from quadsmc.cli.base import (
     PlotsAliasOpt,
     QuietOpt,
     SetOpt,
+    SvgOpt,
     _fmt,
     _plot_wanted,
     _warm,
+    check_svg,
     command,
     fresh_path,
     user_errors,
@@ -65,7 +67,7 @@ def simulate(
         help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
     every: Annotated[int, typer.Option(
         help="Keep one trajectory point every K steps (K >= 1).", metavar="K")] = 1,
-    plot: PlotOpt = False, plots: PlotsAliasOpt = None,
+    plot: PlotOpt = False, plots: PlotsAliasOpt = None, svg: SvgOpt = False,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
     params_file: ParamsOpt = None, quiet: QuietOpt = False, as_json: JsonOpt = False,
 ):
@@ -93,6 +95,7 @@ def simulate(
     budget.check_run(scenario.row[None, :], [0], every,   # the trace, at its peak, fits
                      copies=budget.TRACE_COPIES)
     plot = _plot_wanted(plot, plots)
+    check_svg(svg, plot)
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
     _warm(quiet, lambda: option_paths(scenario.row[None, :]))  # input checked: compile now
@@ -113,7 +116,8 @@ def simulate(
                 raise UserError(f"--out {out}: cannot write the trajectory "
                                 f"({disk_reason(exc)})") from None
             if plot:
-                traj.draw_figures(tmp)     # the figures Trajectory.plot draws
+                # the figures Trajectory.plot draws
+                traj.draw_figures(tmp, ("png", "svg") if svg else ("png",))
             # the manifest: what quadsmc wrote here, so that --overwrite may replace it
             owned.write_manifest(tmp, {"kind": "trajectory", "meta": meta},
                                  files={n: owned.file_entry(tmp / n) for n in sorted(os.listdir(tmp))})

@@ -76,12 +76,14 @@ def init(
     name: Annotated[str, typer.Argument(metavar="NAME", help="A shipped sweep ('quadsweep sweeps').")],
     path: Annotated[Path | None, typer.Argument(
         metavar="PATH", help="File or folder to write (default: ./NAME.toml); never replaced.")] = None,
+    quiet: QuietOpt = False,
 ):
     """Copy a shipped sweep file, comments and all, to edit and run
     ('quadsweep run my.toml' then runs the copy)."""
     from quadsmc.study.catalog import copy_template
     written = copy_template(name, path)
-    typer.echo(f"wrote {written}; edit it, then: quadsweep run {written}")
+    if not quiet:
+        typer.echo(f"wrote {written}; edit it, then: quadsweep run {written}")
 
 
 @command("schema")

@@ -20,9 +20,11 @@ from quadsmc.cli.base import (
     QuietOpt,
     RunSetOpt,
     SetOpt,
+    SvgOpt,
     _fmt,
     _plot_wanted,
     _warm,
+    check_svg,
     command,
     fresh_path,
     interrupt_code,
@@ -122,7 +124,7 @@ def _sweep_out(text: str | None, single: bool, name: str) -> Path | None:
     return Path(text)
 
 
-def _sweep_figures(defn, out: Path) -> list[Path]:
+def _sweep_figures(defn, out: Path, fmt=("png",)) -> list[Path]:
     """Every figure ``_plots`` may draw for sweep ``defn`` written to ``out``
     (the success map's pair is chosen from the results: every pair counts)."""
     base = out.parent / out.name.removesuffix(".parquet")
@@ -130,11 +132,11 @@ def _sweep_figures(defn, out: Path) -> list[Path]:
     stems = [f"{base}-drivers", f"{base}-histograms"]
     stems += [f"{base}-{m}-vs-{p}" for p in varied for m in _default_metrics(p, None)]
     stems += [f"{base}-success-{a}-{b}" for a in varied for b in varied if a != b]
-    return [Path(f"{st}.png") for st in stems]
+    return [Path(f"{st}.{f}") for st in stems for f in fmt]
 
 
 def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
-               backend: Backend, report=None, as_json=False, figures=None):
+               backend: Backend, report=None, as_json=False, figures=None, svg=False):
     """Run a sweep and print its summary: a table (or ``--json``), or what
     ``report(path, head)`` prints. ``head`` holds the run's fields.
     ``figures(out)``: the figure files a report will write (checked first)."""
@@ -151,7 +153,9 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
                             "under results/; pass --out FILE")
         out = out or fresh_path(defn.name, ".parquet" if single else "")
     from quadsmc.figures.plots import check_figure_target
-    for f in (_sweep_figures(defn, out) if plot else []) + (figures(out) if figures else []):
+    check_svg(svg, plot)
+    fmt = ("png", "svg") if svg else ("png",)
+    for f in (_sweep_figures(defn, out, fmt) if plot else []) + (figures(out) if figures else []):
         check_figure_target(f)       # a figure quadsmc may not replace: before anything runs
     progress = is_tty(err=True) and not quiet
     # compile here, not in the timed run; a remote cluster's workers compile (or
@@ -184,7 +188,7 @@ def _run_study(defn, out, chunk_size, threads, quiet, plot, resume, overwrite,
     if plot:
         df, meta = result_files.read_results(res.path)
         with OutputLock(res.path):
-            written = _plots(df, meta, res.path, bins=10, svg=False, x=None, y=None, metric=None)
+            written = _plots(df, meta, res.path, bins=10, svg=svg, x=None, y=None, metric=None)
     if as_json:
         typer.echo(json.dumps({**head, "rates": _records(rates), "quantiles": _records(quants),
                                "figures": [str(p) for p in written]}, indent=1))
@@ -232,7 +236,7 @@ def amplitude(
                       "and at 10 about half of the samples hold.")] = 10.0,
     seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
-    plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
+    plots: PlotsAliasOpt = None, as_json: JsonOpt = False, svg: SvgOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
     backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
@@ -251,7 +255,7 @@ def amplitude(
     base = parse_assignments(with_params(params_file, set_))
     _run_study(study(n=n, seed=seed, amax=max_, base=base), out, chunk_size, threads, quiet,
                _plot_wanted(plot, plots), resume, overwrite,
-               Backend(backend, scheduler, workers, single_file), as_json=as_json)
+               Backend(backend, scheduler, workers, single_file), as_json=as_json, svg=svg)
 
 
 @command("gains")
@@ -260,6 +264,7 @@ def gains(
     n: NOpt = 2000, seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None,
     chunk_size: ChunkOpt = 1000, threads: ThreadsOpt = None, quiet: QuietOpt = False,
     plot: PlotOpt = False, plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
+    svg: SvgOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
     backend: BackendOpt = BackendName.local, scheduler: SchedulerOpt = None,
     workers: WorkersOpt = None, single_file: SingleFileOpt = False,
@@ -276,7 +281,7 @@ def gains(
     base = parse_assignments(set_ or [])
     _run_study(study(n=n, seed=seed, base=base), out, chunk_size, threads, quiet,
                _plot_wanted(plot, plots), resume, overwrite,
-               Backend(backend, scheduler, workers, single_file), as_json=as_json)
+               Backend(backend, scheduler, workers, single_file), as_json=as_json, svg=svg)
 
 
 @command("run")
@@ -291,7 +296,7 @@ def run(
                                                 help="Replace the file's seed.")] = None,
     set_: RunSetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False, plot: PlotOpt = False,
-    plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
+    plots: PlotsAliasOpt = None, as_json: JsonOpt = False, svg: SvgOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
     backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
@@ -308,7 +313,8 @@ def run(
     from quadsmc.study.definition import SweepDef
     defn = SweepDef.load(file, n=n, seed=seed, overrides=with_params(params_file, set_))
     _run_study(defn, out, chunk_size, threads, quiet, _plot_wanted(plot, plots), resume,
-               overwrite, Backend(backend, scheduler, workers, single_file), as_json=as_json)
+               overwrite, Backend(backend, scheduler, workers, single_file), as_json=as_json,
+               svg=svg)
 
 
 @command("compare")
@@ -325,7 +331,7 @@ def compare(
     seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False,
     plot: PlotOpt = False, plots: PlotsAliasOpt = None, as_json: JsonOpt = False,
-    svg: Annotated[bool, typer.Option("--svg", help="Write SVG as well as PNG.")] = False,
+    svg: SvgOpt = False,
     resume: ResumeOpt = False, overwrite: OverwriteOpt = False,
     backend: BackendOpt = BackendName.local,
     scheduler: SchedulerOpt = None, workers: WorkersOpt = None, single_file: SingleFileOpt = False,
@@ -341,6 +347,7 @@ def compare(
     and, with --plot, the figures: success rate against amplitude, error
     distributions.
     """
+    check_svg(svg, _plot_wanted(plot, plots))
     import quadsmc.results.compare as result_compare
     import quadsmc.results.files as result_files
     from quadsmc.core import layout as L
