@@ -1,5 +1,6 @@
 """The quadsweep commands end to end through Typer's test runner."""
 import json
+import re
 
 import pyarrow.parquet as pq
 import pytest
@@ -83,8 +84,27 @@ def test_params_lists_everything_and_json():
     rows = json.loads(r.output)
     assert len(rows) == L.N_PARAMS
     byname = {x["name"]: x for x in rows}
-    assert byname["vehicle.mass"]["unit"] == "kg" and byname["vehicle.mass"]["default"] == "0.468"
+    assert byname["vehicle.mass"]["unit"] == "kg" and byname["vehicle.mass"]["default"] == 0.468
+    assert byname["vehicle.mass"]["default_text"] == "0.468"
     assert byname["control.switching"]["choices"] == ["sign", "sat", "tanh"]
+    # typed: numbers as numbers, inf as the string "inf", a mode as its label
+    from quadsmc.scenario.specs import SPECS
+    for x in rows:
+        spec = SPECS[x["name"]]
+        if spec.derived:
+            assert x["default"] is None and x["derived"] == spec.derived
+        elif spec.kind == "mode":
+            assert x["default"] == spec.choices[int(spec.default)]
+            assert x["limits"]["codes"][x["default"]] == int(spec.default)
+        elif x["default"] == "inf":
+            assert spec.default == float("inf") and x["limits"]["inf_means"] == "no limit"
+        else:
+            assert isinstance(x["default"], (int, float)) and x["default"] == spec.default
+    assert byname["rotor.omega_max"]["default"] == "inf"
+    assert byname["sim.max_angle"]["limits"] == {"type": "number", "exclusive_min": 0,
+                                                 "max": 3.141592653589793 / 2, "finite": True,
+                                                 "also": ""}
+    assert byname["sim.horizon"]["limits"]["also"] == "a whole number of sim.dt"
     r = invoke("params", "nosuchthing")
     assert r.exit_code == 2
 
@@ -113,3 +133,23 @@ def test_version_is_the_package_version():
     assert r.output.strip() == f"quadsweep (quadsmc) {quadsmc.__version__}"
     from importlib.metadata import version
     assert version("quadsmc") == quadsmc.__version__     # one source (pyproject reads it)
+
+
+def test_rule_texts_state_the_limits_the_checks_enforce():
+    """control.max_tilt, control.filter_bandwidth and ref.path.period: the
+    limit `quadsweep params` states is the one the check refuses with."""
+    from quadsmc import ParameterError
+    from quadsmc.scenario.params import Scenario
+    from quadsmc.scenario.specs import SPECS
+    on = {"control.position": "on", "ref.path": "circle"}
+    cases = {"control.max_tilt": ({"control.max_tilt": 1.6}, "below sim.max_angle"),
+             "control.filter_bandwidth": ({"control.filter_bandwidth": 4000.0},
+                                          "below the Nyquist rate pi/sim.dt"),
+             "ref.path.period": ({"ref.path.period": 1e-5},
+                                 "such that 2 pi sim.horizon / period <= 1e6 rad")}
+    for name, (bad, phrase) in cases.items():
+        assert phrase in SPECS[name].rule, name
+        assert phrase in invoke("params", name).output, name
+        with pytest.raises(ParameterError, match=re.escape(phrase)):
+            Scenario({**on, **bad})
+        Scenario(bad)          # the position loop off: not checked, as the rule says

@@ -48,8 +48,11 @@ def params(
     if pattern is not None and not rows:
         raise UserError(f"no parameter name contains {pattern!r}")
     if as_json:
+        # typed: default a number (a mode's label; "inf" for no limit, as result
+        # metadata stores it; null when derived), limits the rule as data
         typer.echo(json.dumps([
-            {"name": s.name, "default": s.default_text, "unit": s.unit, "rule": s.rule,
+            {"name": s.name, "default": s.default_value, "default_text": s.default_text,
+             "derived": s.derived or None, "unit": s.unit, "rule": s.rule, "limits": s.limits,
              "choices": list(s.choices), "help": s.help} for s in rows], indent=1))
         return
     from quadsmc.console import table

@@ -73,6 +73,33 @@ class ParamSpec:
         return text + (f"; {self.extra_rule}" if self.extra_rule else "")
 
     @property
+    def limits(self) -> dict:
+        """The rule as data: :data:`_RULE_LIMITS` of its kind, the choices and
+        their codes of a mode, and ``also``: the rules that involve other
+        parameters, in words (empty if none)."""
+        out = dict(_RULE_LIMITS[self.kind])
+        if self.kind == MODE:
+            out["choices"] = list(self.choices)
+            out["codes"] = {c: i for i, c in enumerate(self.choices)}
+        out["also"] = self.extra_rule
+        return out
+
+    @property
+    def default_value(self):
+        """The default for machines: a number (a whole one as an int), a mode's
+        label, the string ``"inf"`` for no limit (as result metadata stores
+        it), or None when it is derived from other parameters (``derived``)."""
+        if self.derived:
+            return None
+        if self.kind == MODE:
+            return format_value(self, self.default)
+        if math.isinf(self.default):
+            return "inf" if self.default > 0 else "-inf"
+        if float(self.default).is_integer() and self.kind in (POSINT, NATURAL, ODD):
+            return int(self.default)
+        return float(self.default)
+
+    @property
     def default_text(self) -> str:
         if self.derived:
             return self.derived
@@ -272,7 +299,28 @@ def _channel_specs(ch: str) -> dict[str, ParamSpec]:
 
 #: rules beyond the kind, checked across columns in validate_table
 _EXTRA_RULES = {"sim.horizon": "a whole number of sim.dt",
-                "control.every": "at most sim.horizon / sim.dt (the step count)"}
+                "control.every": "at most sim.horizon / sim.dt (the step count)",
+                # enforced with the position loop on (params._check_position)
+                "control.max_tilt": "below sim.max_angle (with control.position = on)",
+                "control.filter_bandwidth": "below the Nyquist rate pi/sim.dt (with "
+                                            "control.position = on)",
+                "ref.path.period": "such that 2 pi sim.horizon / period <= 1e6 rad (with "
+                                   "control.position = on)"}
+
+#: the limits of each kind of rule, for machines (``quadsweep params --json``):
+#: type, bounds (``min``/``max`` inclusive, ``exclusive_min`` exclusive),
+#: whether the value must be finite, whether inf is allowed (no limit)
+_RULE_LIMITS = {
+    POSINT: {"type": "integer", "min": 1, "finite": True},
+    NATURAL: {"type": "integer", "min": 0, "finite": True},
+    REAL: {"type": "number", "finite": True},
+    POS: {"type": "number", "exclusive_min": 0, "finite": True},
+    NONNEG: {"type": "number", "min": 0, "finite": True},
+    ODD: {"type": "integer", "min": 1, "odd": True, "finite": True},
+    MODE: {"type": "choice"},
+    POS_INF: {"type": "number", "exclusive_min": 0, "finite": False, "inf_means": "no limit"},
+    ANGLE: {"type": "number", "exclusive_min": 0, "max": math.pi / 2, "finite": True},
+}
 
 
 def _build_specs() -> dict[str, ParamSpec]:
