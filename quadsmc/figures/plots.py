@@ -9,7 +9,8 @@ Writing files is a separate step: :func:`save_figure`, the one saver, with
 its overwrite rule. :class:`Figures` is a named set of figures that a
 notebook shows inline.
 
-Colours come from viridis (colour-blind safe, readable in grey); every axis
+Series take the Okabe–Ito colours and one marker each, maps viridis
+(colour-blind safe, readable in grey); every axis
 of a sweep figure names its column and the unit stored in the file; every
 success rate is drawn with its 95 % Wilson interval; a file in which a
 categorical parameter (control.kind, control.switching, ...) varies gets one
@@ -17,6 +18,7 @@ line or panel per label, never a pooled one (docs/results.md).
 """
 from __future__ import annotations
 
+import math
 import os
 import textwrap
 from pathlib import Path
@@ -121,10 +123,27 @@ class Figures(dict):
         return out
 
 
+#: categorical colours (Okabe & Ito 2008, "Color Universal Design"): told apart
+#: with the common colour-vision deficiencies; black last, as a ninth is rare
+OKABE_ITO = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442",
+             "#000000")
+#: one marker per series, so that series stay apart in grey and in print
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+
+
 def colors(k: int):
-    """``k`` colours from viridis, stopping short of its pale yellow end."""
+    """``k`` categorical colours: the Okabe–Ito palette for up to 8, viridis
+    (stopping short of its pale yellow end) beyond."""
+    k = max(k, 1)
+    if k <= len(OKABE_ITO):
+        return list(OKABE_ITO[:k])
     from matplotlib import colormaps
-    return [colormaps[CMAP](v) for v in np.linspace(0.0, 0.8, max(k, 1))][:max(k, 1)]
+    return [colormaps[CMAP](v) for v in np.linspace(0.0, 0.8, k)]
+
+
+def markers(k: int) -> list[str]:
+    """``k`` markers, one per series (repeating after 8)."""
+    return [MARKERS[i % len(MARKERS)] for i in range(max(k, 1))]
 
 
 def _wrap(text: str, width: int = 50) -> str:
@@ -369,7 +388,8 @@ def metric_figure(df, param: str, metric: str, bins: int = 10, split: list[str] 
     ok = df["success"].to_numpy(bool)
     ser = series(df, split)
     cols = colors(len(ser))
-    fig = new_figure((8, 6))
+    marks = markers(len(ser))
+    fig = new_figure((10.5, 6))
     ax, axr = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     width = 0.6 / max(len(ser), 1) if ticklabels is not None else 0.0
     for j, ((name, sel), c) in enumerate(zip(ser, cols)):
@@ -385,16 +405,16 @@ def metric_figure(df, param: str, metric: str, bins: int = 10, split: list[str] 
         xs = centers + (j - (len(ser) - 1) / 2) * width
         tag = "" if not split else f"{name}: "
         if ticklabels is not None:      # categories or grid values: points with bars
-            ax.errorbar(xs, med, yerr=[med - q5, q95 - med], fmt="o", ms=4, color=c, capsize=2,
-                        label=f"{tag}median, bar 5–95 %")
-            axr.errorbar(xs, rate, yerr=[rate - clo, chi - rate], fmt="s", ms=4, color=c,
+            ax.errorbar(xs, med, yerr=[med - q5, q95 - med], fmt=marks[j], ms=4, color=c,
+                        capsize=2, label=f"{tag}median, bar 5–95 %")
+            axr.errorbar(xs, rate, yerr=[rate - clo, chi - rate], fmt=marks[j], ms=4, color=c,
                          capsize=2, label=f"{tag}success rate, 95 % Wilson")
         else:
             ax.fill_between(xs, q5, q95, color=c, alpha=0.2, lw=0, label=f"{tag}5–95 % band")
-            ax.plot(xs, med, marker="o", ms=3, color=c, label=f"{tag}median (50 %)")
+            ax.plot(xs, med, marker=marks[j], ms=3, color=c, label=f"{tag}median (50 %)")
             axr.fill_between(xs, clo, chi, color=c, alpha=0.2, lw=0,
                              label=f"{tag}95 % Wilson interval")
-            axr.plot(xs, rate, marker="s", ms=3, color=c, label=f"{tag}success rate")
+            axr.plot(xs, rate, marker=marks[j], ms=3, color=c, label=f"{tag}success rate")
     fin = y[np.isfinite(y)]
     if fin.size and fin.min() > 0 and fin.max() / fin.min() > 100:
         ax.set_yscale("log")
@@ -405,7 +425,8 @@ def metric_figure(df, param: str, metric: str, bins: int = 10, split: list[str] 
     axr.set_xlabel(_wrap(label_of(df, param), 70))
     for a in (ax, axr):
         a.grid(alpha=0.3)
-        a.legend(fontsize=7, loc="best")
+        # beside the axes, never over the data (constrained layout makes room)
+        a.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.set_title(_wrap(f"{metric} against {param}" + (f" ({_split_title(split)})" if split
                                                        else ""), 80), fontsize=9)
     return fig
@@ -436,12 +457,13 @@ def success_map_figure(df, px: str, py: str, bins: int = 10, split: list[str] | 
     varies (``split``)."""
     from quadsmc.results.summary import binomial_interval, label_of, levels_of, split_columns
     split = split_columns(df, exclude=[px, py]) if split is None else split
+    ser = series(df, split)
+    bins = map_bins(min(int(sel.sum()) for _, sel in ser), bins)
     cx_, kx, lx, lox, hix = levels_of(df, px, bins, option="--x")
     cy_, ky, ly, loy, hiy = levels_of(df, py, bins, option="--y")
     cx, ex, tx = _positions(kx, lx, lox, hix)
     cy, ey, ty = _positions(ky, ly, loy, hiy)
     ok = df["success"].to_numpy(float)
-    ser = series(df, split)
     fig = new_figure((4.6 * len(ser) + 1.2, 8.2))
     axes = fig.subplots(2, len(ser), squeeze=False)
     for j, (name, sel) in enumerate(ser):
@@ -449,6 +471,11 @@ def success_map_figure(df, px: str, py: str, bins: int = 10, split: list[str] | 
                                      len(cx), len(cy), ok)
         lo, hi = binomial_interval(good.astype(int), tot.astype(int))
         im = axes[0, j].pcolormesh(ex, ey, rate.T, vmin=0, vmax=1, cmap=CMAP, shading="flat")
+        if tot.size <= MAX_COUNTED_CELLS:      # the samples behind each cell, written in it
+            for (a, b), n_cell in np.ndenumerate(tot):
+                axes[0, j].text(cx[a], cy[b], f"{int(n_cell)}", ha="center", va="center",
+                                fontsize=6,
+                                color="0.4" if n_cell == 0 else ("w" if rate[a, b] < 0.6 else "k"))
         iw = axes[1, j].pcolormesh(ex, ey, (hi - lo).T, vmin=0, vmax=1, cmap="cividis",
                                    shading="flat")
         for a in axes[:, j]:
@@ -461,9 +488,25 @@ def success_map_figure(df, px: str, py: str, bins: int = 10, split: list[str] | 
     fig.colorbar(im, ax=axes[0, :].tolist(), label="success rate [-]")
     fig.colorbar(iw, ax=axes[1, :].tolist(), label="interval width [-]")
     width = int(fig.get_figwidth() * 10)       # characters that fit at this font size
-    fig.suptitle(_wrap(f"success rate over {px} × {py}" + (f"; {note}" if note else ""), width),
-                 fontsize=10)
+    counted = " (the number in a cell: its samples; empty cells white)" \
+        if len(cx) * len(cy) <= MAX_COUNTED_CELLS else ""
+    fig.suptitle(_wrap(f"success rate over {px} × {py}" + (f"; {note}" if note else "")
+                       + f"; up to {bins} bins per axis, about {MIN_PER_CELL}+ samples a cell"
+                       + counted, width), fontsize=10)
     return fig
+
+
+#: the fewest samples a success-map cell should hold on average: the bins per
+#: axis of a map are cut to √(n / MIN_PER_CELL) (a cell of 2.5 samples says little)
+MIN_PER_CELL = 10
+#: a map of at most this many cells has each cell's sample count written in it
+MAX_COUNTED_CELLS = 144
+
+
+def map_bins(n: int, bins: int) -> int:
+    """Bins per axis of a success map of ``n`` samples: at most ``bins``, and
+    few enough that a cell holds about MIN_PER_CELL samples (at least 2)."""
+    return max(2, min(bins, int(math.sqrt(max(n, 0) / MIN_PER_CELL))))
 
 
 def ranking_figure(ranking, path: Path, fmt=("png",)) -> list[Path]:
@@ -624,8 +667,8 @@ def compare_success_figure(df, amp_col: str, bins: int = 12, *, ax=None):
     x = d[amp_col].to_numpy(float)
     edges = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
     centers = 0.5 * (edges[1:] + edges[:-1])
-    fig, ax = _panel(ax, (7.5, 4.2))
-    for name, c in zip(names, cols):
+    fig, ax = _panel(ax, (10, 4.2))
+    for name, c, mk in zip(names, cols, markers(len(names))):
         sel = labels == name
         idx = np.clip(np.searchsorted(edges, x[sel], side="right") - 1, 0, bins - 1)
         ok = d["success"].to_numpy(bool)[sel]
@@ -634,13 +677,13 @@ def compare_success_figure(df, amp_col: str, bins: int = 12, *, ax=None):
         rate = np.where(n > 0, k / np.maximum(n, 1), np.nan)
         lo, hi = binomial_interval(k, n)
         ax.fill_between(centers, lo, hi, color=c, alpha=0.2, lw=0)
-        ax.plot(centers, rate, marker="o", ms=3, color=c,
+        ax.plot(centers, rate, marker=mk, ms=4, color=c,
                 label=f"{name} (band: 95 % Wilson, ~{int(np.median(n))} per bin)")
     ax.set_xlabel(_wrap(label_of(df, amp_col), 70))
     ax.set_ylabel("success rate [-]")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.set_title(_wrap("success rate against disturbance amplitude, same samples per "
                        "controller", 80), fontsize=9)
     return fig
