@@ -31,7 +31,7 @@ _EXPORTS = {
     "sweep": "quadsmc.study.sweep", "run": "quadsmc.study.frames",
     "units": "quadsmc.results.files",
     "summarize": "quadsmc.results.analysis", "save": "quadsmc.results.analysis",
-    "Summary": "quadsmc.results.analysis",
+    "Summary": "quadsmc.results.analysis", "to_xarray": "quadsmc.results.analysis",
     "plot": "quadsmc.figures.analysis", "report": "quadsmc.figures.report",
     "Figures": "quadsmc.figures.plots",
 }
@@ -40,6 +40,7 @@ __all__ = [
     "__version__", "ParameterError", "QuadsmcError", "UserError", "PARAM_NAMES", "SPECS",
     "Scenario", "make_table", "RunResult", "Status", "Trajectory", "run_table", "simulate",
     "sweep", "run", "units", "summarize", "Summary", "save", "plot", "report", "Figures",
+    "to_xarray",
 ]
 
 
@@ -63,7 +64,7 @@ if TYPE_CHECKING:
     from quadsmc.figures.analysis import plot
     from quadsmc.figures.plots import Figures
     from quadsmc.figures.report import report
-    from quadsmc.results.analysis import Summary, save, summarize
+    from quadsmc.results.analysis import Summary, save, summarize, to_xarray
     from quadsmc.results.files import units
     from quadsmc.scenario.params import Scenario, make_table
     from quadsmc.scenario.specs import PARAM_NAMES, SPECS

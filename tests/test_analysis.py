@@ -208,3 +208,48 @@ def test_a_scenario_that_cannot_hover_is_warned_before_it_runs(tmp_path):
     r = invoke("simulate", "--set", "sim.horizon=0.1", "--out", tmp_path / "sim2")
     assert r.exit_code == 0 and "hover: 621 rad/s per rotor" in r.stdout
     assert "thrust-to-weight at rotor.omega_max: unlimited (rotor.omega_max = inf)" in r.stdout
+
+
+def test_series_have_distinct_colour_blind_safe_colours_and_markers():
+    from quadsmc.figures import plots
+    df = pd.DataFrame({"control.kind": ["do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid"] * 4,
+                       "dist.roll.amplitude": np.repeat([0.5, 2.0, 4.0, 6.0], 4),
+                       "sim.horizon": 2.0})
+    res = quadsmc.run(df)
+    fig = plots.metric_figure(res, "dist.roll.amplitude", "rms_e_late_roll", 4)
+    lines = [c.lines[0] for c in fig.axes[1].containers]     # grid values: points with bars
+    assert len(lines) == 4
+    assert len({ln.get_color() for ln in lines}) == 4
+    assert {ln.get_color() for ln in lines} <= set(plots.OKABE_ITO)
+    assert len({ln.get_marker() for ln in lines}) == 4
+    legend = fig.axes[0].get_legend()
+    box = legend.get_bbox_to_anchor().transformed(fig.axes[0].transAxes.inverted())
+    assert box.x0 >= 1.0                       # beside the axes, not over the data
+
+
+def test_success_map_bins_follow_the_sample_count(out):
+    from quadsmc.figures import plots
+    assert plots.map_bins(250, 10) == 5 and plots.map_bins(10_000, 10) == 10
+    assert plots.map_bins(5, 10) == 2
+    fig = plots.success_map_figure(out, "dist.roll.amplitude", "gain.roll.beta", 10)
+    mesh = next(c for c in fig.axes[0].collections if c.__class__.__name__ == "QuadMesh")
+    assert mesh.get_array().size == 4                   # 16 samples: 2 × 2 cells, not 10 × 10
+    counts = [int(t.get_text()) for t in fig.axes[0].texts]
+    assert sum(counts) == len(out) and len(counts) == 4
+
+
+def test_a_grid_study_as_an_xarray_dataset_over_its_axes(out):
+    amps, betas = [0.5, 2.0, 4.0], [1.0, 3.0]
+    grid = pd.DataFrame([(a, b) for a in amps for b in betas],
+                        columns=["dist.*.amplitude", "gain.roll.beta"]).assign(**{"sim.horizon": 2.0})
+    res = quadsmc.run(grid)
+    ds = quadsmc.to_xarray(res)
+    assert dict(ds.sizes) == {"dist.roll.amplitude": 3, "gain.roll.beta": 2}   # * is one axis
+    assert ds["rms_e_late_roll"].attrs["units"] == "rad"
+    for a in amps:
+        for b in betas:
+            row = res[(res["dist.roll.amplitude"] == a) & (res["gain.roll.beta"] == b)].iloc[0]
+            got = ds["max_abs_e_roll"].sel({"dist.roll.amplitude": a, "gain.roll.beta": b})
+            assert float(got) == row["max_abs_e_roll"]
+    with pytest.raises(UserError, match="not a full grid"):
+        quadsmc.to_xarray(out)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from quadsmc.errors import UserError
 
-__all__ = ["Summary", "result_of", "summarize", "save", "frame_meta"]
+__all__ = ["Summary", "result_of", "summarize", "save", "frame_meta", "to_xarray"]
 
 #: where the metadata of a result DataFrame lives
 ATTRS_KEY = "quadsmc"
@@ -185,3 +185,43 @@ def save(result, path, *, overwrite: bool = False) -> Path:
         check_target(path, overwrite=overwrite, option="save")   # again, under the lock
         write_parquet(plain, path, meta, register=lock.register)
     return path
+
+
+def to_xarray(result):
+    """A grid study (every combination of its varied parameters' values, each
+    once) as an ``xarray.Dataset`` over its grid axes: one dimension per varied
+    parameter, one variable per other numeric column, each with its
+    ``units`` attribute. A result that is not a full grid is one line saying
+    why. Needs xarray (``pip install xarray``)."""
+    try:
+        import xarray  # noqa: F401 - checked here, used by pandas' to_xarray
+    except ImportError:
+        raise ImportError("to_xarray needs xarray, which is not installed: pip install xarray") \
+            from None
+    from quadsmc.results.summary import is_numeric, varied_columns
+    df, meta, label = result_of(result, "to_xarray")
+    axes = [v for v in varied_columns(df, meta) if df[v].nunique(dropna=False) > 1]
+    # parameters varied together (dist.*.amplitude) are one axis: keep the first
+    axes = [a for k, a in enumerate(axes)
+            if not any(df[a].equals(df[b]) for b in axes[:k])]
+    if not axes:
+        raise UserError(f"{label}: varies no parameter; nothing to make a grid of")
+    size = 1
+    for a in axes:
+        size *= df[a].nunique(dropna=False)
+    if size != len(df) or df.duplicated(subset=axes).any():
+        raise UserError(f"{label}: not a full grid over {', '.join(axes)} ({len(df)} samples, "
+                        f"{size} combinations of their values); a random sample has no grid axes")
+    units = df.attrs.get("units") or {}
+    keep = [c for c in df.columns if c not in axes and is_numeric(df[c])]
+    ds = df.set_index(axes)[keep].to_xarray()
+    for c in list(ds.variables):
+        ds[c].attrs["units"] = units.get(c, "-")
+    ds.attrs["quadsmc"] = json_meta(meta)
+    return ds
+
+
+def json_meta(meta: dict) -> str:
+    """The metadata as the JSON text result files carry (inf as "inf")."""
+    from quadsmc.results.files import dumps
+    return dumps(meta)
