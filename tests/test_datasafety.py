@@ -373,7 +373,8 @@ def test_string_columns_in_summarize_and_plot(result, figures):
     assert r.exit_code == 0, r.output
     assert any("vs-controller" in line for line in r.output.split())
     assert figures.made(result.parent, "*vs-controller*")
-    r = invoke("plot", result, "--x", "dist.roll.amplitude", "--y", "controller", "--bins", 3)
+    r = invoke("plot", result, "--x", "dist.roll.amplitude", "--y", "controller", "--bins", 3,
+               "--overwrite")                 # the drivers figure is the first plot's
     assert r.exit_code == 0, r.output
     one_line_refusal(invoke("plot", result, "--x", "dist.roll.amplitude", "-m", "controller"),
                      "--metric controller")

@@ -327,8 +327,9 @@ def publish(drawn: list[Path], dest: Path, overwrite: bool = True) -> list[Path]
             if why:
                 raise UserError(f"{t}: exists and {why}; quadsmc replaces only what it can "
                                 "prove it wrote (move it away)")
-            if not overwrite:
-                raise UserError(f"{t}: exists; pass --overwrite to replace it")
+    present = [t for t in targets if os.path.lexists(t)]   # all quadsmc's, checked above
+    if present and not overwrite:
+        raise UserError(f"{present[0]}: exists; pass --overwrite to replace it")
     for p, t in zip(drawn, targets):
         owned.install(Path(p), t)
     return targets
