@@ -312,6 +312,33 @@ def test_several_objectives_write_front_figures_and_validation(tmp_path):
     text = "\n".join(lines)
     assert "held-out" in text and "gap" in text and "Wilson" in text
     assert "kernel" in text and "Optuna" in text
+    # every recorded metric a candidate made worse than the defaults is said, by name
+    base = val[val["candidate"] == "defaults"].iloc[0]
+    for r in val[val["candidate"] != "defaults"].itertuples():
+        line = next(x for x in lines if x.startswith(f"{r.candidate}: ") and "defaults" in x)
+        mine = val[val["candidate"] == r.candidate].iloc[0]
+        for col, name in (("held_out:tv_u_roll.p50", "tv_u_roll.p50"),
+                          ("held_out:rms_e_late_roll.p50", "rms_e_late_roll.p50")):
+            assert (f"{name} " in line) == bool(mine[col] > base[col]), (line, col)
+    study = optuna.load_study(study_name=MULTI["name"], storage=f"sqlite:///{out / 'study.db'}")
+    assert study.metric_names == ["rms_e_late_*.p90", "tv_u_*.median"]   # Optuna's own tools name them
+
+
+def test_tuning_figures_carry_units(tmp_path, monkeypatch):
+    from quadsmc.figures import plots
+    from quadsmc.figures import tuning as tuning_figures
+    tdef = TuneDef.from_dict(MULTI)
+    res = run_tune(tdef, tmp_path / "o", echo=lambda line: None)
+    seen = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path, fmt=("png",): seen.append(fig) or [])
+    tuning_figures.history_figure(tdef, res.trials, {}, tmp_path / "h")
+    tuning_figures.pareto_figure(tdef, res.trials, res.best, {}, tmp_path / "p")
+    labels = [a.get_ylabel() for a in seen[0].axes] + [seen[1].axes[0].get_xlabel(),
+                                                        seen[1].axes[0].get_ylabel()]
+    # rms_e_late_*: rad for the angles, m for altitude; tv_u_*: N·m/s and N/s
+    assert labels[0].startswith("rms_e_late_*.p90 [rad | m]")
+    assert labels[1].startswith("tv_u_*.median [N·m/s | N/s]")
+    assert labels[2].startswith("rms_e_late_*.p90 [rad | m]")
 
 
 def test_cmaes_and_random_samplers_run(tmp_path):

@@ -11,10 +11,27 @@ import numpy as np
 from quadsmc.tuning.definition import TuneDef
 from quadsmc.tuning.goals import _BOOLEAN, PENALTY
 
-
 # ---------------------------------------------------------------------------
 # figures
 # ---------------------------------------------------------------------------
+#: a positive axis whose values span more than this ratio is drawn on a log scale
+LOG_SPAN = 20.0
+
+
+def _unit(o) -> str:
+    """The unit of an objective's values: its metric's (one per channel when
+    the channels differ), ``-`` for a rate of success or divergence."""
+    from quadsmc.results.columns import unit_of
+    if o.metric[0] in _BOOLEAN:
+        return "-"
+    units = list(dict.fromkeys(unit_of(m) for m in o.metric))
+    return units[0] if len(units) == 1 else " | ".join(units)
+
+
+def _spans_decades(v) -> bool:
+    return bool(v.size and np.nanmin(v) > 0 and np.nanmax(v) / np.nanmin(v) > LOG_SPAN)
+
+
 def history_figure(tdef: TuneDef, df, defaults: Mapping[str, float], path_stem: Path,
                    fmt=("png",)) -> list[Path]:
     from quadsmc.figures.plots import new_figure
@@ -45,9 +62,8 @@ def history_figure(tdef: TuneDef, df, defaults: Mapping[str, float], path_stem: 
                     label="best so far")
         if o.label in defaults and math.isfinite(defaults[o.label]):
             ax.axhline(defaults[o.label], color="k", ls="--", lw=0.8, label="default gains")
-        ax.set_ylabel(f"{o.label}\n({o.direction})", fontsize=8)
-        if o.metric[0] not in _BOOLEAN and ok.any() and np.nanmin(np.abs(v[ok])) > 0 \
-                and np.nanmax(v[ok]) / max(np.nanmin(v[ok]), 1e-300) > 100:
+        ax.set_ylabel(f"{o.label} [{_unit(o)}]\n({o.direction})", fontsize=8)
+        if o.metric[0] not in _BOOLEAN and ok.any() and _spans_decades(v[ok]):
             ax.set_yscale("log")
         ax.legend(fontsize=7, loc="best")
     axes[-1, 0].set_xlabel("trial")
@@ -80,11 +96,10 @@ def pareto_figure(tdef: TuneDef, df, front: list[int], defaults: Mapping[str, fl
         dx, dy = defaults.get(objs[i].label, math.nan), defaults.get(objs[j].label, math.nan)
         if math.isfinite(dx) and math.isfinite(dy):
             ax.scatter([dx], [dy], marker="*", s=180, color="k", zorder=5, label="default gains")
-        ax.set_xlabel(f"{objs[i].label} ({objs[i].direction})")
-        ax.set_ylabel(f"{objs[j].label} ({objs[j].direction})")
+        ax.set_xlabel(f"{objs[i].label} [{_unit(objs[i])}] ({objs[i].direction})")
+        ax.set_ylabel(f"{objs[j].label} [{_unit(objs[j])}] ({objs[j].direction})")
         for axis, lab, vals in (("x", objs[i], x), ("y", objs[j], y)):
-            v = vals[ok]
-            if lab.metric[0] not in _BOOLEAN and v.size and v.min() > 0 and v.max() / v.min() > 100:
+            if lab.metric[0] not in _BOOLEAN and _spans_decades(vals[ok]):
                 (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
         ax.legend(fontsize=7, loc="best")
     fig.suptitle(f"tuning '{tdef.name}': Pareto front on the tuning scenarios", fontsize=10)

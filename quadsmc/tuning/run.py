@@ -364,3 +364,35 @@ def _print_validation(tdef: TuneDef, vt, vdef: SweepDef, tset: SweepDef, echo) -
         echo(line)
     echo("gap = held-out − tuning: a tuned set that overfits its scenarios shows a gap "
          "the default gains do not")
+    for cand, worse in made_worse(tdef, vt).items():
+        echo(f"{cand}: " + ("worse than the defaults on the held-out scenarios: "
+                            + "; ".join(f"{name} {d:.4g} -> {c:.4g}" for name, d, c in worse)
+                            if worse else "no recorded metric worse than the defaults"))
+
+
+#: the metrics validation records besides the objectives, all lower-is-better
+RECORDED_LOWER_BETTER = ("tv_u_roll.p50", "rms_u_roll.p50", "rms_e_late_roll.p50")
+
+
+def made_worse(tdef: TuneDef, vt) -> dict:
+    """{candidate: [(metric, defaults' value, candidate's value), ...]}: every
+    metric the validation records on the held-out scenarios (success, the
+    objectives, the recorded medians) that the candidate makes worse than
+    the default gains."""
+    if "defaults" not in set(vt["candidate"]):
+        return {}
+    base = vt[vt["candidate"] == "defaults"].iloc[0]
+    lower = {"held_out_success_rate": ("success rate", False)}
+    lower |= {f"held_out:{o.label}": (o.label, o.direction == "minimize") for o in tdef.objectives}
+    lower |= {f"held_out:{k}": (k, True) for k in RECORDED_LOWER_BETTER}
+    out = {}
+    for _, row in vt[vt["candidate"] != "defaults"].iterrows():
+        worse = []
+        for col, (name, lower_better) in lower.items():
+            if col not in vt.columns:
+                continue
+            d, c = float(base[col]), float(row[col])
+            if math.isfinite(d) and math.isfinite(c) and (c > d if lower_better else c < d):
+                worse.append((name, d, c))
+        out[row["candidate"]] = worse
+    return out

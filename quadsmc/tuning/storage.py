@@ -195,6 +195,9 @@ def load_study(tdef: TuneDef, storage, optuna):
     if stored is None:
         study.set_user_attr("quadsmc_digest", tdef.digest)
         study.set_user_attr("quadsmc_definition", json.loads(result_files.dumps(tdef.to_dict())))
+        # the objectives' names, so that Optuna's own tools (optuna-dashboard,
+        # study.trials_dataframe) label the values
+        study.set_metric_names([o.label for o in tdef.objectives])
     elif stored != tdef.digest:
         raise UserError(f"study '{tdef.name}' in this storage holds a different tuning definition "
                         "(parameters, scenarios, objectives, sampler or seed differ); "
