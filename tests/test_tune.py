@@ -312,6 +312,18 @@ def test_several_objectives_write_front_figures_and_validation(tmp_path):
     text = "\n".join(lines)
     assert "held-out" in text and "gap" in text and "Wilson" in text
     assert "kernel" in text and "Optuna" in text
+    # best.toml holds the validation's choice: not beaten on every held-out objective by
+    # another candidate, and of those the best on the first (both minimised here)
+    cand = val[val["candidate"] != "defaults"]
+    objs = ["held_out:rms_e_late_*.p90", "held_out:tv_u_*.median"]
+    undominated = [r for _, r in cand.iterrows()
+                   if not any((o[objs] <= r[objs]).all() and (o[objs] < r[objs]).any()
+                              for _, o in cand.iterrows())]
+    want = min(undominated, key=lambda r: (r[objs[0]], r["trial"]))["trial"]
+    assert res.chosen == want
+    best_text = (out / "best.toml").read_text()
+    assert f"(trial {want})" in best_text and "held-out validation's choice" in best_text
+    assert any(f"best.toml: trial {want} (the held-out validation's choice" in x for x in lines)
     # every recorded metric a candidate made worse than the defaults is said, by name
     base = val[val["candidate"] == "defaults"].iloc[0]
     for r in val[val["candidate"] != "defaults"].itertuples():

@@ -61,6 +61,9 @@ class TuneResult:
     validation: object | None
     timing: Timing
     files: list[Path] = field(default_factory=list)
+    #: the trial written to best.toml (with several Pareto-optimal trials and
+    #: the validation on: the one :func:`choose_by_validation` picks)
+    chosen: int | None = None
 
 
 def _scenario_toml(defn: SweepDef, path: Path) -> Path:
@@ -262,22 +265,8 @@ def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n
     if len(tdef.objectives) > 1:
         files += pareto_figure(tdef, df, best, defaults, out / "pareto", fmt)
     from quadsmc.scenario.paramfile import write_params_file
-    head = byn.loc[best[0]]
-    summary = ", ".join(f"{o.label} = {_fmt(float(head[o.label]))}" for o in tdef.objectives
-                        if o.label in head)
-    files.append(write_params_file(out / "best.toml", candidate_report(tdef, head), [
-        f"quadsmc parameter file: the best gains of tuning '{tdef.name}' (trial {best[0]})"
-        + ("" if len(best) == 1 else f", the Pareto-optimal trial best on {tdef.objectives[0].label}"),
-        f"on its tuning set ({scorer.defn.n_total} scenarios, seed {tdef.scenarios.seed}): {summary}",
-        "use: quadsweep amplitude --params best.toml   (--set still overrides a value)"]))
-    if len(best) > 1:
-        _write_pareto_dir(out / "pareto", tdef, best, byn)
-        tdir.wrote(out / "pareto")
-    tdir.wrote(*files)
-    timing.io += time.perf_counter() - t_io
-    echo(("best trial " if len(best) == 1 else f"{len(best)} Pareto-optimal trials, first ")
-         + f"{best[0]}: " + ", ".join(f"{k} = {v}" for k, v in candidate_report(tdef, head).items())
-         + f" -> {out / 'best.toml'}")
+    timing.io += time.perf_counter() - t_io         # the figures; validation is not I/O
+    vt = None
     if vdef is not None:
         cands = best if len(best) <= tdef.max_candidates else \
             [best[int(round(i))] for i in np.linspace(0, len(best) - 1, tdef.max_candidates)]
@@ -288,6 +277,31 @@ def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n
         for label, k, _cols in listing[1:]:
             tuning_scores[label] = _stored_score(tdef, byn.loc[k], scorer)
         vt = validate_candidates(tdef, listing, tuning_scores, vdef, n_threads=n_threads)
+    t_io = time.perf_counter()
+    chosen, rule = best[0], ("the best trial on the tuning set" if len(best) == 1 else
+                             f"the Pareto-optimal trial best on {tdef.objectives[0].label} "
+                             "on the tuning set (no validation)")
+    if vt is not None and len(best) > 1:
+        chosen, rule = choose_by_validation(tdef, vt)
+    res.chosen = chosen
+    head = byn.loc[chosen]
+    summary = ", ".join(f"{o.label} = {_fmt(float(head[o.label]))}" for o in tdef.objectives
+                        if o.label in head)
+    files.append(write_params_file(out / "best.toml", candidate_report(tdef, head), [
+        f"quadsmc parameter file: the best gains of tuning '{tdef.name}' (trial {chosen}),",
+        f"chosen as {rule}",
+        f"on its tuning set ({scorer.defn.n_total} scenarios, seed {tdef.scenarios.seed}): {summary}",
+        "use: quadsweep amplitude --params best.toml   (--set still overrides a value)"]))
+    if len(best) > 1:
+        _write_pareto_dir(out / "pareto", tdef, best, byn)
+        tdir.wrote(out / "pareto")
+    tdir.wrote(*files)
+    timing.io += time.perf_counter() - t_io
+    echo(("best trial " if len(best) == 1 else f"{len(best)} Pareto-optimal trials; best.toml: trial ")
+         + f"{chosen} ({rule}): "
+         + ", ".join(f"{k} = {v}" for k, v in candidate_report(tdef, head).items())
+         + f" -> {out / 'best.toml'}")
+    if vt is not None:
         t_io = time.perf_counter()
         vpath = owned.write_bytes(out / "validation.csv", vt.to_csv(index=False).encode(),
                                   may_replace=tdir.unchanged)
@@ -337,6 +351,25 @@ def _write_trials(tdef: TuneDef, df, out: Path, url: str) -> Path:
         from quadsmc.errors import disk_reason
         raise UserError(f"{out / 'trials.parquet'}: cannot write ({disk_reason(exc)}); the "
                         "trials are kept in the study") from None
+
+
+def choose_by_validation(tdef: TuneDef, vt) -> tuple[int, str]:
+    """The validated candidate best.toml holds, and the rule in words: among
+    the candidates that no other candidate beats on every objective on the
+    held-out scenarios (a NaN counts as the worst), the best on the first
+    objective there; a tie goes to the lower trial number."""
+    rows = vt[vt["candidate"] != "defaults"].reset_index(drop=True)
+    sign = np.array([1.0 if o.direction == "minimize" else -1.0 for o in tdef.objectives])
+    vals = np.column_stack([rows[f"held_out:{o.label}"].to_numpy(float) for o in tdef.objectives])
+    vals = np.where(np.isnan(vals), np.inf, vals * sign)        # lower is better, NaN worst
+    keep = [i for i in range(len(rows))
+            if not any((vals[j] <= vals[i]).all() and (vals[j] < vals[i]).any()
+                       for j in range(len(rows)) if j != i)]
+    first = min(keep, key=lambda i: (vals[i, 0], int(rows["trial"].iloc[i])))
+    rule = (f"the held-out validation's choice: of the {len(rows)} validated Pareto candidates, "
+            f"the one best on {tdef.objectives[0].label} on the held-out scenarios among those "
+            "no other candidate beats there on every objective")
+    return int(rows["trial"].iloc[first]), rule
 
 
 def _pct(x) -> str:
