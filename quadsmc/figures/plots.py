@@ -112,14 +112,12 @@ class Figures(dict):
                          f"{html.escape(name)}</code></figcaption></figure>")
         return "<div class='quadsmc-figures'>" + "".join(parts) + "</div>"
 
-    def save(self, prefix, fmt=("png",), dpi: int | None = None) -> list[Path]:
+    def save(self, prefix, fmt=("png",)) -> list[Path]:
         """Write each figure as ``<prefix><name>.<f>`` through :func:`save_figure`
         (its overwrite rule: only a file quadsmc wrote is replaced); the paths."""
-        out = []
+        out: list[Path] = []
         for name, fig in self.items():
-            kw = {} if dpi is None else {"dpi": dpi}
-            out += _save(fig, Path(f"{prefix}{name}"), fmt, **kw) if kw else \
-                _save(fig, Path(f"{prefix}{name}"), fmt)
+            out += _save(fig, Path(f"{prefix}{name}"), fmt)
         return out
 
 
