@@ -514,7 +514,7 @@ def ranking_figure(ranking, path: Path, fmt=("png",)) -> list[Path]:
 
 def ranking_chart(ranking, *, ax=None):
     """The varied parameters ranked by how much they explain success
-    (:func:`quadsmc.results.summary.rank_drivers`): mutual information per bar, the
+    (:func:`quadsmc.results.ranking.rank_drivers`): mutual information per bar, the
     spread of the group success rates written beside it."""
     k = len(ranking)
     fig, ax = _panel(ax, (8, 1.2 + 0.45 * k))
