@@ -173,6 +173,7 @@ class SweepProgress:
         if self._nb is not None:
             self._nb.update(self.done, f"{rate:,.0f}")
             return
+        assert self._bar is not None
         self._bar.update(self._task, completed=self.done, rate=f"{rate:,.0f}")
 
     def close(self):

@@ -77,6 +77,7 @@ def sweep_figures(df, meta, *, x=None, y=None, metric=None, bins: int = 10):
     for p in xs:
         for m in default_metrics(p, metric):
             figs[f"{m}-vs-{p}"] = plots.metric_figure(df, p, m, bins)
+    pair: tuple[str, str] | None
     if x and y:
         pair, note = (x, y), "chosen by hand (--x/--y)"
     elif not x and ranking is not None:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import os
 import textwrap
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ CMAP = "viridis"
 ENVELOPE_WINDOWS = 400
 
 
-_FIGURE_CLASS = []
+_FIGURE_CLASS: list[type] = []
 
 
 def _figure_class():
@@ -305,7 +306,8 @@ def trajectory_figure_set(frame, refs: dict[str, float], *, t_diverged=None) -> 
     named as their files (``fig04_roll_output``, ...); none is rendered yet.
     ``t_diverged`` (s): marked on every panel when the run diverged."""
     figs = Figures()
-    draw = {"output": output_figure, "input": input_figure, "disturbance": disturbance_figure}
+    draw: dict[str, Callable[..., object]] = {"output": output_figure, "input": input_figure,
+                                              "disturbance": disturbance_figure}
     for ch in L.CHANNELS:
         for fig_no, what in zip(PAPER_FIGURES[ch], ("output", "input", "disturbance")):
             figs[f"fig{fig_no:02d}_{ch}_{what}"] = draw[what](frame, ch, refs[ch],

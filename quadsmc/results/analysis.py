@@ -9,6 +9,7 @@ from __future__ import annotations
 import html
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from quadsmc.errors import UserError
 
@@ -71,9 +72,9 @@ class Summary:
         (mutual information, bits; None when nothing varies).
     """
 
-    rates: object
-    quantiles: object
-    drivers: object = None
+    rates: Any          # pandas.DataFrame
+    quantiles: Any      # pandas.DataFrame
+    drivers: Any = None  # pandas.DataFrame or None
     label: str = ""
     meta: dict = field(default_factory=dict, repr=False)
     by: tuple = ()

@@ -310,7 +310,7 @@ _EXTRA_RULES = {"sim.horizon": "a whole number of sim.dt",
 #: the limits of each kind of rule, for machines (``quadsweep params --json``):
 #: type, bounds (``min``/``max`` inclusive, ``exclusive_min`` exclusive),
 #: whether the value must be finite, whether inf is allowed (no limit)
-_RULE_LIMITS = {
+_RULE_LIMITS: dict[str, dict[str, object]] = {
     POSINT: {"type": "integer", "min": 1, "finite": True},
     NATURAL: {"type": "integer", "min": 0, "finite": True},
     REAL: {"type": "number", "finite": True},

@@ -194,7 +194,7 @@ class SweepDef:
         row = self.base_row() if row is None else row
         from quadsmc.scenario.hover import hover_problem
         worst = 1.0
-        fall, first = 0, None
+        fall, first = 0, None   # samples that cannot hover; (index, row) of the first
         for a in range(0, self.n_total, _VALIDATE_CHUNK):
             t = self.table(values, a, min(a + _VALIDATE_CHUNK, self.n_total), row)
             worst = max(worst, float(budget.steps(t).max()))
@@ -204,12 +204,12 @@ class SweepDef:
                 fall += bad.size
                 first = first if first is not None else (a + int(bad[0]), t[bad[:1]])
         budget.check_work(self.n_total, worst)
-        if fall:
+        if fall and first is not None:
             import warnings
 
             from quadsmc.scenario.hover import HoverWarning
             warnings.warn(f"{fall} of {self.n_total} samples cannot hover; sample {first[0]}: "
-                          + hover_problem(first[1]), HoverWarning, stacklevel=3)
+                          + (hover_problem(first[1]) or ""), HoverWarning, stacklevel=3)
 
     def paths(self, values=None, row=None) -> tuple[bool, ...]:
         """The option loops some sample of the study needs (one bool per
