@@ -99,8 +99,9 @@ def summarize(
                                "drivers": [] if ranking is None else _records(ranking),
                                "drivers_method": result_ranking.RANK_METHOD}, indent=1))
         return
-    sweep_name = meta.get("sweep", {}).get("name", "?")
-    typer.echo(f"{file}: sweep '{sweep_name}', {summary.n_samples} samples" + _incomplete_note(meta))
+    what = ("a quadsmc.run result" if meta.get("kind") == "frame"
+            else f"sweep '{meta.get('sweep', {}).get('name', '?')}'")
+    typer.echo(f"{file}: {what}, {summary.n_samples} samples" + _incomplete_note(meta))
     for line in meta.get("unread", []):
         typer.echo(f"warning: {line}", err=True)
     if ranking is not None and len(ranking):
