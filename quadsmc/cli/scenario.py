@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -17,9 +18,11 @@ from quadsmc.cli.base import (
     PlotsAliasOpt,
     QuietOpt,
     SetOpt,
+    SvgOpt,
     _fmt,
     _plot_wanted,
     _warm,
+    check_svg,
     command,
     fresh_path,
     user_errors,
@@ -58,8 +61,11 @@ def params(
     if pattern is not None and not rows:
         raise UserError(f"no parameter name contains {pattern!r}")
     if as_json:
+        # typed: default a number (a mode's label; "inf" for no limit, as result
+        # metadata stores it; null when derived), limits the rule as data
         typer.echo(json.dumps([
-            {"name": s.name, "default": s.default_text, "unit": s.unit, "rule": s.rule,
+            {"name": s.name, "default": s.default_value, "default_text": s.default_text,
+             "derived": s.derived or None, "unit": s.unit, "rule": s.rule, "limits": s.limits,
              "choices": list(s.choices), "help": s.help} for s in rows], indent=1))
         return
     from quadsmc.console import table
@@ -77,16 +83,18 @@ def simulate(
         help="Directory to write (default: a fresh results/simulate-<time>).")] = None,
     every: Annotated[int, typer.Option(
         help="Keep one trajectory point every K steps (K >= 1).", metavar="K")] = 1,
-    plot: PlotOpt = False, plots: PlotsAliasOpt = None,
+    plot: PlotOpt = False, plots: PlotsAliasOpt = None, svg: SvgOpt = False,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing --out directory.")] = False,
     params_file: ParamsOpt = None, quiet: QuietOpt = False, as_json: JsonOpt = False,
     law: LawOpt = None,
 ):
     """Run one scenario (the paper's unless --set changes it) and write its trajectory.
 
-    Writes OUT/trajectory.parquet (long format: t, the twelve states, U1..U4,
-    d_<ch>, dhat_<ch>, s_<ch>), with --plot the paper's figures 4-15 and
-    overview.png, and prints a per-channel summary.
+    Writes OUT/trajectory.parquet (a wide table: t and one column per signal:
+    the twelve states, U1..U4, d_<ch>, dhat_<ch>, s_<ch>, r_<ch>, r_x, r_y),
+    with --plot the paper's figures 4-15 and overview.png, and prints the
+    status (a diverged run: which test fired, when, on which channel), the
+    hover rotor speed and thrust-to-weight ratio, and a per-channel summary.
     """
     import numpy as np
 
@@ -115,6 +123,7 @@ def simulate(
     budget.check_run(scenario.row[None, :], [0], every,   # the trace, at its peak, fits
                      copies=budget.TRACE_COPIES)
     plot = _plot_wanted(plot, plots)
+    check_svg(svg, plot)
     out = out if out is not None else fresh_path("simulate")
     outputs.check_target(out, overwrite=overwrite)
     _warm(quiet, lambda: option_paths(scenario.row[None, :]))  # input checked: compile now
@@ -137,7 +146,8 @@ def simulate(
                 raise UserError(f"--out {out}: cannot write the trajectory "
                                 f"({disk_reason(exc)})") from None
             if plot:
-                traj.draw_figures(tmp)     # the figures Trajectory.plot draws
+                # the figures Trajectory.plot draws
+                traj.draw_figures(tmp, ("png", "svg") if svg else ("png",))
             # the manifest: what quadsmc wrote here, so that --overwrite may replace it
             owned.write_manifest(tmp, {"kind": "trajectory", "meta": meta},
                                  files={n: owned.file_entry(tmp / n) for n in sorted(os.listdir(tmp))})
@@ -161,20 +171,33 @@ def _print_trajectory(traj, out, quiet, as_json):
     import quadsmc.results.columns as result_columns
     from quadsmc.console import table
     from quadsmc.core import layout as L
+    from quadsmc.scenario.hover import hover_speed, thrust_weight
     m = traj.metrics
     diverged = bool(traj.status.value)
+    omega_h = float(hover_speed(traj.scenario.row)[0])
+    tw = float(thrust_weight(traj.scenario.row)[0])
+    why = traj.divergence
     if as_json:
         chans = [{"channel": ch, **{k: _clean(m[f"{k}_{ch}"]) for k, _ in SIMULATE_COLUMNS},
                   "units": {k: result_columns.unit_of(f"{k}_{ch}") for k, _ in SIMULATE_COLUMNS}}
                  for ch in L.CHANNELS]
         typer.echo(json.dumps({"status": traj.status.name.lower(), "message": traj.status.message,
                                "t_diverged": _clean(m["t_diverged"]) if diverged else None,
+                               "divergence": None if why is None else
+                               {k: _clean(v) for k, v in why.items() if k != "text"},
+                               "hover_rotor_speed": omega_h,
+                               # null: no rotor limit (rotor.omega_max = inf)
+                               "thrust_weight_max": tw if math.isfinite(tw) else None,
                                "out": str(out), "channels": chans}, indent=1))
         return
     if quiet:
         return
-    typer.echo(f"status: {traj.status.message}"
-               + (f" at t = {m['t_diverged']:.3f} s" if diverged else ""))
+    typer.echo(f"status: diverged at t = {m['t_diverged']:.4g} s: {why['text']}" if why
+               else f"status: {traj.status.message}")
+    typer.echo(f"hover: {omega_h:.0f} rad/s per rotor (√(m g / 4k)); thrust-to-weight at "
+               "rotor.omega_max: " + (f"{tw:.2f}" + (" < 1: cannot hover" if tw < 1 else "")
+                                      if math.isfinite(tw) else
+                                      "unlimited (rotor.omega_max = inf)"))
     table(["channel", *(h for _, h in SIMULATE_COLUMNS)],
           [[ch, *(_fmt(m[f"{k}_{ch}"], result_columns.unit_of(f"{k}_{ch}")) for k, _ in SIMULATE_COLUMNS)]
            for ch in L.CHANNELS])

@@ -180,11 +180,12 @@ def run_table(table: np.ndarray, *, trace_rows: Iterable[int] = (), every: int =
 
 @dataclass(frozen=True)
 class Trajectory:
-    """One simulated run: the long-format table and the metric row.
+    """One simulated run: the trajectory as a wide table, and the metric row.
 
     ``frame`` is a pandas DataFrame with the columns ``layout.TRACE_NAMES``
-    (``t``, the twelve states, U1..U4, d_<ch>, dhat_<ch>, s_<ch>), one row per
-    recorded point; ``frame.attrs["units"]`` maps each column to its unit.
+    (``t``, the twelve states, U1..U4, d_<ch>, dhat_<ch>, s_<ch>, the
+    references r_<ch>, r_x, r_y: docs/api.md says what each row holds), one
+    row per recorded point; ``frame.attrs["units"]`` maps each column to its unit.
 
     >>> traj = simulate({"sim.horizon": 1.0}, every=100)
     >>> traj
@@ -204,17 +205,117 @@ class Trajectory:
         over = ", ".join(f"{k}={format_value(SPECS[k], float(v))}"
                          for k, v in self.scenario.overrides.items())
         span = f"t in [{t.iloc[0]:g}, {t.iloc[-1]:g}] s" if len(t) else "no points"
-        return (f"Trajectory({self.status.message}; {len(self.frame)} points, {span}; "
+        why = self.divergence
+        status = (f"diverged at t = {self.t_diverged:.4g} s: {why['text']}" if why
+                  else self.status.message)
+        return (f"Trajectory({status}; {len(self.frame)} points, {span}; "
                 f"overrides: {over or 'none (the paper scenario)'})")
 
-    def plot(self, out_dir, *, overwrite: bool = False) -> list:
-        """Write the standard figures into ``out_dir`` (made if missing) and
-        return their paths: the paper's figures 4-15 (one PNG each),
-        ``overview.png``, ``sliding.png``, and the tracking figures
-        ``path3d.png`` and ``tracking_error.png``. An existing figure there is
-        replaced only with ``overwrite`` and only if quadsmc wrote it (its
-        write record still matches); otherwise nothing is written and a
-        UserError names it."""
+    @property
+    def t_diverged(self) -> float | None:
+        """When the run diverged [s], or None if it ran to the horizon."""
+        if self.status is not Status.DIVERGED:
+            return None
+        t = float(self.metrics.get("t_diverged", float("nan")))
+        return t if t == t else None
+
+    @property
+    def divergence(self) -> dict | None:
+        """Which divergence test fired (SPEC §7), judged from the trace, or None
+        if the run finished: ``{criterion, channel, t, limit, last_t,
+        last_value, text}``. The kernel records the last finite state before
+        the step that diverged (that step's state is not kept), so the
+        criterion is the one the last two recorded points head past first
+        (a linear extrapolation to ``t_diverged``); ``non-finite`` when no
+        angle or altitude limit is within reach."""
+        if self.t_diverged is None:
+            return None
+        return divergence_cause(self.frame, self.scenario, self.t_diverged)
+
+    def _repr_html_(self) -> str:
+        """The status, the span and the overrides, and per channel the final
+        |e|, the settling time, the largest |u| and the late RMS of d − d̂."""
+        import html
+        import math
+
+        from quadsmc.results.columns import unit_of
+        cols = (("final_abs_e", "final |e|"), ("settle_time", "settling"),
+                ("max_abs_u", "max |u|"), ("rms_dtilde_late", "RMS d − d̂ (2nd half)"))
+
+        def cell(name):
+            v = float(self.metrics.get(name, float("nan")))
+            return "—" if not math.isfinite(v) else f"{v:.4g} {html.escape(unit_of(name))}"
+        head = "".join(f"<th>{html.escape(h)}</th>" for _, h in cols)
+        rows = "".join(f"<tr><td>{ch}</td>" + "".join(f"<td>{cell(f'{k}_{ch}')}</td>"
+                                                        for k, _ in cols) + "</tr>"
+                       for ch in L.CHANNELS)
+        return (f"<div class='quadsmc-trajectory'><p><code>{html.escape(repr(self))}</code></p>"
+                f"<table><tr><th>channel</th>{head}</tr>{rows}</table>"
+                "<p>settling: the time after which |e| stays below metric.&lt;ch&gt;.band; "
+                "<code>.frame</code> holds the signals, <code>.plot()</code> draws them</p></div>")
+
+    def _figure_makers(self) -> dict:
+        """{figure name: draw(ax=None) -> Figure}, in the order the files are listed."""
+        from quadsmc.figures import paths as path_figures
+        from quadsmc.figures import plots
+        refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
+        f, td = self.frame, self.t_diverged
+
+        def panel(draw, *args):
+            return lambda ax=None: draw(f, *args, ax=ax, t_diverged=td)
+
+        def whole(draw, *args):
+            def make(ax=None):
+                if ax is not None:
+                    raise TypeError(f"{draw.__name__} draws several panels; it takes no ax=")
+                return draw(f, *args, t_diverged=td)
+            return make
+        makers = {}
+        for ch in L.CHANNELS:
+            out_no, in_no, dist_no = plots.PAPER_FIGURES[ch]
+            makers[f"fig{out_no:02d}_{ch}_output"] = panel(plots.output_figure, ch, refs[ch])
+            makers[f"fig{in_no:02d}_{ch}_input"] = panel(plots.input_figure, ch, refs[ch])
+            makers[f"fig{dist_no:02d}_{ch}_disturbance"] = whole(plots.disturbance_figure, ch,
+                                                                  refs[ch])
+        makers["sliding"] = whole(plots.sliding_figure, refs)
+        makers["overview"] = whole(plots.overview_figure, refs)
+        makers["path3d"] = lambda ax=None: path_figures.path3d_figure(f, ax=ax)
+        makers["tracking_error"] = whole(path_figures.tracking_error_figure)
+        return makers
+
+    def plot(self, which: str | None = None, *, ax=None):
+        """The standard figures, drawn and returned, never written.
+
+        With no ``which``: every figure as :class:`~quadsmc.figures.plots.Figures`
+        (``{name: matplotlib.figure.Figure}``, shown inline in a notebook):
+        the paper's figures 4-15 (``fig04_roll_output``, ...), ``sliding``,
+        ``overview``, ``path3d`` and ``tracking_error``. With ``which`` (one of
+        those names): that figure alone; ``ax=`` draws a one-panel figure
+        (the outputs, the inputs, ``path3d``) into the caller's axes. A run
+        that diverged has the time marked on every panel. Matplotlib's
+        backend and settings are left as they are; :meth:`save_figures`
+        writes the files.
+        """
+        from quadsmc.figures.plots import Figures
+        makers = self._figure_makers()
+        if which is None:
+            if ax is not None:
+                raise TypeError("plot: ax= draws one figure; name it, e.g. plot('overview')")
+            return Figures({name: make() for name, make in makers.items()})
+        if which not in makers:
+            from quadsmc.errors import UserError
+            hint = (" (to write the figures into a directory: save_figures(out_dir))"
+                    if any(c in str(which) for c in "/\\.") else "")
+            raise UserError(f"plot: {which!r} is not a figure of a trajectory; the figures are "
+                            f"{', '.join(makers)}{hint}")
+        return makers[which](ax=ax)
+
+    def save_figures(self, out_dir, *, overwrite: bool = False, fmt=("png",)) -> list:
+        """Write the figures of :meth:`plot` into ``out_dir`` (made if missing),
+        one file per figure and format (``png``, ``svg``), and return their paths.
+        An existing figure there is replaced only with ``overwrite`` and only
+        if quadsmc wrote it (its write record still matches); otherwise
+        nothing is written and a UserError names it."""
         from pathlib import Path
 
         from quadsmc.errors import UserError
@@ -229,7 +330,7 @@ class Trajectory:
         with OutputLock(out_dir, option="plot") as lock:
             tmp = temp_dir(out_dir, lock)
             try:
-                names = sorted(p.name for p in self.draw_figures(tmp))
+                names = sorted(p.name for p in self.draw_figures(tmp, fmt))
                 for n in names:
                     target = out_dir / n
                     if os.path.lexists(target):
@@ -248,17 +349,18 @@ class Trajectory:
                 shutil.rmtree(tmp, ignore_errors=True)
                 lock.register(tmp, False)
 
-    def draw_figures(self, out_dir) -> list:
-        """Draw the figures :meth:`plot` writes straight into the directory
-        ``out_dir`` (a new one of the caller's) and return their paths."""
+    def draw_figures(self, out_dir, fmt=("png",)) -> list:
+        """Draw the figures :meth:`save_figures` writes straight into the
+        directory ``out_dir`` (a new one of the caller's) and return their paths."""
         from pathlib import Path
 
-        from quadsmc.core import layout as L
         from quadsmc.figures.paths import tracking_figures
         from quadsmc.figures.plots import trajectory_figures
         out_dir = Path(out_dir)
         refs = {ch: self.scenario[f"ref.{ch}"] for ch in L.CHANNELS}
-        return trajectory_figures(self.frame, refs, out_dir) + tracking_figures(self.frame, out_dir)
+        td = self.t_diverged
+        return (trajectory_figures(self.frame, refs, out_dir, fmt, t_diverged=td)
+                + tracking_figures(self.frame, out_dir, fmt, t_diverged=td))
 
     def to_xarray(self):
         """The trajectory as an ``xarray.Dataset`` over the dimension ``t``: one
@@ -278,6 +380,46 @@ class Trajectory:
         attrs = {"status": self.status.name, "overrides": json.dumps(dict(self.scenario.overrides))}
         attrs.update({f"metric_{k}": float(v) for k, v in self.metrics.items()})
         return xr.Dataset(data, coords={"t": ("t", t, {"units": "s"})}, attrs=attrs)
+
+
+#: the divergence tests on the recorded signals: (criterion, trace column, channel, limit name)
+_DIVERGENCE_TESTS = (("|phi| >= sim.max_angle", "phi", "roll", "sim.max_angle"),
+                     ("|theta| >= sim.max_angle", "theta", "pitch", "sim.max_angle"),
+                     ("|z - r_alt| > sim.max_alt_error", "z", "alt", "sim.max_alt_error"))
+
+
+def divergence_cause(frame, scenario: Scenario, t_diverged: float) -> dict:
+    """:attr:`Trajectory.divergence`: the test of ``core.model.diverged`` that
+    the last two recorded points reach first when extrapolated to ``t_diverged``."""
+    import math
+    t = frame["t"].to_numpy(float)
+    best = None
+    for criterion, col, channel, limit_name in _DIVERGENCE_TESTS:
+        limit = float(scenario[limit_name])
+        if not math.isfinite(limit) or not len(t):
+            continue
+        v = frame[col].to_numpy(float) - (frame["r_alt"].to_numpy(float) if col == "z" else 0.0)
+        last = abs(v[-1])
+        if len(t) > 1 and t[-1] > t[-2]:
+            ahead = abs(v[-1] + (v[-1] - v[-2]) * (t_diverged - t[-1]) / (t[-1] - t[-2]))
+        else:
+            ahead = last
+        reach = max(last, ahead) / limit
+        if reach >= 1.0 and (best is None or reach > best[0]):
+            best = (reach, criterion, col, channel, limit, last)
+    last_t = float(t[-1]) if len(t) else math.nan
+    if best is None:
+        return {"criterion": "non-finite state", "channel": None, "t": t_diverged, "limit": None,
+                "last_t": last_t, "last_value": None,
+                "text": "the state became non-finite (inf or NaN) with no angle or altitude "
+                        f"limit near (last recorded point t = {last_t:.4g} s)"}
+    _, criterion, col, channel, limit, last = best
+    name = "|z - r_alt|" if col == "z" else f"|{col}|"
+    unit = "m" if col == "z" else "rad"
+    return {"criterion": criterion, "channel": channel, "t": t_diverged, "limit": limit,
+            "last_t": last_t, "last_value": last,
+            "text": f"{criterion} = {limit:.4g} {unit} on the {channel} channel ({name} = "
+                    f"{last:.4g} {unit} at the last recorded point, t = {last_t:.4g} s)"}
 
 
 def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
@@ -317,6 +459,8 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
         scenario = Scenario(dict(scenario or {}))
     # the trace and the copy a Parquet write makes of it: the peak, counted first
     check_run(scenario.row[None, :], [0], every, copies=TRACE_COPIES)
+    from quadsmc.scenario.hover import warn_hover
+    warn_hover(scenario.row[None, :])
     res = run_table(scenario.row[None, :], trace_rows=[0], every=every, drivers=drivers,
                     law_values=vals)
     # a view of the recorded array, not a copy (pandas >= 3 copies by default)
