@@ -68,7 +68,7 @@ __all__ = [
     "Vehicle", "Channel", "Model", "simulate", "initial_state", "disturbances",
     "plant_rhs", "observer_rhs", "differentiator_rhs", "augmented_rhs",
     "rk4_step", "control_law", "allocate", "apply_rotors", "rotor_lag",
-    "splitmix64", "uniform", "normal", "measurement_noise",
+    "splitmix64", "uniform", "normal", "measurement_noise", "Wind", "wind_at",
 ]
 
 #: Index of the input that drives each channel (roll→U2, pitch→U3, yaw→U4,
@@ -292,6 +292,127 @@ class Position:
 
 
 @dataclass(frozen=True)
+class Filter:
+    """One Dryden shaping filter advanced exactly over a step (SPEC §13), for
+    N rows: ``x_{n+1} = Phi x_n + Lq g``, output ``C x``, stationary start
+    ``x_0 = Lp g``. Arrays ``(N, k, k)`` and ``(N, k)``, k = 1 (u) or 2 (v, w)."""
+
+    Phi: np.ndarray
+    Lq: np.ndarray
+    Lp: np.ndarray
+    C: np.ndarray
+
+    @classmethod
+    def dryden(cls, order: int, sigma, length, speed, dt, on) -> Filter:
+        """From the transfer function σ √(2T/·) ... of SPEC §13 in the state
+        coordinates the spec fixes: u: dx = −x/T dt + σ √(2/T) dW, output x;
+        v, w: the controllable canonical form of 1/(s + a)² (x2 = ẋ1), output
+        σ √T (a² x1 + √3 a x2), a = 1/T. Phi = expm(A dt) and the step's
+        noise covariance Q by Van Loan's block exponential, the stationary
+        covariance P by the Lyapunov equation A P + P Aᵀ + B Bᵀ = 0; rows
+        that are off get zeros."""
+        from scipy.linalg import cholesky, expm, solve_continuous_lyapunov
+        n = len(sigma)
+        k = order
+        Phi, Lq, Lp, C = (np.zeros((n, k, k)), np.zeros((n, k, k)), np.zeros((n, k, k)),
+                          np.zeros((n, k)))
+        for i in np.flatnonzero(on):
+            t = length[i] / speed[i]
+            a = 1.0 / t
+            if k == 1:
+                A, B, c = np.array([[-a]]), np.array([[sigma[i] * np.sqrt(2.0 * a)]]), [1.0]
+            else:
+                A = np.array([[0.0, 1.0], [-a * a, -2.0 * a]])
+                B = np.array([[0.0], [1.0]])
+                c = sigma[i] * np.sqrt(t) * np.array([a * a, np.sqrt(3.0) * a])
+            M = np.zeros((2 * k, 2 * k))
+            M[:k, :k] = -A
+            M[:k, k:] = B @ B.T
+            M[k:, k:] = A.T
+            E = expm(M * dt[i])
+            Phi[i] = E[k:, k:].T
+            Q = Phi[i] @ E[:k, k:]
+            Lq[i] = cholesky(0.5 * (Q + Q.T), lower=True)
+            P = solve_continuous_lyapunov(A, -B @ B.T)
+            Lp[i] = cholesky(0.5 * (P + P.T), lower=True)
+            C[i] = c
+        return cls(Phi=Phi, Lq=Lq, Lp=Lp, C=C)
+
+
+@dataclass(frozen=True)
+class Wind:
+    """The air's velocity (SPEC §13), arrays ``(N,)``: the mean wind (speed
+    along its direction, vertical), the three Dryden filters u, v, w (in the
+    mean wind's axes), the 1-cosine gust (vector, start, duration)."""
+
+    speed: np.ndarray
+    vertical: np.ndarray
+    cos_dir: np.ndarray
+    sin_dir: np.ndarray
+    filters: tuple[Filter, Filter, Filter]
+    gust: np.ndarray          # (3, N): x, y, z peak
+    gust_start: np.ndarray
+    gust_duration: np.ndarray
+
+    @classmethod
+    def from_table(cls, col, dt) -> Wind:
+        v = col("wind.airspeed")
+        sig = [col("wind.sigma_u"), col("wind.sigma_v"), col("wind.sigma_w")]
+        length = [col("wind.length_u"), col("wind.length_v"), col("wind.length_w")]
+        on = (sig[0] > 0) | (sig[1] > 0) | (sig[2] > 0)
+        filters = tuple(Filter.dryden(1 if i == 0 else 2, sig[i], length[i], v, dt, on)
+                        for i in range(3))
+        d, amp = col("wind.direction"), col("wind.gust.amplitude")
+        gd = col("wind.gust.direction")
+        return cls(speed=col("wind.speed"), vertical=col("wind.vertical"), cos_dir=np.cos(d),
+                   sin_dir=np.sin(d), filters=filters,
+                   gust=np.stack([amp * np.cos(gd), amp * np.sin(gd), col("wind.gust.vertical")]),
+                   gust_start=col("wind.gust.start"), gust_duration=col("wind.gust.duration"))
+
+
+#: generator streams of the turbulence's five normals per step (SPEC §13)
+TURB_STREAMS = (3000, 3001, 3002, 3003, 3004)
+
+
+def _turb_normals(seed, counter) -> list[np.ndarray]:
+    return [normal(seed, s, counter) for s in TURB_STREAMS]
+
+
+def turbulence_start(wind: Wind, seed) -> list[np.ndarray]:
+    """The filters' states at t_0, ``[(N, 1), (N, 2), (N, 2)]``, from the
+    stationary law with the normals of counter 0."""
+    g = _turb_normals(seed, 0)
+    parts = [g[:1], g[1:3], g[3:5]]
+    return [np.einsum("nij,jn->ni", f.Lp, np.stack(p)) for f, p in zip(wind.filters, parts)]
+
+
+def turbulence_step(wind: Wind, seed, counter, x):
+    """The filters' states one step on, with the normals of ``counter``."""
+    g = _turb_normals(seed, counter)
+    parts = [g[:1], g[1:3], g[3:5]]
+    return [np.einsum("nij,nj->ni", f.Phi, xi) + np.einsum("nij,jn->ni", f.Lq, np.stack(p))
+            for f, xi, p in zip(wind.filters, x, parts)]
+
+
+def turbulence_output(wind: Wind, x) -> list[np.ndarray]:
+    """(u, v, w) of the filters' states, each ``(N,)``."""
+    return [np.einsum("ni,ni->n", f.C, xi) for f, xi in zip(wind.filters, x)]
+
+
+def wind_at(wind: Wind, t: float, turb) -> np.ndarray:
+    """The air's velocity in the world frame at time t, ``(3, N)``, from the
+    turbulence (u, v, w) at that time (``turb``)."""
+    tau = t - wind.gust_start
+    with np.errstate(all="ignore"):
+        shape = np.where((tau >= 0) & (tau <= wind.gust_duration),
+                         0.5 * (1.0 - np.cos(2.0 * np.pi / wind.gust_duration * tau)), 0.0)
+    along, across, up = wind.speed + turb[0], turb[1], wind.vertical + turb[2]
+    return np.stack([along * wind.cos_dir - across * wind.sin_dir + wind.gust[0] * shape,
+                     along * wind.sin_dir + across * wind.cos_dir + wind.gust[1] * shape,
+                     up + wind.gust[2] * shape])
+
+
+@dataclass(frozen=True)
 class Model:
     """All parameters of N samples, arrays of shape ``(N,)``.
 
@@ -341,6 +462,7 @@ class Model:
     seed: np.ndarray
     channels: tuple[Channel, ...]
     position: Position
+    wind: Wind
 
     @classmethod
     def from_table(cls, table: np.ndarray, read: set[str] | None = None) -> Model:
@@ -421,6 +543,7 @@ class Model:
                 wf=col("control.filter_bandwidth"), path=col("ref.path").astype(np.int64),
                 x0=col("ref.x"), y0=col("ref.y"), radius=col("ref.path.radius"),
                 period=col("ref.path.period"), climb=col("ref.path.climb_rate")),
+            wind=Wind.from_table(col, dt),
         )
 
 
@@ -504,7 +627,7 @@ def disturbances(t: float, model: Model) -> tuple[list[np.ndarray], list[np.ndar
 # Right-hand sides (SPEC §1, §3, §4)
 # ---------------------------------------------------------------------------
 def plant_rhs(t: float, y: np.ndarray, model: Model, U: np.ndarray,
-              omega_r: np.ndarray) -> np.ndarray:
+              omega_r: np.ndarray, wind: np.ndarray | None = None) -> np.ndarray:
     """Paper eq. 7 with disturbances and drag (SPEC §1, §10); returns ``(12, N)``.
 
     Uses the plant's (true) vehicle and the true state.
@@ -520,6 +643,8 @@ def plant_rhs(t: float, y: np.ndarray, model: Model, U: np.ndarray,
         Applied inputs U1 [N], U2, U3, U4 [N·m], held over the step.
     omega_r : ndarray (N,)
         Ωr = Ω2 + Ω4 − Ω1 − Ω3 of the applied speeds, rad/s.
+    wind : ndarray (3, N), optional
+        The air's velocity x, y, z at t (SPEC §13); none: still air.
     """
     v = model.plant
     phi, phid, theta, thetad, psi, psid = y[0], y[1], y[2], y[3], y[4], y[5]
@@ -540,10 +665,12 @@ def plant_rhs(t: float, y: np.ndarray, model: Model, U: np.ndarray,
     dy[L.X_XD] = (cphi * sth * cpsi + sphi * spsi) * thrust
     dy[L.X_Y] = y[L.X_YD]
     dy[L.X_YD] = (cphi * sth * spsi - sphi * cpsi) * thrust
-    # translational drag −A·v/m_plant (subtracting an exact 0.0 where it is off)
-    for row, rate, a in ((L.X_XD, L.X_XD, model.drag_x), (L.X_YD, L.X_YD, model.drag_y),
-                         (L.X_ZD, L.X_ZD, model.drag_z)):
-        dy[row] = dy[row] - np.where(model.drag, a * y[rate] / v.m, 0.0)
+    # translational drag on the air-relative velocity −A·(v − v_wind)/m_plant
+    # (subtracting an exact 0.0 where it is off)
+    air = np.zeros((3, y.shape[1])) if wind is None else wind
+    for row, a, wc in ((L.X_XD, model.drag_x, air[0]), (L.X_YD, model.drag_y, air[1]),
+                       (L.X_ZD, model.drag_z, air[2])):
+        dy[row] = dy[row] - np.where(model.drag, a * (y[row] - wc) / v.m, 0.0)
     return dy
 
 
@@ -602,26 +729,30 @@ def differentiator_rhs(y: np.ndarray, xm: np.ndarray, model: Model) -> np.ndarra
 
 
 def augmented_rhs(t: float, y: np.ndarray, model: Model, U: np.ndarray,
-                  omega_r: np.ndarray, noise: np.ndarray) -> np.ndarray:
+                  omega_r: np.ndarray, noise: np.ndarray,
+                  wind: np.ndarray | None = None) -> np.ndarray:
     """ẏ of the 28-state closed loop with U, Ωr and the measurement noise
-    ``noise`` (8, N) held; ``(28, N)``."""
+    ``noise`` (8, N) held, the air at ``wind`` (3, N); ``(28, N)``."""
     xm = measured(y, noise)
-    return np.concatenate([plant_rhs(t, y, model, U, omega_r),
+    return np.concatenate([plant_rhs(t, y, model, U, omega_r, wind),
                            observer_rhs(y, xm, model), differentiator_rhs(y, xm, model)])
 
 
 def rk4_step(t: float, y: np.ndarray, model: Model, U: np.ndarray,
-             omega_r: np.ndarray, noise: np.ndarray, dt: float) -> np.ndarray:
+             omega_r: np.ndarray, noise: np.ndarray, dt: float,
+             winds=(None, None, None)) -> np.ndarray:
     """One classic RK4 step from t to t + dt (SPEC §6); returns the new ``(28, N)``.
 
     U, Ωr and the measurement noise are constant over the step (ZOH); the
-    disturbances are evaluated at the stage times t, t + dt/2, t + dt/2, t + dt.
+    disturbances are evaluated at the stage times t, t + dt/2, t + dt/2, t + dt;
+    ``winds`` is the air's velocity (3, N) at t, t + dt/2 and t + dt (SPEC §13).
     """
     h = 0.5 * dt
-    k1 = augmented_rhs(t, y, model, U, omega_r, noise)
-    k2 = augmented_rhs(t + h, y + h * k1, model, U, omega_r, noise)
-    k3 = augmented_rhs(t + h, y + h * k2, model, U, omega_r, noise)
-    k4 = augmented_rhs(t + dt, y + dt * k3, model, U, omega_r, noise)
+    w0, wh, w1 = winds
+    k1 = augmented_rhs(t, y, model, U, omega_r, noise, w0)
+    k2 = augmented_rhs(t + h, y + h * k1, model, U, omega_r, noise, wh)
+    k3 = augmented_rhs(t + h, y + h * k2, model, U, omega_r, noise, wh)
+    k4 = augmented_rhs(t + dt, y + dt * k3, model, U, omega_r, noise, w1)
     return y + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -923,7 +1054,8 @@ def apply_rotors(w_cmd: np.ndarray, speed: np.ndarray, model: Model
 #: Columns that never change a finite trajectory: divergence bounds, metric
 #: bands, and the observer pole (it acts only through the resolved k1, k2).
 _INERT = ("sim.max_angle", "sim.max_alt_error", "metric.*.band", "metric.thrust_weight_limit",
-          "gain.*.observer_pole")
+          "gain.*.observer_pole", "vehicle.preset", "wind.w20", "wind.altitude",
+          "wind.gust.length")
 
 
 def _inert_columns() -> set[str]:
@@ -1032,6 +1164,7 @@ def simulate(table: np.ndarray, record_every: int = 1,
         "s": np.empty((n, n_rec, L.N_CH)),
         "r": np.empty((n, n_rec, L.N_CH)),
         "pref": np.empty((n, n_rec, 2)),
+        "wind": np.empty((n, n_rec, 3)),
     }
     K = model.every
     with np.errstate(all="ignore"):
@@ -1048,6 +1181,8 @@ def simulate(table: np.ndarray, record_every: int = 1,
         pos = model.position
         filters = np.zeros((4, n))          # φ_f, φ̇_f, θ_f, θ̇_f: level, at rest
         tilt = np.zeros((2, n))             # the filters' inputs, held from the latest update
+        wind = model.wind
+        turb = turbulence_start(wind, model.seed)   # Dryden filter states at t_n
         for step in range(n_steps + 1):
             t = step * dt
             upd = step % K == 0
@@ -1085,6 +1220,13 @@ def simulate(table: np.ndarray, record_every: int = 1,
             speed_cmd = np.sqrt(w_cmd)
             speed = speed_cmd if step == 0 else rotor_lag(speed, speed_cmd, model)
             U, omega_r = apply_rotors(w_cmd, speed, model)
+            # the turbulence at t_n and t_{n+1} (linear in between), the gust at each stage time
+            turb_next = turbulence_step(wind, model.seed, step + 1, turb)
+            u0, u1 = turbulence_output(wind, turb), turbulence_output(wind, turb_next)
+            winds = (wind_at(wind, t, u0),
+                     wind_at(wind, t + 0.5 * dt, [0.5 * (a + b) for a, b in zip(u0, u1)]),
+                     wind_at(wind, t + dt, u1))
+            turb = turb_next
             if step % record_every == 0:
                 r = step // record_every
                 out["t"][r] = t
@@ -1095,9 +1237,10 @@ def simulate(table: np.ndarray, record_every: int = 1,
                 out["s"][:, r] = s_held.T
                 out["r"][:, r] = np.stack([ref[0] for ref in refs], axis=1)
                 out["pref"][:, r] = np.stack([path[0], path[3]], axis=1)
+                out["wind"][:, r] = winds[0].T
             if step == n_steps:
                 break
-            y = rk4_step(t, y, model, U, omega_r, noise, dt)
+            y = rk4_step(t, y, model, U, omega_r, noise, dt, winds)
             omega_r_prev = omega_r
     out["final_state"] = np.ascontiguousarray(y.T)
     return out

@@ -89,6 +89,7 @@ def reference_traces(out):
     tr[:, :, L.T_S:L.T_S + L.N_CH] = out["s"]
     tr[:, :, L.T_REF:L.T_REF + L.N_CH] = out["r"]
     tr[:, :, L.T_PREF:L.T_PREF + 2] = out["pref"]
+    tr[:, :, L.T_WIND:L.T_WIND + 3] = out["wind"]
     return tr
 
 

@@ -39,6 +39,10 @@ NOISE = {"noise.seed": 7, "noise.angle_std": 1e-3, "noise.rate_std": 1e-2,
 #: rotor limits that clip in the busy transient (at the low end too)
 LIMITS = {"rotor.omega_min": 580.0, "rotor.omega_max": 700.0}
 LEVANT = {"control.switching": L.SW_TANH, "control.derivative": L.DER_LEVANT}
+#: turbulence from wind.w20 in a mean wind (its scales shortened so that it moves within 0.5 s)
+WIND_TURB = {"plant.drag": "on", "wind.speed": 6.0, "wind.direction": 2.0, "wind.vertical": 0.3,
+             "wind.w20": 15.4, "wind.length_u": 4.0, "wind.length_v": 3.0, "wind.length_w": 1.5,
+             "noise.seed": 5}
 #: PID, the configuration its own options are added to (and compared against)
 PID = {**SMOOTH, "control.kind": "pid"}
 
@@ -119,6 +123,22 @@ CASES = {
     "ref-quintic-no-observer": (SMOOTH, {"control.kind": "ntsmc_no_observer",
                                          "ref.*.kind": "quintic", "ref.*.amplitude": 0.1,
                                          "ref.*.duration": 0.4}, HORIZON),
+    # wind through the drag on the air-relative velocity (SPEC §13): mean, Dryden
+    # turbulence (short scales and a fast airspeed so that 0.5 s sees it move),
+    # a gust inside the run, and all of them on a preset vehicle
+    "wind-mean": (SMOOTH, {"plant.drag": "on", "wind.speed": 4.0, "wind.direction": 0.7,
+                           "wind.vertical": -0.5}, HORIZON),
+    "wind-turbulence": (SMOOTH, {**WIND_TURB}, HORIZON),
+    "wind-turbulence-given": (SMOOTH, {**WIND_TURB, "wind.sigma_u": 2.0, "wind.sigma_v": 0.0,
+                                       "wind.length_u": 3.0, "wind.length_w": 2.0,
+                                       "wind.airspeed": 12.0}, HORIZON),
+    "wind-gust": (SMOOTH, {"plant.drag": "on", "wind.gust.amplitude": 3.0,
+                           "wind.gust.direction": -1.0, "wind.gust.vertical": 1.5,
+                           "wind.gust.start": 0.1003, "wind.gust.duration": 0.3}, HORIZON),
+    "wind-everything": (SMOOTH, {**WIND_TURB, "wind.gust.amplitude": 2.0, "wind.gust.length": 2.0,
+                                 "wind.gust.start": 0.05, "control.position": "on",
+                                 "ref.x": 0.2, "control.every": 2}, HORIZON),
+    "wind-hummingbird": (SMOOTH, {**WIND_TURB, "vehicle.preset": "hummingbird"}, HORIZON),
     "everything": (SMOOTH, {
         "control.kind": "linear_smc", "control.every": 2, "control.delay": "on",
         **NOISE, "rotor.time_constant": 0.03, "plant.mass_scale": 1.05,

@@ -117,6 +117,7 @@ from .model import (
     without_observer,
 )
 from .noise import gaussian_pair
+from .wind import gust_shape, initial_turbulence, second_order_output, turbulence_advance, world_wind
 
 if L.N_NOISE_TONES != 8:  # pragma: no cover - _dnoise_ch spells the tones out
     raise RuntimeError("blocked._dnoise_ch sums 8 noise tones; update it with N_NOISE_TONES")
@@ -171,8 +172,26 @@ def _init_lane(w, l, row, c):
     for k in range(N_STATE):
         w[(L.R_T + k) * L.LANES + l] = w[(L.R_Y + k) * L.LANES + l]
     w[L.R_OMR * L.LANES + l] = 0.0       # rotors equal at the start: Ωr = 0
+    _init_wind(w, l, c)
     w[L.R_ALIVE * L.LANES + l] = 1.0
     w[L.R_NDIV * L.LANES + l] = -1.0
+
+
+@jit
+def _init_wind(w, l, c):
+    """The air's velocity rows at the mean wind (all that a lane without
+    turbulence or gust ever sees; _loop_wind moves them where either is on),
+    and the Dryden filters in their stationary law (SPEC §13)."""
+    for k in range(3):
+        w[(L.R_WIND + 3 * k) * L.LANES + l] = c[L.D_WIND_MX]
+        w[(L.R_WIND + 3 * k + 1) * L.LANES + l] = c[L.D_WIND_MY]
+        w[(L.R_WIND + 3 * k + 2) * L.LANES + l] = c[L.D_WIND_MZ]
+    for k in range(3):
+        w[(L.R_WS + k) * L.LANES + l] = w[(L.R_WIND + k) * L.LANES + l]
+    x = np.zeros(5)
+    initial_turbulence(c, c[L.D_NOISE_SEED], x)
+    for k in range(5):
+        w[(L.R_TURB + k) * L.LANES + l] = x[k]
 
 
 @jit
@@ -966,6 +985,77 @@ def _loop_metrics(w, n, late):
 
 
 # --------------------------------------------------------------------------
+# Wind (SPEC §13; core/wind.py): the air's velocity at the three stage times
+# into rows L.R_WIND, for blocks that have turbulence or a gust.
+# --------------------------------------------------------------------------
+@ijit
+def _c(w, l, k):
+    """Derived constant k of lane l."""
+    return w[(L.R_C + k) * L.LANES + l]
+
+
+@ijit
+def _turb_out(w, l, u, v1, v2, w1, w2):
+    """(u, v, w) of the Dryden filters' states (their outputs)."""
+    return (u, second_order_output(v1, v2, _c(w, l, L.D_TURB_V + 7), _c(w, l, L.D_TURB_V + 8)),
+            second_order_output(w1, w2, _c(w, l, L.D_TURB_W + 7), _c(w, l, L.D_TURB_W + 8)))
+
+
+@ijit
+def _store_wind(w, l, k, along, across, up, shape):
+    wx, wy, wz = world_wind(along, across, up, _c(w, l, L.D_WIND_CDIR), _c(w, l, L.D_WIND_SDIR),
+                            _c(w, l, L.D_GUST_X), _c(w, l, L.D_GUST_Y), _c(w, l, L.D_GUST_Z), shape)
+    w[(L.R_WIND + 3 * k) * L.LANES + l] = wx
+    w[(L.R_WIND + 3 * k + 1) * L.LANES + l] = wy
+    w[(L.R_WIND + 3 * k + 2) * L.LANES + l] = wz
+
+
+@jit
+def _loop_wind(w, n):
+    """The turbulence from t_n to t_{n+1} (the exact step of its filters,
+    with the normals of counter n + 1), the wind at t_n and t_{n+1} and their
+    mean at t_n + h/2 (the turbulence linear over the step), the gust at the
+    three stage times, every lane (zero turbulence and gust where off)."""
+    for l in range(L.LANES):
+        dt = w[(L.R_C + L.D_DT) * L.LANES + l]
+        t = n * dt
+        r = L.R_TURB
+        u, v1, v2, w1, w2 = (w[r * L.LANES + l], w[(r + 1) * L.LANES + l],
+                             w[(r + 2) * L.LANES + l], w[(r + 3) * L.LANES + l],
+                             w[(r + 4) * L.LANES + l])
+        a0, b0, c0 = _turb_out(w, l, u, v1, v2, w1, w2)
+        tu, tv, tw = L.D_TURB_U, L.D_TURB_V, L.D_TURB_W
+        u, v1, v2, w1, w2 = turbulence_advance(
+            _c(w, l, L.D_TURB_ON) != 0.0, _c(w, l, L.D_NOISE_SEED), n + 1, u, v1, v2, w1, w2,
+            _c(w, l, tu), _c(w, l, tu + 1), _c(w, l, tv), _c(w, l, tv + 1), _c(w, l, tv + 2),
+            _c(w, l, tv + 3), _c(w, l, tv + 4), _c(w, l, tv + 5), _c(w, l, tv + 6),
+            _c(w, l, tw), _c(w, l, tw + 1), _c(w, l, tw + 2), _c(w, l, tw + 3),
+            _c(w, l, tw + 4), _c(w, l, tw + 5), _c(w, l, tw + 6))
+        w[r * L.LANES + l] = u
+        w[(r + 1) * L.LANES + l] = v1
+        w[(r + 2) * L.LANES + l] = v2
+        w[(r + 3) * L.LANES + l] = w1
+        w[(r + 4) * L.LANES + l] = w2
+        a1, b1, c1 = _turb_out(w, l, u, v1, v2, w1, w2)
+        mean_u = _c(w, l, L.D_WIND_U)
+        mean_w = _c(w, l, L.D_WIND_W)
+        t0, dur, om = _c(w, l, L.D_GUST_T0), _c(w, l, L.D_GUST_DUR), _c(w, l, L.D_GUST_OMEGA)
+        _store_wind(w, l, 0, mean_u + a0, b0, mean_w + c0, gust_shape(t, t0, dur, om))
+        _store_wind(w, l, 1, mean_u + 0.5 * (a0 + a1), 0.5 * (b0 + b1), mean_w + 0.5 * (c0 + c1),
+                    gust_shape(t + 0.5 * dt, t0, dur, om))
+        _store_wind(w, l, 2, mean_u + a1, b1, mean_w + c1, gust_shape(t + dt, t0, dur, om))
+
+
+@jit
+def _wind_stage(w, k):
+    """The wind at stage time k (0: t_n, 1: t_n + h/2, 2: t_n + h) into the
+    rows L.R_WS that _loop_stage reads (a copy, so that its lane loop reads
+    rows at constant offsets)."""
+    for i in range(3 * L.LANES):
+        w[L.R_WS * L.LANES + i] = w[(L.R_WIND + 3 * k) * L.LANES + i]
+
+
+# --------------------------------------------------------------------------
 # One RK4 stage of the 28-state right-hand side (SPEC §1, §3, §4) at the
 # stage state (rows L.R_T) into rows L.R_D, then the stage's RK4 bookkeeping.
 # --------------------------------------------------------------------------
@@ -1024,7 +1114,8 @@ def _loop_stage(w, ds):
             w[L.R_U1M * L.LANES + l], w[L.R_U1MG * L.LANES + l], w[(L.R_C + L.D_G) * L.LANES + l],
             w[(L.R_DS + 3) * L.LANES + l], w[(L.R_DS + N_CH + 3) * L.LANES + l],
             w[(L.R_C + L.D_DRAG) * L.LANES + l] != 0.0, w[(L.R_C + L.D_AX) * L.LANES + l],
-            w[(L.R_C + L.D_AY) * L.LANES + l], w[(L.R_C + L.D_AZ) * L.LANES + l])
+            w[(L.R_C + L.D_AY) * L.LANES + l], w[(L.R_C + L.D_AZ) * L.LANES + l],
+            w[L.R_WS * L.LANES + l], w[(L.R_WS + 1) * L.LANES + l], w[(L.R_WS + 2) * L.LANES + l])
         _estimators_ch(w, l, 0)
         _estimators_ch(w, l, 1)
         _estimators_ch(w, l, 2)
@@ -1110,7 +1201,7 @@ def _loop_last(w, n, h6):
 # --------------------------------------------------------------------------
 @jit
 def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on, matched_on,
-               harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
+               harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on, wind_on):
     """Steps n0 <= n < n1 of the block whose work array is ``w`` and which has
     ``n_alive`` live lanes; returns the number alive afterwards. At each step:
     the disturbances at the stage times, the control law at t_n (measurement
@@ -1118,7 +1209,7 @@ def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on
     and Ωr held; at n == n_total only the law and its metrics. ``paths`` says
     which block-level option loops this block needs (``L.BLOCK_PATHS``).
 
-    ``pow_on`` … ``pos_on`` (one per ``L.BLOCK_PATHS``, in that order) say at
+    ``pow_on`` … ``wind_on`` (one per ``L.BLOCK_PATHS``, in that order) say at
     compile time which option loops are compiled in at all: ``None`` prunes
     that loop from this specialisation (numba removes a branch on ``arg is
     None`` before typing, so the loop is never compiled), ``1`` keeps it and
@@ -1140,6 +1231,7 @@ def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on
     lag_ = paths[L.B_LAG] != 0
     ref_ = paths[L.B_REF] != 0
     pos_ = paths[L.B_POS] != 0
+    wind_ = paths[L.B_WIND] != 0
     for n in range(n0, n1):
         if n_alive == 0:
             break       # every lane of the block has diverged
@@ -1156,6 +1248,8 @@ def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on
             _fix_disturbance(w, dd, n)
         if dnoise_on is not None and dnoise:
             _loop_disturbance_noise(w, dd)
+        if wind_on is not None and wind_:
+            _loop_wind(w, n)
         if noise_on is not None and noise:
             _loop_noise(w)
             _loop_measured_trig(w)
@@ -1178,10 +1272,14 @@ def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on
         if n == n_total:
             break
         # classic RK4 with U and Ωr held
+        if wind_on is not None and wind_:
+            _wind_stage(w, 0)
         _loop_stage(w, dd[:L.DD_AT])
         _fold(w, h2, True)
         if _loop_trig(w) > 0:
             _fix_trig(w)
+        if wind_on is not None and wind_:
+            _wind_stage(w, 1)
         _loop_stage(w, dd[L.DD_AT:2 * L.DD_AT])
         _fold(w, h2, False)
         if _loop_trig(w) > 0:
@@ -1190,6 +1288,8 @@ def _run_steps(w, dd, n0, n1, n_total, n_alive, paths, pow_on, tanh_on, noise_on
         _fold(w, dt, False)
         if _loop_trig(w) > 0:
             _fix_trig(w)
+        if wind_on is not None and wind_:
+            _wind_stage(w, 2)
         _loop_stage(w, dd[2 * L.DD_AT:])
         n_alive = _loop_last(w, n, h6)
     return n_alive
@@ -1225,6 +1325,8 @@ def _block_paths(w, slot, b, paths):
             paths[b, L.B_REF] = 1
         if w[(L.R_C + L.D_POS_ON) * L.LANES + l] != 0.0:
             paths[b, L.B_POS] = 1
+        if w[(L.R_C + L.D_WIND_ON) * L.LANES + l] != 0.0:
+            paths[b, L.B_WIND] = 1
 
 
 @jit
@@ -1250,7 +1352,7 @@ def _init_blocks(table, rows, W, slot, alive, paths):
 
 @jit
 def _phase(W, b0, b1, n0, n1, n_total, paths, alive, pow_on, tanh_on, noise_on, matched_on,
-           harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
+           harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on, wind_on):
     """Steps [n0, n1) of blocks b0 .. b1 − 1: one share of a phase
     (:func:`_run_phase` runs the shares on threads; this releases the GIL).
     ``pow_on`` … ``pos_on`` are :func:`_run_steps`' compile-time switches."""
@@ -1259,7 +1361,7 @@ def _phase(W, b0, b1, n0, n1, n_total, paths, alive, pow_on, tanh_on, noise_on, 
             dd = _zeros_aligned(1, 3 * L.DD_AT)[0]
             alive[b] = _run_steps(W[b], dd, n0, n1, n_total, alive[b], paths[b], pow_on,
                                   tanh_on, noise_on, matched_on, harm2_on, dnoise_on, step_on,
-                                  baseline_on, lag_on, ref_on, pos_on)
+                                  baseline_on, lag_on, ref_on, pos_on, wind_on)
 
 
 @jit
@@ -1517,7 +1619,8 @@ def run_batch_blocked(table, metrics, paths=None):
 
 @jit
 def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on, noise_on,
-                matched_on, harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on):
+                matched_on, harm2_on, dnoise_on, step_on, baseline_on, lag_on, ref_on, pos_on,
+                wind_on):
     """One lane per row, one step at a time (see :func:`run_traced`): not a
     parallel loop, which would cost a parfor's compile time for what is
     usually one traced sample."""
@@ -1542,7 +1645,7 @@ def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on,
                     tr[k, L.T_STATE + s] = w[(L.R_Y + s) * L.LANES]
             a = _run_steps(w, dd, n, n + 1, n_total, a, paths[0], pow_on, tanh_on,
                            noise_on, matched_on, harm2_on, dnoise_on, step_on, baseline_on,
-                           lag_on, ref_on, pos_on)
+                           lag_on, ref_on, pos_on, wind_on)
             if rec:
                 for s in range(4):
                     tr[k, L.T_U + s] = w[(L.R_U + s) * L.LANES]
@@ -1553,6 +1656,8 @@ def _run_traced(table, rows, every, traces, n_records, metrics, pow_on, tanh_on,
                     tr[k, L.T_REF + j] = w[(L.R_REF + j) * L.LANES]
                 tr[k, L.T_PREF] = w[L.R_PREF * L.LANES]
                 tr[k, L.T_PREF + 1] = w[(L.R_PREF + 1) * L.LANES]
+                for s in range(3):
+                    tr[k, L.T_WIND + s] = w[(L.R_WIND + s) * L.LANES]
                 k += 1
             if a == 0:
                 break

@@ -6,6 +6,7 @@ import math
 from . import layout as L
 from .jit import jit
 from .noise import uniform
+from .wind import derive_wind
 
 
 @jit
@@ -205,3 +206,4 @@ def derive(row, c):
     c[L.D_POMEGA] = 2.0 * math.pi / row[L.P_PATH_T]
     c[L.D_PLEG] = 0.25 * row[L.P_PATH_T]
     c[L.D_PCLIMB] = row[L.P_PATH_CLIMB]
+    derive_wind(row, c)

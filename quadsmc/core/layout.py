@@ -66,6 +66,10 @@ declare("K_", ("DO_NTSMC", "NTSMC_NO_DO", "LINEAR_SMC", "PID"))
 OFF_ON = ("off", "on")
 #: components of the band-limited disturbance noise (sum of random-phase sines)
 N_NOISE_TONES = 8
+#: coefficients of the Dryden u filter (φ, q, s0) and of each v, w filter
+#: (Φ 4, chol Q 3, output 2, stationary stds 2): core/wind.py
+N_TURB_U = 3
+N_TURB_VW = 11
 
 # --------------------------------------------------------------------------
 # Parameter row. Global names first, then one block of CH_FIELDS per channel.
@@ -99,6 +103,17 @@ _GLOBAL_FIELDS = (
     ("ref.x", "REF_X"), ("ref.y", "REF_Y"), ("ref.path", "PATH"),
     ("ref.path.radius", "PATH_R"), ("ref.path.period", "PATH_T"),
     ("ref.path.climb_rate", "PATH_CLIMB"),
+    # the vehicle preset (Python-side: it fills vehicle.*, rotor.* of its row)
+    ("vehicle.preset", "PRESET"),
+    # wind (SPEC §13): mean, Dryden turbulence, 1-cosine gust
+    ("wind.speed", "WIND_SPEED"), ("wind.direction", "WIND_DIR"), ("wind.vertical", "WIND_W"),
+    ("wind.w20", "WIND_W20"), ("wind.altitude", "WIND_ALT"),
+    ("wind.sigma_u", "WIND_SIG_U"), ("wind.sigma_v", "WIND_SIG_V"), ("wind.sigma_w", "WIND_SIG_W"),
+    ("wind.length_u", "WIND_LEN_U"), ("wind.length_v", "WIND_LEN_V"),
+    ("wind.length_w", "WIND_LEN_W"), ("wind.airspeed", "WIND_AIRSPEED"),
+    ("wind.gust.amplitude", "GUST_AMP"), ("wind.gust.direction", "GUST_DIR"),
+    ("wind.gust.vertical", "GUST_W"), ("wind.gust.start", "GUST_T0"),
+    ("wind.gust.duration", "GUST_DUR"), ("wind.gust.length", "GUST_LEN"),
 )
 GLOBAL_PARAMS = tuple(name for name, _ in _GLOBAL_FIELDS)
 P_CH = declare("P_", tuple(key for _, key in _GLOBAL_FIELDS))   # first per-channel column
@@ -160,6 +175,13 @@ D_CH = declare("D_", (
     # path kind, origin, radius, 2π/period, period/4, climb rate
     "POS_ON", "POS_KP", "POS_KD", "MAX_TILT", "FW", "FE",
     "PATH", "PX0", "PY0", "PR", "POMEGA", "PLEG", "PCLIMB",
+    # wind (SPEC §13; core/wind.py): the option loop's flag; the mean wind's
+    # direction cos, sin, speed, vertical and world components; turbulence on,
+    # the u filter (φ, q, s0), the v and w filters (Φ, chol Q, C, stationary
+    # stds); the gust vector, start, duration and 2π/duration
+    "WIND_ON", "WIND_CDIR", "WIND_SDIR", "WIND_U", "WIND_W", "WIND_MX", "WIND_MY", "WIND_MZ",
+    "TURB_ON", ("TURB_U", N_TURB_U), ("TURB_V", N_TURB_VW), ("TURB_W", N_TURB_VW),
+    "GUST_X", "GUST_Y", "GUST_Z", "GUST_T0", "GUST_DUR", "GUST_OMEGA",
 ))
 #: per channel; each ROT block: cos, sin of ω·dt/2 and of ω·dt (RK4 stage times)
 D_CH_STRIDE = declare("DC_", (
@@ -206,9 +228,11 @@ TRACE_NAMES = (
     + tuple(f"s_{ch}" for ch in CHANNELS)
     + tuple(f"r_{ch}" for ch in CHANNELS)
     + ("r_x", "r_y")
+    + ("wind_x", "wind_y", "wind_z")
 )
 N_TRACE = declare("T_", ("T", ("STATE", N_PLANT), ("U", 4), ("D", N_CH),
-                          ("DHAT", N_CH), ("S", N_CH), ("REF", N_CH), ("PREF", 2)))
+                          ("DHAT", N_CH), ("S", N_CH), ("REF", N_CH), ("PREF", 2),
+                          ("WIND", 3)))
 
 
 # --------------------------------------------------------------------------
@@ -258,13 +282,16 @@ N_ROWS = declare("R_", (
     "ALIVE",               # 1 until the lane diverges
     "NDIV",                # step count at divergence, -1 if none
     "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
+    ("WIND", 9),           # the air's velocity x, y, z at t_n, t_n + h/2, t_n + h (SPEC §13)
+    ("WS", 3),             # ... at the current RK4 stage (a copy, as R_DS)
+    ("TURB", 5),           # Dryden filter states u, v1, v2, w1, w2 at t_n
 ))
 #: the disturbance array dd: d_j then m_j for each stage time (t_n, + h/2, + h)
 DD_AT = 2 * N_CH * LANES
 
 #: the block-level option loops, and the derived constant each is read from
 BLOCK_PATHS = ("POW", "TANH", "NOISE", "MATCHED", "HARM2", "DNOISE", "STEP", "BASELINE", "LAG",
-               "REF", "POS")
+               "REF", "POS", "WIND")
 N_PATHS = declare("B_", BLOCK_PATHS)
 
 

@@ -98,9 +98,11 @@ def attitude_rhs(phid, thetad, psid, omr, a1, a2, a3, a4, a5, b1, b2, b3,
 
 @ijit
 def translational_rhs(xd, yd, zd, sphi, cphi, sth, cth, spsi, cpsi, u1m, u1mg, g,
-                      d4, m4, drag, ax, ay, az):
+                      d4, m4, drag, ax, ay, az, wx, wy, wz):
     """ż, z̈, ẋ, ẍ, ẏ, ÿ of eq. 7 (U1/m = ``u1m``, U1/(m g) = ``u1mg``), with the
-    optional translational drag −A·v/m (§10; ``ax`` = Ax/m ...).
+    optional translational drag on the air-relative velocity, −A·(v − v_wind)/m
+    (§10, §13; ``ax`` = Ax/m ..., ``wx`` .. ``wz`` the air's velocity; with no
+    wind v − 0 is v exactly, so the drag of §10 bit for bit).
 
     z̈ is written g (cφ cθ U1/(m g) − 1): exactly −g with no thrust and within
     an ulp of g of 0 at hover (U1 = m g, level; U1/(m g) is U1 times the
@@ -109,9 +111,9 @@ def translational_rhs(xd, yd, zd, sphi, cphi, sth, cth, spsi, cpsi, u1m, u1mg, g
     zdd = g * (cphi * cth * u1mg - 1.0) + m4
     xdd = (cphi * sth * cpsi + sphi * spsi) * u1m
     ydd = (cphi * sth * spsi - sphi * cpsi) * u1m
-    return (zd + d4, where(drag, zdd - az * zd, zdd),
-            xd, where(drag, xdd - ax * xd, xdd),
-            yd, where(drag, ydd - ay * yd, ydd))
+    return (zd + d4, where(drag, zdd - az * (zd - wz), zdd),
+            xd, where(drag, xdd - ax * (xd - wx), xdd),
+            yd, where(drag, ydd - ay * (yd - wy), ydd))
 
 
 # --------------------------------------------------------------------------

@@ -23,8 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from quadsmc.core import atmosphere as A
 from quadsmc.core import layout as L
 from quadsmc.errors import ParameterError
+from quadsmc.scenario import vehicles
 from quadsmc.scenario.specs import (
     _UNHONOURED,
     DRIVERS,
@@ -50,13 +52,62 @@ __all__ = [
     "default_row", "resolve", "validate_table", "make_table", "Scenario", "check_driver",
 ]
 
+#: columns that vehicle.preset fills unless they are set (NaN in a raw row)
+_PRESET_COLS = np.array([PARAM_NAMES.index(c) for c in vehicles.PRESET_COLUMNS])
+_PRESET_TABLE = vehicles.preset_table()
+
+
 def default_row() -> np.ndarray:
-    """The paper scenario as one raw row (derived columns NaN)."""
-    return np.array([SPECS[n].default for n in PARAM_NAMES], dtype=np.float64)
+    """The paper scenario as one raw row (derived columns NaN, and the
+    columns the vehicle preset fills)."""
+    row = np.array([SPECS[n].default for n in PARAM_NAMES], dtype=np.float64)
+    row[_PRESET_COLS] = np.nan
+    return row
+
+
+def _resolve_vehicle(table: np.ndarray) -> None:
+    """The columns of vehicle.preset's vehicle that the row leaves unset."""
+    code = table[:, column("vehicle.preset")]
+    ok = (code >= 0) & (code < len(vehicles.PRESET_NAMES)) & (np.mod(code, 1.0) == 0)
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        raise ParameterError("vehicle.preset", f"unknown preset {format_value(SPECS['vehicle.preset'], code[i])}"
+                                               f"; one of {', '.join(vehicles.PRESET_NAMES)}")
+    values = _PRESET_TABLE[code.astype(np.int64)]
+    sub = table[:, _PRESET_COLS]
+    np.copyto(sub, values, where=np.isnan(sub))
+    table[:, _PRESET_COLS] = sub
+
+
+def _resolve_wind(table: np.ndarray) -> None:
+    """The wind's derived columns (SPEC §13): the altitude from ref.alt, the
+    Dryden intensities and scales from the low-altitude forms (at the
+    altitude clipped to their range; outside it turbulence is refused), V
+    from the mean wind, the gust's duration from its length."""
+    def col(name):
+        return table[:, column(name)]
+
+    def fill(name, values):
+        c = col(name)
+        np.copyto(c, values, where=np.isnan(c))
+
+    fill("wind.altitude", col("ref.alt"))
+    h = np.clip(col("wind.altitude"), A.LOW_ALT_MIN, A.LOW_ALT_MAX)
+    su, sv, sw, lu, lv, lw = A.low_altitude(h, col("wind.w20"))
+    for name, values in (("sigma_u", su), ("sigma_v", sv), ("sigma_w", sw),
+                         ("length_u", lu), ("length_v", lv), ("length_w", lw)):
+        fill("wind." + name, values)
+    fill("wind.airspeed", col("wind.speed"))
+    length, v = col("wind.gust.length"), col("wind.airspeed")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # a length with no airspeed is refused by _check_wind (1 s meanwhile)
+        fill("wind.gust.duration", np.where((length > 0) & (v > 0), length / v, 1.0))
 
 
 def resolve(table: np.ndarray) -> np.ndarray:
     """Fill the derived columns of ``table`` (N, P) in place, row by row."""
+    _resolve_vehicle(table)
+    _resolve_wind(table)
     for ch_i in range(L.N_CH):
         freq = table[:, L.ch_col(ch_i, L.F_FREQ)]
         ofreq = table[:, L.ch_col(ch_i, L.F_OBS_FREQ)]
@@ -155,6 +206,8 @@ def validate_table(table: np.ndarray) -> None:
             _fail(n, "init." + s, bad, v, "inside (-sim.max_angle, sim.max_angle)")
     _check_references(table, n, max_angle)
     _check_position(table, n, max_angle)
+    _check_hover(table, n)
+    _check_wind(table, n, max_angle)
     for ch_i, ch in enumerate(L.CHANNELS):
         p = table[:, L.ch_col(ch_i, L.F_P)]
         q = table[:, L.ch_col(ch_i, L.F_Q)]
@@ -240,6 +293,86 @@ def _check_position(table: np.ndarray, n: int, max_angle: np.ndarray) -> None:
             if bad.any():
                 _fail(n, name, bad, v, f"{format_value(SPECS[name], default)} when control.position = on "
                                        f"(the position loop sets the {ch} reference)")
+
+
+def _plant(table: np.ndarray):
+    """The true vehicle's mass, gravity and thrust coefficient (model error
+    applied: the rotors lift the plant, not the controller's belief)."""
+    m = table[:, column("vehicle.mass")] * table[:, column("plant.mass_scale")]
+    k = table[:, column("vehicle.thrust_coeff")] * table[:, column("plant.thrust_scale")]
+    return m, table[:, column("vehicle.gravity")], k
+
+
+def _check_hover(table: np.ndarray, n: int) -> None:
+    """A vehicle whose rotors at full speed cannot lift it (SPEC §14)."""
+    m, g, k = _plant(table)
+    wmax = table[:, column("rotor.omega_max")]
+    tw = vehicles.thrust_to_weight(m, g, k, wmax)
+    bad = ~(tw > 1.0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        where = f" in sample {i}" if n > 1 else ""
+        raise ParameterError("rotor.omega_max", f"cannot hover: full thrust 4 k Ω_max² is {tw[i]:.4g} "
+                                                f"times the weight (Ω_hover = "
+                                                f"{vehicles.hover_speed(m[i], g[i], k[i]):.5g} rad/s)"
+                                                f"{where}")
+
+
+def _check_wind(table: np.ndarray, n: int, max_angle: np.ndarray) -> None:
+    """The wind's rules (SPEC §13)."""
+    def col(name):
+        return table[:, column(name)]
+
+    def refuse(name, bad, text):
+        i = int(np.flatnonzero(bad)[0])
+        where = f" in sample {i}" if n > 1 else ""
+        raise ParameterError(name, f"{text}; got {format_value(SPECS[name], col(name)[i])}{where}")
+
+    turb = (col("wind.sigma_u") > 0) | (col("wind.sigma_v") > 0) | (col("wind.sigma_w") > 0)
+    gust = (col("wind.gust.amplitude") != 0) | (col("wind.gust.vertical") != 0)
+    mean = (col("wind.speed") != 0) | (col("wind.vertical") != 0)
+    on = turb | gust | mean
+    bad = on & (col("plant.drag") != 1.0)
+    if bad.any():
+        refuse("plant.drag", bad, "must be on for a wind to act (it acts through the drag on "
+                                  "the air-relative velocity)")
+    bad = turb & ~(col("wind.airspeed") > 0)
+    if bad.any():
+        refuse("wind.airspeed", bad, "must be > 0 while turbulence is on (the V of the Dryden "
+                                     "spectra; it follows wind.speed unless set)")
+    h = col("wind.altitude")
+    bad = turb & ~((h >= A.LOW_ALT_MIN) & (h <= A.LOW_ALT_MAX))
+    if bad.any():
+        refuse("wind.altitude", bad, "must be within 3.048 .. 304.8 m (10 .. 1000 ft, the "
+                                     "low-altitude turbulence forms) while turbulence is on; it "
+                                     "follows ref.alt unless set")
+    bad = gust & (col("wind.gust.length") > 0) & ~(col("wind.airspeed") > 0)
+    if bad.any():
+        refuse("wind.gust.length", bad, "needs wind.airspeed > 0 to become a duration "
+                                        "(or give wind.gust.duration)")
+    end = col("wind.gust.start") + col("wind.gust.duration")
+    bad = gust & ~(end <= col("sim.horizon"))
+    if bad.any():
+        refuse("wind.gust.duration", bad, f"must end within the run: start + duration <= "
+                                          f"sim.horizon ({end[np.flatnonzero(bad)[0]]:.6g} s)")
+    # the steady wind the vehicle must hold against at rest (vehicles.holding_thrust)
+    m, g, k = _plant(table)
+    cd, sd = np.cos(col("wind.direction")), np.sin(col("wind.direction"))
+    thrust, tilt = vehicles.holding_thrust(
+        m, g, col("vehicle.drag_x"), col("vehicle.drag_y"), col("vehicle.drag_z"),
+        col("wind.speed") * cd, col("wind.speed") * sd, col("wind.vertical"))
+    wmax = col("rotor.omega_max")
+    full = 4.0 * k * wmax * wmax
+    bad = mean & ~(thrust < full)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        refuse("wind.speed", bad, f"the vehicle cannot hold against this wind: holding still "
+                                  f"takes {thrust[i]:.4g} N, full thrust is {full[i]:.4g} N")
+    bad = mean & ~(tilt < max_angle)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        refuse("wind.speed", bad, f"the vehicle cannot hold against this wind: holding still "
+                                  f"takes a tilt of {tilt[i]:.4g} rad, at or past sim.max_angle")
 
 
 def check_driver(table: np.ndarray, driver: str) -> None:

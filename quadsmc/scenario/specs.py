@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from quadsmc.core import layout as L
 from quadsmc.errors import ParameterError, shown
+from quadsmc.scenario.vehicles import PRESET_NAMES
 
 __all__ = [
     "ParamSpec", "SPECS", "PARAM_NAMES", "N_PARAMS", "column", "expand_name", "parse_value",
@@ -164,6 +165,40 @@ _ROBUST_SPECS = {
     "ref.path.period": (20.0, "s", POS, "time of one lap of the path"),
     "ref.path.climb_rate": (0.1, "m/s", REAL, "climb rate of the helix (added to the altitude reference)"),
 }
+#: wind (SPEC §13): name -> (default, unit, kind, help, derived)
+_WIND_SPECS = {
+    "wind.speed": (0.0, "m/s", NONNEG, "mean horizontal wind at the vehicle (acts through the "
+                   "drag on the air-relative velocity; needs plant.drag = on)", ""),
+    "wind.direction": (0.0, "rad", REAL, "direction the mean wind blows toward, from +x "
+                       "counter-clockwise (the turbulence's u axis)", ""),
+    "wind.vertical": (0.0, "m/s", REAL, "vertical mean wind, + up", ""),
+    "wind.w20": (0.0, "m/s", NONNEG, "wind speed at 20 ft that sets the Dryden intensities "
+                 "(MIL-F-8785C low altitude; light 7.7, moderate 15.4, severe 23.2 m/s); "
+                 "0 = no turbulence unless wind.sigma_* are given", ""),
+    "wind.altitude": (math.nan, "m", REAL, "height above ground of the low-altitude turbulence "
+                      "forms (10 ft .. 1000 ft while turbulence is on)", "= ref.alt"),
+    "wind.sigma_u": (math.nan, "m/s", NONNEG, "turbulence intensity along the mean wind",
+                     "0.1 wind.w20 / (0.177 + 0.000823 h)^0.4, h = wind.altitude in ft"),
+    "wind.sigma_v": (math.nan, "m/s", NONNEG, "turbulence intensity across the mean wind",
+                     "= wind.sigma_u's form"),
+    "wind.sigma_w": (math.nan, "m/s", NONNEG, "vertical turbulence intensity", "0.1 wind.w20"),
+    "wind.length_u": (math.nan, "m", POS, "turbulence scale length along the mean wind",
+                      "h / (0.177 + 0.000823 h)^1.2 (h = wind.altitude in ft)"),
+    "wind.length_v": (math.nan, "m", POS, "turbulence scale length across the mean wind",
+                      "= wind.length_u's form"),
+    "wind.length_w": (math.nan, "m", POS, "vertical turbulence scale length", "wind.altitude"),
+    "wind.airspeed": (math.nan, "m/s", NONNEG, "speed V of the air past the vehicle in the "
+                      "Dryden spectra (Taylor's frozen turbulence; > 0 while turbulence is on)",
+                      "= wind.speed"),
+    "wind.gust.amplitude": (0.0, "m/s", REAL, "peak of the horizontal 1-cosine gust (0 = none)", ""),
+    "wind.gust.direction": (0.0, "rad", REAL, "direction the gust blows toward, from +x", ""),
+    "wind.gust.vertical": (0.0, "m/s", REAL, "peak of the gust's vertical component, + up", ""),
+    "wind.gust.start": (1.0, "s", NONNEG, "time the gust begins", ""),
+    "wind.gust.duration": (math.nan, "s", POS, "time the gust takes to rise and fall; it must "
+                           "end within the run", "wind.gust.length / wind.airspeed, or 1 s"),
+    "wind.gust.length": (0.0, "m", NONNEG, "length of the gust, crossed at wind.airspeed "
+                         "(0: wind.gust.duration gives it)", ""),
+}
 _MODE_SPECS = {
     "control.kind": (L.CONTROLLERS,
                      "controller: the paper's DO-based NTSMC, the same without observer, "
@@ -176,6 +211,9 @@ _MODE_SPECS = {
     "ref.path": (L.PATHS, "the x-y path the position loop flies from (ref.x, ref.y): hover there, a "
                           "circle, a helix (circle plus climb), a figure-eight, or a square of "
                           "waypoints with quintic legs"),
+    "vehicle.preset": (PRESET_NAMES,
+                       "vehicle whose published parameters fill vehicle.*, rotor.omega_* and "
+                       "rotor.time_constant unless they are set (SPEC §14)"),
     "control.derivative": (L.DERIVATIVE,
                            "source of the d-hat derivative: Levant differentiator (paper), "
                            "the exogenous model C A xi-hat, or zero"),
@@ -280,6 +318,8 @@ def _build_specs() -> dict[str, ParamSpec]:
     for name, (default, unit, kind, text) in {**_GLOBAL_SPECS, **_ROBUST_SPECS}.items():
         specs[name] = ParamSpec(name, default, unit, kind, text,
                                 extra_rule=_EXTRA_RULES.get(name, ""), drivers=DRIVERS)
+    for name, (default, unit, kind, text, derived) in _WIND_SPECS.items():
+        specs[name] = ParamSpec(name, default, unit, kind, text, derived=derived, drivers=DRIVERS)
     for name, (choices, text) in _MODE_SPECS.items():
         specs[name] = ParamSpec(name, 0.0, "-", MODE, text, choices=choices, drivers=DRIVERS)
     for s in L.STATE_NAMES:
