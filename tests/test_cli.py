@@ -21,7 +21,8 @@ def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
     assert r.exit_code == 0, r.output
     t = pq.read_table(out / "trajectory.parquet")
     expected = ["t", *L.STATE_NAMES, "U1", "U2", "U3", "U4",
-                *[f"{k}_{ch}" for k in ("d", "dhat", "s", "r") for ch in L.CHANNELS], "r_x", "r_y"]
+                *[f"{k}_{ch}" for k in ("d", "dhat", "s", "r") for ch in L.CHANNELS], "r_x", "r_y",
+                "wind_x", "wind_y", "wind_z"]
     assert sorted(t.column_names) == sorted(expected)
     assert t.num_rows == 2000 // 5 + 1
     assert t.schema.field("phi").metadata[b"unit"] == b"rad"

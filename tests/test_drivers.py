@@ -25,6 +25,10 @@ BUSY = {
     "dist.*.phase": 0.7,
 }
 
+#: a mean wind for turbulence to ride on; a gust inside BUSY's 0.3 s
+_WIND = {"plant.drag": "on", "wind.speed": 5.0}
+_GUST = {"plant.drag": "on", "wind.gust.start": 0.05, "wind.gust.duration": 0.2}
+
 #: name -> (moved value, context). Context keys are set in both rows.
 GLOBAL = {
     "sim.dt": (5e-4, {}),
@@ -79,6 +83,27 @@ GLOBAL = {
     "ref.path.radius": (2.0, {"control.position": "on", "ref.path": "circle", "ref.path.period": 1.0}),
     "ref.path.period": (1.5, {"control.position": "on", "ref.path": "waypoints"}),
     "ref.path.climb_rate": (0.5, {"control.position": "on", "ref.path": "helix"}),
+    # vehicle presets and wind (SPEC §13, §14)
+    "vehicle.preset": ("hummingbird", {}),
+    "wind.speed": (3.0, {"plant.drag": "on"}),
+    "wind.direction": (1.0, {"plant.drag": "on", "wind.speed": 3.0}),
+    "wind.vertical": (-1.0, {"plant.drag": "on"}),
+    "wind.w20": (15.0, {**_WIND}),
+    "wind.altitude": (30.0, {**_WIND, "wind.w20": 15.0}),
+    "wind.sigma_u": (2.0, {**_WIND}),
+    "wind.sigma_v": (2.0, {**_WIND}),
+    "wind.sigma_w": (2.0, {**_WIND}),
+    "wind.length_u": (2.0, {**_WIND, "wind.sigma_u": 2.0}),
+    "wind.length_v": (2.0, {**_WIND, "wind.sigma_v": 2.0}),
+    "wind.length_w": (2.0, {**_WIND, "wind.sigma_w": 2.0}),
+    "wind.airspeed": (20.0, {**_WIND, "wind.w20": 15.0}),
+    "wind.gust.amplitude": (3.0, {**_GUST}),
+    "wind.gust.direction": (1.0, {**_GUST, "wind.gust.amplitude": 3.0}),
+    "wind.gust.vertical": (2.0, {**_GUST}),
+    "wind.gust.start": (0.08, {**_GUST, "wind.gust.amplitude": 3.0}),
+    "wind.gust.duration": (0.15, {**_GUST, "wind.gust.amplitude": 3.0}),
+    "wind.gust.length": (1.0, {"plant.drag": "on", "wind.gust.start": 0.05, "wind.gust.length": 2.0,
+                               "wind.gust.amplitude": 3.0, "wind.airspeed": 10.0}),
 }
 CHANNEL = {
     "dist.{ch}.amplitude": (0.9, {}),

@@ -234,3 +234,19 @@ def test_paper_preset_is_the_paper_vehicle():
     t = make_table(1, {})[0]
     assert t[column("vehicle.mass")] == 0.468 and t[column("rotor.omega_max")] == math.inf
     assert t[column("rotor.time_constant")] == 0.0 and t[column("vehicle.drag_x")] == 0.25
+
+
+def test_drag_acts_on_the_air_relative_velocity():
+    """translational_rhs at hover thrust, level: the drag is −A (v − v_wind)/m
+    on each axis (closed form), and zero when the vehicle moves with the air."""
+    from quadsmc.core.model import translational_rhs
+    g, a = 9.81, 0.25 / 0.468
+    v, wind = (0.3, -0.2, 0.1), (2.0, 1.0, -0.5)
+    out = translational_rhs(v[0], v[1], v[2], 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, g, 1.0, g,
+                            0.0, 0.0, True, a, a, a, *wind)
+    assert out[3] == pytest.approx(-a * (v[0] - wind[0]), rel=1e-15)
+    assert out[5] == pytest.approx(-a * (v[1] - wind[1]), rel=1e-15)
+    assert out[1] == pytest.approx(-a * (v[2] - wind[2]), abs=1e-15)
+    still = translational_rhs(*wind, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, g, 1.0, g, 0.0, 0.0, True,
+                              a, a, a, *wind)
+    assert still[3] == still[5] == 0.0 and abs(still[1]) < 1e-15

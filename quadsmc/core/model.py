@@ -98,7 +98,7 @@ def attitude_rhs(phid, thetad, psid, omr, a1, a2, a3, a4, a5, b1, b2, b3,
 
 @ijit
 def translational_rhs(xd, yd, zd, sphi, cphi, sth, cth, spsi, cpsi, u1m, u1mg, g,
-                      d4, m4, drag, ax, ay, az, wx, wy, wz):
+                      d4, m4, drag, ax, ay, az, wx=0.0, wy=0.0, wz=0.0):
     """ż, z̈, ẋ, ẍ, ẏ, ÿ of eq. 7 (U1/m = ``u1m``, U1/(m g) = ``u1mg``), with the
     optional translational drag on the air-relative velocity, −A·(v − v_wind)/m
     (§10, §13; ``ax`` = Ax/m ..., ``wx`` .. ``wz`` the air's velocity; with no

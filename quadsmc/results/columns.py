@@ -48,7 +48,8 @@ _METRIC_HELP = {
 #: units of the metrics that have no channel
 _GLOBAL_METRIC_UNIT = {"max_rotor_speed": "rad/s", "max_thrust_weight": "-", "feasible": "-",
                        "sat_fraction": "-", "max_pos_e": "m", "rms_pos_e": "m",
-                       "max_pos_e_late": "m", "rms_pos_e_late": "m", "r_x": "m", "r_y": "m"}
+                       "max_pos_e_late": "m", "rms_pos_e_late": "m", "r_x": "m", "r_y": "m",
+                       "wind_x": "m/s", "wind_y": "m/s", "wind_z": "m/s"}
 
 
 def unit_of(column: str) -> str:
