@@ -359,11 +359,11 @@ def test_a_refused_storage_leaves_the_new_directory_and_the_database_folder_as_t
 # 4. memory: the trace budget counts the peak; MemoryError is one line
 # ---------------------------------------------------------------------------
 def test_the_trace_budget_counts_the_copies_on_the_way_to_disk(tmp_path):
-    """3e6 points x 35 columns is 840 MB recorded, within 1 GiB, but about
+    """3e6 points x 38 columns is 912 MB recorded, within 1 GiB, but about
     2.2 times that on its way to Parquet: refused before anything runs."""
     from quadsmc import limits as budget
     r = invoke("simulate", "--out", tmp_path / "o", "--set", "sim.horizon=3000")
-    refused(r, "sim.horizon: the trajectory would need 1.89 GB", "2.25 times that at its peak",
+    refused(r, "sim.horizon: the trajectory would need 2.05 GB", "2.25 times that at its peak",
             "the budget is 1.07 GB", "--every 2")
     assert list(tmp_path.iterdir()) == []
     from quadsmc import ParameterError, Scenario, simulate
