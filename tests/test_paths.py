@@ -30,11 +30,13 @@ NEEDS = {
     "LAG": {"rotor.time_constant": 0.01},
     "REF": {"ref.alt.kind": "sine"},
     "POS": {"control.position": "on"},
+    "WIND": {"plant.drag": "on", "wind.speed": 3.0, "wind.w20": 7.7},     # Dryden turbulence
 }
 #: moved parameters that need no option loop: they change numbers the paper
 #: path already computes
 NONE = [{"dist.roll.amplitude": 3.0}, {"plant.drag": "on"}, {"control.switching": "sat"},
-        {"control.kind": "ntsmc_no_observer"}, {"plant.ixx_scale": 1.2}]
+        {"control.kind": "ntsmc_no_observer"}, {"plant.ixx_scale": 1.2},
+        {"plant.drag": "on", "wind.speed": 3.0, "wind.vertical": -1.0}]   # a steady wind: rows set at init
 
 
 def _row(over):
@@ -124,7 +126,7 @@ def test_a_mask_that_leaves_out_a_needed_loop_is_refused():
         run_table(_row(NEEDS["BASELINE"]), trace_rows=[0], paths={"LAG"})
     with pytest.raises(ValueError, match="unknown option path.*NOPE"):
         run_table(_row({}), paths={"NOPE"})
-    with pytest.raises(ValueError, match="expected 11 flags"):
+    with pytest.raises(ValueError, match=f"expected {L.N_PATHS} flags"):
         run_table(_row({}), paths=(True, False))
 
 
