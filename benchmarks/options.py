@@ -57,6 +57,12 @@ OPTIONS = (
     ("ref.*.kind=sine (tracking)", {"ref.*.kind": "sine", "ref.*.amplitude": 0.05,
                                     "ref.alt.amplitude": 1.0, "ref.*.frequency": 0.5}),
     ("ref.path=helix (position loop)", {"control.position": "on", "ref.path": "helix"}),
+    # wind through the drag (SPEC §13): a steady mean wind costs the drag only; the
+    # turbulence and the gust are the WIND loop
+    ("wind.speed=5 (mean wind)", {"plant.drag": "on", "wind.speed": 5.0}),
+    ("wind.w20=7.7 (Dryden turbulence)", {"plant.drag": "on", "wind.speed": 5.0, "wind.w20": 7.7}),
+    ("wind.gust.amplitude=3", {"plant.drag": "on", "wind.gust.amplitude": 3.0,
+                               "wind.gust.duration": 1.0}),
 )
 
 

@@ -3,7 +3,7 @@ independent discretisation, the kernel's wind against the filters, the gust
 against its closed form, and the wind neutral when off (bit for bit against
 metrics computed on main before the wind existed).
 
-References: the spectra of MIL-F-8785C §3.7.2.1 / MIL-HDBK-1797 (Dryden form),
+References: the spectra of MIL-F-8785C §3.7 / MIL-HDBK-1797 (Dryden form),
 written out in :func:`dryden_psd`; Van Loan (1978), "Computing integrals
 involving the matrix exponential", for Φ and Q by one block exponential
 (scipy.linalg.expm); the sampled spectrum by Welch's method (scipy.signal.welch).
