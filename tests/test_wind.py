@@ -66,7 +66,7 @@ def test_sampled_spectrum_is_the_dryden_form(dt, n, nperseg):
     over = {**GIVEN, "sim.dt": dt, "sim.horizon": 10.0}
     row, c = constants(over)
     out = np.empty((n, 3))
-    W.turbulence_series(c, row[column("noise.seed")], n, out)
+    W.turbulence_series(c, n, out)
     fs = 1.0 / dt
     for i, kind in enumerate("uvw"):
         name = {"u": "u", "v": "v", "w": "w"}[kind]
@@ -158,7 +158,7 @@ def test_kernel_wind_is_the_filters_output_bit_for_bit():
     res = quadsmc.run_table(table, trace_rows=[0], every=1)
     tr = res.traces[0]
     series = np.empty((tr.shape[0], 3))
-    W.turbulence_series(c, row[column("noise.seed")], tr.shape[0], series)
+    W.turbulence_series(c, tr.shape[0], series)
     np.testing.assert_array_equal(tr[:, L.T_WIND], 10.0 + series[:, 0])
     np.testing.assert_array_equal(tr[:, L.T_WIND + 1], series[:, 1])
     np.testing.assert_array_equal(tr[:, L.T_WIND + 2], -0.4 + series[:, 2])

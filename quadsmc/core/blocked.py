@@ -117,7 +117,14 @@ from .model import (
     without_observer,
 )
 from .noise import gaussian_pair
-from .wind import gust_shape, initial_turbulence, second_order_output, turbulence_advance, world_wind
+from .wind import (
+    gust_shapes,
+    initial_turbulence,
+    second_order_output,
+    turbulence_advance,
+    turbulence_normals,
+    world_wind,
+)
 
 if L.N_NOISE_TONES != 8:  # pragma: no cover - _dnoise_ch spells the tones out
     raise RuntimeError("blocked._dnoise_ch sums 8 noise tones; update it with N_NOISE_TONES")
@@ -189,7 +196,7 @@ def _init_wind(w, l, c):
     for k in range(3):
         w[(L.R_WS + k) * L.LANES + l] = w[(L.R_WIND + k) * L.LANES + l]
     x = np.zeros(5)
-    initial_turbulence(c, c[L.D_NOISE_SEED], x)
+    initial_turbulence(c, x)
     for k in range(5):
         w[(L.R_TURB + k) * L.LANES + l] = x[k]
 
@@ -1002,48 +1009,93 @@ def _turb_out(w, l, u, v1, v2, w1, w2):
 
 
 @ijit
-def _store_wind(w, l, k, along, across, up, shape):
+def _store_wind(w, l, k, along, across, up):
+    """The mean wind and turbulence at stage time k in the world frame."""
     wx, wy, wz = world_wind(along, across, up, _c(w, l, L.D_WIND_CDIR), _c(w, l, L.D_WIND_SDIR),
-                            _c(w, l, L.D_GUST_X), _c(w, l, L.D_GUST_Y), _c(w, l, L.D_GUST_Z), shape)
+                            0.0, 0.0, 0.0, 0.0)
     w[(L.R_WIND + 3 * k) * L.LANES + l] = wx
     w[(L.R_WIND + 3 * k + 1) * L.LANES + l] = wy
     w[(L.R_WIND + 3 * k + 2) * L.LANES + l] = wz
 
 
+@ijit
+def _turb_lane(w, l, n):
+    """One lane's turbulence from t_n to t_{n+1} and the wind (without the
+    gust) at the three stage times."""
+    r = L.R_TURB
+    u, v1, v2, w1, w2 = (w[r * L.LANES + l], w[(r + 1) * L.LANES + l],
+                         w[(r + 2) * L.LANES + l], w[(r + 3) * L.LANES + l],
+                         w[(r + 4) * L.LANES + l])
+    a0, b0, c0 = _turb_out(w, l, u, v1, v2, w1, w2)
+    k = L.D_TURB_KEY
+    g0, g1, g2, g3, g4 = turbulence_normals(_c(w, l, k), _c(w, l, k + 1), _c(w, l, k + 2),
+                                            _c(w, l, k + 3), _c(w, l, k + 4), _c(w, l, k + 5),
+                                            n + 1)
+    tu, tv, tw = L.D_TURB_U, L.D_TURB_V, L.D_TURB_W
+    u, v1, v2, w1, w2 = turbulence_advance(
+        _c(w, l, L.D_TURB_ON) != 0.0, g0, g1, g2, g3, g4, u, v1, v2, w1, w2,
+        _c(w, l, tu), _c(w, l, tu + 1), _c(w, l, tv), _c(w, l, tv + 1), _c(w, l, tv + 2),
+        _c(w, l, tv + 3), _c(w, l, tv + 4), _c(w, l, tv + 5), _c(w, l, tv + 6),
+        _c(w, l, tw), _c(w, l, tw + 1), _c(w, l, tw + 2), _c(w, l, tw + 3),
+        _c(w, l, tw + 4), _c(w, l, tw + 5), _c(w, l, tw + 6))
+    w[r * L.LANES + l] = u
+    w[(r + 1) * L.LANES + l] = v1
+    w[(r + 2) * L.LANES + l] = v2
+    w[(r + 3) * L.LANES + l] = w1
+    w[(r + 4) * L.LANES + l] = w2
+    a1, b1, c1 = _turb_out(w, l, u, v1, v2, w1, w2)
+    mean_u = _c(w, l, L.D_WIND_U)
+    mean_w = _c(w, l, L.D_WIND_W)
+    _store_wind(w, l, 0, mean_u + a0, b0, mean_w + c0)
+    _store_wind(w, l, 1, mean_u + 0.5 * (a0 + a1), 0.5 * (b0 + b1), mean_w + 0.5 * (c0 + c1))
+    _store_wind(w, l, 2, mean_u + a1, b1, mean_w + c1)
+
+
+@ijit
+def _add_gust(w, l, k, shape):
+    for i in range(3):
+        r = (L.R_WIND + 3 * k + i) * L.LANES + l
+        w[r] = w[r] + _c(w, l, L.D_GUST_X + i) * shape
+
+
+@ijit
+def _gust_lane(w, l, n):
+    """One lane's gust added to its wind at the three stage times."""
+    dt = w[(L.R_C + L.D_DT) * L.LANES + l]
+    o = L.D_GUST_ROT
+    s0, s1, s2 = gust_shapes(n * dt, dt, _c(w, l, L.D_GUST_T0), _c(w, l, L.D_GUST_DUR),
+                             _c(w, l, L.D_GUST_OMEGA), _c(w, l, o), _c(w, l, o + 1),
+                             _c(w, l, o + 2), _c(w, l, o + 3))
+    _add_gust(w, l, 0, s0)
+    _add_gust(w, l, 1, s1)
+    _add_gust(w, l, 2, s2)
+
+
 @jit
 def _loop_wind(w, n):
-    """The turbulence from t_n to t_{n+1} (the exact step of its filters,
-    with the normals of counter n + 1), the wind at t_n and t_{n+1} and their
-    mean at t_n + h/2 (the turbulence linear over the step), the gust at the
-    three stage times, every lane (zero turbulence and gust where off)."""
+    """The wind at the three stage times of step n, every lane: the mean
+    wind plus the turbulence, advanced from t_n to t_{n+1} (the exact step
+    of its filters, the normals of counter n + 1) and linear in between
+    (the midpoint stages take the mean of both ends), plus the gust at each
+    stage time (zero where off). The turbulence and the gust are lane loops
+    of their own, each run only if some lane of the block has it."""
+    turb = 0
+    gust = 0
     for l in range(L.LANES):
-        dt = w[(L.R_C + L.D_DT) * L.LANES + l]
-        t = n * dt
-        r = L.R_TURB
-        u, v1, v2, w1, w2 = (w[r * L.LANES + l], w[(r + 1) * L.LANES + l],
-                             w[(r + 2) * L.LANES + l], w[(r + 3) * L.LANES + l],
-                             w[(r + 4) * L.LANES + l])
-        a0, b0, c0 = _turb_out(w, l, u, v1, v2, w1, w2)
-        tu, tv, tw = L.D_TURB_U, L.D_TURB_V, L.D_TURB_W
-        u, v1, v2, w1, w2 = turbulence_advance(
-            _c(w, l, L.D_TURB_ON) != 0.0, _c(w, l, L.D_NOISE_SEED), n + 1, u, v1, v2, w1, w2,
-            _c(w, l, tu), _c(w, l, tu + 1), _c(w, l, tv), _c(w, l, tv + 1), _c(w, l, tv + 2),
-            _c(w, l, tv + 3), _c(w, l, tv + 4), _c(w, l, tv + 5), _c(w, l, tv + 6),
-            _c(w, l, tw), _c(w, l, tw + 1), _c(w, l, tw + 2), _c(w, l, tw + 3),
-            _c(w, l, tw + 4), _c(w, l, tw + 5), _c(w, l, tw + 6))
-        w[r * L.LANES + l] = u
-        w[(r + 1) * L.LANES + l] = v1
-        w[(r + 2) * L.LANES + l] = v2
-        w[(r + 3) * L.LANES + l] = w1
-        w[(r + 4) * L.LANES + l] = w2
-        a1, b1, c1 = _turb_out(w, l, u, v1, v2, w1, w2)
-        mean_u = _c(w, l, L.D_WIND_U)
-        mean_w = _c(w, l, L.D_WIND_W)
-        t0, dur, om = _c(w, l, L.D_GUST_T0), _c(w, l, L.D_GUST_DUR), _c(w, l, L.D_GUST_OMEGA)
-        _store_wind(w, l, 0, mean_u + a0, b0, mean_w + c0, gust_shape(t, t0, dur, om))
-        _store_wind(w, l, 1, mean_u + 0.5 * (a0 + a1), 0.5 * (b0 + b1), mean_w + 0.5 * (c0 + c1),
-                    gust_shape(t + 0.5 * dt, t0, dur, om))
-        _store_wind(w, l, 2, mean_u + a1, b1, mean_w + c1, gust_shape(t + dt, t0, dur, om))
+        turb += where(_c(w, l, L.D_TURB_ON) != 0.0, 1, 0)
+        gust += where(_c(w, l, L.D_GUST_ON) != 0.0, 1, 0)
+    if turb > 0:
+        for l in range(L.LANES):
+            _turb_lane(w, l, n)
+    else:           # the mean wind alone (the gust adds to it)
+        for l in range(L.LANES):
+            for k in range(3):
+                w[(L.R_WIND + 3 * k) * L.LANES + l] = _c(w, l, L.D_WIND_MX)
+                w[(L.R_WIND + 3 * k + 1) * L.LANES + l] = _c(w, l, L.D_WIND_MY)
+                w[(L.R_WIND + 3 * k + 2) * L.LANES + l] = _c(w, l, L.D_WIND_MZ)
+    if gust > 0:
+        for l in range(L.LANES):
+            _gust_lane(w, l, n)
 
 
 @jit

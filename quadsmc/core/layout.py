@@ -181,7 +181,9 @@ D_CH = declare("D_", (
     # stds); the gust vector, start, duration and 2π/duration
     "WIND_ON", "WIND_CDIR", "WIND_SDIR", "WIND_U", "WIND_W", "WIND_MX", "WIND_MY", "WIND_MZ",
     "TURB_ON", ("TURB_U", N_TURB_U), ("TURB_V", N_TURB_VW), ("TURB_W", N_TURB_VW),
-    "GUST_X", "GUST_Y", "GUST_Z", "GUST_T0", "GUST_DUR", "GUST_OMEGA",
+    "GUST_X", "GUST_Y", "GUST_Z", "GUST_T0", "GUST_DUR", "GUST_OMEGA", "GUST_ON",
+    ("GUST_ROT", 4),       # cos, sin of ω_g dt/2 and of ω_g dt (the gust at the stage times)
+    ("TURB_KEY", 6),       # the generator keys of the turbulence's six streams, as float bits
 ))
 #: per channel; each ROT block: cos, sin of ω·dt/2 and of ω·dt (RK4 stage times)
 D_CH_STRIDE = declare("DC_", (

@@ -33,6 +33,20 @@ def mix64(z):
 
 
 @ijit
+def stream_key(seed, stream):
+    """The key ``mix((seed + 1)·γ + stream)`` of one stream (see :func:`uniform`):
+    a lane loop drawing from fixed streams may compute it once."""
+    return mix64((np.uint64(seed) + np.uint64(1)) * _GOLDEN + np.uint64(stream))
+
+
+@ijit
+def uniform_keyed(key, counter):
+    """The uniform number of a stream's ``key`` at ``counter`` (see :func:`uniform`)."""
+    k = mix64(key ^ ((np.uint64(counter) + np.uint64(1)) * _GOLDEN))
+    return ((k >> _S11) + np.uint64(1)) * _TWO53 * (1.0 - _TWO53)
+
+
+@ijit
 def uniform(seed, stream, counter):
     """A uniform number in (0, 1) from three whole numbers (floats allowed).
 
@@ -40,9 +54,18 @@ def uniform(seed, stream, counter):
     ``mix(key ⊕ (counter + 1)·γ)``: the ``+ 1`` keeps both arguments of the
     finaliser away from 0, its fixed point (without them, seed = stream =
     counter = 0 gave u = 2⁻⁵³ and a first Gaussian draw of −8.6 σ)."""
-    k = mix64((np.uint64(seed) + np.uint64(1)) * _GOLDEN + np.uint64(stream))
-    k = mix64(k ^ ((np.uint64(counter) + np.uint64(1)) * _GOLDEN))
-    return ((k >> _S11) + np.uint64(1)) * _TWO53 * (1.0 - _TWO53)
+    return uniform_keyed(stream_key(seed, stream), counter)
+
+
+@ijit
+def gaussian_keyed(key1, key2, counter):
+    """The Box–Muller pair of the streams whose keys are ``key1`` (the radius's
+    uniform) and ``key2`` (the angle's): r cos θ, r sin θ (SPEC §10)."""
+    u1 = uniform_keyed(key1, counter)
+    u2 = uniform_keyed(key2, counter)
+    r = math.sqrt(-2.0 * fmath.log(u1))
+    sn, cs = fmath.sincos(2.0 * math.pi * u2)
+    return r * cs, r * sn
 
 
 @ijit
@@ -50,8 +73,4 @@ def gaussian_pair(seed, pair, counter):
     """Standard normal numbers of streams 2·pair and 2·pair + 1: the two
     halves, r cos θ and r sin θ, of one Box–Muller transform of
     U(seed, 2·pair, counter) and U(seed, 2·pair + 1, counter) (SPEC §10)."""
-    u1 = uniform(seed, 2 * pair, counter)
-    u2 = uniform(seed, 2 * pair + 1, counter)
-    r = math.sqrt(-2.0 * fmath.log(u1))
-    sn, cs = fmath.sincos(2.0 * math.pi * u2)
-    return r * cs, r * sn
+    return gaussian_keyed(stream_key(seed, 2 * pair), stream_key(seed, 2 * pair + 1), counter)

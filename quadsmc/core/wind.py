@@ -29,9 +29,9 @@ import math
 import numpy as np
 
 from . import layout as L
-from .fmath import sincos, update, where
+from .fmath import f2i, i2f, sincos, update, where
 from .jit import ijit, jit
-from .noise import gaussian_pair
+from .noise import gaussian_keyed, stream_key
 
 #: first Box–Muller pair of the turbulence's generator streams (SPEC §13);
 #: measurement noise uses pairs 0..3, the disturbance tones streams 1000..1063
@@ -121,13 +121,20 @@ def second_order_output(x1, x2, c1, c2):
 
 
 @ijit
-def turbulence_normals(seed, counter):
+def _key(bits):
+    return np.uint64(f2i(bits))
+
+
+@ijit
+def turbulence_normals(k0, k1, k2, k3, k4, k5, counter):
     """The five standard normals of one step of the three filters (u: g0;
-    v: g1, g2; w: g3, g4) from Box–Muller pairs TURB_PAIR .. TURB_PAIR + 2 of
-    :func:`noise.gaussian_pair` (the last pair's second half is not used)."""
-    g0, g1 = gaussian_pair(seed, TURB_PAIR, counter)
-    g2, g3 = gaussian_pair(seed, TURB_PAIR + 1, counter)
-    g4, _ = gaussian_pair(seed, TURB_PAIR + 2, counter)
+    v: g1, g2; w: g3, g4): Box–Muller pairs TURB_PAIR .. TURB_PAIR + 2 of
+    :func:`noise.gaussian_pair` (the last pair's second half is not used),
+    from the six streams' keys ``k0`` .. ``k5`` (their bits as floats; see
+    :func:`derive_wind`), so that a step hashes each stream once, not twice."""
+    g0, g1 = gaussian_keyed(_key(k0), _key(k1), counter)
+    g2, g3 = gaussian_keyed(_key(k2), _key(k3), counter)
+    g4, _ = gaussian_keyed(_key(k4), _key(k5), counter)
     return g0, g1, g2, g3, g4
 
 
@@ -135,14 +142,22 @@ def turbulence_normals(seed, counter):
 # The discrete gust and the wind in the world frame
 # --------------------------------------------------------------------------
 @ijit
-def gust_shape(t, start, duration, omega):
-    """The 1-cosine pulse (1 − cos(ω (t − start)))/2, ω = 2π/duration, for
-    start <= t <= start + duration, else 0: rises from 0 to 1 at mid-gust and
-    returns to 0 with zero slope at both ends."""
+def gust_shape(tau, cos_arg, duration):
+    """The 1-cosine pulse (1 − cos(ω τ))/2 at τ = t − start (``cos_arg`` =
+    cos(ω τ), ω = 2π/duration) for 0 <= τ <= duration, else 0: it rises from
+    0 to 1 at mid-gust and returns to 0 with zero slope at both ends."""
+    return where((tau >= 0.0) & (tau <= duration), 0.5 * (1.0 - cos_arg), 0.0)
+
+
+@ijit
+def gust_shapes(t, h, start, duration, omega, ch, sh, cdt, sdt):
+    """The gust's shape at the stage times t, t + h/2 and t + h, from one
+    sincos of ω (t − start) and the rotations ch, sh = cos, sin(ω h/2), cdt,
+    sdt = cos, sin(ω h) (exact angle addition)."""
     tau = t - start
-    _, c = sincos(omega * tau)
-    inside = (tau >= 0.0) & (tau <= duration)
-    return where(inside, 0.5 * (1.0 - c), 0.0)
+    s, c = sincos(omega * tau)
+    return (gust_shape(tau, c, duration), gust_shape(tau + 0.5 * h, c * ch - s * sh, duration),
+            gust_shape(tau + h, c * cdt - s * sdt, duration))
 
 
 @ijit
@@ -198,15 +213,26 @@ def derive_wind(row, c):
     c[L.D_GUST_T0] = row[L.P_GUST_T0]
     dur = row[L.P_GUST_DUR]
     c[L.D_GUST_DUR] = dur
-    c[L.D_GUST_OMEGA] = 2.0 * math.pi / dur
+    om = 2.0 * math.pi / dur
+    c[L.D_GUST_OMEGA] = om
+    c[L.D_GUST_ON] = 1.0 if gust else 0.0
+    c[L.D_GUST_ROT] = math.cos(0.5 * om * dt)
+    c[L.D_GUST_ROT + 1] = math.sin(0.5 * om * dt)
+    c[L.D_GUST_ROT + 2] = math.cos(om * dt)
+    c[L.D_GUST_ROT + 3] = math.sin(om * dt)
+    seed = row[L.P_NOISE_SEED]
+    for k in range(6):
+        c[L.D_TURB_KEY + k] = i2f(np.int64(stream_key(seed, 2 * TURB_PAIR + k)))
     c[L.D_WIND_ON] = 1.0 if (turb or gust) else 0.0
 
 
 @jit
-def initial_turbulence(c, seed, x):
+def initial_turbulence(c, x):
     """The filters' states at t_0, drawn from their stationary law with the
     step-0 normals, into ``x`` (u, v1, v2, w1, w2); all 0 without turbulence."""
-    g0, g1, g2, g3, g4 = turbulence_normals(seed, 0)
+    k = L.D_TURB_KEY
+    g0, g1, g2, g3, g4 = turbulence_normals(c[k], c[k + 1], c[k + 2], c[k + 3], c[k + 4],
+                                            c[k + 5], 0)
     on = c[L.D_TURB_ON] != 0.0
     x[0] = c[L.D_TURB_U + 2] * g0 if on else 0.0
     x[1] = c[L.D_TURB_V + 9] * g1 if on else 0.0
@@ -216,12 +242,11 @@ def initial_turbulence(c, seed, x):
 
 
 @ijit
-def turbulence_advance(on, seed, counter, u, v1, v2, w1, w2, fu, qu,
+def turbulence_advance(on, g0, g1, g2, g3, g4, u, v1, v2, w1, w2, fu, qu,
                        v11, v12, v21, v22, vl11, vl21, vl22,
                        w11, w12, w21, w22, wl11, wl21, wl22):
-    """The filters' states after one step (the normals of ``counter``), where
-    ``on``; unchanged (0) elsewhere."""
-    g0, g1, g2, g3, g4 = turbulence_normals(seed, counter)
+    """The filters' states after one step, driven by the normals g0 .. g4
+    (:func:`turbulence_normals`), where ``on``; unchanged (0) elsewhere."""
     nv1, nv2 = second_order_step(v1, v2, v11, v12, v21, v22, vl11, vl21, vl22, g1, g2)
     nw1, nw2 = second_order_step(w1, w2, w11, w12, w21, w22, wl11, wl21, wl22, g3, g4)
     return (update(on, first_order_step(u, fu, qu, g0), u), update(on, nv1, v1),
@@ -229,20 +254,23 @@ def turbulence_advance(on, seed, counter, u, v1, v2, w1, w2, fu, qu,
 
 
 @jit
-def turbulence_series(c, seed, n, out):
+def turbulence_series(c, n, out):
     """The turbulence (u, v, w) in wind axes at t_0 .. t_{n−1} into ``out``
-    (n, 3), from a sample's derived constants ``c``: the kernel's filters
+    (n, 3), from a sample's derived constants ``c`` (its seed is in the
+    generator keys): the kernel's filters
     (the same functions, one lane), for tests and plots of the spectrum."""
     xs = np.zeros(5)
-    initial_turbulence(c, seed, xs)
+    initial_turbulence(c, xs)
     u, v1, v2, w1, w2 = xs[0], xs[1], xs[2], xs[3], xs[4]
     on = c[L.D_TURB_ON] != 0.0
-    tu, tv, tw = L.D_TURB_U, L.D_TURB_V, L.D_TURB_W
+    tu, tv, tw, k = L.D_TURB_U, L.D_TURB_V, L.D_TURB_W, L.D_TURB_KEY
     for i in range(n):
         out[i, 0] = u
         out[i, 1] = second_order_output(v1, v2, c[tv + 7], c[tv + 8])
         out[i, 2] = second_order_output(w1, w2, c[tw + 7], c[tw + 8])
+        g0, g1, g2, g3, g4 = turbulence_normals(c[k], c[k + 1], c[k + 2], c[k + 3], c[k + 4],
+                                                c[k + 5], i + 1)
         u, v1, v2, w1, w2 = turbulence_advance(
-            on, seed, i + 1, u, v1, v2, w1, w2, c[tu], c[tu + 1],
+            on, g0, g1, g2, g3, g4, u, v1, v2, w1, w2, c[tu], c[tu + 1],
             c[tv], c[tv + 1], c[tv + 2], c[tv + 3], c[tv + 4], c[tv + 5], c[tv + 6],
             c[tw], c[tw + 1], c[tw + 2], c[tw + 3], c[tw + 4], c[tw + 5], c[tw + 6])
