@@ -37,9 +37,10 @@ def dryden_psd(kind, omega, sigma, length, speed):
     return sigma ** 2 * length / (math.pi * speed) * (1.0 + 3.0 * x * x) / (1.0 + x * x) ** 2
 
 
-def aliased_psd_hz(kind, f, fs, sigma, length, speed, terms=20000):
+def aliased_psd_hz(kind, f, fs, sigma, length, speed, terms=400):
     """The one-sided PSD per Hz of the continuous process sampled at fs:
-    2π Σ_k Φ(2π |f + k fs|), k = −terms .. terms."""
+    2π Σ_k Φ(2π |f + k fs|), k = −terms .. terms (the tail left out is below
+    1/(2 terms) of the sum where it matters most, at Nyquist: Φ ∝ 1/ω² there)."""
     k = np.arange(-terms, terms + 1)[:, None]
     om = 2.0 * math.pi * np.abs(f[None, :] + k * fs)
     return 2.0 * math.pi * dryden_psd(kind, om, sigma, length, speed).sum(axis=0)
@@ -58,7 +59,7 @@ GIVEN = {"plant.drag": "on", "wind.speed": 10.0, "wind.sigma_u": 1.3, "wind.sigm
          "noise.seed": 11}
 
 
-@pytest.mark.parametrize("dt, n, nperseg", [(1e-3, 2 ** 21, 2 ** 14), (0.1, 2 ** 17, 2 ** 10)])
+@pytest.mark.parametrize("dt, n, nperseg", [(1e-3, 2 ** 20, 2 ** 13), (0.1, 2 ** 17, 2 ** 10)])
 def test_sampled_spectrum_is_the_dryden_form(dt, n, nperseg):
     """Welch's estimate of each component, in bands, against the Dryden
     PSD aliased at the step; at dt = 0.1 s (0.2 .. 0.5 of each T) the
