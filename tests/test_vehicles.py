@@ -11,9 +11,11 @@ import pytest
 from conftest import one_line_refusal
 from typer.testing import CliRunner
 
-from quadsmc import ParameterError, vehicles
+from quadsmc import ParameterError
 from quadsmc.cli import app
-from quadsmc.params import column, make_table, parse_value
+from quadsmc.scenario import vehicles
+from quadsmc.scenario.params import make_table
+from quadsmc.scenario.specs import column, parse_value
 
 runner = CliRunner()
 

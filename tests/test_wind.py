@@ -18,10 +18,12 @@ from scipy import signal
 from scipy.linalg import expm, solve_continuous_lyapunov
 
 import quadsmc
+from quadsmc.core import atmosphere as A
 from quadsmc.core import layout as L
 from quadsmc.core import wind as W
 from quadsmc.core.derive import derive
-from quadsmc.params import column, make_table
+from quadsmc.scenario.params import make_table
+from quadsmc.scenario.specs import column
 
 DATA = Path(__file__).parent / "data" / "neutral_metrics.json"
 
@@ -131,15 +133,15 @@ def test_first_order_coefficients():
 def test_low_altitude_forms():
     """MIL-F-8785C low altitude: at 1000 ft the forms meet the medium-altitude
     isotropy (σ_u = σ_w, L_u = L_w = 1000 ft); at 20 ft, σ_w = 0.1 W20."""
-    su, sv, sw, lu, lv, lw = W.low_altitude(1000 * W.FOOT, 20.0)
+    su, sv, sw, lu, lv, lw = A.low_altitude(1000 * A.FOOT, 20.0)
     assert su == sv == pytest.approx(sw, rel=1e-12) and sw == pytest.approx(2.0)
-    assert lu == lv == pytest.approx(1000 * W.FOOT, rel=1e-12) and lw == 1000 * W.FOOT
-    su, _, sw, lu, _, lw = W.low_altitude(20 * W.FOOT, 15.0)
+    assert lu == lv == pytest.approx(1000 * A.FOOT, rel=1e-12) and lw == 1000 * A.FOOT
+    su, _, sw, lu, _, lw = A.low_altitude(20 * A.FOOT, 15.0)
     base = 0.177 + 0.000823 * 20.0
     assert sw == pytest.approx(1.5) and su == pytest.approx(1.5 / base ** 0.4)
-    assert lu == pytest.approx(20.0 / base ** 1.2 * W.FOOT) and lw == pytest.approx(20 * W.FOOT)
+    assert lu == pytest.approx(20.0 / base ** 1.2 * A.FOOT) and lw == pytest.approx(20 * A.FOOT)
     # the parameter table derives the same from wind.w20 and wind.altitude (= ref.alt)
-    t = make_table(1, {"wind.w20": 15.0, "ref.alt": 20 * W.FOOT, "init.z": 20 * W.FOOT,
+    t = make_table(1, {"wind.w20": 15.0, "ref.alt": 20 * A.FOOT, "init.z": 20 * A.FOOT,
                        "plant.drag": "on", "wind.speed": 5.0})[0]
     assert t[column("wind.sigma_u")] == pytest.approx(su, rel=1e-14)
     assert t[column("wind.length_u")] == pytest.approx(lu, rel=1e-14)
