@@ -244,7 +244,9 @@ def test_gains_and_run_commands(tmp_path):
     np.testing.assert_array_equal(df["gain.yaw.L"], df["gain.roll.L"])
     for f in SWEEP_FILES:
         out = tmp_path / f"{f.stem}.parquet"
-        r = invoke("run", f, "--n", 2, "--set", "sim.horizon=0.2", "--out", out)
+        # a gust must end within the run: the short run shortens it too (inert without one)
+        r = invoke("run", f, "--n", 2, "--set", "sim.horizon=0.2", "--set", "wind.gust.start=0.05",
+                   "--set", "wind.gust.duration=0.1", "--out", out)
         assert r.exit_code == 0, (f.name, r.output)
         assert len(pd.read_parquet(out)) == 2 * SweepDef.from_toml(f).n_grid, f.name
 

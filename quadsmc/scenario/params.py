@@ -353,8 +353,10 @@ def _check_wind(table: np.ndarray, n: int, max_angle: np.ndarray) -> None:
     end = col("wind.gust.start") + col("wind.gust.duration")
     bad = gust & ~(end <= col("sim.horizon"))
     if bad.any():
-        refuse("wind.gust.duration", bad, f"must end within the run: start + duration <= "
-                                          f"sim.horizon ({end[np.flatnonzero(bad)[0]]:.6g} s)")
+        i = int(np.flatnonzero(bad)[0])
+        refuse("wind.gust.duration", bad, f"must end within the run: wind.gust.start + duration "
+                                          f"= {end[i]:.6g} s, past sim.horizon = "
+                                          f"{col('sim.horizon')[i]:.6g} s")
     # the steady wind the vehicle must hold against at rest (vehicles.holding_thrust)
     m, g, k = _plant(table)
     cd, sd = np.cos(col("wind.direction")), np.sin(col("wind.direction"))
