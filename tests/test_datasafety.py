@@ -383,7 +383,9 @@ def test_string_columns_in_summarize_and_plot(result, figures):
                                                if p.name != "tune.toml"))   # a tuning file
 def test_every_shipped_sweep_runs_with_plot(tmp_path, sweep_file, figures):
     out = tmp_path / "s.parquet"
-    r = invoke("run", SWEEPS / sweep_file, "--n", 1, *TINY, "--out", out, "--plot", "-q")
+    # a gust must end within the run: the tiny run shortens it too (inert without one)
+    r = invoke("run", SWEEPS / sweep_file, "--n", 1, *TINY, "--set", "wind.gust.start=0.01",
+               "--set", "wind.gust.duration=0.02", "--out", out, "--plot", "-q")
     assert r.exit_code == 0, (sweep_file, r.output)
     assert len(figures.made(tmp_path, "s-*.png")) >= 2
 
