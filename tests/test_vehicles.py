@@ -106,3 +106,17 @@ def test_an_unknown_preset_names_the_allowed_ones(tmp_path):
     r = runner.invoke(app, ["simulate", "--set", "vehicle.preset=bebop", "--out", str(tmp_path / "o")])
     one_line_refusal(r, "vehicle.preset")
     assert "hummingbird" in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_simulate_says_the_headroom(tmp_path):
+    import json
+    r = runner.invoke(app, ["simulate", "--set", "sim.horizon=0.05", "--set", "vehicle.preset=hummingbird",
+                            "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    w = math.sqrt(0.68 * 9.81 / (4 * 8.54858e-6))
+    assert (f"vehicle hummingbird: hover at {w:.1f} rad/s per rotor; hover throttle "
+            f"{w / 838:.3f} of rotor.omega_max, thrust-to-weight {(838 / w) ** 2:.3g}") in r.output
+    r = runner.invoke(app, ["simulate", "--set", "sim.horizon=0.05", "--json", "--out", str(tmp_path / "b")])
+    fig = json.loads(r.stdout)["headroom"]
+    assert fig["preset"] == "paper" and fig["thrust_to_weight"] is None     # unbounded rotors
+    assert fig["hover_speed"] == pytest.approx(620.61, abs=0.01)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -121,7 +122,9 @@ def simulate(
                 shutil.rmtree(tmp, ignore_errors=True)
             lock.register(tmp, False)
 
-    _print_trajectory(traj, out, quiet, as_json)
+    from quadsmc.scenario import vehicles
+    from quadsmc.scenario.specs import column
+    _print_trajectory(traj, out, quiet, as_json, vehicles.headroom(scenario.row, column))
 
 
 #: The per-channel columns of simulate's summary: (metric stem, header); the
@@ -130,7 +133,7 @@ SIMULATE_COLUMNS = (("final_abs_e", "final |e|"), ("settle_time", "settling"),
                     ("max_abs_u", "max |u|"), ("rms_dtilde_late", "RMS d-dhat (2nd half)"))
 
 
-def _print_trajectory(traj, out, quiet, as_json):
+def _print_trajectory(traj, out, quiet, as_json, headroom):
     import quadsmc.results.columns as result_columns
     from quadsmc.console import table
     from quadsmc.core import layout as L
@@ -142,7 +145,9 @@ def _print_trajectory(traj, out, quiet, as_json):
                  for ch in L.CHANNELS]
         typer.echo(json.dumps({"status": traj.status.name.lower(), "message": traj.status.message,
                                "t_diverged": _clean(m["t_diverged"]) if diverged else None,
-                               "out": str(out), "channels": chans}, indent=1))
+                               "out": str(out), "channels": chans,
+                               "headroom": {k: v if not isinstance(v, float) or math.isfinite(v)
+                                            else None for k, v in headroom.items()}}, indent=1))
         return
     if quiet:
         return
@@ -152,3 +157,5 @@ def _print_trajectory(traj, out, quiet, as_json):
           [[ch, *(_fmt(m[f"{k}_{ch}"], result_columns.unit_of(f"{k}_{ch}")) for k, _ in SIMULATE_COLUMNS)]
            for ch in L.CHANNELS])
     typer.echo(f"settling = time after which |e| stays below metric.<ch>.band; wrote {out}/")
+    from quadsmc.scenario import vehicles
+    typer.echo(vehicles.headroom_line(headroom))

@@ -175,3 +175,27 @@ def holding_thrust(mass, gravity, drag_x, drag_y, drag_z, wind_x, wind_y, wind_z
     fz = np.asarray(mass) * gravity - np.asarray(drag_z) * wind_z
     horizontal = np.hypot(fx, fy)
     return np.sqrt(horizontal * horizontal + fz * fz), np.arctan2(horizontal, fz)
+
+
+def headroom(row, column) -> dict:
+    """The headroom figures of one resolved parameter row (``column`` maps a
+    parameter name to its index), of the plant (model error applied):
+    ``preset``, ``hover_speed`` [rad/s], ``hover_throttle`` and
+    ``thrust_to_weight`` [-] (0 and inf with unbounded rotors)."""
+    m = row[column("vehicle.mass")] * row[column("plant.mass_scale")]
+    k = row[column("vehicle.thrust_coeff")] * row[column("plant.thrust_scale")]
+    g, wmax = row[column("vehicle.gravity")], row[column("rotor.omega_max")]
+    return {"preset": PRESET_NAMES[int(row[column("vehicle.preset")])],
+            "hover_speed": float(hover_speed(m, g, k)),
+            "hover_throttle": float(hover_throttle(m, g, k, wmax)),
+            "thrust_to_weight": float(thrust_to_weight(m, g, k, wmax))}
+
+
+def headroom_line(fig: dict) -> str:
+    """One line of :func:`headroom`'s figures, for ``simulate``."""
+    if math.isinf(fig["thrust_to_weight"]):
+        tail = "unbounded rotors"
+    else:
+        tail = (f"hover throttle {fig['hover_throttle']:.3f} of rotor.omega_max, "
+                f"thrust-to-weight {fig['thrust_to_weight']:.3g}")
+    return f"vehicle {fig['preset']}: hover at {fig['hover_speed']:.1f} rad/s per rotor; {tail}"
