@@ -123,6 +123,7 @@ from .wind import (
     second_order_output,
     turbulence_advance,
     turbulence_normals,
+    with_gust,
     world_wind,
 )
 
@@ -1011,8 +1012,7 @@ def _turb_out(w, l, u, v1, v2, w1, w2):
 @ijit
 def _store_wind(w, l, k, along, across, up):
     """The mean wind and turbulence at stage time k in the world frame."""
-    wx, wy, wz = world_wind(along, across, up, _c(w, l, L.D_WIND_CDIR), _c(w, l, L.D_WIND_SDIR),
-                            0.0, 0.0, 0.0, 0.0)
+    wx, wy, wz = world_wind(along, across, up, _c(w, l, L.D_WIND_CDIR), _c(w, l, L.D_WIND_SDIR))
     w[(L.R_WIND + 3 * k) * L.LANES + l] = wx
     w[(L.R_WIND + 3 * k + 1) * L.LANES + l] = wy
     w[(L.R_WIND + 3 * k + 2) * L.LANES + l] = wz
@@ -1055,7 +1055,7 @@ def _turb_lane(w, l, n):
 def _add_gust(w, l, k, shape):
     for i in range(3):
         r = (L.R_WIND + 3 * k + i) * L.LANES + l
-        w[r] = w[r] + _c(w, l, L.D_GUST_X + i) * shape
+        w[r] = with_gust(w[r], _c(w, l, L.D_GUST_X + i), shape)
 
 
 @ijit

@@ -161,14 +161,18 @@ def gust_shapes(t, h, start, duration, omega, ch, sh, cdt, sdt):
 
 
 @ijit
-def world_wind(along, across, up, cdir, sdir, gx, gy, gz, shape):
-    """The air's velocity in the world frame (x, y, z up) from the wind-axis
-    components (along = mean speed + u, across = v, up = mean vertical + w;
-    the mean wind blows toward the direction whose cos, sin are cdir, sdir)
-    plus the gust vector (gx, gy, gz) times its shape."""
-    return (along * cdir - across * sdir + gx * shape,
-            along * sdir + across * cdir + gy * shape,
-            up + gz * shape)
+def world_wind(along, across, up, cdir, sdir):
+    """The mean wind and the turbulence in the world frame (x, y, z up) from
+    their wind-axis components (along = mean speed + u, across = v, up =
+    mean vertical + w; the mean wind blows toward the direction whose cos,
+    sin are cdir, sdir)."""
+    return along * cdir - across * sdir, along * sdir + across * cdir, up
+
+
+@ijit
+def with_gust(wind, peak, shape):
+    """One component of the air's velocity with the gust's added: w + ĝ·shape."""
+    return wind + peak * shape
 
 
 # --------------------------------------------------------------------------
