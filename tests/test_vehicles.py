@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from quadsmc import ParameterError
 from quadsmc.cli import app
+from quadsmc.core import layout as L
 from quadsmc.scenario import vehicles
 from quadsmc.scenario.params import make_table
 from quadsmc.scenario.specs import column, parse_value
@@ -120,3 +121,13 @@ def test_simulate_says_the_headroom(tmp_path):
     fig = json.loads(r.stdout)["headroom"]
     assert fig["preset"] == "paper" and fig["thrust_to_weight"] is None     # unbounded rotors
     assert fig["hover_speed"] == pytest.approx(620.61, abs=0.01)
+
+
+def test_a_sweep_records_each_samples_headroom():
+    from quadsmc.study.sweep import result_frame
+    t = make_table(3, {"vehicle.preset": [0, 1, 2], "plant.mass_scale": [1.0, 1.0, 1.2]})
+    df = result_frame(None, 0, t, np.zeros((3, L.N_METRICS)))
+    assert df["thrust_to_weight"].iloc[0] == math.inf and df["hover_throttle"].iloc[0] == 0.0
+    w = math.sqrt(1.2 * 0.68 * 9.81 / (4 * 8.54858e-6))       # the plant's mass
+    assert df["hover_throttle"].iloc[2] == pytest.approx(w / 838, rel=1e-14)
+    assert df["thrust_to_weight"].iloc[1] == pytest.approx(1.32686711, rel=1e-8)

@@ -42,6 +42,8 @@ _METRIC_HELP = {
     "t_end": "last simulated time",
     "success": "not diverged and every channel settled into its band",
     "controller": "label of control.kind",
+    "hover_throttle": "hover rotor speed over rotor.omega_max, of the plant (0: unbounded rotors)",
+    "thrust_to_weight": "full thrust 4 k omega_max^2 over the weight m g, of the plant (inf: unbounded)",
 }
 
 
@@ -49,7 +51,8 @@ _METRIC_HELP = {
 _GLOBAL_METRIC_UNIT = {"max_rotor_speed": "rad/s", "max_thrust_weight": "-", "feasible": "-",
                        "sat_fraction": "-", "max_pos_e": "m", "rms_pos_e": "m",
                        "max_pos_e_late": "m", "rms_pos_e_late": "m", "r_x": "m", "r_y": "m",
-                       "wind_x": "m/s", "wind_y": "m/s", "wind_z": "m/s"}
+                       "wind_x": "m/s", "wind_y": "m/s", "wind_z": "m/s",
+                       "hover_throttle": "-", "thrust_to_weight": "-"}
 
 
 def unit_of(column: str) -> str:

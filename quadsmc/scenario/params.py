@@ -305,16 +305,13 @@ def _plant(table: np.ndarray):
 
 def _check_hover(table: np.ndarray, n: int) -> None:
     """A vehicle whose rotors at full speed cannot lift it (SPEC §14)."""
-    m, g, k = _plant(table)
-    wmax = table[:, column("rotor.omega_max")]
-    tw = vehicles.thrust_to_weight(m, g, k, wmax)
+    speed, _, tw = vehicles.plant_headroom(table, column)
     bad = ~(tw > 1.0)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         where = f" in sample {i}" if n > 1 else ""
         raise ParameterError("rotor.omega_max", f"cannot hover: full thrust 4 k Ω_max² is {tw[i]:.4g} "
-                                                f"times the weight (Ω_hover = "
-                                                f"{vehicles.hover_speed(m[i], g[i], k[i]):.5g} rad/s)"
+                                                f"times the weight (Ω_hover = {speed[i]:.5g} rad/s)"
                                                 f"{where}")
 
 

@@ -177,18 +177,22 @@ def holding_thrust(mass, gravity, drag_x, drag_y, drag_z, wind_x, wind_y, wind_z
     return np.sqrt(horizontal * horizontal + fz * fz), np.arctan2(horizontal, fz)
 
 
+def plant_headroom(table, column):
+    """Hover speed [rad/s], hover throttle and thrust-to-weight [-] of each
+    row of a resolved parameter table (N, P) (``column`` maps a parameter
+    name to its index), of the plant: m·plant.mass_scale and
+    k·plant.thrust_scale, for the rotors lift the true vehicle."""
+    m = table[:, column("vehicle.mass")] * table[:, column("plant.mass_scale")]
+    k = table[:, column("vehicle.thrust_coeff")] * table[:, column("plant.thrust_scale")]
+    g, wmax = table[:, column("vehicle.gravity")], table[:, column("rotor.omega_max")]
+    return hover_speed(m, g, k), hover_throttle(m, g, k, wmax), thrust_to_weight(m, g, k, wmax)
+
+
 def headroom(row, column) -> dict:
-    """The headroom figures of one resolved parameter row (``column`` maps a
-    parameter name to its index), of the plant (model error applied):
-    ``preset``, ``hover_speed`` [rad/s], ``hover_throttle`` and
-    ``thrust_to_weight`` [-] (0 and inf with unbounded rotors)."""
-    m = row[column("vehicle.mass")] * row[column("plant.mass_scale")]
-    k = row[column("vehicle.thrust_coeff")] * row[column("plant.thrust_scale")]
-    g, wmax = row[column("vehicle.gravity")], row[column("rotor.omega_max")]
-    return {"preset": PRESET_NAMES[int(row[column("vehicle.preset")])],
-            "hover_speed": float(hover_speed(m, g, k)),
-            "hover_throttle": float(hover_throttle(m, g, k, wmax)),
-            "thrust_to_weight": float(thrust_to_weight(m, g, k, wmax))}
+    """:func:`plant_headroom` of one row, with its preset's name."""
+    speed, throttle, tw = (float(v[0]) for v in plant_headroom(row[None, :], column))
+    return {"preset": PRESET_NAMES[int(row[column("vehicle.preset")])], "hover_speed": speed,
+            "hover_throttle": throttle, "thrust_to_weight": tw}
 
 
 def headroom_line(fig: dict) -> str:

@@ -77,6 +77,9 @@ def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: 
     kinds = np.asarray(L.CONTROLLERS)
     df["controller"] = pd.Categorical(kinds[table[:, column("control.kind")].astype(int)],
                                       categories=list(L.CONTROLLERS))
+    # the actuator headroom of each sample's plant (SPEC §14)
+    from quadsmc.scenario import vehicles
+    _, df["hover_throttle"], df["thrust_to_weight"] = vehicles.plant_headroom(table, column)
     return label_modes(df)
 
 
