@@ -360,8 +360,9 @@ class Wind:
         sig = [col("wind.sigma_u"), col("wind.sigma_v"), col("wind.sigma_w")]
         length = [col("wind.length_u"), col("wind.length_v"), col("wind.length_w")]
         on = (sig[0] > 0) | (sig[1] > 0) | (sig[2] > 0)
-        filters = tuple(Filter.dryden(1 if i == 0 else 2, sig[i], length[i], v, dt, on)
-                        for i in range(3))
+        filters = (Filter.dryden(1, sig[0], length[0], v, dt, on),
+                   Filter.dryden(2, sig[1], length[1], v, dt, on),
+                   Filter.dryden(2, sig[2], length[2], v, dt, on))
         d, amp = col("wind.direction"), col("wind.gust.amplitude")
         gd = col("wind.gust.direction")
         return cls(speed=col("wind.speed"), vertical=col("wind.vertical"), cos_dir=np.cos(d),
