@@ -293,7 +293,7 @@ class Position:
 
 @dataclass(frozen=True)
 class Filter:
-    """One Dryden shaping filter advanced exactly over a step (SPEC §13), for
+    """One Dryden shaping filter advanced exactly over a step (SPEC §14), for
     N rows: ``x_{n+1} = Phi x_n + Lq g``, output ``C x``, stationary start
     ``x_0 = Lp g``. Arrays ``(N, k, k)`` and ``(N, k)``, k = 1 (u) or 2 (v, w)."""
 
@@ -304,7 +304,7 @@ class Filter:
 
     @classmethod
     def dryden(cls, order: int, sigma, length, speed, dt, on) -> Filter:
-        """From the transfer function σ √(2T/·) ... of SPEC §13 in the state
+        """From the transfer function σ √(2T/·) ... of SPEC §14 in the state
         coordinates the spec fixes: u: dx = −x/T dt + σ √(2/T) dW, output x;
         v, w: the controllable canonical form of 1/(s + a)² (x2 = ẋ1), output
         σ √T (a² x1 + √3 a x2), a = 1/T. Phi = expm(A dt) and the step's
@@ -341,7 +341,7 @@ class Filter:
 
 @dataclass(frozen=True)
 class Wind:
-    """The air's velocity (SPEC §13), arrays ``(N,)``: the mean wind (speed
+    """The air's velocity (SPEC §14), arrays ``(N,)``: the mean wind (speed
     along its direction, vertical), the three Dryden filters u, v, w (in the
     mean wind's axes), the 1-cosine gust (vector, start, duration)."""
 
@@ -371,7 +371,7 @@ class Wind:
                    gust_start=col("wind.gust.start"), gust_duration=col("wind.gust.duration"))
 
 
-#: generator streams of the turbulence's five normals per step (SPEC §13)
+#: generator streams of the turbulence's five normals per step (SPEC §14)
 TURB_STREAMS = (3000, 3001, 3002, 3003, 3004)
 
 
@@ -645,7 +645,7 @@ def plant_rhs(t: float, y: np.ndarray, model: Model, U: np.ndarray,
     omega_r : ndarray (N,)
         Ωr = Ω2 + Ω4 − Ω1 − Ω3 of the applied speeds, rad/s.
     wind : ndarray (3, N), optional
-        The air's velocity x, y, z at t (SPEC §13); none: still air.
+        The air's velocity x, y, z at t (SPEC §14); none: still air.
     """
     v = model.plant
     phi, phid, theta, thetad, psi, psid = y[0], y[1], y[2], y[3], y[4], y[5]
@@ -746,7 +746,7 @@ def rk4_step(t: float, y: np.ndarray, model: Model, U: np.ndarray,
 
     U, Ωr and the measurement noise are constant over the step (ZOH); the
     disturbances are evaluated at the stage times t, t + dt/2, t + dt/2, t + dt;
-    ``winds`` is the air's velocity (3, N) at t, t + dt/2 and t + dt (SPEC §13).
+    ``winds`` is the air's velocity (3, N) at t, t + dt/2 and t + dt (SPEC §14).
     """
     h = 0.5 * dt
     w0, wh, w1 = winds
@@ -975,6 +975,46 @@ def control_law(y: np.ndarray, xm: np.ndarray, model: Model,
     return U, s_all, dhat_all, e1_all
 
 
+def user_law_control(y: np.ndarray, xm: np.ndarray, model: Model, omega_r_prev: np.ndarray,
+                     t: float, refs: list, law, params: np.ndarray, state: np.ndarray,
+                     period: float, sat: np.ndarray, observer: bool = True):
+    """A channel law of the quadsmc.laws interface (SPEC §13) at one update,
+    in NumPy: ``law(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat,
+    p, z) -> (u, s, z_new)`` on arrays over the samples, with ``p`` (k, N)
+    the channel's parameters and ``z`` (m, N) its state; a and b as
+    :func:`control_law` forms them (nominal constants, measured state).
+
+    ``params`` (N, 4·k), channel by channel; ``state`` (4, m, N). Returns the
+    commanded U (4, N), s (4, N), the reported d̂ (4, N) and the new state."""
+    v = model.nominal
+    phi, phid, theta, thetad, psid = xm[L.X_PHI], xm[L.X_PHID], xm[L.X_THETA], \
+        xm[L.X_THETAD], xm[L.X_PSID]
+    a = (v.a1 * thetad * psid - v.a2 * thetad * omega_r_prev,
+         v.a3 * phid * psid + v.a4 * phid * omega_r_prev,
+         v.a5 * phid * thetad,
+         -v.g + 0.0 * phi)
+    b = (v.b1 + 0.0 * phi, v.b2 + 0.0 * phi, v.b3 + 0.0 * phi,
+         np.cos(phi) * np.cos(theta) / v.m)
+    n = y.shape[1]
+    k = params.shape[1] // L.N_CH
+    U = np.empty((4, n))
+    s_all = np.empty((L.N_CH, n))
+    dhat_all = np.empty((L.N_CH, n))
+    new = np.empty_like(state)
+    for j, ch in enumerate(model.channels):
+        x1, x2 = xm[2 * j], xm[2 * j + 1]
+        r, rd, rdd = refs[j]
+        dhat = _dhat(y, x1, ch, j)
+        rate = _dhat_rate(y, x1, ch, j, dhat, model.derivative)
+        u, s, z = law(j, t, period, x1, x2, r, rd, rdd, dhat, rate, a[j], b[j], sat,
+                      params[:, j * k:(j + 1) * k].T, state[j])
+        U[INPUT_OF_CHANNEL[j]] = u
+        s_all[j] = s
+        dhat_all[j] = dhat if observer else 0.0
+        new[j] = np.asarray(z, dtype=np.float64).reshape(state[j].shape)
+    return U, s_all, dhat_all, new
+
+
 def _imax(model: Model) -> np.ndarray:
     """The PID integral clamps of the four channels, ``(4, N)``."""
     return np.stack([ch.imax for ch in model.channels])
@@ -1092,7 +1132,7 @@ def _shared(table: np.ndarray, name: str) -> float:
 
 
 def simulate(table: np.ndarray, record_every: int = 1,
-             n_steps: int | None = None) -> dict[str, np.ndarray]:
+             n_steps: int | None = None, law=None) -> dict[str, np.ndarray]:
     """Run the closed loop of every row of ``table`` with fixed-step RK4.
 
     Per step n (``t = n·dt``), for the rows whose update falls on it
@@ -1114,6 +1154,10 @@ def simulate(table: np.ndarray, record_every: int = 1,
         Record at steps 0, record_every, 2·record_every, ... ≤ n_steps.
     n_steps : int, optional
         Number of steps; default ``round(sim.horizon / sim.dt)``.
+    law : (function, params, state size, observer), optional
+        A channel law of the quadsmc.laws interface in NumPy
+        (:func:`user_law_control`) instead of ``control.kind``'s; params
+        (N, 4·k); its state starts at 0 and is kept at each update.
 
     Returns
     -------
@@ -1184,6 +1228,7 @@ def simulate(table: np.ndarray, record_every: int = 1,
         tilt = np.zeros((2, n))             # the filters' inputs, held from the latest update
         wind = model.wind
         turb = turbulence_start(wind, model.seed)   # Dryden filter states at t_n
+        law_state = np.zeros((L.N_CH, law[2] if law else 0, n))   # a user law's state
         for step in range(n_steps + 1):
             t = step * dt
             upd = step % K == 0
@@ -1205,7 +1250,15 @@ def simulate(table: np.ndarray, record_every: int = 1,
             refs[3][0] = np.where(helix, refs[3][0] + pos.climb * t, refs[3][0])
             refs[3][1] = np.where(helix, refs[3][1] + pos.climb, refs[3][1])
             if upd.any():
-                U_cmd, s, dhat, e1 = control_law(y, xm, model, omega_r_prev, integral, t, refs)
+                if law is None:
+                    U_cmd, s, dhat, e1 = control_law(y, xm, model, omega_r_prev, integral, t,
+                                                     refs)
+                else:
+                    U_cmd, s, dhat, z_new = user_law_control(
+                        y, xm, model, omega_r_prev, t, refs, law[0], law[1], law_state,
+                        K * dt, clipped_prev, law[3])
+                    law_state = np.where(upd, z_new, law_state)
+                    e1 = np.zeros((L.N_CH, n))   # no PID integral under a user law
                 w_new, clipped = allocate(U_cmd, model)
                 # PID integral with anti-windup: after the law, unless the
                 # previous update's command was clipped (SPEC §10)

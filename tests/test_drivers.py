@@ -83,7 +83,7 @@ GLOBAL = {
     "ref.path.radius": (2.0, {"control.position": "on", "ref.path": "circle", "ref.path.period": 1.0}),
     "ref.path.period": (1.5, {"control.position": "on", "ref.path": "waypoints"}),
     "ref.path.climb_rate": (0.5, {"control.position": "on", "ref.path": "helix"}),
-    # vehicle presets and wind (SPEC §13, §14)
+    # vehicle presets and wind (SPEC §14, §15)
     "vehicle.preset": ("hummingbird", {}),
     "wind.speed": (3.0, {"plant.drag": "on"}),
     "wind.direction": (1.0, {"plant.drag": "on", "wind.speed": 3.0}),

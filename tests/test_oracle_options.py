@@ -123,7 +123,7 @@ CASES = {
     "ref-quintic-no-observer": (SMOOTH, {"control.kind": "ntsmc_no_observer",
                                          "ref.*.kind": "quintic", "ref.*.amplitude": 0.1,
                                          "ref.*.duration": 0.4}, HORIZON),
-    # wind through the drag on the air-relative velocity (SPEC §13): mean, Dryden
+    # wind through the drag on the air-relative velocity (SPEC §14): mean, Dryden
     # turbulence (short scales and a fast airspeed so that 0.5 s sees it move),
     # a gust inside the run, and all of them on a preset vehicle
     "wind-mean": (SMOOTH, {"plant.drag": "on", "wind.speed": 4.0, "wind.direction": 0.7,

@@ -1,5 +1,5 @@
 """Vehicle presets, the headroom they leave, and the refusals of scenarios
-that cannot fly (SPEC §13, §14).
+that cannot fly (SPEC §14, §15).
 
 Hand numbers: hover Ω = √(m g / (4 k)), throttle Ω_hover/Ω_max, thrust-to-
 weight 4 k Ω_max² / (m g); the paper's hover speed ≈ 620.6 rad/s (SPEC §1).

@@ -1,4 +1,4 @@
-"""Wind (SPEC §13): the Dryden filters against the Dryden spectra and an
+"""Wind (SPEC §14): the Dryden filters against the Dryden spectra and an
 independent discretisation, the kernel's wind against the filters, the gust
 against its closed form, and the wind neutral when off (bit for bit against
 metrics computed on main before the wind existed).

@@ -1,4 +1,4 @@
-"""The low-altitude turbulence forms of MIL-F-8785C §3.7 (SPEC.md §13):
+"""The low-altitude turbulence forms of MIL-F-8785C §3.7 (SPEC.md §14):
 intensities and scale lengths from the height above ground and the wind at
 20 ft. Plain arithmetic on floats or NumPy arrays alike, with no numba, so
 that the parameter tables can fill their derived columns without loading the

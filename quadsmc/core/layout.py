@@ -105,7 +105,7 @@ _GLOBAL_FIELDS = (
     ("ref.path.climb_rate", "PATH_CLIMB"),
     # the vehicle preset (Python-side: it fills vehicle.*, rotor.* of its row)
     ("vehicle.preset", "PRESET"),
-    # wind (SPEC §13): mean, Dryden turbulence, 1-cosine gust
+    # wind (SPEC §14): mean, Dryden turbulence, 1-cosine gust
     ("wind.speed", "WIND_SPEED"), ("wind.direction", "WIND_DIR"), ("wind.vertical", "WIND_W"),
     ("wind.w20", "WIND_W20"), ("wind.altitude", "WIND_ALT"),
     ("wind.sigma_u", "WIND_SIG_U"), ("wind.sigma_v", "WIND_SIG_V"), ("wind.sigma_w", "WIND_SIG_W"),
@@ -175,7 +175,7 @@ D_CH = declare("D_", (
     # path kind, origin, radius, 2π/period, period/4, climb rate
     "POS_ON", "POS_KP", "POS_KD", "MAX_TILT", "FW", "FE",
     "PATH", "PX0", "PY0", "PR", "POMEGA", "PLEG", "PCLIMB",
-    # wind (SPEC §13; core/wind.py): the option loop's flag; the mean wind's
+    # wind (SPEC §14; core/wind.py): the option loop's flag; the mean wind's
     # direction cos, sin, speed, vertical and world components; turbulence on,
     # the u filter (φ, q, s0), the v and w filters (Φ, chol Q, C, stationary
     # stds); the gust vector, start, duration and 2π/duration
@@ -243,6 +243,10 @@ N_TRACE = declare("T_", ("T", ("STATE", N_PLANT), ("U", 4), ("D", N_CH),
 # --------------------------------------------------------------------------
 #: Samples per block (8 and 32 were slower; see benchmarks/blocked_notes.md).
 LANES = 16
+#: the most parameters and state numbers per channel a user law may declare
+#: (quadsmc.laws; the widths of the rows LAWP and LAWZ below)
+MAX_LAW_PARAMS = 8
+MAX_LAW_STATE = 4
 
 N_ROWS = declare("R_", (
     ("Y", N_STATE),        # state y_n
@@ -284,9 +288,13 @@ N_ROWS = declare("R_", (
     "ALIVE",               # 1 until the lane diverges
     "NDIV",                # step count at divergence, -1 if none
     "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
-    ("WIND", 9),           # the air's velocity x, y, z at t_n, t_n + h/2, t_n + h (SPEC §13)
+    ("WIND", 9),           # the air's velocity x, y, z at t_n, t_n + h/2, t_n + h (SPEC §14)
     ("WS", 3),             # ... at the current RK4 stage (a copy, as R_DS)
     ("TURB", 5),           # Dryden filter states u, v1, v2, w1, w2 at t_n
+    # a user law's (quadsmc.laws; unused by the built-in laws): its parameters
+    # and its state, channel j's k-th at LAWP + j·MAX_LAW_PARAMS + k (LAWZ ...),
+    # the u it returned at t_n, and the step its u was first not finite (−1)
+    ("LAWP", N_CH * MAX_LAW_PARAMS), ("LAWZ", N_CH * MAX_LAW_STATE), ("ULAW", N_CH), "LAWBAD",
 ))
 #: the disturbance array dd: d_j then m_j for each stage time (t_n, + h/2, + h)
 DD_AT = 2 * N_CH * LANES

@@ -101,7 +101,7 @@ def translational_rhs(xd, yd, zd, sphi, cphi, sth, cth, spsi, cpsi, u1m, u1mg, g
                       d4, m4, drag, ax, ay, az, wx=0.0, wy=0.0, wz=0.0):
     """ż, z̈, ẋ, ẍ, ẏ, ÿ of eq. 7 (U1/m = ``u1m``, U1/(m g) = ``u1mg``), with the
     optional translational drag on the air-relative velocity, −A·(v − v_wind)/m
-    (§10, §13; ``ax`` = Ax/m ..., ``wx`` .. ``wz`` the air's velocity; with no
+    (§10, §14; ``ax`` = Ax/m ..., ``wx`` .. ``wz`` the air's velocity; with no
     wind v − 0 is v exactly, so the drag of §10 bit for bit).
 
     z̈ is written g (cφ cθ U1/(m g) − 1): exactly −g with no thrust and within

@@ -1,4 +1,4 @@
-"""Wind at the vehicle (SPEC.md §13): a mean wind, Dryden turbulence and a
+"""Wind at the vehicle (SPEC.md §14): a mean wind, Dryden turbulence and a
 discrete 1-cosine gust, each equation once as a function of plain floats.
 
 The turbulence is the low-altitude Dryden model of MIL-F-8785C §3.7 (the
@@ -33,7 +33,7 @@ from .fmath import f2i, i2f, sincos, update, where
 from .jit import ijit, jit
 from .noise import gaussian_keyed, stream_key
 
-#: first Box–Muller pair of the turbulence's generator streams (SPEC §13);
+#: first Box–Muller pair of the turbulence's generator streams (SPEC §14);
 #: measurement noise uses pairs 0..3, the disturbance tones streams 1000..1063
 TURB_PAIR = 1500
 

@@ -80,7 +80,7 @@ def _resolve_vehicle(table: np.ndarray) -> None:
 
 
 def _resolve_wind(table: np.ndarray) -> None:
-    """The wind's derived columns (SPEC §13): the altitude from ref.alt, the
+    """The wind's derived columns (SPEC §14): the altitude from ref.alt, the
     Dryden intensities and scales from the low-altitude forms (at the
     altitude clipped to their range; outside it turbulence is refused), V
     from the mean wind, the gust's duration from its length."""
@@ -304,7 +304,7 @@ def _plant(table: np.ndarray):
 
 
 def _check_hover(table: np.ndarray, n: int) -> None:
-    """A vehicle whose rotors at full speed cannot lift it (SPEC §14)."""
+    """A vehicle whose rotors at full speed cannot lift it (SPEC §15)."""
     speed, _, tw = vehicles.plant_headroom(table, column)
     bad = ~(tw > 1.0)
     if bad.any():
@@ -316,7 +316,7 @@ def _check_hover(table: np.ndarray, n: int) -> None:
 
 
 def _check_wind(table: np.ndarray, n: int, max_angle: np.ndarray) -> None:
-    """The wind's rules (SPEC §13)."""
+    """The wind's rules (SPEC §14)."""
     def col(name):
         return table[:, column(name)]
 

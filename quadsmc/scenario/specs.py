@@ -165,7 +165,7 @@ _ROBUST_SPECS = {
     "ref.path.period": (20.0, "s", POS, "time of one lap of the path"),
     "ref.path.climb_rate": (0.1, "m/s", REAL, "climb rate of the helix (added to the altitude reference)"),
 }
-#: wind (SPEC §13): name -> (default, unit, kind, help, derived)
+#: wind (SPEC §14): name -> (default, unit, kind, help, derived)
 _WIND_SPECS = {
     "wind.speed": (0.0, "m/s", NONNEG, "mean horizontal wind at the vehicle (acts through the "
                    "drag on the air-relative velocity; needs plant.drag = on)", ""),
@@ -213,7 +213,7 @@ _MODE_SPECS = {
                           "waypoints with quintic legs"),
     "vehicle.preset": (PRESET_NAMES,
                        "vehicle whose published parameters fill vehicle.*, rotor.omega_* and "
-                       "rotor.time_constant unless they are set (SPEC §14)"),
+                       "rotor.time_constant unless they are set (SPEC §15)"),
     "control.derivative": (L.DERIVATIVE,
                            "source of the d-hat derivative: Levant differentiator (paper), "
                            "the exogenous model C A xi-hat, or zero"),

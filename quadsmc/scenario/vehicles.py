@@ -1,11 +1,11 @@
-"""Vehicle presets and the actuator headroom they leave (SPEC.md §14).
+"""Vehicle presets and the actuator headroom they leave (SPEC.md §15).
 
 A preset fills, together, the columns of :data:`PRESET_COLUMNS` (mass,
 inertia, arm, thrust and rotor-drag coefficients, rotor inertia, the
 translational drag, rotor speed limits and motor time constant) of every row
 whose ``vehicle.preset`` names it; a column set explicitly (``--set``, a
 sweep's ``[base]`` or ``[vary]``) keeps its own value (``params.resolve``).
-Each value's source is given beside it and in docs/SPEC.md §14.
+Each value's source is given beside it and in docs/SPEC.md §15.
 
 The plant is the paper's "+" quadrotor (SPEC §1): rotor i at distance l from
 the centre on the body axes. The Crazyflie and the Hummingbird presets keep
@@ -139,7 +139,7 @@ _check()
 
 
 # --------------------------------------------------------------------------
-# Headroom (SPEC §14): arrays broadcast (numpy is imported where it is used,
+# Headroom (SPEC §15): arrays broadcast (numpy is imported where it is used,
 # so that the parameter names load without it)
 # --------------------------------------------------------------------------
 def hover_speed(mass, gravity, thrust_coeff):
@@ -168,7 +168,7 @@ def holding_thrust(mass, gravity, drag_x, drag_y, drag_z, wind_x, wind_y, wind_z
     """The thrust [N] that holds the vehicle still in a steady wind, and the
     tilt [rad] it needs: at rest the drag on the air-relative velocity is
     A (v_wind − 0), so the thrust vector must be (−Ax wx, −Ay wy, m g − Az wz)
-    (SPEC §13)."""
+    (SPEC §14)."""
     import numpy as np
     fx = np.asarray(drag_x) * wind_x
     fy = np.asarray(drag_y) * wind_y
