@@ -107,7 +107,7 @@ def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law
     law = laws.resolve(name)
     table = make_table(3, {**BUSY, "sim.horizon": 0.25,
                            "dist.*.amplitude": [0.2, 0.6, 1.2],
-                           "control.every": [1, 2, 1], "rotor.omega_max": [np.inf, np.inf, 620.0]})
+                           "control.every": [1, 2, 1], "rotor.omega_max": [np.inf, np.inf, 622.0]})
     vals = laws.law_table(law, 3, {moved: [1.0, 1.3, 0.8]} if "k2" in moved else None)
     res = laws.run_table(table, law, vals, trace_rows=range(3), paths=table_paths(table))
     kernel = np.stack([res.traces[i] for i in range(3)])
