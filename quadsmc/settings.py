@@ -14,6 +14,8 @@ variable                   default  meaning
                                     hosts (:func:`prefer_wide_vectors`)
 ``QUADSMC_OPTION_LOOPS``   ``used`` ``all`` compiles every option loop into one
                                     specialisation (:func:`option_loops`)
+``QUADSMC_LAW_CACHE``      see      where a user law's drivers are generated and
+                           below    cached (:func:`law_cache_dir`)
 ``QUADSMC_COMPILE_HELPER`` (none)   no longer read (the two-process compile was
                                     removed); its values are still accepted
 =========================  =======  ==============================================
@@ -148,6 +150,18 @@ def import_numba():
 def no_jit() -> bool:
     """``QUADSMC_NO_JIT=1``: the kernels run as plain Python."""
     return os.environ.get("QUADSMC_NO_JIT", "") not in ("", "0")
+
+
+def law_cache_dir():
+    """``QUADSMC_LAW_CACHE``: where a user law's driver modules and numba's
+    cache of them live; default ``$XDG_CACHE_HOME/quadsmc/laws`` (else
+    ``~/.cache/quadsmc/laws``)."""
+    from pathlib import Path
+    env = os.environ.get("QUADSMC_LAW_CACHE", "").strip()
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
+    return Path(base) / "quadsmc" / "laws"
 
 
 def option_loops() -> str:

@@ -186,28 +186,26 @@ def test_a_diverged_run_says_which_test_fired_when_and_its_figures_mark_it():
     assert quadsmc.simulate({"sim.horizon": 0.5}, every=50).divergence is None
 
 
-def test_a_scenario_that_cannot_hover_is_warned_before_it_runs(tmp_path):
-    from quadsmc.scenario.hover import HoverWarning
-    with pytest.warns(HoverWarning, match=r"4·k·Ω_max² = 9.66 N of thrust, less than the "
-                                          r"weight m·g = 14.7 N.*cannot hover"):
+def test_a_scenario_that_cannot_hover_is_refused_and_simulate_says_its_headroom(tmp_path):
+    """4 k Ω_max² < m g: refused in one line before it runs (SPEC §15); a
+    vehicle that can hover gets its hover speed √(m g / 4k) and thrust-to-weight
+    4 k Ω_max² / (m g), computed here from the parameters, in --json."""
+    from quadsmc import ParameterError
+    with pytest.raises(ParameterError, match="rotor.omega_max: cannot hover"):
         quadsmc.simulate({"vehicle.mass": 1.5, "rotor.omega_max": 900, "sim.horizon": 0.1},
                          every=10)
-    # 4 k Ω² = m g exactly at Ω = √(m g / 4k): the paper's vehicle hovers at 620.6 rad/s (SPEC §1)
-    from quadsmc.scenario.hover import hover_speed, thrust_weight
-    from quadsmc.scenario.params import Scenario
-    row = Scenario({"rotor.omega_max": 700.0}).row
-    assert hover_speed(row)[0] == pytest.approx(np.sqrt(0.468 * 9.81 / (4 * 2.980e-6)))
-    assert thrust_weight(row)[0] == pytest.approx(4 * 2.980e-6 * 700.0 ** 2 / (0.468 * 9.81))
     r = invoke("simulate", "--set", "vehicle.mass=1.5", "--set", "rotor.omega_max=900",
+               "--set", "sim.horizon=0.1", "--out", tmp_path / "no")
+    assert r.exit_code == 2 and "cannot hover" in r.output and not (tmp_path / "no").exists()
+    r = invoke("simulate", "--set", "vehicle.mass=1.5", "--set", "rotor.omega_max=1200",
                "--set", "sim.horizon=0.1", "--out", tmp_path / "sim", "--json")
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
     assert data["hover_rotor_speed"] == pytest.approx(np.sqrt(1.5 * 9.81 / (4 * 2.980e-6)))
-    assert data["thrust_weight_max"] == pytest.approx(4 * 2.980e-6 * 900 ** 2 / (1.5 * 9.81))
-    assert "cannot hover" in r.stderr
-    r = invoke("simulate", "--set", "sim.horizon=0.1", "--out", tmp_path / "sim2")
-    assert r.exit_code == 0 and "hover: 621 rad/s per rotor" in r.stdout
-    assert "thrust-to-weight at rotor.omega_max: unlimited (rotor.omega_max = inf)" in r.stdout
+    assert data["thrust_weight_max"] == pytest.approx(4 * 2.980e-6 * 1200 ** 2 / (1.5 * 9.81))
+    assert data["headroom"]["hover_throttle"] == pytest.approx(data["hover_rotor_speed"] / 1200)
+    r = invoke("simulate", "--set", "sim.horizon=0.1", "--out", tmp_path / "sim2", "--json")
+    assert r.exit_code == 0 and json.loads(r.stdout)["thrust_weight_max"] is None   # unbounded
 
 
 def test_series_have_distinct_colour_blind_safe_colours_and_markers():

@@ -101,13 +101,15 @@ def _worst(kernel, ref):
 
 @pytest.mark.parametrize("name, numpy_law, moved", [
     ("super_twisting", _st_numpy, "gain.*.st_k2"),
-    ("integral_smc", _ismc_numpy, "gain.*.is_c0"),
+    # a second compile of a law (15-25 s cold): the slow tier; the fast tier
+    # holds super_twisting, which checks the same interface against NumPy
+    pytest.param("integral_smc", _ismc_numpy, "gain.*.is_c0", marks=pytest.mark.slow),
 ])
 def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law, moved):
     law = laws.resolve(name)
     table = make_table(3, {**BUSY, "sim.horizon": 0.25,
                            "dist.*.amplitude": [0.2, 0.6, 1.2],
-                           "control.every": [1, 2, 1], "rotor.omega_max": [np.inf, np.inf, 620.0]})
+                           "control.every": [1, 2, 1], "rotor.omega_max": [np.inf, np.inf, 622.0]})
     vals = laws.law_table(law, 3, {moved: [1.0, 1.3, 0.8]} if "k2" in moved else None)
     res = laws.run_table(table, law, vals, trace_rows=range(3), paths=table_paths(table))
     kernel = np.stack([res.traces[i] for i in range(3)])
@@ -204,6 +206,7 @@ def test_a_law_returning_the_wrong_shape_is_one_line(tmp_path):
     _one_line(e, "law shape", "returns", "tuple of its 1 state")
 
 
+@pytest.mark.slow   # compiles a law of its own
 def test_a_non_finite_u_ends_that_sample_as_diverged_and_the_study_goes_on():
     here = __import__("pathlib").Path(__file__).parent
     law = laws.resolve(f"{here / 'laws_for_tests.py'}:blows_up")
@@ -428,6 +431,9 @@ def test_a_shipped_law_name_is_taken(tmp_path):
     _one_line(e, "super_twisting", "shipped")
 
 
+# three law compiles (15 s each cold): the slow tier; the fast tier holds the
+# interface to do_ntsmc bit for bit (test_ntsmc_law_is_bit_identical_...)
+@pytest.mark.slow
 @pytest.mark.parametrize("kind, twin, extra", [
     ("ntsmc_no_observer", "ntsmc_no_observer_twin", {}),
     ("linear_smc", "linear_smc_twin", {}),

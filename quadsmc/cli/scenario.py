@@ -158,7 +158,9 @@ def simulate(
                 shutil.rmtree(tmp, ignore_errors=True)
             lock.register(tmp, False)
 
-    _print_trajectory(traj, out, quiet, as_json)
+    from quadsmc.scenario import vehicles
+    from quadsmc.scenario.specs import column
+    _print_trajectory(traj, out, quiet, as_json, vehicles.headroom(scenario.row, column))
 
 
 #: The per-channel columns of simulate's summary: (metric stem, header); the
@@ -167,15 +169,14 @@ SIMULATE_COLUMNS = (("final_abs_e", "final |e|"), ("settle_time", "settling"),
                     ("max_abs_u", "max |u|"), ("rms_dtilde_late", "RMS d-dhat (2nd half)"))
 
 
-def _print_trajectory(traj, out, quiet, as_json):
+def _print_trajectory(traj, out, quiet, as_json, headroom):
     import quadsmc.results.columns as result_columns
     from quadsmc.console import table
     from quadsmc.core import layout as L
-    from quadsmc.scenario.hover import hover_speed, thrust_weight
     m = traj.metrics
     diverged = bool(traj.status.value)
-    omega_h = float(hover_speed(traj.scenario.row)[0])
-    tw = float(thrust_weight(traj.scenario.row)[0])
+    # of the plant (SPEC §15): the rotors lift the true vehicle
+    omega_h, tw = float(headroom["hover_speed"]), float(headroom["thrust_to_weight"])
     why = traj.divergence
     if as_json:
         chans = [{"channel": ch, **{k: _clean(m[f"{k}_{ch}"]) for k, _ in SIMULATE_COLUMNS},
@@ -188,17 +189,17 @@ def _print_trajectory(traj, out, quiet, as_json):
                                "hover_rotor_speed": omega_h,
                                # null: no rotor limit (rotor.omega_max = inf)
                                "thrust_weight_max": tw if math.isfinite(tw) else None,
-                               "out": str(out), "channels": chans}, indent=1))
+                               "out": str(out), "channels": chans,
+                               "headroom": {k: v if not isinstance(v, float) or math.isfinite(v)
+                                            else None for k, v in headroom.items()}}, indent=1))
         return
     if quiet:
         return
     typer.echo(f"status: diverged at t = {m['t_diverged']:.4g} s: {why['text']}" if why
                else f"status: {traj.status.message}")
-    typer.echo(f"hover: {omega_h:.0f} rad/s per rotor (√(m g / 4k)); thrust-to-weight at "
-               "rotor.omega_max: " + (f"{tw:.2f}" + (" < 1: cannot hover" if tw < 1 else "")
-                                      if math.isfinite(tw) else
-                                      "unlimited (rotor.omega_max = inf)"))
     table(["channel", *(h for _, h in SIMULATE_COLUMNS)],
           [[ch, *(_fmt(m[f"{k}_{ch}"], result_columns.unit_of(f"{k}_{ch}")) for k, _ in SIMULATE_COLUMNS)]
            for ch in L.CHANNELS])
     typer.echo(f"settling = time after which |e| stays below metric.<ch>.band; wrote {out}/")
+    from quadsmc.scenario import vehicles
+    typer.echo(vehicles.headroom_line(headroom))

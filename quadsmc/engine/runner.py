@@ -459,8 +459,6 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
         scenario = Scenario(dict(scenario or {}))
     # the trace and the copy a Parquet write makes of it: the peak, counted first
     check_run(scenario.row[None, :], [0], every, copies=TRACE_COPIES)
-    from quadsmc.scenario.hover import warn_hover
-    warn_hover(scenario.row[None, :])
     res = run_table(scenario.row[None, :], trace_rows=[0], every=every, drivers=drivers,
                     law_values=vals)
     # a view of the recorded array, not a copy (pandas >= 3 copies by default)

@@ -38,12 +38,10 @@ _DRIVERS: dict[str, object] = {}
 
 
 def cache_dir() -> Path:
-    """Where law driver modules and numba's cache of them live."""
-    env = os.environ.get(LAW_CACHE_ENV, "").strip()
-    if env:
-        return Path(env).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
-    return Path(base) / "quadsmc" / "laws"
+    """Where law driver modules and numba's cache of them live
+    (:func:`quadsmc.settings.law_cache_dir`)."""
+    from quadsmc.settings import law_cache_dir
+    return law_cache_dir()
 
 
 def _core_digest() -> str:

@@ -59,8 +59,6 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
         table = table_from_frame(df)
     chunk_size = budget.whole_number("chunk_size", chunk_size, 1, budget.MAX_CHUNK)
     budget.check_run(table, (), 1)
-    from quadsmc.scenario.hover import warn_hover
-    warn_hover(table)
     n = len(table)
     bar = Progress(n, progress)
     frames = []
