@@ -112,15 +112,22 @@ def _stacked(c: Console, columns, rows, units, left: int) -> None:
     ``column [unit]: value``, every value whole (a narrow terminal's layout)."""
     heads = [name if not units or not units[k] else f"{name} [{units[k]}]"
              for k, name in enumerate(columns)]
+    from rich.text import Text
     keep = max(1, left)
-    out = []
+    head = "bold cyan"          # the styled table's header style (NO_COLOR turns it off)
+    out = Text()
     for r in rows:
         cells = [str(x) for x in r]
-        out.append("  ".join(f"{heads[k]} {cells[k]}" if k else cells[k]
-                             for k in range(min(keep, len(cells)))))
+        for k in range(min(keep, len(cells))):
+            if k:
+                out.append("  ").append(heads[k], style=head).append(" ")
+            out.append(cells[k], style="bold" if not k else "")
+        out.append("\n")
         w = max((len(h) for h in heads[keep:]), default=0)
-        out += [f"  {heads[k]:<{w}}  {cells[k]}" for k in range(keep, len(cells))]
-    c.print("\n".join(out), soft_wrap=True, crop=False, overflow="ignore")
+        for k in range(keep, len(cells)):
+            out.append("  ").append(f"{heads[k]:<{w}}", style=head).append(f"  {cells[k]}\n")
+    out.rstrip()
+    c.print(out, soft_wrap=True, crop=False, overflow="ignore")
 
 
 def notice(quiet: bool):
