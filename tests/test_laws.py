@@ -78,7 +78,7 @@ def _ismc_numpy(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
 def _traces_of(out):
     """The reference's output in the kernel's trace layout (N, R, N_TRACE)."""
     n, r = out["state"].shape[:2]
-    tr = np.empty((n, r, L.N_TRACE))
+    tr = np.full((n, r, L.N_TRACE), np.nan)   # a column left unset fails the comparison
     tr[:, :, L.T_T] = out["t"]
     tr[:, :, L.T_STATE:L.T_STATE + L.N_PLANT] = out["state"][:, :, :L.N_PLANT]
     tr[:, :, L.T_U:L.T_U + 4] = out["U"]
@@ -87,6 +87,7 @@ def _traces_of(out):
     tr[:, :, L.T_S:L.T_S + L.N_CH] = out["s"]
     tr[:, :, L.T_REF:L.T_REF + L.N_CH] = out["r"]
     tr[:, :, L.T_PREF:L.T_PREF + 2] = out["pref"]
+    tr[:, :, L.T_WIND:L.T_WIND + 3] = out["wind"]
     return tr
 
 

@@ -80,7 +80,7 @@ def run_kernel():
 def reference_traces(out):
     """The reference's output in the kernel's trace layout, (N, R, N_TRACE)."""
     n, r = out["state"].shape[:2]
-    tr = np.empty((n, r, L.N_TRACE))
+    tr = np.full((n, r, L.N_TRACE), np.nan)   # a column left unset fails the comparison
     tr[:, :, L.T_T] = out["t"]
     tr[:, :, L.T_STATE:L.T_STATE + L.N_PLANT] = out["state"][:, :, :L.N_PLANT]
     tr[:, :, L.T_U:L.T_U + 4] = out["U"]
