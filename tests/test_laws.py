@@ -32,6 +32,7 @@ BUSY = {
     "init.z": 13.0, "init.z_dot": -0.5, "dist.*.phase": 0.7,
     "control.derivative": "model",
 }
+from test_oracle import reference_traces  # the oracle's output in the kernel's trace layout
 
 
 def amplitude_table(n=32, horizon=3.0):
@@ -75,22 +76,6 @@ def _ismc_numpy(j, t, period, x1, x2, r, rd, rdd, dhat, ddhat, a, b, sat, p, z):
     return u, s, [np.where(sat, z[0], z[0] + period * e1)]
 
 
-def _traces_of(out):
-    """The reference's output in the kernel's trace layout (N, R, N_TRACE)."""
-    n, r = out["state"].shape[:2]
-    tr = np.full((n, r, L.N_TRACE), np.nan)   # a column left unset fails the comparison
-    tr[:, :, L.T_T] = out["t"]
-    tr[:, :, L.T_STATE:L.T_STATE + L.N_PLANT] = out["state"][:, :, :L.N_PLANT]
-    tr[:, :, L.T_U:L.T_U + 4] = out["U"]
-    tr[:, :, L.T_D:L.T_D + L.N_CH] = out["d"]
-    tr[:, :, L.T_DHAT:L.T_DHAT + L.N_CH] = out["dhat"]
-    tr[:, :, L.T_S:L.T_S + L.N_CH] = out["s"]
-    tr[:, :, L.T_REF:L.T_REF + L.N_CH] = out["r"]
-    tr[:, :, L.T_PREF:L.T_PREF + 2] = out["pref"]
-    tr[:, :, L.T_WIND:L.T_WIND + 3] = out["wind"]
-    return tr
-
-
 def _worst(kernel, ref):
     """The largest norm-relative error of any signal over the run, and its name."""
     err = np.linalg.norm(kernel - ref, axis=-2)
@@ -114,7 +99,7 @@ def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law
     vals = laws.law_table(law, 3, {moved: [1.0, 1.3, 0.8]} if "k2" in moved else None)
     res = laws.run_table(table, law, vals, trace_rows=range(3), paths=table_paths(table))
     kernel = np.stack([res.traces[i] for i in range(3)])
-    ref = _traces_of(oracle.simulate(table, law=(numpy_law, vals, law.state, law.observer)))
+    ref = reference_traces(oracle.simulate(table, law=(numpy_law, vals, law.state, law.observer)))
     err, where = _worst(kernel, ref)
     # test_reference.py's bound for the built-in laws over a short run (measured
     # here: 4e-15 and 1e-15; the third row's rotors clip, which freezes σ)
@@ -123,7 +108,7 @@ def test_shipped_law_matches_an_independent_numpy_implementation(name, numpy_law
     k = law.columns().index(moved.replace("*", "roll"))
     nudged = vals.copy()
     nudged[:, k::len(law.params)] *= 1.01
-    off = _traces_of(oracle.simulate(table, law=(numpy_law, nudged, law.state, law.observer)))
+    off = reference_traces(oracle.simulate(table, law=(numpy_law, nudged, law.state, law.observer)))
     assert _worst(kernel, off)[0] > 1e3 * max(err, 1e-15)
 
 
