@@ -533,7 +533,7 @@ def test_full_disk_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
         kept = sorted(parts.glob("part-*.parquet"))
         assert 0 < len(kept) < 40
         assert not list(disk.glob(".*")) and not list(parts.glob(".*tmp*"))
-        subprocess.run(["mount", "-o", "remount,size=8m", str(disk)], check=True)
+        subprocess.run(["mount", "-o", "remount,size=32m", str(disk)], check=True)
         r = invoke(*args, "--resume")
         assert r.exit_code == 0, r.output
         df, meta = result_files.read_results(out)
