@@ -885,6 +885,20 @@ def filter_step(state: np.ndarray, u: np.ndarray, wf: np.ndarray, h: float) -> n
     return out
 
 
+def _model_terms(model: Model, xm: np.ndarray, omega_r_prev: np.ndarray):
+    """a(x) and b(x) of each channel, ẋ2 = a + b u (SPEC §5): nominal
+    constants, measured state, the previous step's Ωr."""
+    v = model.nominal
+    phi, phid, theta, thetad, psid = xm[L.X_PHI], xm[L.X_PHID], xm[L.X_THETA], \
+        xm[L.X_THETAD], xm[L.X_PSID]
+    a = (v.a1 * thetad * psid - v.a2 * thetad * omega_r_prev,
+         v.a3 * phid * psid + v.a4 * phid * omega_r_prev,
+         v.a5 * phid * thetad,
+         -v.g)
+    b = (v.b1, v.b2, v.b3, np.cos(phi) * np.cos(theta) / v.m)
+    return a, b
+
+
 def control_law(y: np.ndarray, xm: np.ndarray, model: Model,
                 omega_r_prev: np.ndarray, integral: np.ndarray, t: float = 0.0,
                 refs: list | None = None
@@ -930,14 +944,7 @@ def control_law(y: np.ndarray, xm: np.ndarray, model: Model,
         Measured tracking errors.
     """
     v = model.nominal
-    phi, phid, theta, thetad, psid = xm[L.X_PHI], xm[L.X_PHID], xm[L.X_THETA], \
-        xm[L.X_THETAD], xm[L.X_PSID]
-    # a(x) and b(x) per channel (SPEC §5), nominal constants, measured state
-    a = (v.a1 * thetad * psid - v.a2 * thetad * omega_r_prev,
-         v.a3 * phid * psid + v.a4 * phid * omega_r_prev,
-         v.a5 * phid * thetad,
-         -v.g)
-    b = (v.b1, v.b2, v.b3, np.cos(phi) * np.cos(theta) / v.m)
+    a, b = _model_terms(model, xm, omega_r_prev)
     a0 = (0.0, 0.0, 0.0, -v.g)
     kind = model.kind
     n = y.shape[1]
@@ -986,15 +993,10 @@ def user_law_control(y: np.ndarray, xm: np.ndarray, model: Model, omega_r_prev: 
 
     ``params`` (N, 4·k), channel by channel; ``state`` (4, m, N). Returns the
     commanded U (4, N), s (4, N), the reported d̂ (4, N) and the new state."""
-    v = model.nominal
-    phi, phid, theta, thetad, psid = xm[L.X_PHI], xm[L.X_PHID], xm[L.X_THETA], \
-        xm[L.X_THETAD], xm[L.X_PSID]
-    a = (v.a1 * thetad * psid - v.a2 * thetad * omega_r_prev,
-         v.a3 * phid * psid + v.a4 * phid * omega_r_prev,
-         v.a5 * phid * thetad,
-         -v.g + 0.0 * phi)
-    b = (v.b1 + 0.0 * phi, v.b2 + 0.0 * phi, v.b3 + 0.0 * phi,
-         np.cos(phi) * np.cos(theta) / v.m)
+    a, b = _model_terms(model, xm, omega_r_prev)
+    zero = 0.0 * xm[L.X_PHI]          # a law gets every term as an array: the constant ones too
+    a = (*a[:3], a[3] + zero)
+    b = (*(x + zero for x in b[:3]), b[3])
     n = y.shape[1]
     k = params.shape[1] // L.N_CH
     U = np.empty((4, n))
