@@ -34,6 +34,10 @@ BUSY = {
 }
 from test_oracle import reference_traces  # the oracle's output in the kernel's trace layout
 
+# one worker runs this file (--dist loadgroup): each law compiles once per session,
+# not once in each worker that meets it first
+pytestmark = pytest.mark.xdist_group("laws")
+
 
 def amplitude_table(n=32, horizon=3.0):
     """The amplitude study's shape: one amplitude on every channel per row,
@@ -317,12 +321,9 @@ def test_a_sweep_runs_a_law_and_records_it(tmp_path):
     assert got["diverged"].all() and np.allclose(got["t_diverged"], 0.101)
     assert meta["sweep"]["law_record"]["name"] == "blows_up"
     assert pq.read_schema(out).metadata is not None
-    from quadsmc.errors import ParameterError
-    from quadsmc.study.definition import SweepDef
-    from quadsmc.study.sampling import Uniform
-    with pytest.raises(ParameterError) as e:
-        SweepDef(name="v", n=4, law="integral_smc", vary=(("gain.*.is_L", Uniform(1.0, 2.0)),))
-    _one_line(e, "gain.*.is_L", "cannot be varied")
+    assert (got["controller"] == "blows_up").all() and got["control.kind"].isna().all()
+    np.testing.assert_allclose(got["t_law_nonfinite"], 0.1)    # the reason, in the file
+    assert (got["gain.alt.t_bad"] == 0.1).all()
 
 
 def test_the_dask_backend_runs_a_law_on_its_workers(tmp_path):
@@ -439,3 +440,200 @@ def test_the_other_builtin_laws_through_the_interface_are_bit_identical(kind, tw
     if kind == "pid":
         assert want[:, L.M_SAT].max() > 0      # the freeze is exercised
     np.testing.assert_array_equal(got, want)
+
+
+# --------------------------------------------------------------------------
+# control.kind naming a law; compare, sweeps, tune and warmup under user laws.
+# Every law here is one the tests above compile already (super_twisting,
+# blows_up): these add no compile to the fast tier.
+# --------------------------------------------------------------------------
+@pytest.fixture(scope="session")
+def st_law():
+    """The shipped super-twisting law, compiled once for the session."""
+    from quadsmc.laws.build import compile_law
+    law = laws.resolve("super_twisting")
+    compile_law(law)
+    return law
+
+
+HERE = __import__("pathlib").Path(__file__).parent
+
+
+def _cli(*args):
+    from typer.testing import CliRunner
+
+    from quadsmc.cli import app
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def test_control_kind_naming_a_law_is_law(st_law, tmp_path):
+    import pandas as pd
+    from conftest import one_line_refusal
+
+    import quadsmc
+    from quadsmc.study.definition import SweepDef
+    over = {"sim.horizon": 0.5, "dist.roll.amplitude": 1.0, "gain.*.st_k1": 3.0}
+    by_kind = quadsmc.simulate({**over, "control.kind": "super_twisting"}, every=50)
+    by_law = quadsmc.simulate(over, law=st_law, every=50)
+    np.testing.assert_array_equal(list(by_kind.metrics.values()), list(by_law.metrics.values()))
+    assert by_kind.frame.attrs["law"]["name"] == st_law.name
+    df = pd.DataFrame({"control.kind": "super_twisting", "gain.*.st_k1": [3.0, 2.0],
+                       "sim.horizon": 0.5})
+    a, b = quadsmc.run(df), quadsmc.run(df.drop(columns="control.kind"), law=st_law)
+    np.testing.assert_array_equal(a["rms_e_roll"], b["rms_e_roll"])
+    assert (a["controller"] == "super_twisting").all() and a["control.kind"].isna().all()
+    vary = {"dist.roll.amplitude": {"dist": "uniform", "low": 0.0, "high": 1.0}}
+    one = SweepDef.from_dict({"name": "k", "n": 2, "vary": vary,
+                              "base": {"control.kind": "super_twisting"}})
+    two = SweepDef.from_dict({"name": "k", "n": 2, "vary": vary, "law": "super_twisting"})
+    assert one.digest == two.digest and one.law == "super_twisting"
+    # the command line: --set control.kind=<law> is --law; the two must agree
+    r = _cli("simulate", "--set", "control.kind=super_twisting", "--set", "sim.horizon=0.2",
+             "-o", tmp_path / "s", "-q")
+    assert r.exit_code == 0, r.output
+    for args, words in (
+            (["simulate", "--law", "integral_smc", "--set", "control.kind=super_twisting"],
+             "control.kind: names law super_twisting and --law"),
+            (["simulate", "--law", "super_twisting", "--set", "control.kind=pid"],
+             "control.kind: is set and law super_twisting runs instead"),
+            (["simulate", "--set", "control.kind=nonesuch"], "control.kind: cannot read 'nonesuch': not a controller; known: ")):
+        one_line_refusal(_cli(*args, "-o", tmp_path / "x"), words)
+        assert not (tmp_path / "x").exists()
+    with pytest.raises(Exception) as e:
+        quadsmc.run(pd.DataFrame({"control.kind": ["super_twisting", "pid"]}))
+    _one_line(e, "control.kind", "one law per call")
+
+
+def test_compare_runs_user_laws_beside_builtin_ones_under_the_same_disturbances(st_law,
+                                                                                tmp_path):
+    """compare --controllers do_ntsmc,super_twisting,FILE:blows_up: sample i
+    of every law sees the same amplitude; each law's rows are what the law
+    alone gives them (built-in drivers, laws.run_table); the blowing-up
+    law's rows diverged, with the reason in the file."""
+    import pandas as pd
+    from conftest import one_line_refusal
+
+    import quadsmc.results.files as result_files
+    f = HERE / "laws_for_tests.py"
+    out = tmp_path / "c.parquet"
+    r = _cli("compare", "--n", 6, "--controllers", f"do_ntsmc,super_twisting,{f}:blows_up",
+             "--set", "sim.horizon=0.3", "--set", "gain.*.t_bad=0.1", "--set", "gain.*.st_k1=3",
+             "-o", out, "-q")
+    assert r.exit_code == 0, r.output
+    df, _ = result_files.read_results(out)
+    by = {k: g.reset_index(drop=True) for k, g in df.groupby("controller", observed=True)}
+    assert list(by) == ["do_ntsmc", "super_twisting", "blows_up"]
+    amp = by["do_ntsmc"]["dist.roll.amplitude"].to_numpy()
+    for g in by.values():
+        np.testing.assert_array_equal(g["dist.alt.amplitude"], amp)
+    table = make_table(6, {"dist.*.amplitude": amp, "sim.horizon": 0.3})
+    k = [L.METRIC_NAMES.index(m) for m in ("rms_e_roll", "tv_u_alt", "t_end")]
+    want = run_table(table, paths=SESSION_PATHS).metrics[:, k]
+    np.testing.assert_array_equal(by["do_ntsmc"][["rms_e_roll", "tv_u_alt", "t_end"]], want)
+    vals = laws.law_table(st_law, 6, {"gain.*.st_k1": 3.0})
+    want = laws.run_table(table, st_law, vals, paths=SESSION_PATHS).metrics[:, k]
+    np.testing.assert_array_equal(by["super_twisting"][["rms_e_roll", "tv_u_alt", "t_end"]], want)
+    assert by["blows_up"]["diverged"].all()
+    np.testing.assert_allclose(by["blows_up"]["t_law_nonfinite"], 0.1)
+    assert by["super_twisting"]["t_law_nonfinite"].isna().all()
+    assert by["do_ntsmc"]["gain.roll.st_k1"].isna().all()
+    assert pd.read_csv(tmp_path / "c-compare.csv")["controller"].tolist() == list(by)
+    for ctl, words in (("do_ntsmc,nonesuch", "--controllers: unknown controller 'nonesuch'; known: "),
+                       ("super_twisting,super_twisting", "name each controller once")):
+        one_line_refusal(_cli("compare", "--n", 2, "--controllers", ctl, "-o",
+                              tmp_path / "bad.parquet"), words)
+        assert not (tmp_path / "bad.parquet").exists()
+
+
+def test_the_laws_studies_run_compares_sweep(st_law):
+    """python -m quadsmc.laws.studies is quadsweep compare's sweep: one frame per law."""
+    from quadsmc.laws import studies
+    frames = studies.amplitude(["do_ntsmc", "super_twisting"], n=4, horizon=0.3)
+    amp = np.random.default_rng(0).uniform(0.0, 6.0, 4)      # the study's documented draws
+    for df in frames.values():
+        np.testing.assert_array_equal(df["dist.yaw.amplitude"], amp)
+    assert (frames["super_twisting"]["controller"] == "super_twisting").all()
+
+
+def test_a_sweep_varies_a_laws_own_parameters(st_law, tmp_path):
+    from conftest import one_line_refusal
+
+    import quadsmc.results.files as result_files
+    sweep = tmp_path / "v.toml"
+    text = ('name = "v"\nn = 3\nseed = 5\nlaw = "super_twisting"\n[base]\n"sim.horizon" = 0.3\n'
+            '[vary."gain.*.st_k1"]\ndist = "grid"\nvalues = [1.0, 3.0]\n'
+            '[vary."gain.roll.st_k2"]\ndist = "uniform"\nlow = LOW\nhigh = 3.0\n')
+    sweep.write_text(text.replace("LOW", "1.0"))
+    out = tmp_path / "v.parquet"
+    r = _cli("run", sweep, "-o", out, "-q")
+    assert r.exit_code == 0, r.output
+    df, meta = result_files.read_results(out)
+    assert "gain.alt.st_k1" in meta["varied"] and "gain.roll.st_k2" in meta["varied"]
+    assert sorted(set(df["gain.pitch.st_k1"])) == [1.0, 3.0]
+    k2 = np.random.default_rng(5).uniform(1.0, 3.0, 3)        # the sweep's documented draws
+    np.testing.assert_array_equal(df["gain.roll.st_k2"], np.tile(k2, 2))
+    assert (df["gain.pitch.st_k2"] == 2.2).all()             # the default, not varied
+    own = {"gain.*.st_k1": df["gain.roll.st_k1"].to_numpy(),
+           "gain.roll.st_k2": df["gain.roll.st_k2"].to_numpy()}
+    table = make_table(len(df), {"sim.horizon": 0.3})
+    want = laws.run_table(table, st_law, laws.law_table(st_law, len(df), own),
+                          paths=SESSION_PATHS).metrics
+    np.testing.assert_array_equal(df["rms_e_late_roll"],
+                                  want[:, L.METRIC_NAMES.index("rms_e_late_roll")])
+    sweep.write_text(text.replace("LOW", "-1.0"))
+    one_line_refusal(_cli("run", sweep, "-o", tmp_path / "bad.parquet"),
+                     "gain.roll.st_k2: must be > 0 and finite (a parameter of law super_twisting)")
+    sweep.write_text(text.replace("LOW", "1.0"))
+    one_line_refusal(_cli("run", sweep, "--set", "gain.roll.st_k2=2", "-o",
+                          tmp_path / "bad.parquet"), "gain.roll.st_k2: is both fixed")
+    assert not (tmp_path / "bad.parquet").exists()
+
+
+def test_tune_tunes_a_laws_parameters(st_law, tmp_path):
+    """A tune file naming its law tunes the law's parameter; a trial's score
+    is the law's run on the scenario set at that value; best.toml runs again
+    with --law."""
+    pytest.importorskip("optuna")
+    import pandas as pd
+    from conftest import one_line_refusal
+    text = ('name = "tl"\ntrials = 3\nsampler = "random"\nlaw = "super_twisting"\n'
+            '[params."gain.*.st_k1"]\nlow = LOW\nhigh = 5.0\nlog = true\n'
+            '[scenarios]\nn = 4\nseed = 1\n[scenarios.base]\n"sim.horizon" = 0.5\n'
+            '[scenarios.vary."dist.*.amplitude"]\ndist = "uniform"\nlow = 0.0\nhigh = 2.0\n'
+            '[[objectives]]\nmetric = "rms_e_late_roll"\naggregate = "mean"\n'
+            'direction = "minimize"\n')
+    f = tmp_path / "t.toml"
+    f.write_text(text.replace("LOW", "0.5"))
+    out = tmp_path / "o"
+    r = _cli("tune", f, "--out", out, "-q", "--no-validate")
+    assert r.exit_code == 0, r.output
+    trials = pd.read_parquet(out / "trials.parquet")
+    row = trials.iloc[0]
+    assert 0.5 <= row["gain.*.st_k1"] <= 5.0
+    amp = np.random.default_rng(1).uniform(0.0, 2.0, 4)
+    table = make_table(4, {"dist.*.amplitude": amp, "sim.horizon": 0.5})
+    m = laws.run_table(table, st_law, laws.law_table(st_law, 4, {"gain.*.st_k1": row["gain.*.st_k1"]}),
+                       paths=SESSION_PATHS).metrics
+    assert row["value:rms_e_late_roll.mean"] == pytest.approx(
+        m[:, L.METRIC_NAMES.index("rms_e_late_roll")].mean(), rel=1e-12)
+    assert '"gain.*.st_k1" = ' in (out / "best.toml").read_text()
+    assert "--law super_twisting" in (out / "best.toml").read_text()
+    r = _cli("run", out / "scenarios.toml", "--params", out / "best.toml", "-o",
+             tmp_path / "again.parquet", "-q")
+    assert r.exit_code == 0, r.output
+    f.write_text(text.replace("LOW", "-1.0"))
+    one_line_refusal(_cli("tune", f, "--out", tmp_path / "bad"),
+                     "gain.roll.st_k1: low -1 breaks the rule of law super_twisting")
+    assert not (tmp_path / "bad").exists()
+
+
+def test_warmup_compiles_a_law_ahead(st_law):
+    import json
+
+    from conftest import one_line_refusal
+    r = _cli("warmup", "--law", "super_twisting", "--json")
+    assert r.exit_code == 0, r.output
+    got = json.loads(r.stdout)["laws"]
+    assert [g["law"] for g in got] == ["super_twisting"] and set(got[0]["kernels"]) == {
+        "_phase", "_run_traced"}
+    one_line_refusal(_cli("warmup", "--law", "nonesuch"), "law nonesuch: unknown")

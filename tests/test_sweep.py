@@ -81,7 +81,11 @@ def test_shipped_sweep_files_parse_and_match_the_builtin_studies():
     files = sorted(p.name for p in SWEEPS.glob("*.toml"))
     assert {"amplitude.toml", "gains.toml", "frequency_mismatch.toml", "paper.toml"} <= set(files)
     for p in SWEEP_FILES:
-        SweepDef.from_toml(p).validate_all()
+        if p.name == "wind.toml":   # its severe turbulence with the gust: past the Crazyflie's thrust
+            with pytest.warns(UserWarning, match=r"wind: at its peak .* in 40 of 960 samples"):
+                SweepDef.from_toml(p).validate_all()
+        else:
+            SweepDef.from_toml(p).validate_all()
     assert SweepDef.from_toml(SWEEPS / "amplitude.toml").digest == amplitude().digest
     assert SweepDef.from_toml(SWEEPS / "gains.toml").digest == gains().digest
     fm = SweepDef.from_toml(SWEEPS / "frequency_mismatch.toml")
@@ -237,18 +241,17 @@ def test_default_output_gets_a_fresh_name(tmp_path, monkeypatch):
 
 
 def test_gains_and_run_commands(tmp_path):
+    """gains, and run FILE with --n."""
     r = invoke("gains", "--n", 6, "--set", "sim.horizon=0.3", "--out", tmp_path / "g.parquet")
     assert r.exit_code == 0, r.output
     df = pd.read_parquet(tmp_path / "g.parquet")
     assert df["gain.roll.beta"].between(0.5, 8).all()
     np.testing.assert_array_equal(df["gain.yaw.L"], df["gain.roll.L"])
-    for f in SWEEP_FILES:
-        out = tmp_path / f"{f.stem}.parquet"
-        # a gust must end within the run: the short run shortens it too (inert without one)
-        r = invoke("run", f, "--n", 2, "--set", "sim.horizon=0.2", "--set", "wind.gust.start=0.05",
-                   "--set", "wind.gust.duration=0.1", "--out", out)
-        assert r.exit_code == 0, (f.name, r.output)
-        assert len(pd.read_parquet(out)) == 2 * SweepDef.from_toml(f).n_grid, f.name
+    # run FILE: n draws per grid point (every shipped sweep runs by name in test_catalog)
+    f = SWEEPS / "frequency_mismatch.toml"
+    r = invoke("run", f, "--n", 2, "--set", "sim.horizon=0.05", "--out", tmp_path / "f.parquet")
+    assert r.exit_code == 0, r.output
+    assert len(pd.read_parquet(tmp_path / "f.parquet")) == 2 * SweepDef.from_toml(f).n_grid
 
 
 @pytest.fixture(scope="module")

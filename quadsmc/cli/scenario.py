@@ -1,5 +1,4 @@
 """``quadsweep params`` (every named parameter) and ``quadsweep simulate`` (one recorded run and its figures)."""
-from __future__ import annotations
 
 import json
 import math
@@ -110,6 +109,8 @@ def simulate(
     budget.whole_number("--every", every, 1, budget.MAX_STEPS)
     assignments, lw = with_params(params_file, set_), None
     own: dict[str, float] = {}
+    from quadsmc.laws.values import take_kind
+    law, assignments = take_kind(law, assignments)
     if law is not None:     # the law is found and compiled before any sample runs
         from quadsmc.laws import resolve, split_assignments
         from quadsmc.laws.build import compile_law

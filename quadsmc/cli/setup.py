@@ -1,5 +1,4 @@
 """Setting up: ``warmup`` (compile the kernels ahead of time), ``sweeps`` and ``init`` (the shipped sweep files) and ``schema`` (their JSON Schema)."""
-from __future__ import annotations
 
 import json
 from pathlib import Path
@@ -22,6 +21,10 @@ def warmup(
                                        "'quadsweep simulate' and the amplitude study run).",
         show_default=False)] = None,
     quiet: QuietOpt = False, as_json: JsonOpt = False,
+    law: Annotated[list[str] | None, typer.Option(
+        "--law", metavar="LAW", help="Also compile this control law's drivers (repeatable): a "
+                                     "name, PATH.py:NAME or MODULE:NAME (docs/laws.md). A sweep "
+                                     "that names its laws compiles them without it.")] = None,
 ):
     """Compile the simulation kernels, or load them from numba's cache, and say which.
 
@@ -36,9 +39,17 @@ def warmup(
     from quadsmc.console import notice
     from quadsmc.engine.warmup import warm
     from quadsmc.study.definition import SweepDef
+    named = []
+    if law:                     # found and compiled alone first: a bad law before any compile
+        from quadsmc.laws import resolve
+        from quadsmc.laws.build import compile_law
+        named = [resolve(x) for x in law]
+        for lw in named:
+            if not lw.builtin:
+                compile_law(lw)
     targets: list[tuple[str, SweepDef | None]] = [(name, SweepDef.load(name))
                                                   for name in (sweeps or [])]   # bad names: before any compile
-    done = []
+    done, laws_done = [], []
     for name, defn in targets or [("paper scenario", None)]:
         w = warm(notice(quiet), paths=None if defn is None else defn.paths)
         done.append((name, w))
@@ -47,9 +58,21 @@ def warmup(
             loops = ", ".join(w.paths) or "none"
             typer.echo(f"{name}: kernels {how} in {w.seconds:.1f} s (option loops: {loops}; "
                        f"cache: {w.cache_dir})")
+        own = list(defn.user_laws) if defn is not None else []
+        for lw in [x for x in named if not x.builtin] + own:
+            from quadsmc.laws.run import warm as warm_law
+            wl = warm_law(lw, notice(quiet), paths=w.mask)
+            laws_done.append((name, lw.name, wl))
+            if not quiet and not as_json:
+                how = "compiled" if wl.compiled else "loaded from the cache"
+                typer.echo(f"{name}: law {lw.name}: drivers {how} in {wl.seconds:.1f} s "
+                           f"(cache: {wl.cache_dir})")
     if as_json:
         out = (done[0][1].as_dict() if not sweeps
                else {"sweeps": {name: w.as_dict() for name, w in done}})
+        if laws_done:
+            out["laws"] = [{"for": name, "law": lname, **wl.as_dict()}
+                           for name, lname, wl in laws_done]
         typer.echo(json.dumps(out, indent=1))
 
 

@@ -1,5 +1,4 @@
 """The commands that run studies: ``amplitude``, ``gains``, ``run`` (any sweep file) and ``compare`` (the controllers side by side), on this machine or a Dask cluster."""
-from __future__ import annotations
 
 import enum
 import json
@@ -128,10 +127,14 @@ def _sweep_out(text: str | None, single: bool, name: str) -> Path | None:
 def _sweep_figures(defn, out: Path, fmt=("png",)) -> list[Path]:
     """Every figure ``_plots`` may draw for sweep ``defn`` written to ``out``
     (the success map's pair is chosen from the results: every pair counts)."""
+    from quadsmc.results.ranking import declared_ties, group_name, metrics_name
     base = out.parent / out.name.removesuffix(".parquet")
     varied = list(dict.fromkeys(defn.varied_names))
     stems = [f"{base}-drivers", f"{base}-histograms"]
     stems += [f"{base}-{m}-vs-{p}" for p in varied for m in _default_metrics(p, None)]
+    for group in declared_ties({"sweep": defn.to_dict()}):     # one figure per tied group
+        ms = list(dict.fromkeys(m for p in group for m in _default_metrics(p, None)))
+        stems.append(f"{base}-{metrics_name(ms)}-vs-{group_name(group)}")
     stems += [f"{base}-success-{a}-{b}" for a in varied for b in varied if a != b]
     return [Path(f"{st}.{f}") for st in stems for f in fmt]
 
@@ -255,6 +258,8 @@ def amplitude(
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
     assignments = with_params(params_file, set_)
     own: dict[str, float] = {}
+    from quadsmc.laws.values import take_kind
+    law, assignments = take_kind(law, assignments)
     if law:
         from quadsmc.laws import split_assignments
         assignments, own = split_assignments(law, assignments)
@@ -333,7 +338,9 @@ def compare(
         "--max", metavar="X", help="Upper bound of the disturbance amplitude, the same on all four channels "
                       "(rad/s, m/s). Default 6: the DO-based law holds over most of it.")] = 6.0,
     controllers: Annotated[str, typer.Option(
-        metavar="KIND,KIND", help="Comma-separated controller kinds to compare (see 'quadsweep params control.kind').")]
+        metavar="LAW,LAW", help="Comma-separated laws to compare: built-in kinds ('quadsweep "
+                                "params control.kind') and laws of your own (a name, "
+                                "PATH.py:NAME or MODULE:NAME: docs/laws.md).")]
         = ",".join(("do_ntsmc", "ntsmc_no_observer", "linear_smc", "pid")),
     seed: SeedOpt = 0, set_: SetOpt = None, out: OutOpt = None, chunk_size: ChunkOpt = 1000,
     threads: ThreadsOpt = None, quiet: QuietOpt = False,
@@ -363,13 +370,26 @@ def compare(
     if not (math.isfinite(max_) and max_ > 0):
         raise UserError(f"--max: must be a finite number > 0; got {max_}")
     kinds = tuple(k.strip() for k in controllers.split(",") if k.strip())
-    for k in kinds:
-        if k not in L.CONTROLLERS:
-            raise UserError(f"--controllers: unknown controller {k!r}; "
-                            f"choose from {', '.join(L.CONTROLLERS)}")
     if not kinds or len(set(kinds)) != len(kinds):
         raise UserError("--controllers: name each controller once")
-    base = parse_assignments(with_params(params_file, set_))
+    assignments, own = with_params(params_file, set_), {}
+    from quadsmc.laws import REGISTRY, LawError, resolve, split_assignments
+    from quadsmc.laws.load import known_laws_hint
+    for k in kinds:
+        if k in L.CONTROLLERS:
+            continue
+        try:        # a user law: found and checked before anything runs
+            lw = resolve(k)
+        except LawError as e:
+            if ":" in k or k in REGISTRY:     # there, but broken: its own reason
+                raise UserError(f"--controllers: {e}") from None
+            raise UserError(f"--controllers: unknown controller {k!r}; {known_laws_hint()}") \
+                from None
+        assignments, mine = split_assignments(lw, assignments)
+        own.update(mine)
+    if len({resolve(k).name for k in kinds}) != len(kinds):
+        raise UserError("--controllers: name each controller once")
+    base = {**parse_assignments(assignments), **own}
     plot = _plot_wanted(plot, plots)
 
     seen: dict[str, tuple] = {}

@@ -252,3 +252,4 @@ def drivers(law: Law):
     spec.loader.exec_module(mod)
     _DRIVERS[key] = mod
     return mod
+

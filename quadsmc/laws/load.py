@@ -119,5 +119,31 @@ def resolve(spec) -> Law:
     found = _entry_point(spec)
     if found is not None:
         return found
-    raise LawError(f"law {spec}: unknown; known: {', '.join(sorted(REGISTRY))} (or give "
-                   "PATH.py:NAME, MODULE:NAME, or an entry point of the group quadsmc.laws)")
+    raise LawError(f"law {spec}: unknown; {known_laws_hint()}")
+
+
+def known_laws_hint() -> str:
+    """``known: ... (or give PATH.py:NAME, ...)``: what a law may be named."""
+    return (f"known: {', '.join(sorted(REGISTRY))} (or give PATH.py:NAME, MODULE:NAME, "
+            "or an entry point of the group quadsmc.laws)")
+
+
+def one_law(law: str | None, other: str) -> str:
+    """The law that ``--law`` (or a sweep's ``law``) and a ``control.kind``
+    naming a law both name: they must be the same one (``law`` is kept, the
+    more precise spelling)."""
+    from quadsmc.errors import ParameterError
+    try:
+        b = resolve(other)
+    except LawError as e:
+        if ":" in other or other in REGISTRY:    # a law that is there but broken: its own reason
+            raise
+        raise ParameterError("control.kind", f"cannot read {other!r}: not a controller; "
+                                             f"{known_laws_hint()}") from e
+    if not law:
+        return other
+    a = resolve(law)
+    if a.name != b.name:
+        raise ParameterError("control.kind", f"names law {b.name} and --law (or the sweep's law) "
+                                             f"names {a.name}; give one of them")
+    return law

@@ -40,3 +40,36 @@ def simulate(scenario=None, *, law, every: int = 1):
     """:func:`quadsmc.simulate` under ``law`` (see there)."""
     from ..engine.runner import simulate as run_one
     return run_one(scenario, law=law, every=every)
+
+
+def warm(law, notice=None, paths=None):
+    """Compile (or load from the law cache) ``law``'s drivers for the
+    option-path mask ``paths`` (default: the paper scenario's; a function
+    giving it is called once), as :func:`quadsmc.engine.warmup.warm` does
+    for the built-in drivers; ``quadsweep warmup --law`` calls it. A
+    :class:`~quadsmc.engine.warmup.Warmup` says whether it compiled."""
+    import time
+
+    from quadsmc.core.blocked import path_names
+    from quadsmc.engine.warmup import Warmup, _cached, _paper_mask, _tiny_table
+    from quadsmc.laws.build import _DRIVERS, cache_dir, drivers, key_of
+
+    mask = _paper_mask() if paths is None else tuple(paths() if callable(paths) else paths)
+    t0 = time.perf_counter()
+    coming = key_of(law) not in _DRIVERS
+    drv = drivers(law)              # the law compiled and its module written: seconds
+    kernels = {"_phase": drv._phase, "_run_traced": drv._run_traced}
+    coming = coming and not all(_cached(d, mask) for d in kernels.values())
+    held = notice(f"compiling the drivers of law {law.name}, first run of this law file only "
+                  "(about as long as the kernels' first compile)") \
+        if notice is not None and coming else None
+
+    def counts():
+        return tuple(sum(sum(getattr(d.stats, k).values()) for d in kernels.values())
+                     for k in ("cache_hits", "cache_misses"))
+    before = counts()
+    import contextlib
+    with held if isinstance(held, contextlib.AbstractContextManager) else contextlib.nullcontext():
+        run_table(_tiny_table(), law, trace_rows=[0], paths=mask)
+    return Warmup(counts()[1] > before[1], time.perf_counter() - t0, tuple(sorted(kernels)),
+                  str(cache_dir()), path_names(mask), mask)

@@ -4,8 +4,8 @@
     python -m quadsmc.laws.studies [--n 200] [--laws do_ntsmc,super_twisting,...]
 
 Every law sees the same scenarios (common random numbers): the amplitude
-study draws one disturbance amplitude per scenario, tied across the four
-channels, uniform on [0, amax] (``quadsweep compare``'s design); the
+study is ``quadsweep compare``'s sweep (one disturbance amplitude per
+scenario, tied across the four channels, uniform on [0, amax]); the
 frequency-mismatch study crosses the observer's assumed frequency (a grid
 from half to twice the true 1 rad/s) with amplitudes uniform on [0, 3]
 (``sweeps/frequency_mismatch.toml``'s design). Paper scenario otherwise.
@@ -34,13 +34,16 @@ def _wilson(k: int, n: int) -> tuple[float, float]:
 
 
 def amplitude(laws, n: int = 200, seed: int = 0, amax: float = 6.0, horizon: float = 20.0):
-    """One frame per law: the same n tied amplitudes U(0, amax)."""
-    import pandas as pd
-
-    import quadsmc
-    amp = np.random.default_rng(seed).uniform(0.0, amax, n)
-    df = pd.DataFrame({"dist.*.amplitude": amp, "sim.horizon": horizon})
-    return {law: quadsmc.run(df, law=law) for law in laws}
+    """One frame per law: the same n tied amplitudes U(0, amax), run as
+    ``quadsweep compare`` runs them (:func:`quadsmc.study.builtin.compare`)."""
+    from quadsmc.study.builtin import compare
+    from quadsmc.study.sweep import sweep
+    laws = tuple(laws)
+    df = sweep(compare(n=n, seed=seed, amax=amax, controllers=laws,
+                       base={"sim.horizon": horizon}))
+    from .load import resolve
+    named = {spec: resolve(spec).name for spec in laws}
+    return {spec: df[df["controller"] == named[spec]].reset_index(drop=True) for spec in laws}
 
 
 def frequency_mismatch(laws, n: int = 50, seed: int = 0, horizon: float = 20.0,

@@ -97,6 +97,22 @@ def split_assignments(law, texts) -> tuple[list[str], dict]:
     return main, own
 
 
+def take_kind(law, texts) -> tuple[str | None, list[str]]:
+    """(the law, the other ``--set`` strings): a ``control.kind=<law>``
+    among ``texts`` names the law as ``--law`` does (both given: the same
+    one)."""
+    from ..scenario.specs import names_law
+    from .load import one_law
+    rest = []
+    for text in texts or ():
+        name, eq, value = str(text).partition("=")
+        if eq and name.strip() == "control.kind" and names_law(value):
+            law = one_law(law, value.strip())
+        else:
+            rest.append(text)
+    return law, rest
+
+
 def record(law, values: np.ndarray | None = None) -> dict:
     """What a result keeps of the law that made it: name, origin, source
     SHA-256, parameter names and state size, and (one row) its values."""

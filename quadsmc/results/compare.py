@@ -40,7 +40,8 @@ def compare_table(df):
     labels = np.asarray(category_labels(d, "controller").astype(object))
     feasible = d["feasible"].to_numpy(float) if "feasible" in d.columns else None
     rows = []
-    for name in [c for c in L.CONTROLLERS if (labels == c).any()]:
+    order = list(category_labels(d, "controller").categories)   # built-in laws, then users'
+    for name in [c for c in order if (labels == c).any()]:
         sel = labels == name
         g = d[sel]
         ok = g[~g["diverged"].to_numpy(bool)]

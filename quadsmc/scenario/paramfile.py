@@ -46,12 +46,26 @@ def read_params_file(path: Path) -> dict[str, float | str]:
     _flatten("", data, flat, f"--params {path}")
     from quadsmc.errors import ParameterError
     for name, value in flat.items():
+        if _law_like(name, value):
+            continue     # a user law's parameter: checked with the law (quadsmc.laws)
         try:
             names = expand_name(name)
             parse_value(names[0], value)
         except ParameterError as exc:
             raise UserError(f"--params {path}: {exc}") from None
     return flat
+
+
+def _law_like(name: str, value) -> bool:
+    """A number for ``gain.<ch|*>.<name>`` that is no built-in parameter:
+    perhaps a user law's (``quadsweep tune`` writes them to best.toml); the
+    command that gets it with its law checks it, and refuses it otherwise."""
+    import re
+
+    from quadsmc.core import layout as L
+    m = re.fullmatch(r"gain\.([^.]+)\.([A-Za-z_][A-Za-z0-9_]*)", name)
+    return bool(m and (m.group(1) == "*" or m.group(1) in L.CHANNELS)
+                and f"gain.roll.{m.group(2)}" not in SPECS and not isinstance(value, str))
 
 
 def params_assignments(path: Path | None) -> list[str]:
@@ -72,6 +86,8 @@ def with_params_file(path: Path | None, assignments: Iterable[str] | None) -> li
 
 
 def _toml_value(name: str, value) -> str:
+    if _law_like(name, value):
+        return repr(float(value))
     spec = SPECS[expand_name(name)[0]]
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'

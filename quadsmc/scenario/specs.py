@@ -433,6 +433,19 @@ def expand_name(pattern: str) -> list[str]:
     return names
 
 
+def names_law(value) -> bool:
+    """Whether a value given to ``control.kind`` names a law of quadsmc.laws
+    (its name, ``PATH.py:NAME`` or ``MODULE:NAME``: docs/laws.md) rather
+    than a built-in law's label or code."""
+    if not isinstance(value, str) or value.strip() in L.CONTROLLERS:
+        return False
+    try:
+        float(value)
+    except ValueError:
+        return bool(value.strip())
+    return False
+
+
 def parse_value(name: str, text: str | float | int) -> float:
     """Turn a user value (text or number; a mode may be given by its label)."""
     spec = SPECS.get(name)

@@ -60,9 +60,13 @@ def compare(n: int = 500, seed: int = 0, amax: float = COMPARE_MAX,
     """The same n sampled scenarios under each controller: one amplitude for
     all four channels, uniform on [0, amax], crossed with a grid over
     ``control.kind`` (common random numbers: sample i of every controller sees
-    the same disturbance)."""
-    kinds = tuple(float(L.CONTROLLERS.index(k)) for k in controllers)
+    the same disturbance). A controller is a built-in law's label or any law
+    of quadsmc.laws (a name, ``PATH.py:NAME``, ``MODULE:NAME``)."""
+    user = tuple(dict.fromkeys(c for c in controllers if c not in L.CONTROLLERS))
+    kinds = tuple(float(L.CONTROLLERS.index(c)) if c in L.CONTROLLERS
+                  else float(len(L.CONTROLLERS) + user.index(c)) for c in controllers)
     return SweepDef(
         name="compare", n=n, seed=seed, base=dict(base or {}),
         vary=(("control.kind", Grid(kinds)), ("dist.*.amplitude", Uniform(0.0, amax))),
-        description="the same disturbance amplitudes (tied across channels) under each controller")
+        description="the same disturbance amplitudes (tied across channels) under each controller",
+        kind_laws=user)

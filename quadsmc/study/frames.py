@@ -1,6 +1,8 @@
 """``quadsmc.run``: a DataFrame of parameters in, one DataFrame of results out."""
 from __future__ import annotations
 
+import numpy as np
+
 import quadsmc.limits as budget
 from quadsmc.core import layout as L
 from quadsmc.scenario.modes import table_from_frame
@@ -29,7 +31,8 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
     ``control.kind``'s; ``df`` may then hold its parameters
     (``gain.*.<name>``), which the result keeps as columns, with
     ``t_law_nonfinite`` (when a sample's u was not finite) and
-    ``attrs["law"]`` (name, origin, source SHA-256).
+    ``attrs["law"]`` (name, origin, source SHA-256). A ``control.kind``
+    column that names such a law (the same in every row) is ``law=``.
 
     >>> import pandas as pd, quadsmc
     >>> out = quadsmc.run(pd.DataFrame({"dist.roll.amplitude": [0.5, 2.0],
@@ -45,6 +48,19 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
     from quadsmc.engine.runner import run_table
     from quadsmc.study.sweep import Progress, result_frame
     law_cols, vals = [], None
+    if "control.kind" in df.columns:        # a column naming a law is law=
+        from quadsmc.scenario.specs import names_law
+        kinds = set(df["control.kind"].astype(object).dropna().unique())
+        named = sorted(str(k) for k in kinds if names_law(k))
+        if named:
+            from quadsmc.errors import ParameterError
+            if len(kinds) > 1:
+                raise ParameterError("control.kind", f"names law {named[0]} in some rows and "
+                                     "other laws in others; run one law per call (or compare "
+                                     "them with quadsweep compare)")
+            from quadsmc.laws.load import one_law
+            law = one_law(law, named[0].strip())
+            df = df.drop(columns=["control.kind"])
     if law is not None:
         from quadsmc.laws import law_table, resolve, split
         law = resolve(law)
@@ -72,12 +88,9 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
                 res = run_law(table[a:b], law, vals[a:b], n_threads=n_threads)
                 metrics = res.metrics
             budget.check_metrics(table[a:b], metrics)
-            part = result_frame(None, a, table[a:b], metrics)
-            if vals is not None:
-                for k, name in enumerate(law.columns()):
-                    part[name] = vals[a:b, k]
-                part["t_law_nonfinite"] = res.law_nonfinite
-            frames.append(part)
+            laws = None if vals is None else \
+                ((law,), np.zeros(b - a, dtype=np.int64), res.law_nonfinite, [vals[a:b]])
+            frames.append(result_frame(None, a, table[a:b], metrics, laws))
             bar.update(b - a)
     finally:
         bar.close()

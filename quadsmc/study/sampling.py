@@ -226,8 +226,10 @@ def _num(where: str, value) -> float:
     return float(value)
 
 
-def parse_distribution(name: str, spec: Mapping) -> object:
-    """A distribution from its TOML/dict form, e.g. ``{dist = "uniform", low = 0, high = 1}``."""
+def parse_distribution(name: str, spec: Mapping, law_param: bool = False) -> object:
+    """A distribution from its TOML/dict form, e.g. ``{dist = "uniform", low = 0, high = 1}``.
+    ``law_param``: ``name`` is a user law's parameter (numbers only; the
+    sweep checks them against the law's rule)."""
     where = f"vary.{name!r}"
     if not isinstance(spec, Mapping):
         raise UserError(f"{where}: expected a table such as {{ dist = \"uniform\", low = 0, high = 1 }}")
@@ -235,7 +237,7 @@ def parse_distribution(name: str, spec: Mapping) -> object:
     if kind not in DISTRIBUTIONS:
         raise UserError(f"{where}.dist: must be one of {', '.join(DISTRIBUTIONS)}; got {shown(kind)}")
     check_keys(where, set(spec) - {"dist"}, _DIST_KEYS[kind], f" for dist = {kind!r}")
-    first = expand_name(name)[0]
+    first = name if law_param else expand_name(name)[0]
     try:
         if kind == "grid":
             if "values" in spec:
@@ -247,7 +249,8 @@ def parse_distribution(name: str, spec: Mapping) -> object:
                 if len(vals) > budget.MAX_SAMPLES:
                     raise UserError(f"{where}.values: {len(vals)} grid points; the budget is "
                                     f"{budget.MAX_SAMPLES:.0e} samples per sweep")
-                return Grid(tuple(parse_value(first, v) for v in vals))
+                return Grid(tuple(_num(f"{where}.values", v) if law_param else
+                                  parse_value(first, v) for v in vals))
             missing = {"low", "high", "num"} - set(spec)
             if missing:
                 raise UserError(f"{where}: grid needs values, or low, high and num (missing {', '.join(sorted(missing))})")

@@ -58,25 +58,44 @@ class SweepResult:
     left: list[str] = field(default_factory=list)
 
 
-def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: np.ndarray):
+def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: np.ndarray,
+                 laws=None):
     """One row per sample: sample_id, every parameter (modes as categoricals
-    of their labels), every metric, success, and the controller's label."""
+    of their labels), every metric, success, and the controller's label.
+
+    ``laws``: (the user laws (quadsmc.laws.Law) run, each sample's index
+    into them or −1, and the metrics' ``t_law_nonfinite`` column); a user
+    law's sample has its law's name as ``controller``, no ``control.kind``
+    (it ran no built-in law), its law's parameters as columns (NaN on the
+    other samples) and ``t_law_nonfinite``."""
     import pandas as pd
 
     from quadsmc.scenario.modes import label_modes
     cols = {"sample_id": np.arange(start, start + len(table), dtype=np.int64)}
+    user = laws is not None and len(laws[0]) > 0
+    kind = table[:, column("control.kind")]
+    if user:
+        kind = np.where(laws[1] >= 0, np.nan, kind)
     for i, nm in enumerate(PARAM_NAMES):
-        cols[nm] = table[:, i]
+        cols[nm] = kind if nm == "control.kind" else table[:, i]
     for i, nm in enumerate(L.METRIC_NAMES):
         cols[nm] = metrics[:, i]
+    if user:
+        for k, (law, values) in enumerate(zip(laws[0], laws[3])):
+            mine = laws[1] == k
+            for j, nm in enumerate(law.columns()):
+                cols[nm] = np.where(mine, values[:, j], cols.get(nm, np.nan))
+        cols["t_law_nonfinite"] = laws[2]
     df = pd.DataFrame(cols)
     df["diverged"] = df["diverged"].astype(bool)
     settled = np.all([np.isfinite(metrics[:, L.M_CH + j * L.M_CH_STRIDE + L.M_SETTLE])
                       for j in range(L.N_CH)], axis=0)
     df["success"] = ~df["diverged"].to_numpy() & settled
-    kinds = np.asarray(L.CONTROLLERS)
-    df["controller"] = pd.Categorical(kinds[table[:, column("control.kind")].astype(int)],
-                                      categories=list(L.CONTROLLERS))
+    names = list(L.CONTROLLERS) + ([law.name for law in laws[0]] if user else [])
+    code = table[:, column("control.kind")].astype(int)
+    if user:
+        code = np.where(laws[1] >= 0, len(L.CONTROLLERS) + laws[1], code)
+    df["controller"] = pd.Categorical.from_codes(code, categories=names)
     # the actuator headroom of each sample's plant (SPEC §15)
     from quadsmc.scenario import vehicles
     _, df["hover_throttle"], df["thrust_to_weight"] = vehicles.plant_headroom(table, column)
@@ -132,21 +151,37 @@ def compute_chunk(defn: SweepDef, values, row, a: int, b: int, n_threads=None,
                   paths=None) -> np.ndarray:
     """Metrics (b − a, M) of samples [a, b): the one unit of work of any backend.
     The rows were validated (``validate_all``) before any chunk was sent.
-    ``paths``: the study's :meth:`SweepDef.paths` (default: the chunk's own)."""
+    ``paths``: the study's :meth:`SweepDef.paths` (default: the chunk's own).
+    A sweep that runs user laws has one more column: ``t_law_nonfinite``."""
     table = defn.table(values, a, b, row, validate=False)
-    return _metrics(defn, table, a, b, n_threads, paths)
+    return _metrics(defn, values, table, a, b, n_threads, paths)
 
 
-def _metrics(defn: SweepDef, table, a: int, b: int, n_threads, paths) -> np.ndarray:
-    """The chunk's metrics, under the study's law if it names one (a Dask
-    worker resolves it from its name: a module it can import, or a law file
-    at the same path)."""
+def _metrics(defn: SweepDef, values, table, a: int, b: int, n_threads, paths) -> np.ndarray:
+    """The chunk's metrics, each sample under its law: the built-in drivers
+    (its control.kind) or a user law's (a Dask worker resolves the law from
+    its name: a module it can import, or a law file at the same path). A
+    sample's metrics do not depend on the others in its batch, so the chunk
+    runs as one batch per law."""
     from quadsmc.engine.runner import run_table
-    if defn.law_columns:
-        from quadsmc.laws import run_table as run_law
-        return run_law(table, defn.law, defn.law_values(a, b), n_threads=n_threads,
-                       paths=paths, validate=False).metrics
-    return run_table(table, n_threads=n_threads, validate=False, paths=paths).metrics
+    if not defn.user_laws:
+        return run_table(table, n_threads=n_threads, validate=False, paths=paths).metrics
+    from quadsmc.laws import run_table as run_law
+    idx = defn.law_index(values, a, b)
+    out = np.full((b - a, L.N_METRICS + 1), np.nan)
+    for k in np.unique(idx):
+        rows = np.flatnonzero(idx == k)
+        sub = np.ascontiguousarray(table[rows])
+        if k < 0:
+            out[rows, :L.N_METRICS] = run_table(sub, n_threads=n_threads, validate=False,
+                                                paths=paths).metrics
+            continue
+        law = defn.user_laws[k]
+        res = run_law(sub, law, defn.law_values(law, values, a, b)[rows], n_threads=n_threads,
+                      paths=paths, validate=False)
+        out[rows, :L.N_METRICS] = res.metrics
+        out[rows, L.N_METRICS] = res.law_nonfinite
+    return out
 
 
 def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_threads=None,
@@ -155,9 +190,13 @@ def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_thr
     them here unless a backend already did (``metrics``)."""
     table = defn.table(values, a, b, row, validate=False)
     if metrics is None:
-        metrics = _metrics(defn, table, a, b, n_threads, paths)
+        metrics = _metrics(defn, values, table, a, b, n_threads, paths)
     budget.check_metrics(table, metrics)
-    return result_frame(defn, a, table, metrics)
+    laws = None
+    if defn.user_laws:
+        laws = (defn.user_laws, defn.law_index(values, a, b), metrics[:, L.N_METRICS],
+                [defn.law_values(law, values, a, b) for law in defn.user_laws])
+    return result_frame(defn, a, table, metrics[:, :L.N_METRICS], laws)
 
 
 def local_executor(todo, compute):

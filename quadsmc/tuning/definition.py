@@ -29,7 +29,7 @@ DEFAULT_POPULATION = 20
 # the definition
 # ---------------------------------------------------------------------------
 _TOP_KEYS = {"name", "description", "trials", "seed", "sampler", "population", "params",
-             "scenarios", "objectives", "constraints", "validation"}
+             "scenarios", "objectives", "constraints", "validation", "law"}
 
 
 _VALIDATION_KEYS = {"n", "seed", "max_candidates"}
@@ -135,19 +135,37 @@ class TuneDef:
         params = data["params"]
         if not isinstance(params, Mapping) or not params:
             raise UserError(f"{source}: [params] must name at least one parameter to tune")
-        parsed = _join_exponents([_parse_param(k, v) for k, v in params.items()])
-        from quadsmc.scenario.specs import parse_assignments
-        tuned = {n for p in parsed for n in p.names}
-        for nm, v in parse_assignments(overrides).items():
-            if nm in tuned:     # as a sweep refuses a parameter both fixed and varied
-                raise ParameterError(nm, "is tuned ([params]) and also set by --set or --params; "
-                                         f"tune it or set it, not both (got {format_value(SPECS[nm], v)})")
         sc = data["scenarios"]
         if not isinstance(sc, Mapping):
             raise UserError(f"{source}: [scenarios] must be a table (name, n, seed, [base], [vary])")
         sc = dict(sc)
         sc.setdefault("name", f"{data['name']}-scenarios")
+        law = data.get("law")
+        if law is not None and not (isinstance(law, str) and law.strip()):
+            raise UserError(f"{source}: law: expected a law's name, PATH.py:NAME or MODULE:NAME")
+        if law:         # the tuned law runs every scenario (docs/laws.md)
+            sc["law"] = law
         scen = SweepDef.from_dict(_with_cli(sc, None, None, overrides), source=f"{source}: scenarios")
+        main, law_over = list(overrides), dict[str, float]()
+        if scen.law:    # the law's own --set (which _with_cli gave the scenarios)
+            from quadsmc.laws import split_assignments
+            main, law_over = split_assignments(scen.law, main)
+        if scen.kind_laws:
+            raise UserError(f"{source}: scenarios: a tuning runs one law; its scenarios cannot "
+                            "vary control.kind over laws")
+        user = scen.user_laws[0] if scen.user_laws else None
+        from quadsmc.laws.values import _expand
+        from quadsmc.tuning.space import parse_law_param
+        parsed = _join_exponents([
+            parse_law_param(k, v, user) if user is not None and _expand(user, k) is not None
+            else _parse_param(k, v) for k, v in params.items()])
+        from quadsmc.scenario.specs import parse_assignments
+        tuned = {n for p in parsed for n in p.names}
+        for nm, v in {**parse_assignments(main), **law_over}.items():
+            if nm in tuned:     # as a sweep refuses a parameter both fixed and varied
+                shown_v = format_value(SPECS[nm], v) if nm in SPECS else f"{v:g}"
+                raise ParameterError(nm, "is tuned ([params]) and also set by --set or --params; "
+                                         f"tune it or set it, not both (got {shown_v})")
         objs = data["objectives"]
         if not isinstance(objs, list):
             raise UserError(f"{source}: objectives: expected [[objectives]] tables")
@@ -179,6 +197,11 @@ class TuneDef:
     def from_toml(cls, path: Path, overrides: Sequence[str] = (), seed: int | None = None,
                   sampler: str | None = None) -> TuneDef:
         data = outputs.read_toml(path)
+        named = data.get("law")
+        if isinstance(named, str) and ":" in named:   # a law file is found beside the tune file
+            where, _, name = named.rpartition(":")
+            if where.endswith(".py") and not Path(where).is_absolute():
+                data["law"] = f"{Path(path).parent / where}:{name}"
         return cls.from_dict(data, source=str(path), overrides=overrides, seed=seed, sampler=sampler)
 
     @classmethod

@@ -129,8 +129,13 @@ def default_report(tdef: TuneDef) -> dict[str, float | str]:
     """The untuned values of the tuned parameters (defaults, --params, --set, base)."""
     base = tdef.scenarios.base_row()
     resolve(base[None, :])
-    out = {}
+    out: dict[str, float | str] = {}
     for p in tdef.params:
+        if p.law_columns:      # a user law's parameter: the scenario set's value, else the default
+            law = tdef.scenarios.user_laws[0]
+            nm = p.law_columns[0]
+            out[p.name] = float(tdef.scenarios.law_values(law, {}, 0, 1)[0, law.columns().index(nm)])
+            continue
         for pat in (p.name.split("/") if p.kind == "pq" else [p.name]):
             nm = expand_name(pat)[0]
             spec = SPECS[nm]

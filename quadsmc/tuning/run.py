@@ -83,7 +83,8 @@ def _scenario_toml(defn: SweepDef, path: Path) -> Path:
         return repr(v)
     lines = ["# the scenario set this tuning scored every trial on, as a sweep file:",
              f"#   quadsweep run {path.name} --params best.toml",
-             f"name = {json.dumps(d['name'])}", f"n = {d['n']}", f"seed = {d['seed']}", "", "[base]"]
+             f"name = {json.dumps(d['name'])}", f"n = {d['n']}", f"seed = {d['seed']}",
+             *([f"law = {json.dumps(d['law'])}"] if d.get("law") else []), "", "[base]"]
     lines += [f"{json.dumps(k)} = {val(v)}" for k, v in d["base"].items()]
     for e in d["vary"]:
         lines += ["", f"[vary.{json.dumps(e['name'])}]"]
@@ -291,7 +292,9 @@ def _tune_locked(tdef, out, study, scorer, url, n_trials, optuna, stale, vdef, n
         f"quadsmc parameter file: the best gains of tuning '{tdef.name}' (trial {chosen}),",
         f"chosen as {rule}",
         f"on its tuning set ({scorer.defn.n_total} scenarios, seed {tdef.scenarios.seed}): {summary}",
-        "use: quadsweep amplitude --params best.toml   (--set still overrides a value)"]))
+        "use: quadsweep amplitude "
+        + (f"--law {tdef.scenarios.law} " if tdef.scenarios.law else "")
+        + "--params best.toml   (--set still overrides a value)"]))
     if len(best) > 1:
         _write_pareto_dir(out / "pareto", tdef, best, byn)
         tdir.wrote(out / "pareto")

@@ -30,9 +30,19 @@ def _raw_table(defn: SweepDef) -> np.ndarray:
     tuned observer pole still sets k1 and k2."""
     values, row = defn.checked_values()
     t = np.tile(row, (defn.n_total, 1))
+    own = {c for lw in defn.user_laws for c in lw.columns()}
     for nm, col in values.items():
-        t[:, column(nm)] = col
+        if nm not in own:
+            t[:, column(nm)] = col
     return t
+
+
+def _law_table(defn: SweepDef) -> np.ndarray | None:
+    """The scenario set's columns of its user law (None: a built-in law)."""
+    if not defn.user_laws:
+        return None
+    values, _ = defn.checked_values()
+    return defn.law_values(defn.user_laws[0], values, 0, defn.n_total)
 
 
 @dataclass
@@ -73,6 +83,9 @@ class Scorer:
         self.tdef = tdef
         self.defn = scenarios or tdef.scenarios
         self.raw = _raw_table(self.defn)
+        #: a user law (quadsmc.laws) and its columns, or None
+        self.law = self.defn.user_laws[0] if self.defn.user_laws else None
+        self.law_raw = _law_table(self.defn)
         self.n_threads = n_threads
         #: the option loops every trial runs on (simulate.option_paths):
         #: the scenario set's, widened by check_ranges to what the tuned
@@ -80,12 +93,25 @@ class Scorer:
         self.paths: tuple[bool, ...] | None = None
 
     def table(self, columns: Mapping[str, float]) -> np.ndarray:
+        own = set(self.law.columns()) if self.law is not None else set()
         t = self.raw.copy()
         for nm, v in columns.items():
-            t[:, column(nm)] = v
+            if nm not in own:
+                t[:, column(nm)] = v
         resolve(t)
         validate_table(t)
         return t
+
+    def law_values(self, columns: Mapping[str, float]) -> np.ndarray | None:
+        """The user law's columns with a candidate's values, each rule checked."""
+        if self.law is None:
+            return None
+        from quadsmc.laws import law_table
+        assert self.law_raw is not None
+        cols = self.law.columns()
+        over: dict[str, object] = {c: self.law_raw[:, k] for k, c in enumerate(cols)}
+        over.update((nm, v) for nm, v in columns.items() if nm in over)
+        return law_table(self.law, len(self.raw), over)
 
     def check_ranges(self) -> None:
         """Each tuned range's ends (each choice) must give valid scenario rows, the
@@ -98,6 +124,7 @@ class Scorer:
         def checked(cols):
             nonlocal mask
             mask = union(mask, option_paths(self.table(cols)))
+            self.law_values(cols)
         for p in self.tdef.params:
             if p.kind in ("odd", "choices") and re.fullmatch(r"gain\.[^.]+\.[pq]", p.name):
                 for v in _values_of(p) if p.kind == "odd" else p.choices:
@@ -121,6 +148,7 @@ class Scorer:
         tdef = self.tdef
         try:
             t = self.table(columns)
+            vals = self.law_values(columns)
         except ParameterError as exc:
             pen = [-PENALTY if o.direction == "maximize" else PENALTY for o in tdef.objectives]
             return Score(pen, {}, [PENALTY] * len(tdef.constraints), invalid=str(exc))
@@ -128,7 +156,12 @@ class Scorer:
         if paths is not None:   # a trial outside the gathered set widens it, never fails
             paths = union(paths, option_paths(t))
         t0 = time.perf_counter()
-        metrics = run_table(t, n_threads=self.n_threads, validate=False, paths=paths).metrics
+        if self.law is None:
+            metrics = run_table(t, n_threads=self.n_threads, validate=False, paths=paths).metrics
+        else:
+            from quadsmc.laws import run_table as run_law
+            metrics = run_law(t, self.law, vals, n_threads=self.n_threads, paths=paths,
+                              validate=False).metrics
         k = time.perf_counter() - t0
         cols = metric_arrays(metrics)
         raw = _summaries(cols)

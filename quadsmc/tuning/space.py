@@ -46,9 +46,13 @@ class TuneParam:
     high: float = math.nan
     log: bool = False
     choices: tuple = ()
+    #: a user law's parameter (quadsmc.laws): the columns it sets
+    law_columns: tuple[str, ...] = ()
 
     @property
     def names(self) -> list[str]:
+        if self.law_columns:
+            return list(self.law_columns)
         if self.kind == "pq":
             p, q = self.name.split("/")
             return expand_name(p) + expand_name(q)
@@ -71,6 +75,8 @@ class TuneParam:
             p, q = (int(x) for x in str(value).split("/"))
             return {**{n: float(p) for n in expand_name(pat_p)},
                     **{n: float(q) for n in expand_name(pat_q)}}
+        if self.law_columns:
+            return dict.fromkeys(self.law_columns, float(value))
         names = expand_name(self.name)
         v = parse_value(names[0], value) if isinstance(value, str) else float(value)
         return {n: v for n in names}
@@ -83,6 +89,8 @@ class TuneParam:
             return {pat_p: p, pat_q: q}
         if isinstance(value, str):
             return {self.name: value}
+        if self.law_columns:
+            return {self.name: int(value) if self.kind == "int" else float(value)}
         spec = SPECS[expand_name(self.name)[0]]
         if spec.kind == MODE:
             return {self.name: format_value(spec, float(value))}
@@ -195,6 +203,44 @@ def _parse_param(pattern: str, spec) -> TuneParam:
         raise UserError(f"{where}: odd = true takes no log scale")
     kind = "odd" if odd else ("int" if whole else "float")
     return TuneParam(pattern, kind, low, high, log)
+
+
+def parse_law_param(pattern: str, spec, law) -> TuneParam:
+    """A tuned parameter of user law ``law`` (``gain.<ch>.<name>``, ``*`` for
+    every channel): a range (log, int) or numeric choices within its rule."""
+    from quadsmc.laws.declare import RULES
+    from quadsmc.laws.values import _expand
+    names = tuple(_expand(law, pattern) or ())
+    where = f"params.{pattern!r}"
+    rule = law.spec(names[0])
+    if not isinstance(spec, Mapping):
+        raise UserError(f"{where}: expected a table such as {{ low = 0.5, high = 8, log = true }}")
+    check_keys(where, spec, _PARAM_KEYS - {"odd"})
+
+    def ok(what, v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise UserError(f"{where}.{what}: expected a number; got {shown(v)}")
+        if rule.breaks(float(v)):
+            raise ParameterError(names[0], f"{what} {v:g} breaks the rule of law {law.name}'s "
+                                           f"parameter ({RULES[rule.rule]})")
+        return float(v)
+    if "choices" in spec:
+        ch = spec["choices"]
+        if set(spec) - {"choices"} or not isinstance(ch, list) or not ch:
+            raise UserError(f"{where}.choices: expected a non-empty list of numbers alone")
+        return TuneParam(pattern, "choices", choices=tuple(ok("choice", c) for c in ch),
+                         law_columns=names)
+    if not {"low", "high"} <= set(spec):
+        raise UserError(f"{where}: needs low and high (or choices)")
+    low, high = ok("low", spec["low"]), ok("high", spec["high"])
+    log, whole = bool(spec.get("log", False)), bool(spec.get("int", False))
+    if not low < high:
+        raise ParameterError(names[0], f"the range needs low < high; got low {low:g}, high {high:g}")
+    if log and not low > 0:
+        raise ParameterError(names[0], f"a log range needs low > 0; got low {low:g}")
+    if whole and not (low.is_integer() and high.is_integer()):
+        raise UserError(f"{where}: int = true needs whole low and high")
+    return TuneParam(pattern, "int" if whole else "float", low, high, log, law_columns=names)
 
 
 def _values_of(p: TuneParam) -> list[int]:
