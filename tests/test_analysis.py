@@ -101,7 +101,10 @@ def test_plot_returns_figures_and_leaves_matplotlib_alone(out):
     assert dict(matplotlib.rcParams) == before
     png = figs["drivers"]._repr_png_()
     assert png.startswith(b"\x89PNG")
-    assert "data:image/png;base64," in figs._repr_html_()
+    # the notebook view: a PNG under each name (two of them drawn: the rest is the same code)
+    two = type(figs)({k: figs[k] for k in ("drivers", "histograms")})
+    page = two._repr_html_()
+    assert page.count("data:image/png;base64,") == 2 and "<code>histograms</code>" in page
 
 
 def test_plot_refuses_an_axis_the_result_does_not_vary(out, tmp_path):
@@ -111,6 +114,47 @@ def test_plot_refuses_an_axis_the_result_does_not_vary(out, tmp_path):
     r = invoke("plot", f, "--x", "vehicle.mass")
     assert r.exit_code == 2 and r.output.count("\n") == 1 and "does not vary" in r.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.parquet"]
+
+
+def test_tied_parameters_get_one_figure_named_and_labelled_with_the_whole_group(out, tmp_path,
+                                                                                figures):
+    # dist.*.amplitude: one column on four channels; gain.roll.beta alone
+    amps = [f"dist.{c}.amplitude" for c in ("roll", "pitch", "yaw", "alt")]
+    assert all(np.array_equal(out[a], out[amps[0]]) for a in amps)
+    figs = quadsmc.plot(out, bins=4)
+    group = "rms_e_late-vs-dist.roll+pitch+yaw+alt.amplitude"
+    assert sorted(n for n in figs if "-vs-" in n) == [group, "rms_e_late_roll-vs-gain.roll.beta"]
+    fig = figs[group]
+    assert len(fig.axes) == 5                  # one metric panel per channel, the success rate
+    assert [a.get_ylabel().split()[0] for a in fig.axes[:4]] == [f"rms_e_late_{c}" for c in
+                                                                 ("roll", "pitch", "yaw", "alt")]
+    label = fig.axes[-1].get_xlabel().replace("\n", " ")
+    assert all(a in label for a in amps) and all(a in fig.axes[0].get_title().replace("\n", " ")
+                                                 for a in amps[1:])
+    # --x names one member: the same group's figure
+    assert [n for n in quadsmc.plot(out, bins=4, x="dist.pitch.amplitude") if "-vs-" in n] == \
+        ["rms_e_late-vs-dist.pitch+roll+yaw+alt.amplitude"]
+    # the command line writes the same set
+    f = quadsmc.save(out, tmp_path / "r.parquet")
+    r = invoke("plot", f, "--bins", 4)
+    assert r.exit_code == 0, r.output
+    assert [p.name for p in figures.made(tmp_path, "r-*-vs-*.png")] == \
+        [f"r-{group}.png", "r-rms_e_late_roll-vs-gain.roll.beta.png"]
+
+
+def test_tied_groups_from_the_sweep_definition_and_from_identical_columns():
+    from quadsmc.results.ranking import group_name, metrics_name, tied_groups
+    df = pd.DataFrame({"gain.roll.L": [1.0, 2.0, 3.0], "gain.pitch.L": [1.0, 2.5, 3.0],
+                       "a": [4.0, 5.0, 6.0], "b": [4.0, 5.0, 6.0], "c": [4.0, 5.0, 7.0]})
+    meta = {"sweep": {"vary": [{"name": "gain.*.L", "dist": "loguniform"}]}}
+    names = ["gain.roll.L", "a", "gain.pitch.L", "c", "b"]
+    # declared: tied though the columns differ (here by hand); identical: a and b
+    assert tied_groups(df, names, meta) == [["gain.roll.L", "gain.pitch.L"], ["a", "b"], ["c"]]
+    assert tied_groups(df, names) == [["gain.roll.L"], ["a", "b"], ["gain.pitch.L"], ["c"]]
+    assert group_name(["gain.roll.L", "gain.pitch.L"]) == "gain.roll+pitch.L"
+    assert group_name(["a", "b"]) == "a+b" and group_name(["c"]) == "c"
+    assert metrics_name(["rms_e_late_roll", "rms_e_late_alt"]) == "rms_e_late"
+    assert metrics_name(["tv_u_roll", "max_abs_e_roll"]) == "tv_u_roll+max_abs_e_roll"
 
 
 def test_one_panel_figures_draw_into_the_callers_axes(out):
@@ -136,7 +180,12 @@ def test_summarize_csv_is_one_table_a_call(out, tmp_path):
     assert "choose one of rates, quantiles, drivers" in r.output
 
 
-def test_report_from_a_frame_and_the_overwrite_rule(out, tmp_path):
+def test_report_from_a_frame_and_the_overwrite_rule(out, tmp_path, monkeypatch):
+    from conftest import quick_save
+
+    from quadsmc.figures import plots
+    # figures stood in for (test_results draws a report's figures for real)
+    monkeypatch.setattr(plots, "_save", quick_save)
     page = quadsmc.report(out, tmp_path / "page.html", bins=4)
     text = page.read_text()
     assert "the DataFrame: 16 samples" in text and text.count("data:image/png;base64,") >= 3
@@ -251,3 +300,84 @@ def test_a_grid_study_as_an_xarray_dataset_over_its_axes(out):
             assert float(got) == row["max_abs_e_roll"]
     with pytest.raises(UserError, match="not a full grid"):
         quadsmc.to_xarray(out)
+
+
+def _log_frame(meta_dist):
+    """400 synthetic samples: gain.*.L log-uniform over 0.3 .. 10, the roll
+    amplitude uniform over 0.5 .. 8, success by hand; the sweep definition in
+    the metadata says how gain.*.L was drawn (``meta_dist``), or nothing."""
+    rng = np.random.default_rng(7)
+    n = 400
+    ell = np.exp(rng.uniform(np.log(0.3), np.log(10.0), n))
+    df = pd.DataFrame({f"gain.{c}.L": ell for c in ("roll", "pitch", "yaw", "alt")})
+    df["dist.roll.amplitude"] = rng.uniform(0.5, 8.0, n)
+    df["success"] = ell > 1.0
+    df["rms_e_late_roll"] = 1.0 / ell
+    if meta_dist:
+        vary = [{"name": "gain.*.L", "dist": meta_dist, "low": 0.3, "high": 10.0},
+                {"name": "dist.roll.amplitude", "dist": "uniform", "low": 0.5, "high": 8.0}]
+        df.attrs["quadsmc"] = {"kind": "sweep", "sweep": {"vary": vary},
+                               "varied": [f"gain.{c}.L" for c in ("roll", "pitch", "yaw", "alt")]
+                               + ["dist.roll.amplitude"]}
+    return df
+
+
+@pytest.mark.parametrize("meta_dist", ["loguniform", None])
+def test_a_log_sampled_axis_gets_log_spaced_bins_on_a_log_axis(meta_dist):
+    from quadsmc.figures import plots
+    from quadsmc.results.summary import sampled_log
+    df = _log_frame(meta_dist)
+    assert sampled_log(df, "gain.pitch.L") and not sampled_log(df, "dist.roll.amplitude")
+    fig = plots.success_map_figure(df, "gain.roll.L", "dist.roll.amplitude", 10)
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    mesh = next(c for c in ax.collections if c.__class__.__name__ == "QuadMesh")
+    xe = mesh.get_coordinates()[0, :, 0]
+    ye = mesh.get_coordinates()[:, 0, 1]
+    ell, amp = df["gain.roll.L"].to_numpy(), df["dist.roll.amplitude"].to_numpy()
+    k = plots.map_bins(len(df), 10)                      # 400 samples: 6 per axis
+    np.testing.assert_allclose(xe, np.geomspace(ell.min(), ell.max(), k + 1), rtol=1e-12)
+    np.testing.assert_allclose(ye, np.linspace(amp.min(), amp.max(), k + 1), rtol=1e-12)
+    # the counts written in the cells: numpy's 2-D histogram over the same edges
+    want, _, _ = np.histogram2d(ell, amp, bins=[xe, ye])
+    got = sorted(int(t.get_text()) for t in ax.texts)
+    assert got == sorted(want.astype(int).ravel().tolist()) and sum(got) == len(df)
+    fig = plots.metric_figure(df, "gain.roll.L", "rms_e_late_roll", 5)
+    assert fig.axes[-1].get_xscale() == "log"
+
+
+def test_the_sweep_definition_decides_the_bins_over_the_values():
+    from quadsmc.figures import plots
+    from quadsmc.results.summary import sampled_log
+    df = _log_frame("uniform")        # recorded as uniform: linear bins, whatever the values
+    assert not sampled_log(df, "gain.roll.L")
+    fig = plots.success_map_figure(df, "gain.roll.L", "dist.roll.amplitude", 10)
+    assert fig.axes[0].get_xscale() == "linear"
+    plain = pd.DataFrame({"x": np.linspace(0.5, 8.0, 50), "y": np.geomspace(0.5, 8.0, 50),
+                          "z": np.linspace(-1.0, 8.0, 50)})
+    assert [sampled_log(plain, c) for c in "xyz"] == [False, True, False]
+
+
+def test_every_png_is_saved_at_the_one_print_resolution(tmp_path, monkeypatch):
+    # the saver passes PRINT_DPI to matplotlib for a PNG (nothing rendered here)
+    from quadsmc.figures import plots
+    assert plots.PRINT_DPI >= 150
+    fig = plots.new_figure((6.0, 3.0))
+    asked = []
+    monkeypatch.setattr(fig, "savefig", lambda fh, **kw: (asked.append(kw), fh.write(b"x")))
+    plots.save_figure(fig, tmp_path / "f", ("png", "svg"))
+    assert [(k["format"], k["dpi"]) for k in asked] == [("png", plots.PRINT_DPI),
+                                                        ("svg", plots.PRINT_DPI)]
+
+
+@pytest.mark.slow
+def test_a_saved_png_has_the_print_resolution_in_pixels_and_in_its_header(out, tmp_path):
+    from PIL import Image
+
+    from quadsmc.figures import plots
+    fig = plots.metric_figure(out, "gain.roll.beta", "rms_e_late_roll", 4)
+    w_in, h_in = fig.get_size_inches()
+    (png,) = plots.save_figure(fig, tmp_path / "m")
+    with Image.open(png) as im:
+        assert im.size == (round(w_in * plots.PRINT_DPI), round(h_in * plots.PRINT_DPI))
+        assert im.info["dpi"] == pytest.approx((plots.PRINT_DPI, plots.PRINT_DPI), abs=0.1)

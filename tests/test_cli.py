@@ -16,7 +16,9 @@ def invoke(*args):
     return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
 
 
-def test_simulate_writes_trajectory_figures_and_summary(tmp_path):
+def test_simulate_writes_trajectory_figures_and_summary(tmp_path, figures):
+    """The trajectory, its 16 figures (the overview drawn in both tiers, the
+    others in the slow one: conftest's figures fixture) and the summary."""
     out = tmp_path / "run"
     r = invoke("simulate", "--out", out, "--set", "sim.horizon=2", "--every", "5", "--plot")
     assert r.exit_code == 0, r.output

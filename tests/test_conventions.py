@@ -157,7 +157,11 @@ def test_sweep_json_matches_the_table(tmp_path):
     assert (f"success {_fmt_pct(rate['success_rate'])} {ci} ({rate['success']} of {rate['n']}"
             in lines[1])
     assert lines[2].startswith("success & infeasible: " + str(int(rate["success_infeasible"])))
-    rows = {line.split()[0]: line.split() for line in lines[3:]}
+    # what ended the diverged samples and how many hit a rotor limit: the JSON's counts
+    outcome = [x for x in lines[3:] if x.startswith(("diverged by:", "rotor-speed limit hit:"))]
+    assert f"rotor-speed limit hit: {rate['saturated']} of {rate['n']} samples" in outcome[-1]
+    assert any(x.startswith("diverged by:") for x in outcome) == (rate["diverged_rate"] > 0)
+    rows = {line.split()[0]: line.split() for line in lines[3:] if line not in outcome}
     assert len(doc["quantiles"]) == len(rows) - 1                 # and the header row
     for q in doc["quantiles"]:
         cells = rows[q["metric"]]

@@ -9,6 +9,7 @@ import json
 import math
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -141,16 +142,19 @@ def _refusal(r, root: Path, before: list[str]):
 def _metrics_sound(rows: dict, horizon: float, dt: float):
     """Finite where defined: t_end always, t_diverged for a diverged sample;
     every metric of a sample that did not diverge (settle_time NaN = never
-    settled) and it ends at its horizon. A diverged sample's error and effort
+    settled; diverged_by 0) and it ends at its horizon; a diverged one names
+    the test that fired. A diverged sample's error and effort
     metrics describe a run that blew up and may be inf (docs/data-safety.md)."""
     t_end = float(rows["t_end"])
     assert math.isfinite(t_end) and 0 <= t_end <= horizon + dt
     if rows["diverged"]:
         assert math.isfinite(float(rows["t_diverged"]))
+        assert float(rows["diverged_by"]) in (1.0, 2.0, 3.0, 4.0)     # one test fired
     else:
         assert math.isclose(t_end, horizon, rel_tol=1e-9, abs_tol=dt), (t_end, horizon)
-        for m in L.METRIC_NAMES:
-            if not m.startswith(("settle_time", "t_diverged")):
+        assert float(rows["diverged_by"]) == 0.0
+        for m in L.METRIC_NAMES:      # t_diverged, diverged_channel: NaN when it did not
+            if not m.startswith(("settle_time", "t_diverged", "diverged_channel")):
                 assert math.isfinite(float(rows[m])), (m, rows[m])
 
 
@@ -199,7 +203,9 @@ def check_run(tmp: Path, text: str):
     assert meta["varied"] == defn.varied_names
     for name, value in defn.base.items():      # the metadata's fixed values are what ran
         np.testing.assert_array_equal(numbers(df, name), value)
-    vals = defn.varied_values()
+    with warnings.catch_warnings():             # said by the run already (a Sobol' n not 2^k)
+        warnings.filterwarnings("ignore", message=r"dist = 'sobol'", category=UserWarning)
+        vals = defn.varied_values()
     for name, col in vals.items():             # and so are the varied ones
         np.testing.assert_array_equal(numbers(df, name), col)
     for _, row in df.iterrows():

@@ -225,10 +225,14 @@ def test_metrics_bit_identical_to_main_without_wind():
     gusty = make_table(1, {**GIVEN, "sim.horizon": 5.0, "wind.gust.amplitude": 1.0})
     alone = quadsmc.run_table(np.concatenate(tables)).metrics
     beside = quadsmc.run_table(np.concatenate(tables + [gusty])).metrics[:-1]
+    # the metrics recorded then (later ones, diverged_by and diverged_channel, are new)
+    names = list(data["rows"][0]["metrics"])
+    assert set(names) <= set(L.METRIC_NAMES) and len(names) >= 51
+    k = [L.METRIC_NAMES.index(m) for m in names]
     for i, r in enumerate(data["rows"]):
-        want = np.array([float.fromhex(r["metrics"][m]) for m in L.METRIC_NAMES])
-        for got in (alone[i], beside[i]):
-            bad = [m for m, a, b in zip(L.METRIC_NAMES, got, want)
+        want = np.array([float.fromhex(r["metrics"][m]) for m in names])
+        for got in (alone[i][k], beside[i][k]):
+            bad = [m for m, a, b in zip(names, got, want)
                    if not (a == b or (np.isnan(a) and np.isnan(b)))]
             assert not bad, (sets[i], bad)
 

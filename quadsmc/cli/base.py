@@ -6,7 +6,6 @@ exits with code 2; nothing is left half-written. Click's own usage errors and
 any warning are one line too (docs/data-safety.md). The conventions every
 command keeps (exit codes, -q, --json, --plot, metavars) are in docs/cli.md.
 """
-from __future__ import annotations
 
 import contextlib
 import errno
@@ -59,8 +58,11 @@ _HELD_WARNINGS: list[str] = []
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
-    """Any warning as one line on stderr, once the command ends."""
-    _HELD_WARNINGS.append(f"warning: {_one_line(message)}")
+    """Any warning as one line on stderr, once the command ends (the same
+    line once: a scenario checked twice on its way to the kernel warns once)."""
+    text = f"warning: {_one_line(message)}"
+    if text not in _HELD_WARNINGS:
+        _HELD_WARNINGS.append(text)
 
 
 def _flush_warnings() -> None:

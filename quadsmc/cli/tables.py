@@ -1,5 +1,4 @@
 """The terminal tables and numbers the commands print: success rates with intervals, quantiles, groups, rankings, and their JSON forms."""
-from __future__ import annotations
 
 import math
 
@@ -44,7 +43,61 @@ def _print_summary(rates, quants):
                f"({r.success} of {r.n}: not diverged and every channel settled into its band; "
                f"[95 % Wilson interval])   diverged {_fmt_pct(r.diverged_rate)}")
     typer.echo(_feasibility_line(r))
+    for line in (_diverged_by_line(r), _saturation_line(r)):
+        if line:
+            typer.echo(line)
     _print_quantiles(quants, [])
+
+
+#: how the summary names the divergence tests (core.layout.DIVERGENCE) and the
+#: short form of the group tables
+_DIVERGED_BY = (("diverged_nonfinite", "non-finite state", "non-finite"),
+                ("diverged_phi", "|phi| >= sim.max_angle", "phi"),
+                ("diverged_theta", "|theta| >= sim.max_angle", "theta"),
+                ("diverged_alt", "|z - r_alt| > sim.max_alt_error", "alt"))
+
+
+def _recorded(r, name) -> bool:
+    v = r[name] if isinstance(r, dict) else getattr(r, name, math.nan)
+    return not (isinstance(v, float) and math.isnan(v))
+
+
+def _diverged_by_line(r) -> str:
+    """``diverged by: |phi| >= sim.max_angle 12, non-finite state 1`` (the
+    tests that ended some sample), or nothing when none diverged or the file
+    does not record the test."""
+    if not _recorded(r, "diverged_phi"):
+        return ""
+    parts = [f"{text} {int(getattr(r, col))}" for col, text, _ in _DIVERGED_BY
+             if getattr(r, col) > 0]
+    return f"diverged by: {', '.join(parts)}" if parts else ""
+
+
+def _saturation_line(r) -> str:
+    """How many samples hit a rotor-speed limit (sat_fraction > 0), or
+    nothing when the file does not record it."""
+    if not _recorded(r, "saturated"):
+        return ""
+    line = (f"rotor-speed limit hit: {int(r.saturated)} of {r.n} samples "
+            f"({_fmt_pct(r.saturated_rate)}; a rotor clipped to rotor.omega_min or omega_max "
+            "on at least one step)")
+    if _recorded(r, "out_of_thrust"):
+        line += (f"; out of thrust: {int(r.out_of_thrust)} ({_fmt_pct(r.out_of_thrust_rate)}; "
+                 "a rotor commanded to rotor.omega_max)")
+    return line
+
+
+def _count_cell(r: dict, col: str) -> str:
+    """``3 (12.5%)``, or a dash where the group has no such count (NaN)."""
+    if not _recorded(r, col):
+        return "—"
+    return f"{int(r[col]):d} ({_fmt_pct(r[f'{col}_rate'])})"
+
+
+def _diverged_by_cell(r: dict) -> str:
+    """The divergence tests of a group in a table cell: ``phi 3, alt 1``."""
+    parts = [f"{short} {int(r[col])}" for col, _, short in _DIVERGED_BY if r[col] > 0]
+    return ", ".join(parts) or "—"
 
 
 def _feasibility_line(r) -> str:
@@ -86,6 +139,29 @@ def _print_groups(rates, quants, keys, p50=True):
            *("p50 " + m for m in ms)], rows, left=len(keys))
     if not feas:
         typer.echo("feasibility: not recorded in this file (no 'feasible' column)")
+    _print_outcomes(rates, keys)
+
+
+def _print_outcomes(rates, keys):
+    """Per group, what ended its diverged samples (the tests of SPEC §7) and
+    how many hit a rotor-speed limit, where the file records them."""
+    from quadsmc.console import table
+
+    def recorded(c):
+        return c in rates.columns and not rates[c].isna().all()
+    why, sat = recorded("diverged_phi"), recorded("saturated")
+    top = sat and recorded("out_of_thrust")
+    if not (why or sat):
+        return
+    typer.echo("what ended the diverged samples" * why + " and " * (why and sat)
+               + "samples with a rotor clipped to a rotor-speed limit" * sat + ":")
+    table([*keys, "n", *(["diverged by"] if why else []), *(["saturated"] if sat else []),
+           *(["out of thrust"] if top else [])],
+          [[*(str(r[k]) for k in keys), f"{r['n']:d}",
+            *([_diverged_by_cell(r)] if why else []),
+            *([_count_cell(r, "saturated")] if sat else []),
+            *([_count_cell(r, "out_of_thrust")] if top else [])]
+           for r in rates.to_dict(orient="records")], left=len(keys))
 
 
 def _print_ranking(ranking):

@@ -85,6 +85,7 @@ from .model import (
     dhat_of,
     dhat_rate,
     diverged,
+    divergence_code,
     filter_acceleration,
     finish_channel,
     finish_global,
@@ -183,6 +184,8 @@ def _init_lane(w, l, row, c):
     _init_wind(w, l, c)
     w[L.R_ALIVE * L.LANES + l] = 1.0
     w[L.R_NDIV * L.LANES + l] = -1.0
+    w[L.R_DIVBY * L.LANES + l] = 0.0
+    w[L.R_DIVCH * L.LANES + l] = -1.0
 
 
 @jit
@@ -212,7 +215,8 @@ def _finish_lane(w, l, n_total, m):
     n_late = n_eval - half if n_eval > half else 0
     t_last = finish_global(m, div, n_eval, w[L.R_NSAT * L.LANES + l], dt,
                            w[L.R_MAXW2 * L.LANES + l], w[L.R_MAXTW * L.LANES + l],
-                           w[(L.R_C + L.D_TW_LIMIT) * L.LANES + l])
+                           w[(L.R_C + L.D_TW_LIMIT) * L.LANES + l],
+                           w[L.R_DIVBY * L.LANES + l], w[L.R_DIVCH * L.LANES + l])
     for j in range(N_CH):
         finish_channel(m, j, div, n_eval, n_late, t_last, n_total, dt,
                        w[(L.R_MAXE + j) * L.LANES + l], w[(L.R_SUME2 + j) * L.LANES + l],
@@ -1287,8 +1291,40 @@ def _loop_last(w, n, h6):
     if n_died > 0:
         for l in range(L.LANES):
             if w[L.R_NDIV * L.LANES + l] == n + 1:
+                _record_divergence(w, l, where(small != 0, 0.0, w[L.R_ACC * L.LANES + l]))
                 _kill_lane(w, l)
     return n_alive
+
+
+@jit
+def _record_divergence(w, l, acc):
+    """Which test fired on lane l's y_{n+1} (model.divergence_code) and on
+    which channel: φ's roll, θ's pitch, the altitude's alt; for a non-finite
+    state the first channel (roll, pitch, yaw, alt) whose plant, observer or
+    differentiator state is not finite (−1 when only their sum overflowed
+    or the non-finite entry is x or y). Runs once per lane, as it dies."""
+    code = divergence_code(acc, w[(L.R_T + L.X_PHI) * L.LANES + l],
+                           w[(L.R_T + L.X_THETA) * L.LANES + l], w[(L.R_T + L.X_Z) * L.LANES + l],
+                           w[(L.R_REF + 3) * L.LANES + l],
+                           w[(L.R_C + L.D_MAX_ANGLE) * L.LANES + l],
+                           w[(L.R_C + L.D_MAX_ALT_ERR) * L.LANES + l])
+    ch = -1
+    if code == L.DIV_PHI:
+        ch = 0
+    elif code == L.DIV_THETA:
+        ch = 1
+    elif code == L.DIV_ALT:
+        ch = 3
+    elif code == L.DIV_NONFINITE:
+        for j in range(N_CH - 1, -1, -1):
+            bad = False
+            for k in (2 * j, 2 * j + 1, L.OBS + 2 * j, L.OBS + 2 * j + 1, L.DIF + 2 * j,
+                      L.DIF + 2 * j + 1):
+                bad = bad or not math.isfinite(w[(L.R_T + k) * L.LANES + l])
+            if bad:
+                ch = j
+    w[L.R_DIVBY * L.LANES + l] = float(code)
+    w[L.R_DIVCH * L.LANES + l] = float(ch)
 
 
 @jit

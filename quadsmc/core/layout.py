@@ -212,9 +212,18 @@ M_CH_STRIDE = declare("M_", ("MAX_E", "RMS_E", "RMS_E_LATE", "FINAL_E", "SETTLE"
                               "MAX_U", "TV_U", "RMS_DT_LATE", "RMS_U", "MAX_E_LATE"))
 GLOBAL_METRICS = ("diverged", "t_diverged", "sat_fraction", "t_end",
                   "max_rotor_speed", "max_thrust_weight", "feasible",
-                  "max_pos_e", "rms_pos_e", "max_pos_e_late", "rms_pos_e_late")
+                  "max_pos_e", "rms_pos_e", "max_pos_e_late", "rms_pos_e_late",
+                  "diverged_by", "diverged_channel")
 M_CH = declare("M_", ("DIVERGED", "T_DIV", "SAT", "T_END", "MAX_OMEGA", "MAX_TW", "FEASIBLE",
-                      "MAX_POS", "RMS_POS", "MAX_POS_LATE", "RMS_POS_LATE"))
+                      "MAX_POS", "RMS_POS", "MAX_POS_LATE", "RMS_POS_LATE",
+                      "DIV_BY", "DIV_CH"))
+#: the divergence tests of SPEC §7 (core.model.diverged), by the code the
+#: ``diverged_by`` metric holds (0: the sample did not diverge); the text is
+#: the criterion ``simulate`` names. ``diverged_channel`` holds the index in
+#: CHANNELS of the channel it fired on (NaN: none, or not known)
+DIVERGENCE = ("none", "non-finite state", "|phi| >= sim.max_angle",
+              "|theta| >= sim.max_angle", "|z - r_alt| > sim.max_alt_error")
+declare("DIV_", ("NONE", "NONFINITE", "PHI", "THETA", "ALT"))
 METRIC_NAMES = GLOBAL_METRICS + tuple(
     f"{m}_{ch}" for ch in CHANNELS for m in CH_METRICS
 )
@@ -287,6 +296,7 @@ N_ROWS = declare("R_", (
     "MAXW2", "MAXTW",      # largest squared rotor speed commanded, applied U1/(m g)
     "ALIVE",               # 1 until the lane diverges
     "NDIV",                # step count at divergence, -1 if none
+    "DIVBY", "DIVCH",      # at divergence: the test that fired (DIV_*), its channel (-1: none)
     "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
     ("WIND", 9),           # the air's velocity x, y, z at t_n, t_n + h/2, t_n + h (SPEC §14)
     ("WS", 3),             # ... at the current RK4 stage (a copy, as R_DS)

@@ -21,11 +21,18 @@ from .jit import ijit, jit
 from .layout import (
     DER_LEVANT,
     DER_MODEL,
+    DIV_ALT,
+    DIV_NONE,
+    DIV_NONFINITE,
+    DIV_PHI,
+    DIV_THETA,
     K_LINEAR_SMC,
     K_NTSMC_NO_DO,
     K_PID,
     M_CH,
     M_CH_STRIDE,
+    M_DIV_BY,
+    M_DIV_CH,
     M_DIVERGED,
     M_FEASIBLE,
     M_FINAL_E,
@@ -460,6 +467,28 @@ def diverged(acc, phi, theta, z, z_ref, max_angle, max_alt_err):
             | (abs(z - z_ref) > max_alt_err))
 
 
+@jit
+def divergence_code(acc, phi, theta, z, z_ref, max_angle, max_alt_err):
+    """Which test of :func:`diverged` fired on y_{n+1}, as a ``layout.DIV_*``
+    code: a non-finite state (acc) first, else, of the limits passed, the one
+    passed by the largest ratio |value| / limit (ties: φ, θ, altitude), the
+    test ``simulate`` names (SPEC §7). Evaluated once, at divergence."""
+    if not math.isfinite(acc):
+        return DIV_NONFINITE
+    code = DIV_NONE
+    best = -1.0
+    r = abs(phi) / max_angle
+    if abs(phi) >= max_angle and r > best:
+        code, best = DIV_PHI, r
+    r = abs(theta) / max_angle
+    if abs(theta) >= max_angle and r > best:
+        code, best = DIV_THETA, r
+    r = abs(z - z_ref) / max_alt_err
+    if abs(z - z_ref) > max_alt_err and r > best:
+        code, best = DIV_ALT, r
+    return code
+
+
 @ijit
 def actuator_step(live, w1, w2, w3, w4, tw, max_w2, max_tw):
     """The running maxima of the actuator demand after a step (SPEC §7):
@@ -483,13 +512,16 @@ def finish_position(m, n_eval, n_late, psum, psum_late, pmax, pmax_late):
 
 
 @jit
-def finish_global(m, diverged_, n_eval, n_sat, dt, max_w2, max_tw, tw_limit):
-    """Divergence flag and time, rotor-saturation fraction, the actuator
+def finish_global(m, diverged_, n_eval, n_sat, dt, max_w2, max_tw, tw_limit, div_by, div_ch):
+    """Divergence flag, time, test (``div_by``, a DIV_* code) and channel
+    (``div_ch``, −1: none), rotor-saturation fraction, the actuator
     demand and the last evaluated time into the metric row ``m``, from the
     ``n_eval`` steps evaluated (t_0 .. t_{n_eval−1}; a sample that diverged at
     step n was evaluated n times). Returns that last time."""
     m[M_DIVERGED] = 1.0 if diverged_ else 0.0
     m[M_T_DIV] = n_eval * dt if diverged_ else _NAN
+    m[M_DIV_BY] = div_by if diverged_ else 0.0
+    m[M_DIV_CH] = div_ch if diverged_ and div_ch >= 0.0 else _NAN
     m[M_SAT] = n_sat / n_eval
     m[M_MAX_OMEGA] = math.sqrt(max_w2)
     m[M_MAX_TW] = max_tw

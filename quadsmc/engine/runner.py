@@ -221,16 +221,18 @@ class Trajectory:
 
     @property
     def divergence(self) -> dict | None:
-        """Which divergence test fired (SPEC §7), judged from the trace, or None
-        if the run finished: ``{criterion, channel, t, limit, last_t,
-        last_value, text}``. The kernel records the last finite state before
-        the step that diverged (that step's state is not kept), so the
-        criterion is the one the last two recorded points head past first
-        (a linear extrapolation to ``t_diverged``); ``non-finite`` when no
-        angle or altitude limit is within reach."""
+        """Which divergence test fired (SPEC §7), or None if the run
+        finished: ``{criterion, channel, t, limit, last_t, last_value,
+        text}``. The kernel records the test and its channel as it fires (the
+        ``diverged_by`` and ``diverged_channel`` metrics, the codes of
+        ``core.layout.DIVERGENCE``); the last recorded point is the last
+        finite state before the step that diverged (that step's state is not
+        kept)."""
         if self.t_diverged is None:
             return None
-        return divergence_cause(self.frame, self.scenario, self.t_diverged)
+        return divergence_cause(self.frame, self.scenario, self.t_diverged,
+                                self.metrics.get("diverged_by"),
+                                self.metrics.get("diverged_channel"))
 
     def _repr_html_(self) -> str:
         """The status, the span and the overrides, and per channel the final
@@ -388,14 +390,21 @@ _DIVERGENCE_TESTS = (("|phi| >= sim.max_angle", "phi", "roll", "sim.max_angle"),
                      ("|z - r_alt| > sim.max_alt_error", "z", "alt", "sim.max_alt_error"))
 
 
-def divergence_cause(frame, scenario: Scenario, t_diverged: float) -> dict:
-    """:attr:`Trajectory.divergence`: the test of ``core.model.diverged`` that
-    the last two recorded points reach first when extrapolated to ``t_diverged``."""
+def divergence_cause(frame, scenario: Scenario, t_diverged: float, code=None,
+                     channel_index=None) -> dict:
+    """:attr:`Trajectory.divergence`: the test of ``core.model.diverged``
+    that fired, by the kernel's ``code`` (``core.layout.DIVERGENCE``) when
+    given, else the one the last two recorded points reach first when
+    extrapolated to ``t_diverged``; ``channel_index`` names a non-finite
+    state's channel."""
     import math
     t = frame["t"].to_numpy(float)
+    known = None if code is None or not 1 <= code < len(L.DIVERGENCE) else L.DIVERGENCE[int(code)]
     best = None
     for criterion, col, channel, limit_name in _DIVERGENCE_TESTS:
         limit = float(scenario[limit_name])
+        if known is not None and criterion != known:
+            continue
         if not math.isfinite(limit) or not len(t):
             continue
         v = frame[col].to_numpy(float) - (frame["r_alt"].to_numpy(float) if col == "z" else 0.0)
@@ -405,14 +414,17 @@ def divergence_cause(frame, scenario: Scenario, t_diverged: float) -> dict:
         else:
             ahead = last
         reach = max(last, ahead) / limit
-        if reach >= 1.0 and (best is None or reach > best[0]):
+        if (known is not None or reach >= 1.0) and (best is None or reach > best[0]):
             best = (reach, criterion, col, channel, limit, last)
     last_t = float(t[-1]) if len(t) else math.nan
     if best is None:
-        return {"criterion": "non-finite state", "channel": None, "t": t_diverged, "limit": None,
+        ch = (L.CHANNELS[int(channel_index)] if channel_index is not None
+              and math.isfinite(channel_index) else None)
+        on = f" on the {ch} channel" if ch else ""
+        return {"criterion": "non-finite state", "channel": ch, "t": t_diverged, "limit": None,
                 "last_t": last_t, "last_value": None,
-                "text": "the state became non-finite (inf or NaN) with no angle or altitude "
-                        f"limit near (last recorded point t = {last_t:.4g} s)"}
+                "text": f"the state became non-finite (inf or NaN){on} with no angle or altitude "
+                        f"limit passed (last recorded point t = {last_t:.4g} s)"}
     _, criterion, col, channel, limit, last = best
     name = "|z - r_alt|" if col == "z" else f"|{col}|"
     unit = "m" if col == "z" else "rad"
@@ -428,7 +440,8 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
 
     ``law``: a control law of :mod:`quadsmc.laws` (a name, ``PATH.py:NAME``,
     ``MODULE:NAME`` or a declared law) instead of ``control.kind``'s; the
-    scenario may then set its parameters (``gain.*.<name>``).
+    scenario may then set its parameters (``gain.*.<name>``). A scenario
+    whose ``control.kind`` names such a law runs it the same way.
 
     >>> traj = simulate({"sim.horizon": 1.0}, every=100)
     >>> list(traj.frame.columns[:3])
@@ -442,12 +455,20 @@ def simulate(scenario: Scenario | Mapping[str, float | str] | None = None, *,
     from quadsmc.results.columns import unit_of
 
     drivers = vals = lw = None
+    from quadsmc.scenario.specs import names_law
+    if not isinstance(scenario, Scenario) and names_law((scenario or {}).get("control.kind")):
+        from quadsmc.laws.load import one_law
+        scenario = dict(scenario or {})     # control.kind naming a law is law=
+        law = one_law(law, str(scenario.pop("control.kind")).strip())
     if law is not None:     # a law's parameters may be in the scenario: split them off
         from quadsmc.laws.build import drivers as law_drivers
         from quadsmc.laws.load import resolve
         from quadsmc.laws.values import law_table, split
         lw = resolve(law)
         over = dict(scenario.overrides) if isinstance(scenario, Scenario) else dict(scenario or {})
+        if not lw.builtin and "control.kind" in over:
+            raise ParameterError("control.kind", f"is set and law {lw.name} runs instead; "
+                                                 "give one of them")
         main, own = split(lw, over)
         if lw.builtin:
             main["control.kind"] = lw.name

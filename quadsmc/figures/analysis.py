@@ -61,12 +61,21 @@ def sweep_figures(df, meta, *, x=None, y=None, metric=None, bins: int = 10):
     """The figures of a result frame and its metadata, as
     :class:`~quadsmc.figures.plots.Figures` named as ``quadsweep plot`` names
     its files after the result's stem: ``drivers`` (the ranking),
-    ``<metric>-vs-<param>`` for each varied parameter (or ``x``), the
+    ``<metric>-vs-<param>`` for each group of tied varied parameters (or
+    ``x``'s group; :func:`~quadsmc.results.ranking.tied_groups`: one figure,
+    the group's metrics one panel each, named by
+    :func:`~quadsmc.results.ranking.group_name`), the
     success map ``success-<a>-<b>`` over ``x``/``y`` or the two top-ranked
     parameters, and ``histograms``."""
     from quadsmc.core import layout as L
     from quadsmc.figures import plots
-    from quadsmc.results.ranking import boundary_pair, rank_drivers
+    from quadsmc.results.ranking import (
+        boundary_pair,
+        group_name,
+        metrics_name,
+        rank_drivers,
+        tied_groups,
+    )
     from quadsmc.results.summary import varied_columns
     varied = varied_columns(df, meta)
     xs = _check_axes(df, varied, x, y, metric, bins)
@@ -74,9 +83,15 @@ def sweep_figures(df, meta, *, x=None, y=None, metric=None, bins: int = 10):
     ranking = rank_drivers(df, varied, bins=max(bins, 2)) if varied else None
     if ranking is not None and len(ranking):
         figs["drivers"] = plots.ranking_chart(ranking)
-    for p in xs:
-        for m in default_metrics(p, metric):
-            figs[f"{m}-vs-{p}"] = plots.metric_figure(df, p, m, bins)
+    # one figure per group of tied parameters (one drawn value on every
+    # channel, or identical columns): the group's metrics in one panel each
+    groups = tied_groups(df, list(dict.fromkeys(xs + varied)), meta)
+    for group in groups:
+        if not set(group) & set(xs):
+            continue
+        ms = list(dict.fromkeys(m for p in group for m in default_metrics(p, metric)))
+        figs[f"{metrics_name(ms)}-vs-{group_name(group)}"] = plots.metric_figure(
+            df, group[0], ms, bins, tied=group[1:], meta=meta)
     pair: tuple[str, str] | None
     if x and y:
         pair, note = (x, y), "chosen by hand (--x/--y)"
@@ -86,7 +101,7 @@ def sweep_figures(df, meta, *, x=None, y=None, metric=None, bins: int = 10):
         pair = None
     if pair:
         figs[f"success-{pair[0]}-{pair[1]}"] = plots.success_map_figure(df, pair[0], pair[1], bins,
-                                                                        note=note)
+                                                                        note=note, meta=meta)
     hist = [m for k in ("rms_e_late", "max_abs_e", "settle_time", "tv_u")
             for m in (f"{k}_{c}" for c in L.CHANNELS) if m in df.columns]
     hist += [m for m in ("max_thrust_weight",) if m in df.columns]

@@ -320,12 +320,8 @@ def trajectory_figure_set(frame, refs: dict[str, float], *, t_diverged=None) -> 
 def trajectory_figures(frame, refs: dict[str, float], out_dir: Path, fmt=("png",),
                        t_diverged=None) -> list[Path]:
     """Write :func:`trajectory_figure_set` into ``out_dir`` (one file a figure
-    and format, ``overview`` at a lower resolution, it is large)."""
-    figs = trajectory_figure_set(frame, refs, t_diverged=t_diverged)
-    overview = Figures(overview=figs.pop("overview"))
-    out_dir = Path(out_dir)
-    written = figs.save(f"{out_dir}/", fmt)
-    return written + save_figure(overview["overview"], out_dir / "overview", fmt, dpi=90)
+    and format)."""
+    return trajectory_figure_set(frame, refs, t_diverged=t_diverged).save(f"{Path(out_dir)}/", fmt)
 
 
 # ---------------------------------------------------------------------------
@@ -354,7 +350,26 @@ def _positions(kind, labels, lo, hi):
     if kind == "bins":
         edges = np.array(list(lo) + [hi[-1]])
         return 0.5 * (edges[1:] + edges[:-1]), edges, None
+    if kind == "log bins":             # centred in log10, drawn on a log axis
+        edges = np.array(list(lo) + [hi[-1]])
+        return np.sqrt(edges[1:] * edges[:-1]), edges, None
     return np.arange(k, dtype=float), np.arange(k + 1) - 0.5, list(labels)
+
+
+def _log_axis(ax, which: str, edges) -> None:
+    """Axis ``which`` of ``ax`` on a log scale, labelled in plain numbers
+    (0.5, 1, 2, 5, ...): 1, 2 and 5 of each decade over up to two decades,
+    the powers of ten beyond."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    axis = getattr(ax, f"{which}axis")
+    getattr(ax, f"set_{which}scale")("log")
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    axis.set_major_formatter(plain)
+    if np.log10(edges[-1] / edges[0]) <= 2.0:
+        axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+        axis.set_minor_formatter(plain)
+    else:
+        axis.set_minor_formatter(NullFormatter())
 
 
 def _ticks(ax, which, centers, labels):
@@ -370,65 +385,97 @@ def _split_title(split):
 
 
 def metric_vs_param(df, param: str, metric: str, bins: int, path: Path, fmt=("png",),
-                    split: list[str] | None = None) -> list[Path]:
+                    split: list[str] | None = None, tied: list[str] | None = None,
+                    meta: dict | None = None) -> list[Path]:
     """Write :func:`metric_figure` as ``path.<f>`` for each format."""
-    return _save(metric_figure(df, param, metric, bins, split=split), path, fmt)
+    return _save(metric_figure(df, param, metric, bins, split=split, tied=tied, meta=meta),
+                 path, fmt)
 
 
-def metric_figure(df, param: str, metric: str, bins: int = 10, split: list[str] | None = None):
+def metric_figure(df, param: str, metric: str | list[str], bins: int = 10,
+                  split: list[str] | None = None, tied: list[str] | None = None,
+                  meta: dict | None = None):
     """Above: the median and the 5–95 % band of ``metric`` per group of
-    ``param`` (label, grid value or equal-width bin). Below: the success rate
-    per group with its 95 % Wilson interval. One line per label of every
-    categorical column that varies (``split``; default: all of them)."""
-    from quadsmc.results.summary import binomial_interval, label_of, levels_of, split_columns
-    split = split_columns(df, exclude=[param]) if split is None else split
-    codes, kind, labels, lo, hi = levels_of(df, param, bins, option="--x")
+    ``param`` (label, grid value or equal-width bin), one panel per metric
+    when ``metric`` is a list. Below: the success rate per group with its
+    95 % Wilson interval. One line per label of every categorical column that
+    varies (``split``; default: all of them). ``tied``: the parameters whose
+    columns are ``param``'s (:func:`quadsmc.results.ranking.tied_groups`),
+    named with it on the axis and in the title. A parameter sampled
+    log-uniformly (:func:`quadsmc.results.summary.sampled_log`, from the sweep
+    definition in ``meta``, default ``df.attrs["quadsmc"]``) is binned and
+    drawn on a log axis."""
+    from quadsmc.results.summary import (
+        binomial_interval,
+        label_of,
+        levels_of,
+        sampled_log,
+        split_columns,
+    )
+    metrics = [metric] if isinstance(metric, str) else list(metric)
+    names = list(dict.fromkeys([param, *(tied or [])]))
+    split = split_columns(df, exclude=names) if split is None else split
+    codes, kind, labels, lo, hi = levels_of(df, param, bins, option="--x",
+                                            log=sampled_log(df, param, meta))
     centers, _, ticklabels = _positions(kind, labels, lo, hi)
-    y = df[metric].to_numpy(float)
     ok = df["success"].to_numpy(bool)
     ser = series(df, split)
     cols = colors(len(ser))
     marks = markers(len(ser))
-    fig = new_figure((10.5, 6))
-    ax, axr = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
+    fig = new_figure((10.5, 2.6 + 2.2 * len(metrics)))
+    axes = fig.subplots(len(metrics) + 1, 1, sharex=True, squeeze=False,
+                        height_ratios=[3] * len(metrics) + [2])[:, 0]
+    axr = axes[-1]
     width = 0.6 / max(len(ser), 1) if ticklabels is not None else 0.0
+    for ax, m in zip(axes, metrics):
+        y = df[m].to_numpy(float)
+        for j, ((name, sel), c) in enumerate(zip(ser, cols)):
+            med, q5, q95 = (np.full(len(centers), np.nan) for _ in range(3))
+            for b in range(len(centers)):
+                v = y[sel & (codes == b) & np.isfinite(y)]
+                if v.size:
+                    q5[b], med[b], q95[b] = np.percentile(v, [5, 50, 95])
+            xs = centers + (j - (len(ser) - 1) / 2) * width
+            tag = "" if not split else f"{name}: "
+            if ticklabels is not None:      # categories or grid values: points with bars
+                ax.errorbar(xs, med, yerr=[med - q5, q95 - med], fmt=marks[j], ms=4, color=c,
+                            capsize=2, label=f"{tag}median, bar 5–95 %")
+            else:
+                ax.fill_between(xs, q5, q95, color=c, alpha=0.2, lw=0, label=f"{tag}5–95 % band")
+                ax.plot(xs, med, marker=marks[j], ms=3, color=c, label=f"{tag}median (50 %)")
+        fin = y[np.isfinite(y)]
+        if fin.size and fin.min() > 0 and fin.max() / fin.min() > 100:
+            ax.set_yscale("log")
+        ax.set_ylabel(_wrap(f"{label_of(df, m)}, finite values", 40))
     for j, ((name, sel), c) in enumerate(zip(ser, cols)):
-        med, q5, q95, rate, n, k = (np.full(len(centers), np.nan) for _ in range(6))
-        for b in range(len(centers)):
-            g = sel & (codes == b)
-            v = y[g & np.isfinite(y)]
-            if v.size:
-                q5[b], med[b], q95[b] = np.percentile(v, [5, 50, 95])
-            n[b], k[b] = g.sum(), ok[g].sum()
+        n = np.array([(sel & (codes == b)).sum() for b in range(len(centers))], float)
+        k = np.array([ok[sel & (codes == b)].sum() for b in range(len(centers))], float)
         rate = np.where(n > 0, k / np.maximum(n, 1), np.nan)
         clo, chi = binomial_interval(k.astype(int), n.astype(int))
         xs = centers + (j - (len(ser) - 1) / 2) * width
         tag = "" if not split else f"{name}: "
-        if ticklabels is not None:      # categories or grid values: points with bars
-            ax.errorbar(xs, med, yerr=[med - q5, q95 - med], fmt=marks[j], ms=4, color=c,
-                        capsize=2, label=f"{tag}median, bar 5–95 %")
+        if ticklabels is not None:
             axr.errorbar(xs, rate, yerr=[rate - clo, chi - rate], fmt=marks[j], ms=4, color=c,
                          capsize=2, label=f"{tag}success rate, 95 % Wilson")
         else:
-            ax.fill_between(xs, q5, q95, color=c, alpha=0.2, lw=0, label=f"{tag}5–95 % band")
-            ax.plot(xs, med, marker=marks[j], ms=3, color=c, label=f"{tag}median (50 %)")
             axr.fill_between(xs, clo, chi, color=c, alpha=0.2, lw=0,
                              label=f"{tag}95 % Wilson interval")
             axr.plot(xs, rate, marker=marks[j], ms=3, color=c, label=f"{tag}success rate")
-    fin = y[np.isfinite(y)]
-    if fin.size and fin.min() > 0 and fin.max() / fin.min() > 100:
-        ax.set_yscale("log")
-    ax.set_ylabel(_wrap(f"{label_of(df, metric)}, finite values", 40))
     axr.set_ylabel("success rate [-]")
     axr.set_ylim(-0.02, 1.02)
     _ticks(axr, "x", centers, ticklabels)
-    axr.set_xlabel(_wrap(label_of(df, param), 70))
-    for a in (ax, axr):
+    if kind == "log bins":
+        _log_axis(axr, "x", [lo[0], hi[-1]])   # the axes share x
+    axr.set_xlabel(_wrap(label_of(df, param) if len(names) == 1 else
+                         " = ".join(names) + f" [{label_of(df, param).rsplit(' [', 1)[1]}", 70))
+    for a in axes:
         a.grid(alpha=0.3)
         # beside the axes, never over the data (constrained layout makes room)
         a.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    ax.set_title(_wrap(f"{metric} against {param}" + (f" ({_split_title(split)})" if split
-                                                       else ""), 80), fontsize=9)
+    what = metrics[0] if len(metrics) == 1 else ", ".join(metrics)
+    against = param if len(names) == 1 else f"{param} (tied: {', '.join(names[1:])})"
+    axes[0].set_title(_wrap(f"{what} against {against}" + (f" ({_split_title(split)})" if split
+                                                            else ""), 80), fontsize=9)
     return fig
 
 
@@ -444,23 +491,34 @@ def _rate_grid(codes_x, codes_y, nx, ny, ok):
 
 
 def success_map(df, px: str, py: str, bins: int, path: Path, fmt=("png",),
-                split: list[str] | None = None, note: str = "") -> list[Path]:
+                split: list[str] | None = None, note: str = "",
+                meta: dict | None = None) -> list[Path]:
     """Write :func:`success_map_figure` as ``path.<f>`` for each format."""
-    return _save(success_map_figure(df, px, py, bins, split=split, note=note), path, fmt)
+    return _save(success_map_figure(df, px, py, bins, split=split, note=note, meta=meta),
+                 path, fmt)
 
 
 def success_map_figure(df, px: str, py: str, bins: int = 10, split: list[str] | None = None,
-                       note: str = ""):
+                       note: str = "", meta: dict | None = None):
     """Success rate over two parameters (bins × bins cells, or one cell per
     label or grid value), with the width of each cell's 95 % Wilson interval
     below it; one column of panels per label of every categorical column that
-    varies (``split``)."""
-    from quadsmc.results.summary import binomial_interval, label_of, levels_of, split_columns
+    varies (``split``). An axis sampled log-uniformly
+    (:func:`quadsmc.results.summary.sampled_log`: the sweep definition in
+    ``meta``, default ``df.attrs["quadsmc"]``, or positive values over more
+    than a decade where no definition says) has log-spaced bins on a log axis."""
+    from quadsmc.results.summary import (
+        binomial_interval,
+        label_of,
+        levels_of,
+        sampled_log,
+        split_columns,
+    )
     split = split_columns(df, exclude=[px, py]) if split is None else split
     ser = series(df, split)
     bins = map_bins(min(int(sel.sum()) for _, sel in ser), bins)
-    cx_, kx, lx, lox, hix = levels_of(df, px, bins, option="--x")
-    cy_, ky, ly, loy, hiy = levels_of(df, py, bins, option="--y")
+    cx_, kx, lx, lox, hix = levels_of(df, px, bins, option="--x", log=sampled_log(df, px, meta))
+    cy_, ky, ly, loy, hiy = levels_of(df, py, bins, option="--y", log=sampled_log(df, py, meta))
     cx, ex, tx = _positions(kx, lx, lox, hix)
     cy, ey, ty = _positions(ky, ly, loy, hiy)
     ok = df["success"].to_numpy(float)
@@ -481,6 +539,10 @@ def success_map_figure(df, px: str, py: str, bins: int = 10, split: list[str] | 
         for a in axes[:, j]:
             _ticks(a, "x", cx, tx)
             _ticks(a, "y", cy, ty)
+            if kx == "log bins":
+                _log_axis(a, "x", ex)
+            if ky == "log bins":
+                _log_axis(a, "y", ey)
             a.set_xlabel(_wrap(label_of(df, px), 40))
             a.set_ylabel(_wrap(label_of(df, py), 40))
         axes[0, j].set_title(_wrap(name if split else "success rate", 40), fontsize=9)
@@ -492,6 +554,8 @@ def success_map_figure(df, px: str, py: str, bins: int = 10, split: list[str] | 
         if len(cx) * len(cy) <= MAX_COUNTED_CELLS else ""
     fig.suptitle(_wrap(f"success rate over {px} × {py}" + (f"; {note}" if note else "")
                        + f"; up to {bins} bins per axis, about {MIN_PER_CELL}+ samples a cell"
+                       + "".join(f", log-spaced over {p} (sampled log-uniformly)"
+                                 for p, k in ((px, kx), (py, ky)) if k == "log bins")
                        + counted, width), fontsize=10)
     return fig
 
@@ -614,11 +678,20 @@ def check_figure_target(p: Path) -> None:
                             "it wrote (move it away)")
 
 
-def save_figure(fig, path: Path, fmt=("png",), dpi: int = 110, register=None) -> list[Path]:
+#: the resolution of every PNG quadsmc writes [dots per inch], stored in the
+#: file (pHYs). Journals ask for about 300 dpi at the printed size; quadsmc's
+#: figures are 6 to 17 in wide and are printed smaller, so at 200 dpi a 6 in
+#: figure scaled to a 3.5 in column, or a 10.5 in one to a 7 in page, has
+#: 300 dpi or more. For any size: the vector output (``svg``).
+PRINT_DPI = 200
+
+
+def save_figure(fig, path: Path, fmt=("png",), register=None) -> list[Path]:
     """The one figure saver: ``fig`` as ``<path>.<f>`` for each format ``f``
-    (``png``, ``svg``), each written atomically with quadsmc's mark and write
-    token in its metadata; an existing file there is replaced only if quadsmc
-    wrote it. A figure pyplot manages is closed afterwards."""
+    (``png`` at :data:`PRINT_DPI`, ``svg``), each written atomically with
+    quadsmc's mark and write token in its metadata; an existing file there is
+    replaced only if quadsmc wrote it. A figure pyplot manages is closed
+    afterwards."""
     from quadsmc.files.owned import OwnedWrite
     out = []
     try:
@@ -628,7 +701,7 @@ def save_figure(fig, path: Path, fmt=("png",), dpi: int = 110, register=None) ->
             with OwnedWrite(p, register) as w:
                 md = ({"Software": FIGURE_MARK, _TOKEN_FIELD[f]: w.token} if f == "png" else
                       {"Creator": FIGURE_MARK, _TOKEN_FIELD[f]: w.token})
-                fig.savefig(w.fh, format=f, dpi=dpi, metadata=md)
+                fig.savefig(w.fh, format=f, dpi=PRINT_DPI, metadata=md)
             out.append(p)
     finally:
         release(fig)
@@ -652,8 +725,9 @@ def compare_figure_set(df, amp_col: str, bins: int = 12) -> Figures:
 
 def _controllers(d):
     from quadsmc.results.summary import category_labels
-    labels = np.asarray(category_labels(d, "controller").astype(object))
-    return labels, [c for c in L.CONTROLLERS if (labels == c).any()]
+    cat = category_labels(d, "controller")
+    labels = np.asarray(cat.astype(object))
+    return labels, [c for c in cat.categories if (labels == c).any()]   # built-in, then users'
 
 
 def compare_success_figure(df, amp_col: str, bins: int = 12, *, ax=None):

@@ -227,13 +227,17 @@ def _page(result, out: Path, bins: int, lock) -> str:
                           _img(plots.success_map(df, pair[0], pair[1], bins,
                                                  Path(f"{base}-map"),
                                                  note="the two parameters that explain "
-                                                      "success best")[0], "success map")]
+                                                      "success best", meta=meta)[0],
+                               "success map")]
             top = ranking["parameter"].iloc[0]
             ch = next((c for c in L.CHANNELS if f".{c}." in top), "roll")
             m = f"rms_e_late_{ch}"
             if m in df.columns:
+                same = str(ranking["same_as"].iloc[0] or "")
                 parts.append(_img(plots.metric_vs_param(df, top, m, bins,
-                                                        Path(f"{base}-metric"))[0],
+                                                        Path(f"{base}-metric"),
+                                                        tied=[t for t in same.split(", ") if t],
+                                                        meta=meta)[0],
                                   f"{m} against {top}"))
         else:
             parts.append("<p>The file names no varied parameter with two values or more.</p>")

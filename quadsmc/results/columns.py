@@ -31,6 +31,10 @@ _METRIC_HELP = {
     "rms_dtilde_late": "RMS of d - d-hat over the second half",
     "diverged": "1 if the sample diverged",
     "t_diverged": "time of divergence (NaN if it did not)",
+    "diverged_by": "the divergence test that fired: 0 none, 1 non-finite state, 2 |phi| >= "
+                   "sim.max_angle, 3 |theta| >= sim.max_angle, 4 |z - r_alt| > sim.max_alt_error",
+    "diverged_channel": "the channel it fired on: 0 roll, 1 pitch, 2 yaw, 3 alt (NaN: did not "
+                        "diverge, or a non-finite x, y or sum)",
     "sat_fraction": "fraction of control updates with a rotor clipped",
     "max_rotor_speed": "largest rotor speed commanded (after the rotor limits, before the motor lag)",
     "max_thrust_weight": "largest applied thrust over the weight, max U1/(m g)",
@@ -41,7 +45,9 @@ _METRIC_HELP = {
     "rms_pos_e_late": "RMS 3-D position error over the second half",
     "t_end": "last simulated time",
     "success": "not diverged and every channel settled into its band",
-    "controller": "label of control.kind",
+    "controller": "the law the sample ran: control.kind's label, or a user law's name (quadsmc.laws)",
+    "t_law_nonfinite": "time of the first control update at which a user law's u was not "
+                       "finite, the reason the sample diverged (NaN: never; docs/laws.md)",
     "hover_throttle": "hover rotor speed over rotor.omega_max, of the plant (0: unbounded rotors)",
     "thrust_to_weight": "full thrust 4 k omega_max^2 over the weight m g, of the plant (inf: unbounded)",
 }
@@ -49,6 +55,7 @@ _METRIC_HELP = {
 
 #: units of the metrics that have no channel
 _GLOBAL_METRIC_UNIT = {"max_rotor_speed": "rad/s", "max_thrust_weight": "-", "feasible": "-",
+                       "diverged_by": "-", "diverged_channel": "-",
                        "sat_fraction": "-", "max_pos_e": "m", "rms_pos_e": "m",
                        "max_pos_e_late": "m", "rms_pos_e_late": "m", "r_x": "m", "r_y": "m",
                        "wind_x": "m/s", "wind_y": "m/s", "wind_z": "m/s",
@@ -63,7 +70,7 @@ def unit_of(column: str) -> str:
         return STATE_UNIT[column]
     if column in _GLOBAL_METRIC_UNIT:
         return _GLOBAL_METRIC_UNIT[column]
-    if column in ("t", "t_diverged", "t_end"):
+    if column in ("t", "t_diverged", "t_end", "t_law_nonfinite"):
         return "s"
     if column in ("U1",):
         return "N"

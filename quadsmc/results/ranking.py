@@ -136,3 +136,69 @@ def boundary_pair(ranking) -> tuple[str, str] | None:
     success map), or None when fewer than two numeric parameters vary."""
     top = [r.parameter for r in ranking.itertuples() if not r.categorical]
     return (top[0], top[1]) if len(top) >= 2 else None
+
+
+def declared_ties(meta: dict) -> list[list[str]]:
+    """The parameters a sweep's definition ties together: the names each
+    ``[vary]`` pattern with a ``*`` expands to (``gain.*.beta``: one drawn
+    value on every channel), from the result's metadata (``meta["sweep"]``;
+    none for a file without a sweep definition)."""
+    from quadsmc.errors import QuadsmcError
+    from quadsmc.scenario.specs import expand_name
+    vary = (meta.get("sweep") or {}).get("vary") or []
+    out = []
+    for entry in vary:
+        pattern = entry.get("name") if isinstance(entry, dict) else None
+        if isinstance(pattern, str) and "*" in pattern:
+            try:
+                out.append(expand_name(pattern))
+            except QuadsmcError:       # a pattern of another version's names: no tie known
+                continue
+    return out
+
+
+def tied_groups(df, names: list[str], meta: dict | None = None) -> list[list[str]]:
+    """``names`` in groups of tied parameters: declared together by one sweep
+    pattern (:func:`declared_ties`) or holding identical columns. Groups keep
+    the order of ``names`` (a group where its first member is, the members in
+    order); a parameter tied to nothing is a group of one."""
+    declared = {nm: i for i, group in enumerate(declared_ties(meta or {})) for nm in group}
+    groups: list[list[str]] = []
+    tag: list[int | None] = []
+    for p in dict.fromkeys(names):
+        for g, t in zip(groups, tag):
+            if (t is not None and declared.get(p) == t) or _same_column(df[g[0]], df[p]):
+                g.append(p)
+                break
+        else:
+            groups.append([p])
+            tag.append(declared.get(p))
+    return groups
+
+
+def group_name(names: list[str]) -> str:
+    """A file-name part for a group of tied parameters: the one name, the
+    channels joined where the names differ only in their channel
+    (``gain.roll+pitch+yaw+alt.beta``), else the names joined by ``+``."""
+    from quadsmc.core import layout as L
+    if len(names) == 1:
+        return names[0]
+    parts = [n.split(".") for n in names]
+    if len({len(p) for p in parts}) == 1:
+        differ = [k for k in range(len(parts[0])) if len({p[k] for p in parts}) > 1]
+        if len(differ) == 1 and all(p[differ[0]] in L.CHANNELS for p in parts):
+            k = differ[0]
+            return ".".join(parts[0][:k] + ["+".join(p[k] for p in parts)] + parts[0][k + 1:])
+    return "+".join(names)
+
+
+def metrics_name(metrics: list[str]) -> str:
+    """A file-name part for the metrics of one figure: the metric, the stem
+    shared by one metric per channel (``rms_e_late``), else joined by ``+``."""
+    from quadsmc.core import layout as L
+    if len(metrics) == 1:
+        return metrics[0]
+    stems = {m.rsplit("_", 1)[0] for m in metrics}
+    if len(stems) == 1 and all(m.rsplit("_", 1)[-1] in L.CHANNELS for m in metrics):
+        return stems.pop()
+    return "+".join(metrics)

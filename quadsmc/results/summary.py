@@ -39,7 +39,12 @@ def is_numeric(col) -> bool:
 def metric_columns(df) -> list[str]:
     """The metric columns present in a result frame, in the kernel's order."""
     names = list(L.METRIC_NAMES) + [m for m in FEASIBILITY_METRICS if m not in L.METRIC_NAMES]
-    return [m for m in names if m in df.columns and m not in ("diverged", "feasible")]
+    return [m for m in names if m in df.columns and m not in OUTCOME_FLAGS]
+
+
+#: metric columns that are flags or codes, counted and never summarised by
+#: quantiles: the divergence flag, test and channel (docs/results.md), feasibility
+OUTCOME_FLAGS = ("diverged", "diverged_by", "diverged_channel", "feasible")
 
 
 #: the actuator-demand metrics (the flag ``feasible`` is counted, not summarised)
@@ -92,8 +97,12 @@ def mode_spec(name: str):
 
 
 def is_categorical(df, name: str) -> bool:
-    """A mode parameter (stored as code or label) or a label column."""
-    return mode_spec(name) is not None or not is_numeric(df[name])
+    """A mode parameter (stored as code or label) or a label column.
+
+    Read from the column's dtype, not the column: ``df[name]`` copies
+    ``df.attrs`` (pandas deep-copies it into every column it hands out), and
+    a result frame's attrs hold a unit per column."""
+    return mode_spec(name) is not None or not is_numeric(df.dtypes[name])
 
 
 def category_labels(df, name: str):
@@ -130,11 +139,17 @@ def split_columns(df, exclude=()) -> list[str]:
     dropped when ``control.kind`` is there (the same thing); a column in
     ``exclude`` (or its twin) is left out."""
     skip = set(exclude) | {_TWIN[e] for e in exclude if e in _TWIN}
+    # a user law's samples have no control.kind: then controller, which names every law, splits
+    users = "controller" in df.columns and "control.kind" in df.columns and \
+        bool(df["control.kind"].isna().any())
     out = []
+    dtypes = df.dtypes
     for name in df.columns:
-        if name in skip or (name == "controller" and "control.kind" in df.columns):
+        if name in skip or (name == "controller" and "control.kind" in df.columns and not users) \
+                or (name == "control.kind" and users):
             continue
-        if is_categorical(df, name) and df[name].nunique(dropna=True) > 1:
+        categorical = mode_spec(name) is not None or not is_numeric(dtypes[name])
+        if categorical and df[name].nunique(dropna=True) > 1:
             out.append(name)
     return out
 
@@ -148,15 +163,54 @@ def is_grid(x: np.ndarray, bins: int) -> bool:
         2 * values.size <= x.size or not np.isfinite(values).all())))
 
 
-def levels_of(df, name: str, bins: int, option: str = "--by"):
+#: a numeric column whose sampling no sweep definition records is binned on a
+#: log scale when its finite values are all positive and span more than this
+#: ratio (one decade)
+LOG_SPAN = 10.0
+
+
+def sampled_log(df, name: str, meta: dict | None = None) -> bool:
+    """Whether column ``name`` is binned on a log scale: the sweep definition
+    in ``meta`` (default ``df.attrs["quadsmc"]``) draws it ``loguniform``;
+    a definition that draws it otherwise says no; without either, its finite
+    values are all positive, span more than :data:`LOG_SPAN`, and their
+    median lies nearer (in log10) the geometric than the arithmetic middle of
+    their range: they spread evenly in log, as log-uniform draws do (the
+    median of uniform draws over 0.5 .. 8 is near 4.25, of log-uniform ones
+    near 2)."""
+    from quadsmc.errors import QuadsmcError
+    from quadsmc.scenario.specs import expand_name
+    meta = df.attrs.get("quadsmc") if meta is None else meta
+    for entry in ((meta or {}).get("sweep") or {}).get("vary") or []:
+        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
+            continue
+        try:
+            names = expand_name(entry["name"])
+        except QuadsmcError:            # another version's names: not this column's record
+            continue
+        if name in names:
+            return entry.get("dist") == "loguniform"
+    if name not in df.columns or not is_numeric(df[name]):
+        return False
+    x = df[name].to_numpy(float)
+    x = x[np.isfinite(x)]
+    if not (x.size and x.min() > 0 and x.max() > LOG_SPAN * x.min()):
+        return False
+    lo, hi, med = math.log10(x.min()), math.log10(x.max()), math.log10(float(np.median(x)))
+    return abs(med - 0.5 * (lo + hi)) < abs(med - math.log10(0.5 * (x.min() + x.max())))
+
+
+def levels_of(df, name: str, bins: int, option: str = "--by", log: bool = False):
     """How column ``name`` groups rows: ``(codes, kind, labels, lo, hi)``.
 
     ``codes`` (one int per row, -1 where missing) index ``labels``. ``kind`` is
     ``category`` (a mode or label column, one group per label), ``grid`` (one
     group per exact value, see :func:`is_grid`) or ``bins`` (``bins``
     equal-width bins over the finite values, ``pandas.cut``, left-closed, the
-    last one closed). ``lo``/``hi`` are each group's bounds (the value of a grid
-    level, NaN for a category).
+    last one closed) or, with ``log`` and positive values, ``log bins`` (the
+    same with edges equally spaced in log10, ``numpy.geomspace``).
+    ``lo``/``hi`` are each group's bounds (the value of a grid level, NaN for
+    a category).
     """
     import pandas as pd
     if is_categorical(df, name):
@@ -173,14 +227,17 @@ def levels_of(df, name: str, bins: int, option: str = "--by"):
         vs = [float(v) for v in values]
         return codes, "grid", [f"{v:.4g}" for v in vs], vs, list(vs)
     finite = values[np.isfinite(values)]
-    edges = np.linspace(finite[0], finite[-1], bins + 1)
+    log = bool(log and finite[0] > 0)
+    edges = (np.geomspace if log else np.linspace)(finite[0], finite[-1], bins + 1)
+    edges[0], edges[-1] = finite[0], finite[-1]       # exact ends (geomspace rounds them)
     cut_edges = edges.copy()
     cut_edges[-1] = np.nextafter(edges[-1], np.inf)      # the last bin closed
     codes = pd.cut(x, cut_edges, right=False, labels=False)
     codes = np.where(np.isfinite(x), np.nan_to_num(codes, nan=-1), -1).astype(int)
     labels = [f"[{a:.4g}, {b:.4g}" + ("]" if k == bins - 1 else ")")
               for k, (a, b) in enumerate(zip(edges[:-1], edges[1:]))]
-    return codes, "bins", labels, [float(e) for e in edges[:-1]], [float(e) for e in edges[1:]]
+    return (codes, "log bins" if log else "bins", labels, [float(e) for e in edges[:-1]],
+            [float(e) for e in edges[1:]])
 
 
 def _check_column(df, name: str, option: str) -> None:
@@ -232,15 +289,58 @@ def grouping(df, keys: list[str], bins: int):
     return flat, combos
 
 
-def _rate_row(key, success: np.ndarray, diverged: np.ndarray, feasible) -> dict:
+#: the rates table's count of each divergence test (the codes of
+#: ``core.layout.DIVERGENCE`` 1..4 that the ``diverged_by`` column holds)
+DIVERGED_BY_COLUMNS = ("diverged_nonfinite", "diverged_phi", "diverged_theta", "diverged_alt")
+
+
+def _outcome_counts(diverged_by, sat_fraction, ceiling=None) -> dict:
+    """A group's samples by the divergence test that ended them
+    (:data:`DIVERGED_BY_COLUMNS`), those that hit a rotor-speed limit
+    (``saturated``: sat_fraction > 0, at least one step with a rotor's
+    command clipped to rotor.omega_min or rotor.omega_max) and, of those, the
+    ones that ran out of thrust (``out_of_thrust``: ``ceiling`` is 1, a rotor
+    commanded to rotor.omega_max itself); NaN where the file records none
+    (for ``out_of_thrust``, also where every rotor of the group is unbounded)."""
+    row: dict = {}
+    for k, name in enumerate(DIVERGED_BY_COLUMNS, start=1):
+        row[name] = np.nan if diverged_by is None else int((diverged_by == k).sum())
+    if ceiling is not None and np.isnan(ceiling).all():
+        ceiling = None      # unbounded rotors only: no ceiling to run into
+    for name, hit in (("saturated", None if sat_fraction is None else sat_fraction > 0),
+                      ("out_of_thrust", None if ceiling is None else ceiling == 1.0)):
+        if hit is None:
+            row.update({name: np.nan, f"{name}_rate": np.nan})
+        else:
+            k = int(hit.sum())
+            row.update({name: k, f"{name}_rate": k / hit.size if hit.size else np.nan})
+    return row
+
+
+def reached_ceiling(max_rotor_speed, omega_max) -> np.ndarray:
+    """1.0 for a sample whose largest commanded rotor speed (after the
+    limits) is rotor.omega_max: the ceiling clipped a command, so the plant
+    got less thrust than the law asked for; 0.0 for one that stayed below
+    it; NaN for one with unbounded rotors (no ceiling). The applied speed is
+    the limit itself (√(ω_max²) = ω_max in IEEE arithmetic); 1e-12 of slack
+    all the same."""
+    w = np.asarray(omega_max, float)
+    m = np.asarray(max_rotor_speed, float)
+    return np.where(np.isfinite(w), (m >= w * (1.0 - 1e-12)).astype(float), np.nan)
+
+
+def _rate_row(key, success: np.ndarray, diverged: np.ndarray, feasible,
+              diverged_by=None, sat_fraction=None, ceiling=None) -> dict:
     """One row of the rates table from a group's flags; ``feasible`` is None
-    when the file records no feasibility (then its columns are NaN)."""
+    when the file records no feasibility (then its columns are NaN), and so
+    for ``diverged_by`` and ``sat_fraction`` (:func:`_outcome_counts`)."""
     n = success.size
     succ = int(success.sum())
     lo, hi = binomial_interval(succ, n)
     row = {"group": key, "n": n, "success": succ, "success_rate": succ / n if n else np.nan,
            "success_ci_lo": lo, "success_ci_hi": hi,
-           "diverged_rate": float(diverged.mean()) if n else np.nan}
+           "diverged_rate": float(diverged.mean()) if n else np.nan,
+           **_outcome_counts(diverged_by, sat_fraction, ceiling)}
     if feasible is None:
         row.update(success_infeasible=np.nan, success_infeasible_rate=np.nan,
                    feasible_success_rate=np.nan, feasible_success_ci_lo=np.nan,
@@ -271,6 +371,10 @@ def _tables(flags, keys, bins, metrics, values_of):
     success = flags["success"].to_numpy(bool)
     diverged = flags["diverged"].to_numpy(bool)
     feasible = flags["feasible"].to_numpy(float) if "feasible" in flags.columns else None
+    div_by = flags["diverged_by"].to_numpy(float) if "diverged_by" in flags.columns else None
+    sat = flags["sat_fraction"].to_numpy(float) if "sat_fraction" in flags.columns else None
+    ceiling = (reached_ceiling(flags["max_rotor_speed"], flags["rotor.omega_max"])
+               if {"max_rotor_speed", "rotor.omega_max"} <= set(flags.columns) else None)
     if keys:
         flat, combos = grouping(flags, keys, bins)
         groups = [(g, flat == g, combo) for g, combo in enumerate(combos)]
@@ -279,7 +383,9 @@ def _tables(flags, keys, bins, metrics, values_of):
     rates = []
     for g, sel, combo in groups:
         row = _rate_row(g, success[sel], diverged[sel],
-                        None if feasible is None else feasible[sel])
+                        None if feasible is None else feasible[sel],
+                        None if div_by is None else div_by[sel], None if sat is None else sat[sel],
+                        None if ceiling is None else ceiling[sel])
         rates.append({"group": g, **combo, **row})
     quants = []
     for m in metrics:
@@ -303,7 +409,9 @@ def _by_list(by) -> list[str]:
 def rate_columns() -> tuple[str, ...]:
     """The columns of a rates table that are not group keys."""
     return ("group", "n", "success", "success_rate", "success_ci_lo", "success_ci_hi",
-            "diverged_rate", "success_infeasible", "success_infeasible_rate",
+            "diverged_rate", *DIVERGED_BY_COLUMNS, "saturated", "saturated_rate",
+            "out_of_thrust", "out_of_thrust_rate",
+            "success_infeasible", "success_infeasible_rate",
             "feasible_success_rate", "feasible_success_ci_lo", "feasible_success_ci_hi")
 
 
@@ -320,7 +428,11 @@ def summarize(df, by=None, bins: int = 10, metrics: list[str] | None = None, spl
     Returns ``(rates, quantiles)``: ``rates`` has one row per group with its
     key columns (``K``: label, ``K.lo``/``K.hi``: bounds), ``n, success,
     success_rate``, the 95 % Wilson interval ``success_ci_lo/hi``,
-    ``diverged_rate``, and the feasibility columns (``success_infeasible``:
+    ``diverged_rate``, the samples each divergence test ended
+    (:data:`DIVERGED_BY_COLUMNS`), those that hit a rotor-speed limit
+    (``saturated``, ``saturated_rate``), those of them that ran out of thrust
+    (``out_of_thrust``, ``out_of_thrust_rate``: a rotor commanded to
+    rotor.omega_max, :func:`reached_ceiling`), and the feasibility columns (``success_infeasible``:
     successes whose ``feasible`` is 0, its rate among all ``n``, and
     ``feasible_success_rate`` with its interval; NaN when the file records no
     feasibility). ``quantiles`` has one row per group and metric with
@@ -362,7 +474,8 @@ def summarize_file(path: Path, metrics: list[str]):
     cats = [n for n in list(SPECS) + ["controller"] if n in names and
             (mode_spec(n) is not None or n == "controller")]
     flags = pd.DataFrame({n: column(n) for n in ["success", "diverged"] + cats
-                          + (["feasible"] if "feasible" in names else [])})
+                          + [f for f in ("feasible", "diverged_by", "sat_fraction",
+                                         "max_rotor_speed", "rotor.omega_max") if f in names]})
     keys = split_columns(flags)
     return _tables(flags, keys, 10, [m for m in metrics if m in names],
                    lambda m: column(m).astype(float))
@@ -378,6 +491,18 @@ def label_of(df, column: str) -> str:
     with :func:`read_results`, else :func:`unit_of`)."""
     unit = (df.attrs.get("units") or {}).get(column) or unit_of(column)
     return f"{column} [{unit}]"
+
+
+def _is_number_column(col) -> bool:
+    import pandas as pd
+    return pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col)
+
+
+def _number(text: str) -> float | None:
+    try:
+        return float(text.strip())
+    except ValueError:
+        return None
 
 
 def where(df, assignments: list[str]):
@@ -397,6 +522,8 @@ def where(df, assignments: list[str]):
             df = df[np.asarray(category_labels(df, name).astype(object)) == label]
         elif name in SPECS and is_numeric(df[name]):
             df = df[df[name].to_numpy(float) == parse_value(name, value.strip())]
+        elif _is_number_column(df[name]) and _number(value) is not None:   # diverged_by=4
+            df = df[df[name].to_numpy(float) == _number(value)]
         else:
             df = df[df[name].astype(str) == value.strip()]
         if df.empty:

@@ -163,8 +163,11 @@ def _breaks_kind(spec, v: np.ndarray) -> np.ndarray:
     return ~ok()
 
 
-def validate_table(table: np.ndarray) -> None:
-    """Check every rule on a resolved table; raise the first break found."""
+def validate_table(table: np.ndarray, peak_warning: bool = True) -> None:
+    """Check every rule on a resolved table; raise the first break found.
+    Then warn of a wind whose peak the vehicle cannot hold against
+    (:func:`wind_peak_warning`) unless ``peak_warning`` is off (a sweep
+    checks its chunks and warns once for the whole study)."""
     if table.ndim != 2 or table.shape[1] != N_PARAMS:
         raise ValueError(f"parameter table must have shape (N, {N_PARAMS}); got {table.shape}")
     from quadsmc.limits import MAX_MAGNITUDE
@@ -226,6 +229,11 @@ def validate_table(table: np.ndarray) -> None:
         if bad.any():
             _fail(n, f"gain.{ch}.k2", bad, k2,
                   "such that w_obs² + w_obs·k2 > 0 (A - K C Hurwitz)")
+    if peak_warning:        # every rule holds: what remains is a warning
+        text = wind_peak_warning(wind_peak(table), n)
+        if text:
+            import warnings
+            warnings.warn(text, stacklevel=2)
 
 
 def reference_bound(table: np.ndarray, ch_i: int) -> np.ndarray:
@@ -372,6 +380,66 @@ def _check_wind(table: np.ndarray, n: int, max_angle: np.ndarray) -> None:
         i = int(np.flatnonzero(bad)[0])
         refuse("wind.speed", bad, f"the vehicle cannot hold against this wind: holding still "
                                   f"takes a tilt of {tilt[i]:.4g} rad, at or past sim.max_angle")
+
+
+#: the turbulence a wind's peak allows for: this many standard deviations
+#: (Gaussian: exceeded by a component about 0.3 % of the time)
+PEAK_SIGMAS = 3.0
+
+
+def wind_peak(table: np.ndarray):
+    """The samples whose wind at its peak the vehicle cannot hold against:
+    ``(bad, thrust, full, tilt, horizontal, vertical)``, one entry per row.
+
+    The peak, a bound on the air's velocity over the run: the mean wind plus
+    the gust's horizontal vector at full amplitude, plus PEAK_SIGMAS times the
+    larger horizontal turbulence intensity, horizontally; the vertical mean,
+    the gust's vertical part if downward, and PEAK_SIGMAS σ_w downward,
+    vertically (a downdraft is what takes thrust). Holding still against it
+    takes ``thrust`` [N] and ``tilt`` [rad] (vehicles.holding_thrust, with the
+    larger horizontal drag coefficient); ``bad`` where a turbulence or gust is
+    on and that thrust is at or past full thrust 4 k Ω_max² (``full``), or
+    that tilt at or past sim.max_angle."""
+    def col(name):
+        return table[:, column(name)]
+
+    def sigma(name):
+        return np.nan_to_num(np.maximum(col(name), 0.0))
+    turb = (col("wind.sigma_u") > 0) | (col("wind.sigma_v") > 0) | (col("wind.sigma_w") > 0)
+    gust = (col("wind.gust.amplitude") != 0) | (col("wind.gust.vertical") != 0)
+    speed, amp = col("wind.speed"), col("wind.gust.amplitude")
+    hx = speed * np.cos(col("wind.direction")) + amp * np.cos(col("wind.gust.direction"))
+    hy = speed * np.sin(col("wind.direction")) + amp * np.sin(col("wind.gust.direction"))
+    horizontal = np.hypot(hx, hy) + PEAK_SIGMAS * np.maximum(sigma("wind.sigma_u"),
+                                                             sigma("wind.sigma_v"))
+    vertical = (col("wind.vertical") + np.minimum(col("wind.gust.vertical"), 0.0)
+                - PEAK_SIGMAS * sigma("wind.sigma_w"))
+    m, g, k = _plant(table)
+    drag = np.maximum(col("vehicle.drag_x"), col("vehicle.drag_y"))
+    thrust, tilt = vehicles.holding_thrust(m, g, drag, drag, col("vehicle.drag_z"),
+                                           horizontal, 0.0, vertical)
+    wmax = col("rotor.omega_max")
+    full = 4.0 * k * wmax * wmax
+    bad = (turb | gust) & (~(thrust < full) | ~(tilt < col("sim.max_angle")))
+    return bad, thrust, full, tilt, horizontal, vertical
+
+
+def wind_peak_warning(peak, n_total: int, start: int = 0) -> str | None:
+    """The one-line warning for :func:`wind_peak`'s result ``peak`` over
+    samples ``start ..`` of a study of ``n_total`` (None: nothing to say)."""
+    bad, thrust, full, tilt, horizontal, vertical = peak
+    if not bad.any():
+        return None
+    i = int(np.flatnonzero(bad)[0])
+    what = (f"takes {thrust[i]:.4g} N of thrust, beyond full thrust {full[i]:.4g} N"
+            if not thrust[i] < full[i] else
+            f"takes a tilt of {tilt[i]:.4g} rad, at or past sim.max_angle")
+    where = (f", in {int(bad.sum())} of {n_total} samples (first: sample {start + i})"
+             if n_total > 1 else "")
+    return (f"wind: at its peak (mean + gust + {PEAK_SIGMAS:g} sigma turbulence: "
+            f"{horizontal[i]:.4g} m/s horizontal, {vertical[i]:.4g} m/s vertical) holding still "
+            f"{what}{where}; the vehicle may drift, sink or diverge while it lasts (a warning, not "
+            "a refusal: the peak lasts moments and the mean wind alone can be held)")
 
 
 def check_driver(table: np.ndarray, driver: str) -> None:
