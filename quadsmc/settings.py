@@ -16,8 +16,8 @@ variable                   default  meaning
                                     specialisation (:func:`option_loops`)
 ``QUADSMC_LAW_CACHE``      see      where a user law's drivers are generated and
                            below    cached (:func:`law_cache_dir`)
-``QUADSMC_COMPILE_HELPER`` (none)   no longer read (the two-process compile was
-                                    removed); its values are still accepted
+``QUADSMC_COMPILE_HELPER`` ``1``    ``0`` compiles on a cold cache in one process,
+                                    without the reverse helper (:func:`compile_helper`)
 =========================  =======  ==============================================
 
 A bad value is one line naming the variable, its rule and the value: a
@@ -55,7 +55,6 @@ def _whole_in(low: int, high: int):
 RULES = {
     "QUADSMC_NO_JIT": ("0 or 1 (1 runs the kernels as plain Python)", lambda v: v in _BOOL01),
     "QUADSMC_WIDE_VECTORS": ("0 or 1 (0 keeps numba's 256-bit vectors)", lambda v: v in _BOOL01),
-    # no longer read (the two-process compile is gone); accepted so that scripts still run
     "QUADSMC_COMPILE_HELPER": ("one of 0, 1, on, off, yes, no, true, false",
                                lambda v: v.strip().lower() in _ONOFF),
     "QUADSMC_OPTION_LOOPS": ("'used' or 'all'",
@@ -150,6 +149,13 @@ def import_numba():
 def no_jit() -> bool:
     """``QUADSMC_NO_JIT=1``: the kernels run as plain Python."""
     return os.environ.get("QUADSMC_NO_JIT", "") not in ("", "0")
+
+
+def compile_helper() -> bool:
+    """``QUADSMC_COMPILE_HELPER``: whether a cold compile starts the reverse
+    helper process (quadsmc/engine/reverse.py); on unless 0, off, no or false."""
+    return os.environ.get("QUADSMC_COMPILE_HELPER", "1").strip().lower() not in (
+        "0", "off", "no", "false")
 
 
 def law_cache_dir():

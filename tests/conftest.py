@@ -40,6 +40,82 @@ def pytest_addoption(parser):
                           "slow (only those marked slow) or all")
 
 
+# --------------------------------------------------------------------------
+# The session's compile, beside the first tests.
+#
+# On a cold cache the session's one specialisation takes 45-100 s to compile.
+# The run's first process (the xdist controller, or the only process without
+# xdist) starts that compile in a process of its own, ``quadsweep warmup``'s
+# (which on a cold cache brings its reverse helper, quadsmc/engine/reverse.py),
+# and every process that runs tests holds its first numba dispatch until that
+# process has ended, then loads the kernels from the cache: no two processes
+# compile the same kernel. On a warm cache it loads and exits in a second.
+# --------------------------------------------------------------------------
+_WARMUP_ENV = "QUADSMC_TEST_WARMUP_PID"
+WARMUP = "import quadsmc.engine\nfrom quadsmc.engine.warmup import warm\nwarm()\n"
+
+
+def _start_warmup(config):
+    import subprocess
+    import sys
+    import tempfile
+    if os.environ.get(_WARMUP_ENV) or os.environ.get("QUADSMC_NO_JIT", "") not in ("", "0"):
+        return          # a worker (the controller started it) or no compile at all
+    err = tempfile.TemporaryFile()  # noqa: SIM115 - read and closed in pytest_unconfigure
+    proc = subprocess.Popen([sys.executable, "-c", WARMUP], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=err)
+    proc.err = err
+    config._quadsmc_warmup = [proc]
+    os.environ[_WARMUP_ENV] = str(proc.pid)     # inherited by the workers
+
+
+def _pid_running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:     # a zombie has ended
+            return fh.read().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _hold_first_dispatch_until_warm():
+    """Patch numba's compile-or-load entry so that this process's first call
+    of any kernel waits for the warm-up process to end (then unpatch)."""
+    import time
+
+    from numba.core import dispatcher
+    pid = int(os.environ.get(_WARMUP_ENV) or 0)
+    if not pid:
+        return
+    real = dispatcher.Dispatcher._compile_for_args
+
+    def first(self, *args, **kws):
+        dispatcher.Dispatcher._compile_for_args = real
+        deadline = time.monotonic() + 1800
+        while _pid_running(pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        return real(self, *args, **kws)
+    dispatcher.Dispatcher._compile_for_args = first
+
+
+def pytest_configure(config):
+    if not hasattr(config, "workerinput"):      # the controller, or a run without xdist
+        _start_warmup(config)
+    _hold_first_dispatch_until_warm()
+
+
+def pytest_unconfigure(config):
+    for proc in getattr(config, "_quadsmc_warmup", ()):
+        if proc.poll() is None:     # a run that ended before the warm-up (one quick file)
+            proc.terminate()
+            proc.wait()
+        elif proc.returncode != 0:  # said, though the tests that compiled again have run
+            proc.err.seek(0)
+            err = proc.err.read().decode(errors="replace").strip().splitlines()
+            print(f"\nthe session's warm-up process failed ({proc.returncode}): "
+                  f"{err[-1] if err else ''}")
+        proc.err.close()
+
+
 def pytest_collection_modifyitems(config, items):
     tier = config.getoption("--tier")
     if tier == "all":

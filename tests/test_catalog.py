@@ -129,14 +129,16 @@ def test_run_refuses_unknown_ambiguous_and_wrong_kind_names(tmp_path, monkeypatc
 
 
 @pytest.mark.parametrize("name", catalog.sweep_names())
-def test_every_shipped_sweep_runs_by_name(name, tmp_path):
+def test_every_shipped_sweep_runs_by_name_and_plots(name, tmp_path, figures):
+    """Each shipped sweep, by name: one draw per grid point, its figures."""
     out = tmp_path / f"{name}.parquet"
     # a gust must end within the run: the short run shortens it too (inert without one)
-    r = invoke("run", name, "--n", 1, "--set", "sim.horizon=0.2", "--set", "wind.gust.start=0.05",
-               "--set", "wind.gust.duration=0.1", "--out", out)
+    r = invoke("run", name, "--n", 1, "--set", "sim.horizon=0.05", "--set", "wind.gust.start=0.01",
+               "--set", "wind.gust.duration=0.02", "--out", out, "--plot", "-q")
     assert r.exit_code == 0, r.output
     n_grid = SweepDef.load(name, n=1).n_grid
     assert len(pd.read_parquet(out)) == n_grid
+    assert len(figures.made(tmp_path, f"{name}-*.png")) >= 2
 
 
 def test_pyproject_lists_every_package_and_maps_sweeps():

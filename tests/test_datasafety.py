@@ -380,17 +380,6 @@ def test_string_columns_in_summarize_and_plot(result, figures):
                      "--metric controller")
 
 
-@pytest.mark.parametrize("sweep_file", sorted(p.name for p in SWEEPS.glob("*.toml")
-                                               if p.name != "tune.toml"))   # a tuning file
-def test_every_shipped_sweep_runs_with_plot(tmp_path, sweep_file, figures):
-    out = tmp_path / "s.parquet"
-    # a gust must end within the run: the tiny run shortens it too (inert without one)
-    r = invoke("run", SWEEPS / sweep_file, "--n", 1, *TINY, "--set", "wind.gust.start=0.01",
-               "--set", "wind.gust.duration=0.02", "--out", out, "--plot", "-q")
-    assert r.exit_code == 0, (sweep_file, r.output)
-    assert len(figures.made(tmp_path, "s-*.png")) >= 2
-
-
 def test_click_usage_errors_are_one_line():
     for args in (["amplitude", "--n", "abc"], ["amplitude", "--bogus"], ["amplitud"],
                  ["summarize"], ["plot", "x.parquet", "--bins", "0"]):
@@ -492,7 +481,8 @@ def test_file_size_limit_mid_sweep_keeps_finished_parts_for_resume(tmp_path):
     args = ["amplitude", "--n", 80, "--chunk-size", 10, "--threads", 1, *TINY, "--out", out, "-q"]
 
     def limit():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
+        # a part of 10 samples is about 151 kB, the merged 80 about 628 kB
+        resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
     proc = _spawn(args, tmp_path, preexec_fn=limit)
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 2, err

@@ -149,9 +149,12 @@ def workdirs(tmp_path_factory):
     return {name: tmp_path_factory.mktemp(name.removesuffix(".md")) for name in FAST}
 
 
+# a doc's commands run in order in one directory: on one xdist worker
+# (--dist loadgroup), in collection order
 @pytest.mark.slow
-@pytest.mark.parametrize("doc, k, cmd, shown", _cases(FAST),
-                         ids=[f"{d}:{k}" for d, k, _, _ in _cases(FAST)])
+@pytest.mark.parametrize("doc, k, cmd, shown",
+                         [pytest.param(*c, marks=pytest.mark.xdist_group(f"docs-{c[0]}"),
+                                       id=f"{c[0]}:{c[1]}") for c in _cases(FAST)])
 def test_shown_output_is_what_the_command_prints(doc, k, cmd, shown, workdirs):
     problem = check(doc, cmd, shown, workdirs[doc])
     assert problem is None, problem

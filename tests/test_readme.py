@@ -123,6 +123,9 @@ def test_shown_output_is_what_the_command_prints_in_process(cmd, shown, tmp_path
 
 
 @pytest.mark.slow
+# the README's commands run in order in one directory (a later one reads what an
+# earlier one wrote): one xdist worker takes them all (--dist loadgroup)
+@pytest.mark.xdist_group("readme-transcript")
 @pytest.mark.parametrize("cmd, shown", _shown_commands(), ids=[c for c, _ in _shown_commands()])
 def test_shown_output_is_what_the_command_prints(cmd, shown, workdir):
     argv = shlex.split(cmd)

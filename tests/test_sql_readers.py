@@ -1,10 +1,9 @@
 """Result files in SQL tools, as docs/api.md shows them: one DuckDB query and
 one polars SQL query on dotted (quoted) column names, each checked against
-pandas on the same file; units through quadsmc.units and the Arrow metadata."""
-import duckdb
+pandas on the same file; units through quadsmc.units and the Arrow metadata.
+The slow tier (a docs transcript; duckdb and polars come with the dev extra)."""
 import numpy as np
 import pandas as pd
-import polars as pl
 import pyarrow.parquet as pq
 import pytest
 
@@ -13,6 +12,8 @@ import quadsmc.results.files as result_files
 from quadsmc import UserError
 from quadsmc.study.definition import SweepDef
 from quadsmc.study.sweep import run_sweep
+
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -30,6 +31,7 @@ def reference(path):
 
 
 def test_duckdb_query_with_quoted_dotted_names(result):
+    import duckdb
     got = duckdb.sql(f"""
         SELECT "control.switching" AS switching, count(*) AS n,
                avg("dist.roll.amplitude") AS amp, avg(rms_e_late_roll) AS rms
@@ -43,6 +45,7 @@ def test_duckdb_query_with_quoted_dotted_names(result):
 
 
 def test_polars_sql_query_with_quoted_dotted_names(result):
+    import polars as pl
     ctx = pl.SQLContext(results=pl.scan_parquet(result))
     got = ctx.execute("""
         SELECT CAST("control.switching" AS VARCHAR) AS switching, count(*) AS n,

@@ -544,8 +544,10 @@ def test_a_killed_run_leaves_no_trial_running_after_the_rerun(tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.Popen(_tune_cmd(f, "--out", out, "--no-validate", "-q"), cwd=tmp_path,
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline, done = time.time() + 120, 0
-    while time.time() < deadline and done < 2:
+    # the run may first compile its kernels, beside the rest of the slow tier on
+    # the other core: minutes on a clean clone, so wait long, and say so if not
+    deadline, done = time.time() + 600, 0
+    while time.time() < deadline and done < 2 and proc.poll() is None:
         time.sleep(0.3)
         try:
             done = sum(t.state.name == "COMPLETE" for t in study_trials(url, "lproblem"))
@@ -553,6 +555,7 @@ def test_a_killed_run_leaves_no_trial_running_after_the_rerun(tmp_path):
             done = 0
     proc.kill()                      # SIGKILL: no handler runs
     proc.wait(timeout=30)
+    assert done >= 2, f"the tuning finished {done} trials before it was killed"
     kept = sum(t.state.name == "COMPLETE" for t in study_trials(url, "lproblem"))
     r = subprocess.run(_tune_cmd(f, "--out", out, "--no-validate", "-q", "--trials", kept + 1),
                        cwd=tmp_path, env=env, capture_output=True, timeout=120)

@@ -1,6 +1,7 @@
 """The kernels' one-time compile: the stale-cache guard under NUMBA_CACHE_DIR,
 ``quadsweep warmup`` and the compile notice, and a sweep's clock that starts
 after the compile (quadsmc/engine/cache.py, quadsmc/engine/warmup.py)."""
+import inspect
 import json
 import os
 import subprocess
@@ -149,3 +150,88 @@ def test_warmup_refuses_an_unknown_sweep_before_compiling():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "no_such_sweep" in r.stderr and "compiling" not in r.stderr
+
+
+# --------------------------------------------------------------------------
+# the reverse helper of a cold compile (quadsmc/engine/reverse.py)
+# --------------------------------------------------------------------------
+#: the lane loops the step loop calls only when an option loop is compiled in
+#: (read off core/blocked.py's _run_steps: each sits under `if X_on is not None`)
+OPTION_ONLY = {"_loop_ref", "_loop_steps", "_loop_harmonic2", "_loop_matched",
+               "_loop_disturbance_noise", "_loop_wind", "_loop_noise", "_loop_measured_trig",
+               "_loop_position", "_loop_lag", "_wind_stage"}
+
+
+def _called(src: str) -> list[str]:
+    import ast
+    body = ast.parse(src).body[0].body
+    return [s.value.func.id for s in body if isinstance(s, ast.Expr)
+            and isinstance(s.value, ast.Call)]
+
+
+def test_the_reverse_pass_calls_every_lane_loop_of_the_step_loop_last_first():
+    from numba.core.registry import CPUDispatcher
+
+    from quadsmc.core import blocked
+    from quadsmc.core import layout as L
+    from quadsmc.engine.reverse import reverse_source
+    steps = blocked._run_steps.py_func
+    kernels = {n for n in steps.__code__.co_names
+               if isinstance(getattr(blocked, n, None), CPUDispatcher)}
+    switches = list(inspect.signature(steps).parameters)[-L.N_PATHS:]
+    every = _called(reverse_source(steps, set(switches)))
+    assert set(every) == kernels                     # the bytecode's kernels, none left out
+    assert every[0] == "_loop_last" and every[-1] == "_loop_ref"     # last first
+    paper = _called(reverse_source(steps, set()))
+    assert set(paper) == kernels - OPTION_ONLY       # the paper mask compiles no option loop
+    assert paper == [n for n in every if n not in OPTION_ONLY]
+    compile(reverse_source(steps, set(switches)), "<reverse>", "exec")    # valid Python
+
+
+def test_compile_helper_setting():
+    from quadsmc.settings import compile_helper, problem
+    for v, on in (("", True), ("1", True), ("on", True), ("0", False), ("off", False),
+                  ("No", False), ("false", False)):
+        os.environ["QUADSMC_COMPILE_HELPER"] = v
+        try:
+            assert compile_helper() is on, v
+        finally:
+            del os.environ["QUADSMC_COMPILE_HELPER"]
+    assert "QUADSMC_COMPILE_HELPER" in problem({"QUADSMC_COMPILE_HELPER": "maybe"})
+
+
+@pytest.mark.slow
+def test_the_reverse_helper_ends_with_its_parent(tmp_path):
+    """A cold compile starts the helper; a parent killed (SIGKILL, no chance
+    to stop it) takes it along within a second or two; with
+    QUADSMC_COMPILE_HELPER=0 no helper starts."""
+    import signal
+
+    import psutil
+    code = "import quadsmc.engine\nfrom quadsmc.engine.warmup import warm\nwarm()\n"
+
+    def helpers(parent):
+        return [c for c in parent.children(recursive=True)
+                if "quadsmc.engine.reverse" in " ".join(c.cmdline())]
+    for setting, wanted in (("1", True), ("0", False)):
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"cache-{setting}"),
+                   QUADSMC_COMPILE_HELPER=setting)
+        env.pop("QUADSMC_OPTION_LOOPS", None)
+        proc = subprocess.Popen([sys.executable, "-c", code], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        parent = psutil.Process(proc.pid)
+        # a helper starts within a few seconds (imports, then the mask); look for 8 s
+        found, deadline = [], time.monotonic() + (60 if wanted else 8)
+        while not found and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+            found = helpers(parent)
+        if not wanted:
+            assert found == [] and proc.poll() is None      # still compiling, alone
+            proc.kill()
+            proc.wait()
+            continue
+        assert found, "no reverse helper beside a cold compile"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        gone, alive = psutil.wait_procs(found, timeout=10)
+        assert not alive, "the helper outlived its parent"

@@ -1,5 +1,4 @@
 """The commands that read results: ``summarize``, ``plot`` and ``report``."""
-from __future__ import annotations
 
 import json
 import shutil

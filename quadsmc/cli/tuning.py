@@ -1,5 +1,4 @@
 """``quadsweep tune``: robust gain tuning (the library side is :mod:`quadsmc.tuning`)."""
-from __future__ import annotations
 
 from pathlib import Path
 from typing import Annotated

@@ -15,6 +15,11 @@ loops its samples use, so the paper scenario compiles none of them. ``warm``
 takes the mask to compile (default: the paper scenario's), or a function that
 finds it, run once the notice is up (finding it compiles the set-up kernels).
 
+On a cold cache with two cores or more, a second process compiles the step
+loop's option loops from the other end meanwhile (:mod:`quadsmc.engine.reverse`,
+``QUADSMC_COMPILE_HELPER=0`` turns it off): 22.5-24.0 s instead of 28.6 s
+for the paper scenario's first study here.
+
 Whether a compile is needed is read from numba's cache index of each kernel
 the Python drivers call: an entry for this CPU, this bytecode and (for the
 step drivers) this mask means a load. The guess is only used to decide what
@@ -64,6 +69,8 @@ class Warmup:
     cache_dir: str
     #: the option loops compiled in (names of ``core.layout.BLOCK_PATHS``)
     paths: tuple[str, ...] = ()
+    #: the same as the option-path mask (one bool per loop)
+    mask: tuple[bool, ...] = ()
 
     def as_dict(self) -> dict:
         return {"compiled": self.compiled, "seconds": round(self.seconds, 3),
@@ -149,6 +156,38 @@ def _tiny_table() -> np.ndarray:
     return np.ascontiguousarray(np.tile(row, (2, 1)))
 
 
+@contextlib.contextmanager
+def _reverse_helper(mask):
+    """While the body compiles the drivers for ``mask`` (None: nothing to
+    compile), a second process compiles the step loop's option loops from the
+    other end (:mod:`quadsmc.engine.reverse`), on a machine with two cores or
+    more and unless ``QUADSMC_COMPILE_HELPER=0``; stopped when the body ends.
+    It writes only numba's cache entries, as this process does."""
+    import os
+    import subprocess
+    import sys
+
+    from quadsmc.settings import compile_helper
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if mask is None or not compile_helper() or (cores or 1) < 2:
+        yield
+        return
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "quadsmc.engine.reverse",
+             "".join("1" if m else "0" for m in mask), str(os.getpid())],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:         # no process to spare: compile alone, as without it
+        yield
+        return
+    try:
+        yield
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        proc.wait()
+
+
 def _hits_and_misses(kernels) -> tuple[int, int]:
     hits = sum(sum(d.stats.cache_hits.values()) for d in kernels.values())
     misses = sum(sum(d.stats.cache_misses.values()) for d in kernels.values())
@@ -186,7 +225,10 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
     with held if isinstance(held, contextlib.AbstractContextManager) else contextlib.nullcontext():
         if mask is None:
             mask = tuple(paths())
-        run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
+        # a mask known up front was checked above; one found just now, here
+        helper = needs_compile(mask) if callable(paths) else coming
+        with _reverse_helper(mask if helper else None):
+            run_table(_tiny_table(), trace_rows=[0], n_threads=None, paths=mask)
     seconds = time.perf_counter() - t0
     after = _hits_and_misses(kernels)
     compiled = after[1] > before[1]
@@ -195,4 +237,4 @@ def warm(notice: Callable[[str], object] | None = None, *, always_notice: bool =
             (kernel_cache_dir() / SECONDS_FILE).write_text(f"{seconds:.1f}\n")
     from quadsmc.core.blocked import path_names
     return Warmup(compiled, seconds, tuple(sorted(kernels)), str(kernel_cache_dir()),
-                  path_names(mask))
+                  path_names(mask), tuple(mask))

@@ -308,7 +308,24 @@ class DaskExecutor:
                        for a, b in todo]
             # this client's loop: as_completed would otherwise look for the
             # process's default client, and this one is not (see start)
-            for fut in self.distributed.as_completed(futures, loop=self.client.loop):
-                yield fut.result()
+            with _client_warnings_held():
+                for fut in self.distributed.as_completed(futures, loop=self.client.loop):
+                    yield fut.result()
         finally:
             self.close()
+
+
+@contextlib.contextmanager
+def _client_warnings_held():
+    """While the chunks run, Dask's client says what it does about a lost
+    worker ("Couldn't gather 1 keys, rescheduling") at WARNING on stderr: it
+    recovers by itself (the chunk reruns, the result is the same), and a
+    chunk that cannot be recovered reaches the sweep as an error, said in one
+    line. Its errors still print."""
+    lg = logging.getLogger("distributed.client")
+    old = lg.level
+    lg.setLevel(max(old, logging.ERROR))
+    try:
+        yield
+    finally:
+        lg.setLevel(old)
