@@ -61,6 +61,18 @@ def test_help_uses_words_and_shows_an_example(name):
         assert re.fullmatch(r"[A-Z][A-Z_,=]*|\{[a-z|_]+\}", word), (name, p.opts, word)
 
 
+def test_a_refusal_names_each_parameter_as_its_help_does():
+    """The label a refusal of a parameter's value uses (read from the
+    command's own declarations) is the one Click shows: an option's first
+    flag, an argument's word."""
+    from quadsmc.cli.base import _labels
+    for info in app.registered_commands:
+        labels = _labels(info.callback)
+        for p in CLICK.commands[info.name].params:
+            want = p.opts[0] if p.param_type_name == "option" else (p.metavar or p.name.upper())
+            assert labels[p.name] == want, (info.name, p.name)
+
+
 def test_main_help_states_the_exit_codes_and_completion():
     text = invoke("--help").output
     flat = " ".join(text.split())

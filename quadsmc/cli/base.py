@@ -22,15 +22,6 @@ from typing import Annotated
 import typer
 from typer.core import TyperArgument, TyperGroup
 
-try:  # Typer >= 0.2x carries its own copy of Click; its exceptions are the ones raised
-    from typer._click import echo as _echo
-    from typer._click import exceptions as _cx
-    from typer._click.globals import get_current_context as _context
-except ImportError:  # pragma: no cover - older Typer on the real Click
-    from click import echo as _echo
-    from click import exceptions as _cx  # type: ignore[no-redef]
-    from click import get_current_context as _context  # type: ignore[no-redef]
-
 from quadsmc.errors import QuadsmcError, UserError
 from quadsmc.interrupts import Terminated, exit_code, sigterm_raises
 
@@ -168,7 +159,7 @@ class OneLineGroup(TyperGroup):
         try:
             return super().invoke(ctx)
         except KeyboardInterrupt as exc:
-            _echo("interrupted", err=True)
+            typer.echo("interrupted", err=True)
             raise typer.Exit(interrupt_code(exc)) from None
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
@@ -201,27 +192,30 @@ class OneLineGroup(TyperGroup):
             _HELD_WARNINGS.clear()
             try:
                 rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-            except _cx.NoArgsIsHelpError as exc:
-                _echo(exc.ctx.get_help())
-                sys.exit(EXIT_OK)
-            except _cx.UsageError as exc:
-                cmd = exc.ctx.command_path if exc.ctx is not None else "quadsweep"
-                # Typer converts values with pydantic, whose messages start "Value error, "
-                msg = _one_line(exc.format_message()).replace("Value error, ", "")
+            except typer.TyperException as exc:
+                # Click's errors, by what they carry (Typer's public API names
+                # only their base): a usage error has the context it arose in
+                # and exit code 2; asking for no command at all is one of them
+                ctx = getattr(exc, "ctx", None)
+                if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+                    typer.echo(ctx.get_help())
+                    sys.exit(EXIT_OK)
                 _HELD_WARNINGS.clear()
-                _echo(f"error: {msg} (see '{cmd} --help')", err=True)
-                sys.exit(EXIT_USAGE)
-            except _cx.ClickException as exc:
-                _HELD_WARNINGS.clear()
-                _echo(f"error: {_one_line(exc.format_message())}", err=True)
+                if hasattr(exc, "ctx") and exc.exit_code == EXIT_USAGE:
+                    cmd = ctx.command_path if ctx is not None else "quadsweep"
+                    # Typer converts values with pydantic, whose messages start "Value error, "
+                    msg = _one_line(exc.format_message()).replace("Value error, ", "")
+                    typer.echo(f"error: {msg} (see '{cmd} --help')", err=True)
+                    sys.exit(EXIT_USAGE)
+                typer.echo(f"error: {_one_line(exc.format_message())}", err=True)
                 sys.exit(exc.exit_code)
             except typer.Abort as exc:
                 # Click turns Ctrl-C (and our SIGTERM) into Abort; the cause says which
                 cause = exc.__cause__ or exc.__context__
                 if isinstance(cause, KeyboardInterrupt):
-                    _echo("interrupted", err=True)
+                    typer.echo("interrupted", err=True)
                     sys.exit(interrupt_code(cause))
-                _echo("aborted", err=True)
+                typer.echo("aborted", err=True)
                 sys.exit(EXIT_BUG)
             finally:
                 _flush_warnings()
@@ -368,24 +362,35 @@ def _not_text(value: str) -> bool:
         return True
 
 
-def check_text_arguments(kwargs) -> None:
+def _labels(func) -> dict[str, str]:
+    """How ``--help`` names each parameter of a command function: an
+    option's first flag, an argument's metavar (or its name upper-cased),
+    read from the Typer declarations in its annotations."""
+    import inspect
+    labels = {}
+    for name, p in inspect.signature(func).parameters.items():
+        label = name.upper()
+        for info in getattr(p.annotation, "__metadata__", ()):
+            # typer.Option("--out", "-o"): Typer reads a first "-..." as a flag, not a default
+            first = getattr(info, "default", None)
+            decls = [d for d in ((first,) if isinstance(first, str) else ())
+                     + tuple(getattr(info, "param_decls", None) or ()) if d.startswith("-")]
+            if type(info).__name__ == "OptionInfo":
+                label = decls[0].split("/")[0] if decls else "--" + name.replace("_", "-")
+            elif getattr(info, "metavar", None):
+                label = info.metavar
+        labels[name] = label
+    return labels
+
+
+def check_text_arguments(func, kwargs) -> None:
     """Refuse a path or name argument that is not text in this locale: under
     LC_ALL=C without UTF-8 mode a non-ASCII name arrives as surrogate escapes,
     which Parquet, SQLite and the figures cannot name a file by. One line
     naming the option and the bytes given, before anything runs."""
-    try:
-        params = {p.name: p for p in _context().command.params}
-    except RuntimeError:        # called outside a command
-        params = {}
     for name, value in kwargs.items():
         if isinstance(value, (str, Path)) and _not_text(str(value)):
-            p = params.get(name)
-            if p is None:
-                label = name
-            elif getattr(p, "param_type_name", "") == "option":
-                label = p.opts[0]
-            else:
-                label = p.metavar or p.name.upper()
+            label = _labels(func).get(name, name)
             given = os.fsencode(str(value)).decode("ascii", "backslashreplace")
             raise UserError(f"{label} {given}: not valid text in this locale's encoding "
                             f"({sys.getfilesystemencoding()}); quadsmc names files in UTF-8: "
@@ -398,7 +403,7 @@ def user_errors(func):
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
-            check_text_arguments(kwargs)
+            check_text_arguments(func, kwargs)
             return func(*args, **kwargs)
         except QuadsmcError as exc:
             _refusal(f"error: {_one_line(exc)}")
