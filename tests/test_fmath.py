@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadsmc.core.fmath import update, where
+from quadsmc.core.noise import exact_float, uniform_keyed
 
 #: float64 values including the ones a select must carry unchanged: signed
 #: zeros, infinities and NaNs with their payloads
@@ -62,3 +63,45 @@ def test_update_in_scalar_code_carries_signed_zeros_and_nan_payloads():
                 got_update, got_where = _scalar(c, a, b)
                 want = a if c else b
                 assert _bits(got_update) == _bits(want) == _bits(got_where)
+
+
+@numba.njit(cache=False)
+def _exact_floats(m, out):
+    """exact_float over a lane loop (vectorised) of whole numbers."""
+    for i in range(m.size):
+        out[i] = exact_float(m[i])
+
+
+@numba.njit(cache=False)
+def _uniforms(keys, counters, out):
+    for c in range(counters.size):
+        for l in range(keys.size):
+            out[c, l] = uniform_keyed(keys[l], counters[c])
+
+
+def test_exact_float_is_numpys_conversion_up_to_2_to_the_53():
+    edges = [0, 1, 2, 2**32 - 1, 2**32, 2**32 + 1, 2**52 - 1, 2**52, 2**52 + 1, 2**53 - 1, 2**53]
+    m = np.concatenate([np.array(edges, dtype=np.uint64),
+                        np.random.default_rng(3).integers(0, 2**53 + 1, 4096, dtype=np.uint64)])
+    out = np.empty(m.size)
+    _exact_floats(m, out)
+    np.testing.assert_array_equal(_bits(out), _bits(m.astype(np.float64)))
+
+
+def test_uniform_draws_are_splitmix64s_top_53_bits():
+    """uniform_keyed against the same formula in NumPy's uint64 arithmetic:
+    (mix64(key ^ (counter + 1) * golden) >> 11) + 1, times 2^-53 (1 - 2^-53)."""
+    keys = np.random.default_rng(4).integers(0, 2**64 - 1, 16, dtype=np.uint64, endpoint=True)
+    counters = np.arange(0, 2000, dtype=np.int64)
+    out = np.empty((counters.size, keys.size))
+    _uniforms(keys, counters, out)
+    with np.errstate(over="ignore"):
+        g = np.uint64(0x9E3779B97F4A7C15)
+        z = keys[None, :] ^ ((counters[:, None].astype(np.uint64) + np.uint64(1)) * g)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    two53 = 1.0 / 2.0**53
+    want = ((z >> np.uint64(11)) + np.uint64(1)).astype(np.float64) * two53 * (1.0 - two53)
+    np.testing.assert_array_equal(_bits(out), _bits(want))
+    assert out.min() > 0.0 and out.max() < 1.0

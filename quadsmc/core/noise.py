@@ -39,11 +39,31 @@ def stream_key(seed, stream):
     return mix64((np.uint64(seed) + np.uint64(1)) * _GOLDEN + np.uint64(stream))
 
 
+_EXP52 = np.int64(0x4330000000000000)      # the bits of 2^52
+_EXP84 = np.int64(0x4530000000000000)      # the bits of 2^84
+_LOW32 = np.int64(0xFFFFFFFF)
+_S32 = np.int64(32)
+_P84P52 = 2.0 ** 84 + 2.0 ** 52
+
+
+@ijit
+def exact_float(m):
+    """``float(m)`` of a whole number 0 <= m <= 2^53 (a uint64), the same
+    value, from its bits: the high and low 32 bits placed in the mantissas of
+    2^84 and 2^52, whose sum less 2^84 + 2^52 is m (the first subtraction is
+    exact, and so is the sum, m being representable). AVX2 has no packed
+    int64-to-double conversion: LLVM converts such a vector one lane at a
+    time, the costliest step of a noise draw; these are packed integer ops."""
+    i = np.int64(m)
+    return ((fmath.i2f(_EXP84 | (i >> _S32)) - _P84P52)
+            + fmath.i2f(_EXP52 | (i & _LOW32)))
+
+
 @ijit
 def uniform_keyed(key, counter):
     """The uniform number of a stream's ``key`` at ``counter`` (see :func:`uniform`)."""
     k = mix64(key ^ ((np.uint64(counter) + np.uint64(1)) * _GOLDEN))
-    return ((k >> _S11) + np.uint64(1)) * _TWO53 * (1.0 - _TWO53)
+    return exact_float((k >> _S11) + np.uint64(1)) * _TWO53 * (1.0 - _TWO53)
 
 
 @ijit
