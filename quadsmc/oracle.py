@@ -376,7 +376,11 @@ TURB_STREAMS = (3000, 3001, 3002, 3003, 3004)
 
 
 def _turb_normals(seed, counter) -> list[np.ndarray]:
-    return [normal(seed, s, counter) for s in TURB_STREAMS]
+    """The five normals of ``counter`` (SPEC §14): streams 3000..3003 at the
+    counter; the fifth is one half of stream pair 3004/3005 at counter // 2,
+    the cos half (3004) at an even counter, the sin half (3005) at an odd one."""
+    last = TURB_STREAMS[4] + counter % 2
+    return [normal(seed, s, counter) for s in TURB_STREAMS[:4]] + [normal(seed, last, counter // 2)]
 
 
 def turbulence_start(wind: Wind, seed) -> list[np.ndarray]:

@@ -123,6 +123,7 @@ from .wind import (
     initial_turbulence,
     second_order_output,
     turbulence_advance,
+    turbulence_last_pair,
     turbulence_normals,
     with_gust,
     world_wind,
@@ -199,9 +200,9 @@ def _init_wind(w, l, c):
         w[(L.R_WIND + 3 * k + 2) * L.LANES + l] = c[L.D_WIND_MZ]
     for k in range(3):
         w[(L.R_WS + k) * L.LANES + l] = w[(L.R_WIND + k) * L.LANES + l]
-    x = np.zeros(5)
+    x = np.zeros(6)
     initial_turbulence(c, x)
-    for k in range(5):
+    for k in range(6):
         w[(L.R_TURB + k) * L.LANES + l] = x[k]
 
 
@@ -1066,18 +1067,24 @@ def _store_wind(w, l, k, along, across, up):
 
 
 @ijit
-def _turb_lane(w, l, n):
+def _turb_lane(w, l, n, fresh):
     """One lane's turbulence from t_n to t_{n+1} and the wind (without the
-    gust) at the three stage times."""
+    gust) at the three stage times. ``fresh``: counter n + 1 is even, so
+    the w filter's second normal comes from a new pair, whose other half is
+    kept in row R_TURB + 5 for the next step (wind.turbulence_last_pair)."""
     r = L.R_TURB
     u, v1, v2, w1, w2 = (w[r * L.LANES + l], w[(r + 1) * L.LANES + l],
                          w[(r + 2) * L.LANES + l], w[(r + 3) * L.LANES + l],
                          w[(r + 4) * L.LANES + l])
     a0, b0, c0 = _turb_out(w, l, u, v1, v2, w1, w2)
     k = L.D_TURB_KEY
-    g0, g1, g2, g3, g4 = turbulence_normals(_c(w, l, k), _c(w, l, k + 1), _c(w, l, k + 2),
-                                            _c(w, l, k + 3), _c(w, l, k + 4), _c(w, l, k + 5),
-                                            n + 1)
+    g0, g1, g2, g3 = turbulence_normals(_c(w, l, k), _c(w, l, k + 1), _c(w, l, k + 2),
+                                        _c(w, l, k + 3), n + 1)
+    if fresh:
+        g4, kept = turbulence_last_pair(_c(w, l, k + 4), _c(w, l, k + 5), n + 1)
+        w[(r + 5) * L.LANES + l] = kept
+    else:
+        g4 = w[(r + 5) * L.LANES + l]
     tu, tv, tw = L.D_TURB_U, L.D_TURB_V, L.D_TURB_W
     u, v1, v2, w1, w2 = turbulence_advance(
         _c(w, l, L.D_TURB_ON) != 0.0, g0, g1, g2, g3, g4, u, v1, v2, w1, w2,
@@ -1131,9 +1138,12 @@ def _loop_wind(w, n):
     for l in range(L.LANES):
         turb += where(_c(w, l, L.D_TURB_ON) != 0.0, 1, 0)
         gust += where(_c(w, l, L.D_GUST_ON) != 0.0, 1, 0)
-    if turb > 0:
+    if turb > 0 and (n + 1) % 2 == 0:      # a new pair for the w filter (every lane alike)
         for l in range(L.LANES):
-            _turb_lane(w, l, n)
+            _turb_lane(w, l, n, True)
+    elif turb > 0:
+        for l in range(L.LANES):
+            _turb_lane(w, l, n, False)
     else:           # the mean wind alone (the gust adds to it)
         for l in range(L.LANES):
             for k in range(3):

@@ -300,7 +300,8 @@ N_ROWS = declare("R_", (
     "ACC",                 # left-to-right sum of y_{n+1} (finiteness test)
     ("WIND", 9),           # the air's velocity x, y, z at t_n, t_n + h/2, t_n + h (SPEC §14)
     ("WS", 3),             # ... at the current RK4 stage (a copy, as R_DS)
-    ("TURB", 5),           # Dryden filter states u, v1, v2, w1, w2 at t_n
+    ("TURB", 6),           # Dryden filter states u, v1, v2, w1, w2 at t_n, and the w
+                           # filter's second normal of the next odd counter (SPEC §14)
     # a user law's (quadsmc.laws; unused by the built-in laws): its parameters
     # and its state, channel j's k-th at LAWP + j·MAX_LAW_PARAMS + k (LAWZ ...),
     # the u it returned at t_n, and the step its u was first not finite (−1)

@@ -126,16 +126,25 @@ def _key(bits):
 
 
 @ijit
-def turbulence_normals(k0, k1, k2, k3, k4, k5, counter):
-    """The five standard normals of one step of the three filters (u: g0;
-    v: g1, g2; w: g3, g4): Box–Muller pairs TURB_PAIR .. TURB_PAIR + 2 of
-    :func:`noise.gaussian_pair` (the last pair's second half is not used),
-    from the six streams' keys ``k0`` .. ``k5`` (their bits as floats; see
-    :func:`derive_wind`), so that a step hashes each stream once, not twice."""
+def turbulence_normals(k0, k1, k2, k3, counter):
+    """Four of the five standard normals of one step at ``counter``: u's g0,
+    v's g1 and g2, w's first g3 (Box–Muller pairs TURB_PAIR and TURB_PAIR + 1
+    of :func:`noise.gaussian_pair`), from the four streams' keys ``k0`` ..
+    ``k3`` (their bits as floats; see :func:`derive_wind`), so that a step
+    hashes each stream once, not twice. w's second: :func:`turbulence_last_pair`."""
     g0, g1 = gaussian_keyed(_key(k0), _key(k1), counter)
     g2, g3 = gaussian_keyed(_key(k2), _key(k3), counter)
-    g4, _ = gaussian_keyed(_key(k4), _key(k5), counter)
-    return g0, g1, g2, g3, g4
+    return g0, g1, g2, g3
+
+
+@ijit
+def turbulence_last_pair(k4, k5, counter):
+    """The Box–Muller pair whose halves are the w filter's second normal at
+    two counters (SPEC §14): at an even ``counter`` c its cos half is that
+    normal, and its sin half the one of c + 1, which a caller keeps for the
+    next step; both are of counter c // 2. Five normals a step cost two and
+    a half transforms, not three."""
+    return gaussian_keyed(_key(k4), _key(k5), counter // 2)
 
 
 # --------------------------------------------------------------------------
@@ -233,16 +242,19 @@ def derive_wind(row, c):
 @jit
 def initial_turbulence(c, x):
     """The filters' states at t_0, drawn from their stationary law with the
-    step-0 normals, into ``x`` (u, v1, v2, w1, w2); all 0 without turbulence."""
+    normals of counter 0, into ``x`` (u, v1, v2, w1, w2), and in x[5] the w
+    filter's second normal of counter 1 (see :func:`turbulence_last_pair`);
+    all 0 without turbulence."""
     k = L.D_TURB_KEY
-    g0, g1, g2, g3, g4 = turbulence_normals(c[k], c[k + 1], c[k + 2], c[k + 3], c[k + 4],
-                                            c[k + 5], 0)
+    g0, g1, g2, g3 = turbulence_normals(c[k], c[k + 1], c[k + 2], c[k + 3], 0)
+    g4, g5 = turbulence_last_pair(c[k + 4], c[k + 5], 0)
     on = c[L.D_TURB_ON] != 0.0
     x[0] = c[L.D_TURB_U + 2] * g0 if on else 0.0
     x[1] = c[L.D_TURB_V + 9] * g1 if on else 0.0
     x[2] = c[L.D_TURB_V + 10] * g2 if on else 0.0
     x[3] = c[L.D_TURB_W + 9] * g3 if on else 0.0
     x[4] = c[L.D_TURB_W + 10] * g4 if on else 0.0
+    x[5] = g5 if on else 0.0
 
 
 @ijit
@@ -263,17 +275,20 @@ def turbulence_series(c, n, out):
     (n, 3), from a sample's derived constants ``c`` (its seed is in the
     generator keys): the kernel's filters
     (the same functions, one lane), for tests and plots of the spectrum."""
-    xs = np.zeros(5)
+    xs = np.zeros(6)
     initial_turbulence(c, xs)
-    u, v1, v2, w1, w2 = xs[0], xs[1], xs[2], xs[3], xs[4]
+    u, v1, v2, w1, w2, kept = xs[0], xs[1], xs[2], xs[3], xs[4], xs[5]
     on = c[L.D_TURB_ON] != 0.0
     tu, tv, tw, k = L.D_TURB_U, L.D_TURB_V, L.D_TURB_W, L.D_TURB_KEY
     for i in range(n):
         out[i, 0] = u
         out[i, 1] = second_order_output(v1, v2, c[tv + 7], c[tv + 8])
         out[i, 2] = second_order_output(w1, w2, c[tw + 7], c[tw + 8])
-        g0, g1, g2, g3, g4 = turbulence_normals(c[k], c[k + 1], c[k + 2], c[k + 3], c[k + 4],
-                                                c[k + 5], i + 1)
+        g0, g1, g2, g3 = turbulence_normals(c[k], c[k + 1], c[k + 2], c[k + 3], i + 1)
+        if (i + 1) % 2 == 0:
+            g4, kept = turbulence_last_pair(c[k + 4], c[k + 5], i + 1)
+        else:
+            g4 = kept
         u, v1, v2, w1, w2 = turbulence_advance(
             on, g0, g1, g2, g3, g4, u, v1, v2, w1, w2, c[tu], c[tu + 1],
             c[tv], c[tv + 1], c[tv + 2], c[tv + 3], c[tv + 4], c[tv + 5], c[tv + 6],
