@@ -167,9 +167,9 @@ def _reverse_helper(mask):
     import subprocess
     import sys
 
+    from quadsmc.engine import max_threads
     from quadsmc.settings import compile_helper
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    if mask is None or not compile_helper() or (cores or 1) < 2:
+    if mask is None or not compile_helper() or max_threads() < 2:
         yield
         return
     try:

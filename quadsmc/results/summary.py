@@ -102,7 +102,11 @@ def is_categorical(df, name: str) -> bool:
     Read from the column's dtype, not the column: ``df[name]`` copies
     ``df.attrs`` (pandas deep-copies it into every column it hands out), and
     a result frame's attrs hold a unit per column."""
-    return mode_spec(name) is not None or not is_numeric(df.dtypes[name])
+    return _categorical(name, df.dtypes[name])
+
+
+def _categorical(name: str, dtype) -> bool:
+    return mode_spec(name) is not None or not is_numeric(dtype)
 
 
 def category_labels(df, name: str):
@@ -148,8 +152,7 @@ def split_columns(df, exclude=()) -> list[str]:
         if name in skip or (name == "controller" and "control.kind" in df.columns and not users) \
                 or (name == "control.kind" and users):
             continue
-        categorical = mode_spec(name) is not None or not is_numeric(dtypes[name])
-        if categorical and df[name].nunique(dropna=True) > 1:
+        if _categorical(name, dtypes[name]) and df[name].nunique(dropna=True) > 1:
             out.append(name)
     return out
 

@@ -424,9 +424,9 @@ def wind_peak(table: np.ndarray):
     return bad, thrust, full, tilt, horizontal, vertical
 
 
-def wind_peak_warning(peak, n_total: int, start: int = 0) -> str | None:
+def wind_peak_warning(peak, n_total: int) -> str | None:
     """The one-line warning for :func:`wind_peak`'s result ``peak`` over
-    samples ``start ..`` of a study of ``n_total`` (None: nothing to say)."""
+    the ``n_total`` samples of a study (None: nothing to say)."""
     bad, thrust, full, tilt, horizontal, vertical = peak
     if not bad.any():
         return None
@@ -434,7 +434,7 @@ def wind_peak_warning(peak, n_total: int, start: int = 0) -> str | None:
     what = (f"takes {thrust[i]:.4g} N of thrust, beyond full thrust {full[i]:.4g} N"
             if not thrust[i] < full[i] else
             f"takes a tilt of {tilt[i]:.4g} rad, at or past sim.max_angle")
-    where = (f", in {int(bad.sum())} of {n_total} samples (first: sample {start + i})"
+    where = (f", in {int(bad.sum())} of {n_total} samples (first: sample {i})"
              if n_total > 1 else "")
     return (f"wind: at its peak (mean + gust + {PEAK_SIGMAS:g} sigma turbulence: "
             f"{horizontal[i]:.4g} m/s horizontal, {vertical[i]:.4g} m/s vertical) holding still "

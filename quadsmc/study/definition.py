@@ -365,10 +365,11 @@ class SweepDef:
         for own in self._law_base.values():
             out["base"].update(own)
         # a law's source hash is in the digest: an edited law never resumes
-        if self.law:
+        if self.law:    # the law resolved (and compiled) at construction, not the file now
             from quadsmc.laws import resolve
             out["law"] = self.law
-            out["law_record"] = resolve(self.law).record()
+            out["law_record"] = (self._user_laws[0] if self._user_laws
+                                 else resolve(self.law)).record()
         if self.kind_laws:      # the grid by labels: the user laws by what names them
             labels = list(L.CONTROLLERS) + list(self.kind_laws)
             out["vary"] = [{**e, "values": [labels[int(v)] for v in e["values"]]}

@@ -46,7 +46,7 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
     import pandas as pd
 
     from quadsmc.engine.runner import run_table
-    from quadsmc.study.sweep import Progress, result_frame
+    from quadsmc.study.sweep import LawSamples, Progress, result_frame
     law_cols, vals = [], None
     if "control.kind" in df.columns:        # a column naming a law is law=
         from quadsmc.scenario.specs import names_law
@@ -89,7 +89,7 @@ def run(df, *, n_threads: int | None = None, chunk_size: int = 1000, progress: b
                 metrics = res.metrics
             budget.check_metrics(table[a:b], metrics)
             laws = None if vals is None else \
-                ((law,), np.zeros(b - a, dtype=np.int64), res.law_nonfinite, [vals[a:b]])
+                LawSamples((law,), np.zeros(b - a, dtype=np.int64), res.law_nonfinite, [vals[a:b]])
             frames.append(result_frame(None, a, table[a:b], metrics, laws))
             bar.update(b - a)
     finally:

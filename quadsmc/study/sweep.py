@@ -17,6 +17,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -58,43 +59,55 @@ class SweepResult:
     left: list[str] = field(default_factory=list)
 
 
+class LawSamples(NamedTuple):
+    """The user laws a chunk's samples ran under (:func:`result_frame`)."""
+    #: the laws (quadsmc.laws.Law)
+    laws: tuple
+    #: each sample's index into ``laws``, −1 for the built-in drivers
+    which: np.ndarray
+    #: each sample's ``t_law_nonfinite`` metric
+    nonfinite: np.ndarray
+    #: per law, its parameter columns of every sample of the chunk
+    values: list
+
+
 def result_frame(defn: SweepDef | None, start: int, table: np.ndarray, metrics: np.ndarray,
-                 laws=None):
+                 laws: LawSamples | None = None):
     """One row per sample: sample_id, every parameter (modes as categoricals
     of their labels), every metric, success, and the controller's label.
 
-    ``laws``: (the user laws (quadsmc.laws.Law) run, each sample's index
-    into them or −1, and the metrics' ``t_law_nonfinite`` column); a user
-    law's sample has its law's name as ``controller``, no ``control.kind``
-    (it ran no built-in law), its law's parameters as columns (NaN on the
-    other samples) and ``t_law_nonfinite``."""
+    ``laws``: the user laws the samples ran under; a user law's sample has
+    its law's name as ``controller``, no ``control.kind`` (it ran no
+    built-in law), its law's parameters as columns (NaN on the other
+    samples) and ``t_law_nonfinite``."""
     import pandas as pd
 
     from quadsmc.scenario.modes import label_modes
     cols = {"sample_id": np.arange(start, start + len(table), dtype=np.int64)}
-    user = laws is not None and len(laws[0]) > 0
+    if laws is not None and not len(laws.laws):
+        laws = None
     kind = table[:, column("control.kind")]
-    if user:
-        kind = np.where(laws[1] >= 0, np.nan, kind)
+    if laws is not None:
+        kind = np.where(laws.which >= 0, np.nan, kind)
     for i, nm in enumerate(PARAM_NAMES):
         cols[nm] = kind if nm == "control.kind" else table[:, i]
     for i, nm in enumerate(L.METRIC_NAMES):
         cols[nm] = metrics[:, i]
-    if user:
-        for k, (law, values) in enumerate(zip(laws[0], laws[3])):
-            mine = laws[1] == k
+    if laws is not None:
+        for k, (law, values) in enumerate(zip(laws.laws, laws.values)):
+            mine = laws.which == k
             for j, nm in enumerate(law.columns()):
                 cols[nm] = np.where(mine, values[:, j], cols.get(nm, np.nan))
-        cols["t_law_nonfinite"] = laws[2]
+        cols["t_law_nonfinite"] = laws.nonfinite
     df = pd.DataFrame(cols)
     df["diverged"] = df["diverged"].astype(bool)
     settled = np.all([np.isfinite(metrics[:, L.M_CH + j * L.M_CH_STRIDE + L.M_SETTLE])
                       for j in range(L.N_CH)], axis=0)
     df["success"] = ~df["diverged"].to_numpy() & settled
-    names = list(L.CONTROLLERS) + ([law.name for law in laws[0]] if user else [])
+    names = list(L.CONTROLLERS) + ([law.name for law in laws.laws] if laws is not None else [])
     code = table[:, column("control.kind")].astype(int)
-    if user:
-        code = np.where(laws[1] >= 0, len(L.CONTROLLERS) + laws[1], code)
+    if laws is not None:
+        code = np.where(laws.which >= 0, len(L.CONTROLLERS) + laws.which, code)
     df["controller"] = pd.Categorical.from_codes(code, categories=names)
     # the actuator headroom of each sample's plant (SPEC §15)
     from quadsmc.scenario import vehicles
@@ -194,8 +207,8 @@ def chunk_frame(defn: SweepDef, values, row, a: int, b: int, metrics=None, n_thr
     budget.check_metrics(table, metrics)
     laws = None
     if defn.user_laws:
-        laws = (defn.user_laws, defn.law_index(values, a, b), metrics[:, L.N_METRICS],
-                [defn.law_values(law, values, a, b) for law in defn.user_laws])
+        laws = LawSamples(defn.user_laws, defn.law_index(values, a, b), metrics[:, L.N_METRICS],
+                          [defn.law_values(law, values, a, b) for law in defn.user_laws])
     return result_frame(defn, a, table, metrics[:, :L.N_METRICS], laws)
 
 
